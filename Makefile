@@ -1,0 +1,29 @@
+# `make test` and `make demo` build their own virtual environment from this repository's files.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: test demo lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/ruff check aoi_trace recorders analysis tests benchmarks scripts
+	$(BIN)/pytest -q
+
+demo: $(STAMP)
+	$(BIN)/aoi-trace demo
+
+lint: $(STAMP)
+	$(BIN)/ruff check aoi_trace recorders analysis tests benchmarks scripts
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_theory.py
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

@@ -1,0 +1,1 @@
+"""What is computed from a log: metrics, reports, figures, the paper's reproductions."""

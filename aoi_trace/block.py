@@ -1,0 +1,112 @@
+"""The block of slots: the one data type that flows from simulator to recorder to reader to
+analyzers (DESIGN §4).
+
+A block covers the contiguous slot range ``slot[0] .. slot[-1]``. Its event tables hold the
+samples generated (``S_k``) and the departures received (``D_k``) at slots inside that range.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Int64Array = NDArray[np.int64]
+Float64Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Samples:
+    """Samples generated inside a block (topic ``/sampler/sample``).
+
+    Attributes
+    ----------
+    packet : (m,) int64
+        Packet index k, from 1.
+    slot : (m,) int64
+        Generation slot S_k.
+    wait : (m,) int64
+        Wait G_k = g(Y_{k-1}) before the sample, in slots.
+    prev_transmission : (m,) int64
+        Y_{k-1}, the transmission time the wait was chosen from (0 for k = 1).
+    """
+
+    packet: Int64Array
+    slot: Int64Array
+    wait: Int64Array
+    prev_transmission: Int64Array
+
+    def __len__(self) -> int:
+        return int(self.packet.shape[0])
+
+
+@dataclass(frozen=True, kw_only=True)
+class Departures:
+    """Departures (receptions) inside a block (topic ``/channel/departure``).
+
+    Attributes
+    ----------
+    packet : (m,) int64
+        Packet index k, from 1.
+    generated_slot : (m,) int64
+        S_k.
+    slot : (m,) int64
+        Departure slot D_k = S_k + Y_k.
+    transmission : (m,) int64
+        Transmission time Y_k >= 1, in slots.
+    """
+
+    packet: Int64Array
+    generated_slot: Int64Array
+    slot: Int64Array
+    transmission: Int64Array
+
+    def __len__(self) -> int:
+        return int(self.packet.shape[0])
+
+
+@dataclass(frozen=True, kw_only=True)
+class Block:
+    """A contiguous range of slots with their per-slot columns and their events.
+
+    Attributes
+    ----------
+    slot : (n,) int64
+        Slot indices, contiguous and increasing.
+    x : (n, d) float64
+        Plant state X[n].
+    u : (n, q) float64
+        Control U[n] = -K X̂[n].
+    x_hat : (n, d) float64
+        Estimate X̂[n].
+    aoi : (n,) int64
+        Age of information Δ[n] = n - T[n], in slots.
+    w : (n, d) float64 or None
+        Plant noise W[n] (it enters X[n+1]); None when not recorded.
+    samples : Samples
+        Samples generated in this slot range.
+    departures : Departures
+        Departures received in this slot range.
+    """
+
+    slot: Int64Array
+    x: Float64Array
+    u: Float64Array
+    x_hat: Float64Array
+    aoi: Int64Array
+    w: Float64Array | None
+    samples: Samples
+    departures: Departures
+
+    def __len__(self) -> int:
+        return int(self.slot.shape[0])
+
+    @property
+    def first_slot(self) -> int:
+        return int(self.slot[0])
+
+    @property
+    def end_slot(self) -> int:
+        """One past the last slot of the block."""
+        return int(self.slot[-1]) + 1

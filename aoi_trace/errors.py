@@ -1,0 +1,26 @@
+"""The error hierarchy: one root, each layer's error also a subclass of the matching builtin.
+
+The CLI turns every :class:`AoiTraceError` into one sentence on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+
+class AoiTraceError(Exception):
+    """Root of every error this package raises on purpose."""
+
+
+class ConfigError(AoiTraceError, ValueError):
+    """A system, channel, policy or command-line value is invalid."""
+
+
+class TheoryError(AoiTraceError, ArithmeticError):
+    """An exact value cannot be computed (for example, too close to the finiteness boundary)."""
+
+
+class RecordError(AoiTraceError, OSError):
+    """A log cannot be written."""
+
+
+class LogError(AoiTraceError, ValueError):
+    """A log cannot be read: not an MCAP file, damaged, or not following the topic contract."""

@@ -1,0 +1,1 @@
+"""Sinks and sources of blocks: the MCAP writer and reader, the Rerun sink."""
