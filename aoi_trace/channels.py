@@ -1,0 +1,432 @@
+"""Transmission-time distributions Y ∈ {1, 2, ...} (slots), parsed from their CLI string forms.
+
+Every channel gives its pmf on a (possibly truncated) support and a numpy-Generator sampler.
+Pure functions and frozen dataclasses; reading an ``empirical`` file is the only I/O, done once
+when the string is parsed.
+
+Truncation of unbounded supports (geometric, poisson, negbin): the support is cut at the first N
+whose *weighted* tail ``Σ_{y>N} p_y r^y`` is at most ``tol · E[r^Y]`` (``tol`` = 1e-15 by default),
+where ``r ≥ 1`` is the growth rate of F in the quantity being computed (``r = max(1, ρ²)`` for
+E[f(Δ)], DESIGN §3). The neglected part of every expectation the theory takes is then at most that
+fraction of its value, so ``E[Δ]`` and ``E[f(Δ)]`` carry a relative truncation error below about
+``1e-15 × (M + 2)``, far under what a simulation resolves. The pmf is renormalised on the cut support.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aoi_trace.errors import ConfigError
+
+TAIL_TOL = 1e-15
+MAX_SUPPORT = 200_000  # beyond this a truncated support is too long for exact evaluation
+
+IntArray = NDArray[np.int64]
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Pmf:
+    """A pmf on integers >= 1: ``support`` (increasing), ``prob`` (sums to 1) and its logarithm.
+
+    ``log_prob`` keeps far-tail probabilities that underflow in ``prob``; the theory weights them
+    by a growing factor ``r^y`` (see the module docstring).
+    """
+
+    support: IntArray
+    prob: FloatArray
+    log_prob: FloatArray
+
+    def weighted(self, growth: float) -> FloatArray:
+        """``p_y · growth^y`` on the support, computed in the log domain."""
+        return np.exp(self.log_prob + self.support * math.log(growth))
+
+    @property
+    def mean(self) -> float:
+        return float(self.prob @ self.support)
+
+    @property
+    def second_moment(self) -> float:
+        return float(self.prob @ self.support.astype(np.float64) ** 2)
+
+    def dense(self, values: FloatArray | None = None) -> FloatArray:
+        """``values`` (default the probabilities) indexed by y = 0 .. max(support), zero off the support."""
+        out = np.zeros(int(self.support[-1]) + 1)
+        out[self.support] = self.prob if values is None else values
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class Channel:
+    """Base of the transmission-time distributions. ``spec`` is the canonical CLI string form."""
+
+    spec: str = field(init=False, default="")
+
+    def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
+        """The pmf, truncated for growth rate ``growth`` >= 1 (see the module docstring)."""
+        raise NotImplementedError
+
+    def sample(self, rng: np.random.Generator, n: int) -> IntArray:
+        """Draw n i.i.d. transmission times (int64, all >= 1)."""
+        raise NotImplementedError
+
+    def moment_finite(self, growth: float) -> bool:
+        """Whether ``E[growth^Y]`` is finite (always, for a bounded support)."""
+        return True
+
+    @property
+    def mean(self) -> float:
+        return self.pmf().mean
+
+
+def _finite_pmf(support: IntArray, log_prob: FloatArray) -> Pmf:
+    """A Pmf from log-probabilities on a (cut) support, renormalised to sum to 1."""
+    keep = np.isfinite(log_prob)
+    top = float(np.max(log_prob[keep]))
+    log_prob = log_prob[keep] - (top + math.log(float(np.sum(np.exp(log_prob[keep] - top)))))
+    return Pmf(support=support[keep].astype(np.int64), prob=np.exp(log_prob), log_prob=log_prob)
+
+
+_lgamma = np.frompyfunc(math.lgamma, 1, 1)
+
+
+def _log_gamma(x: FloatArray) -> FloatArray:
+    return _lgamma(x).astype(np.float64)
+
+
+def _tail_cut(log_w: Callable[[int], float], ratio_bound: Callable[[int], float], start: int, tol: float) -> int:
+    """The first N >= start whose tail ``Σ_{k>=N} w_k <= tol``, for log-weights ``log_w`` (summing to 1).
+
+    ``ratio_bound(N)`` bounds ``w_{k+1} / w_k`` for every k >= N, so the tail is at most
+    ``w_N / (1 - ratio_bound(N))``, a geometric bound.
+    """
+    n = start
+    while True:
+        ratio = ratio_bound(n)
+        if ratio < 1.0 and log_w(n) - math.log1p(-ratio) <= math.log(tol):
+            return n
+        n += 1
+        if n > MAX_SUPPORT:
+            return n
+
+
+def _check_cut(n: int, name: str) -> int:
+    if n > MAX_SUPPORT:
+        raise ConfigError(
+            f"{name}: the tail is too heavy to evaluate exactly (the support would need {n} points, "
+            f"more than {MAX_SUPPORT}); the system is too close to the finiteness boundary"
+        )
+    return max(n, 1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Geometric(Channel):
+    """``geometric:p=…``: P(Y = y) = p (1-p)^(y-1), y >= 1; E[Y] = 1/p."""
+
+    p: float
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.p <= 1.0):
+            raise ConfigError(f"geometric: p must be in (0, 1], got {self.p}")
+        object.__setattr__(self, "spec", f"geometric:p={self.p!r}")
+
+    def moment_finite(self, growth: float) -> bool:
+        return (1.0 - self.p) * growth < 1.0
+
+    def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
+        qr = (1.0 - self.p) * growth
+        if qr >= 1.0:
+            raise ConfigError(f"{self.spec}: E[r^Y] is infinite for r = {growth:.6g}")
+        # weighted tail / E[r^Y] = (q r)^N exactly
+        n = 1 if qr == 0.0 else math.ceil(math.log(tol) / math.log(qr))
+        n = _check_cut(n, self.spec)
+        y = np.arange(1, n + 1, dtype=np.int64)
+        if self.p == 1.0:
+            return _finite_pmf(y[:1], np.zeros(1))
+        return _finite_pmf(y, math.log(self.p) + (y - 1) * math.log1p(-self.p))
+
+    def sample(self, rng: np.random.Generator, n: int) -> IntArray:
+        return rng.geometric(self.p, size=n).astype(np.int64)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Deterministic(Channel):
+    """``deterministic:y=…``: Y = y always."""
+
+    y: int
+
+    def __post_init__(self) -> None:
+        if self.y < 1:
+            raise ConfigError(f"deterministic: y must be an integer >= 1 (slots), got {self.y}")
+        object.__setattr__(self, "spec", f"deterministic:y={self.y}")
+
+    def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
+        return _finite_pmf(np.array([self.y]), np.zeros(1))
+
+    def sample(self, rng: np.random.Generator, n: int) -> IntArray:
+        return np.full(n, self.y, dtype=np.int64)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Uniform(Channel):
+    """``uniform:low=…,high=…``: Y uniform on the integers low .. high (both included)."""
+
+    low: int
+    high: int
+
+    def __post_init__(self) -> None:
+        if self.low < 1:
+            raise ConfigError(f"uniform: low must be >= 1 (a transmission takes at least one slot), got {self.low}")
+        if self.high < self.low:
+            raise ConfigError(f"uniform: high must be >= low, got low={self.low}, high={self.high}")
+        object.__setattr__(self, "spec", f"uniform:low={self.low},high={self.high}")
+
+    def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
+        y = np.arange(self.low, self.high + 1, dtype=np.int64)
+        return _finite_pmf(y, np.zeros(y.size))
+
+    def sample(self, rng: np.random.Generator, n: int) -> IntArray:
+        return rng.integers(self.low, self.high, size=n, endpoint=True, dtype=np.int64)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Poisson(Channel):
+    """``poisson:mean=…``: Y = 1 + Poisson(mean - 1), so E[Y] = mean >= 1."""
+
+    mean_slots: float
+
+    def __post_init__(self) -> None:
+        if not (self.mean_slots >= 1.0 and math.isfinite(self.mean_slots)):
+            raise ConfigError(f"poisson: mean must be >= 1 (Y = 1 + Poisson(mean - 1)), got {self.mean_slots}")
+        object.__setattr__(self, "spec", f"poisson:mean={self.mean_slots!r}")
+
+    def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
+        lam = self.mean_slots - 1.0
+        if lam == 0.0:
+            return _finite_pmf(np.array([1]), np.zeros(1))
+        # p_k r^k ∝ Poisson(λ r) pmf: cut where that distribution's tail is below tol
+        mu = lam * growth
+        n_k = _tail_cut(
+            lambda k: -mu + k * math.log(mu) - math.lgamma(k + 1),
+            lambda k: mu / (k + 1),
+            math.ceil(mu),
+            tol,
+        )
+        n = _check_cut(n_k, self.spec)
+        k = np.arange(0, n, dtype=np.float64)
+        return _finite_pmf(np.arange(1, n + 1), -lam + k * math.log(lam) - _log_gamma(k + 1))
+
+    def sample(self, rng: np.random.Generator, n: int) -> IntArray:
+        return 1 + rng.poisson(self.mean_slots - 1.0, size=n).astype(np.int64)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NegBin(Channel):
+    """``negbin:r=…,p=…``: Y = 1 + NB(r, p), NB the number of failures before the r-th success.
+
+    E[Y] = 1 + r (1-p) / p.
+    """
+
+    r: float
+    p: float
+
+    def __post_init__(self) -> None:
+        if not (self.r > 0 and math.isfinite(self.r)):
+            raise ConfigError(f"negbin: r must be > 0, got {self.r}")
+        if not (0.0 < self.p <= 1.0):
+            raise ConfigError(f"negbin: p must be in (0, 1], got {self.p}")
+        object.__setattr__(self, "spec", f"negbin:r={self.r!r},p={self.p!r}")
+
+    def moment_finite(self, growth: float) -> bool:
+        return (1.0 - self.p) * growth < 1.0
+
+    def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
+        qr = (1.0 - self.p) * growth
+        if qr >= 1.0:
+            raise ConfigError(f"{self.spec}: E[r^Y] is infinite for r = {growth:.6g}")
+        if self.p == 1.0:
+            return _finite_pmf(np.array([1]), np.zeros(1))
+        # p_k s^k ∝ NB(r, 1 - q s) pmf: cut where that distribution's tail is below tol
+        r = self.r
+
+        def log_nb(k: float, p: float) -> float:
+            return math.lgamma(k + r) - math.lgamma(r) - math.lgamma(k + 1) + r * math.log(p) + k * math.log1p(-p)
+
+        n_k = _tail_cut(
+            lambda k: log_nb(k, 1.0 - qr),
+            lambda k: qr * max(1.0, (k + r) / (k + 1)),
+            0,
+            tol,
+        )
+        n = _check_cut(n_k, self.spec)
+        k = np.arange(0, n, dtype=np.float64)
+        log_prob = (_log_gamma(k + r) - math.lgamma(r) - _log_gamma(k + 1)
+                    + r * math.log(self.p) + k * math.log1p(-self.p))
+        return _finite_pmf(np.arange(1, n + 1), log_prob)
+
+    def sample(self, rng: np.random.Generator, n: int) -> IntArray:
+        return 1 + rng.negative_binomial(self.r, self.p, size=n).astype(np.int64)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Explicit(Channel):
+    """``pmf:1=0.2,3=0.8``: an explicit pmf; the weights must sum to 1."""
+
+    values: tuple[int, ...]
+    weights: tuple[float, ...]
+    label: str = "pmf"
+
+    def __post_init__(self) -> None:
+        if not self.values:
+            raise ConfigError(f"{self.label}: at least one value is needed")
+        for v in self.values:
+            if v < 1:
+                raise ConfigError(f"{self.label}: transmission times must be integers >= 1 (slots), got {v}")
+        for w in self.weights:
+            if not (w >= 0.0 and math.isfinite(w)):
+                raise ConfigError(f"{self.label}: weights must be non-negative numbers, got {w}")
+        if len(set(self.values)) != len(self.values):
+            raise ConfigError(f"{self.label}: a transmission time is listed twice")
+        total = math.fsum(self.weights)
+        if self.label == "pmf" and abs(total - 1.0) > 1e-9:
+            raise ConfigError(f"pmf: the weights must sum to 1, they sum to {total:.12g}")
+        if self.label == "pmf":
+            body = ",".join(f"{v}={w!r}" for v, w in zip(self.values, self.weights, strict=True))
+            object.__setattr__(self, "spec", f"pmf:{body}")
+
+    def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
+        order = np.argsort(self.values)
+        support = np.asarray(self.values, dtype=np.int64)[order]
+        with np.errstate(divide="ignore"):
+            log_prob = np.log(np.asarray(self.weights, dtype=np.float64)[order])
+        return _finite_pmf(support, log_prob)
+
+    def sample(self, rng: np.random.Generator, n: int) -> IntArray:
+        pmf = self.pmf()
+        return pmf.support[rng.choice(pmf.support.size, size=n, p=pmf.prob)]
+
+
+def read_delays(path: Path, slot_ns: int | None) -> IntArray:
+    """Read a delay file: one delay per line, in slots (integers) or in seconds when ``slot_ns`` is set.
+
+    Seconds are converted with the slot length and rounded up, and never to 0. Blank lines and
+    lines starting with ``#`` are skipped.
+    """
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read the delay file {str(path)!r}: {exc}") from exc
+    delays: list[int] = []
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        try:
+            value = float(line) if slot_ns is not None else int(line)
+        except ValueError as exc:
+            unit = "a number of seconds" if slot_ns is not None else "an integer number of slots"
+            raise ConfigError(f"{path}: line {lineno} is not {unit}: {line[:40]!r}") from exc
+        if not math.isfinite(value) or value < 0:
+            raise ConfigError(f"{path}: line {lineno}: a delay must be a non-negative number, got {line!r}")
+        if slot_ns is not None:
+            delays.append(max(1, math.ceil(value * 1e9 / slot_ns - 1e-9)))
+        elif value == 0:
+            raise ConfigError(f"{path}: line {lineno}: a delay of 0 slots is impossible (Y >= 1)")
+        else:
+            delays.append(int(value))
+    if not delays:
+        raise ConfigError(f"{path}: the delay file holds no delays")
+    return np.asarray(delays, dtype=np.int64)
+
+
+def empirical(path: str, slot_ns: int | None = None) -> Explicit:
+    """``empirical:path=FILE[,slot_ns=…]``: the empirical distribution of measured delays."""
+    delays = read_delays(Path(path), slot_ns)
+    values, counts = np.unique(delays, return_counts=True)
+    spec = f"empirical:path={path}" + ("" if slot_ns is None else f",slot_ns={slot_ns}")
+    ch = Explicit(
+        values=tuple(int(v) for v in values),
+        weights=tuple(float(c) / delays.size for c in counts),
+        label="empirical",
+    )
+    object.__setattr__(ch, "spec", spec)
+    return ch
+
+
+def _parse_kv(body: str, name: str) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for part in body.split(","):
+        if not part.strip():
+            continue
+        key, sep, value = part.partition("=")
+        if not sep:
+            raise ConfigError(f"{name}: expected key=value, got {part!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _num(kv: dict[str, str], key: str, name: str, kind: type = float) -> float:
+    if key not in kv:
+        raise ConfigError(f"{name}: missing {key}=…")
+    try:
+        if kind is int:
+            value = float(kv[key])
+            if not value.is_integer():
+                raise ValueError
+            return int(value)
+        return float(kv[key])
+    except ValueError as exc:
+        raise ConfigError(f"{name}: {key} must be {'an integer' if kind is int else 'a number'}, got {kv[key]!r}") from exc
+
+
+_KEYS = {
+    "geometric": {"p"},
+    "deterministic": {"y"},
+    "uniform": {"low", "high"},
+    "poisson": {"mean"},
+    "negbin": {"r", "p"},
+    "empirical": {"path", "slot_ns"},
+}
+
+
+def parse_channel(text: str) -> Channel:
+    """Parse a CLI channel string such as ``geometric:p=0.1`` or ``pmf:1=0.2,3=0.8``."""
+    name, _, body = text.strip().partition(":")
+    name = name.strip().lower()
+    if name == "pmf":
+        kv = _parse_kv(body, "pmf")
+        try:
+            values = tuple(int(k) for k in kv)
+            weights = tuple(float(v) for v in kv.values())
+        except ValueError as exc:
+            raise ConfigError(f"pmf: expected integer=probability pairs, got {body!r}") from exc
+        return Explicit(values=values, weights=weights)
+    if name not in _KEYS:
+        known = ", ".join(sorted([*_KEYS, "pmf"]))
+        raise ConfigError(f"unknown channel {name!r} in {text!r} (known: {known})")
+    kv = _parse_kv(body, name)
+    unknown = set(kv) - _KEYS[name]
+    if unknown:
+        raise ConfigError(f"{name}: unknown parameter {sorted(unknown)[0]!r} (expected {', '.join(sorted(_KEYS[name]))})")
+    if name == "geometric":
+        return Geometric(p=_num(kv, "p", name))
+    if name == "deterministic":
+        return Deterministic(y=int(_num(kv, "y", name, int)))
+    if name == "uniform":
+        return Uniform(low=int(_num(kv, "low", name, int)), high=int(_num(kv, "high", name, int)))
+    if name == "poisson":
+        return Poisson(mean_slots=_num(kv, "mean", name))
+    if name == "negbin":
+        return NegBin(r=_num(kv, "r", name), p=_num(kv, "p", name))
+    if "path" not in kv:
+        raise ConfigError("empirical: missing path=FILE")
+    slot_ns = int(_num(kv, "slot_ns", name, int)) if "slot_ns" in kv else None
+    if slot_ns is not None and slot_ns <= 0:
+        raise ConfigError(f"empirical: slot_ns must be > 0, got {slot_ns}")
+    return empirical(kv["path"], slot_ns)

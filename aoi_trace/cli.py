@@ -1,0 +1,186 @@
+"""The ``aoi-trace`` command line: a thin layer over typed functions that return an exit code.
+
+Every :class:`~aoi_trace.errors.AoiTraceError` becomes one sentence on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from aoi_trace import __version__
+from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml
+from aoi_trace.errors import AoiTraceError
+from aoi_trace.model import excited_spectral_radius, spectral_radius
+from aoi_trace.theory import e_delta, ef_delta
+
+EXIT_OK, EXIT_USAGE = 0, 2
+
+CHANNEL_HELP = (
+    "transmission-time distribution, in slots >= 1: geometric:p=P | deterministic:y=Y | "
+    "uniform:low=L,high=H | poisson:mean=M (1 + Poisson(M-1)) | negbin:r=R,p=P (shifted to 1) | "
+    "pmf:1=0.2,3=0.8 | empirical:path=FILE[,slot_ns=NS] (default geometric:p=0.1)"
+)
+POLICY_HELP = (
+    "sampling policy g(y): zero-wait | constant:g=G | threshold:beta=B (g = max(ceil(B-y), 0)) | "
+    "meas (the paper's Algorithm 1) | optimal (exact optimum, Dinkelbach) (default zero-wait)"
+)
+
+
+def add_model_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("model (the same keys work in --config FILE.toml)")
+    g.add_argument("--config", metavar="FILE.toml", help="TOML file with any of the keys below; flags override it")
+    g.add_argument("--A", metavar="MATRIX", help="system matrix A: a number or a JSON matrix (default 1)")
+    g.add_argument("--B", metavar="MATRIX", help="input matrix B, d×q (default the d×d identity)")
+    g.add_argument("--sigma", metavar="MATRIX", help="noise covariance Σ: a variance s (Σ = s·I) or a JSON matrix (default 1)")
+    g.add_argument("--K", metavar="MATRIX", help="control gain K, q×d (0 for no control; default the LQR gain)")
+    g.add_argument("--Q", metavar="MATRIX", help="LQR state weight, d×d (default identity)")
+    g.add_argument("--R", metavar="MATRIX", help="LQR input weight, q×q (default identity)")
+    g.add_argument("--channel", metavar="SPEC", help=CHANNEL_HELP)
+    g.add_argument("--policy", metavar="SPEC", help=POLICY_HELP)
+    g.add_argument("--max-wait", type=int, metavar="M", help=f"largest wait in slots (default {DEFAULT_MAX_WAIT})")
+
+
+def run_config(args: argparse.Namespace) -> RunConfig:
+    """The RunConfig from ``--config`` and the model flags (flags win)."""
+    values: dict[str, Any] = load_toml(args.config) if args.config else {}
+    for key in ("A", "B", "sigma", "K", "Q", "R", "channel", "policy", "max_wait"):
+        flag = getattr(args, key)
+        if flag is not None:
+            values[key] = flag
+    return RunConfig.build(values)
+
+
+def _number(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def theory_report(cfg: RunConfig) -> dict[str, Any]:
+    """The exact values of a configuration, as ``aoi-trace theory --json`` prints them."""
+    pmf = cfg.channel.pmf()
+    ef = ef_delta(cfg.terms, cfg.policy.waits)
+    return {
+        "ef_delta": _number(ef),
+        "e_delta": e_delta(pmf, cfg.policy.waits),
+        "finite": bool(cfg.terms.finite),
+        "mean_y": pmf.mean,
+        "policy": cfg.policy.spec,
+        "beta": cfg.policy.beta,
+        "channel": cfg.channel.spec,
+        "max_wait": cfg.max_wait,
+        "rho": spectral_radius(cfg.system.A),
+        "rho_excited": excited_spectral_radius(cfg.system.A, cfg.system.Sigma),
+        "trace_sigma": float(np.trace(cfg.system.Sigma)),
+        "waits": [list(pair) for pair in cfg.policy.table(pmf)],
+    }
+
+
+def _waits_lines(waits: list[list[int]], per_row: int = 10) -> list[str]:
+    lines = []
+    for i in range(0, len(waits), per_row):
+        row = waits[i : i + per_row]
+        lines.append("  y " + " ".join(f"{y:>4d}" for y, _ in row))
+        lines.append("  g " + " ".join(f"{g:>4d}" for _, g in row))
+    return lines
+
+
+def cmd_theory(args: argparse.Namespace) -> int:
+    cfg = run_config(args)
+    rep = theory_report(cfg)
+    if args.json:
+        print(json.dumps(rep))
+        return EXIT_OK
+    beta = "" if rep["beta"] is None else f"   β = {rep['beta']:.6g}"
+    ef = "infinite" if rep["ef_delta"] is None else f"{rep['ef_delta']:.10g}"
+    print(f"system    d = {cfg.system.d}, q = {cfg.system.q}, ρ(A) = {rep['rho']:.6g}, tr Σ = {rep['trace_sigma']:.6g}")
+    print(f"channel   {rep['channel']}   E[Y] = {rep['mean_y']:.10g}")
+    print(f"policy    {rep['policy']}{beta}   max wait {rep['max_wait']}")
+    print(f"E[f(Δ)]   {ef}   (the time-average squared estimation error J)")
+    print(f"E[Δ]      {rep['e_delta']:.10g}")
+    if not rep["finite"]:
+        print(f"          J is infinite: E[ρ^(2Y)] diverges for ρ = {rep['rho_excited']:.6g} on this channel")
+    print("waits g(y), y = 0 and the first points of the support:")
+    print("\n".join(_waits_lines(rep["waits"][:30])))
+    return EXIT_OK
+
+
+def cmd_policy(args: argparse.Namespace) -> int:
+    cfg = run_config(args)
+    waits = [list(pair) for pair in cfg.policy.table(cfg.channel.pmf(), count=args.count)]
+    if args.json:
+        print(json.dumps({"policy": cfg.policy.spec, "beta": cfg.policy.beta, "waits": waits}))
+        return EXIT_OK
+    beta = "" if cfg.policy.beta is None else f"   β = {cfg.policy.beta:.6g}"
+    print(f"policy {cfg.policy.spec} on {cfg.channel.spec}, max wait {cfg.max_wait}{beta}")
+    print(f"{'y':>6}  {'g(y)':>6}")
+    for y, g in waits:
+        print(f"{y:>6d}  {g:>6d}")
+    return EXIT_OK
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from aoi_trace.analysis.paper import format_table1, table1_theory
+
+    print(format_table1(table1_theory()))
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="aoi-trace",
+        description="Networked control over random-delay links: the exact theory of the Age of "
+        "Information in a single-loop NCS (Champati et al.), simulation to MCAP, and analysis.",
+    )
+    parser.add_argument("--version", action="version", version=f"aoi-trace {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser(
+        "theory",
+        help="exact E[f(Δ)] (= J) and E[Δ] of a policy, by Theorem 1",
+        description="Exact E[f(Δ)] — the time-average squared estimation error J — and E[Δ] of a "
+        "sampling policy, by the renewal formula of Theorem 1, with the finiteness test of DESIGN §3.",
+    )
+    add_model_flags(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_theory)
+
+    p = sub.add_parser(
+        "policy",
+        help="the wait table g(y) of a policy (the paper's Fig. 2 as numbers)",
+        description="The wait table g(y) of a sampling policy: the wait before the next sample "
+        "after a packet whose transmission took y slots.",
+    )
+    add_model_flags(p)
+    p.add_argument("--count", type=int, default=50, help="number of rows: y = 0 and the first COUNT-1 support points (default 50)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_policy)
+
+    p = sub.add_parser("demo", help="the main job: the paper's Table 1 from the exact theory",
+                       description="Print the paper's Table 1 (A = 1, Σ = 1) from the exact theory: "
+                       "zero-wait, MEAS and the exact optimum, next to the paper's printed numbers.")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except AoiTraceError as exc:
+        print(f"aoi-trace: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("aoi-trace: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

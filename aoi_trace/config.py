@@ -1,0 +1,93 @@
+"""One run's configuration: the system, the channel, the policy and M, from flags or a TOML file.
+
+The keys are the same everywhere: the CLI flags (``--A``, ``--sigma``, ``--max-wait``), the
+``--config FILE.toml`` file (``A``, ``sigma``, ``max_wait``), and the sweep description.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from aoi_trace.channels import Channel, parse_channel
+from aoi_trace.errors import ConfigError
+from aoi_trace.model import System
+from aoi_trace.policies import Policy, parse_policy
+from aoi_trace.theory import Renewal, renewal
+
+DEFAULT_MAX_WAIT = 200  # the optimum of the paper's hardest case (p = 0.01) waits 90 slots
+DEFAULTS: dict[str, Any] = {
+    "A": 1.0,
+    "B": None,
+    "sigma": 1.0,
+    "K": None,
+    "Q": None,
+    "R": None,
+    "channel": "geometric:p=0.1",
+    "policy": "zero-wait",
+    "max_wait": DEFAULT_MAX_WAIT,
+}
+MATRIX_KEYS = ("A", "B", "sigma", "K", "Q", "R")
+
+
+def parse_matrix(text: str | float | int | list[Any], name: str) -> Any:
+    """A number or a JSON matrix such as ``[[1,0],[0,0.5]]``, from a flag or a TOML value."""
+    if not isinstance(text, str):
+        return text
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"--{name} must be a number or a JSON matrix such as [[1,0],[0,1]], got {text!r}") from exc
+
+
+def load_toml(path: str) -> dict[str, Any]:
+    """Read a ``--config`` TOML file of model keys."""
+    try:
+        with Path(path).open("rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as exc:
+        raise ConfigError(f"cannot read the config file {path!r}: {exc.strerror or exc}") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"the config file {path!r} is not valid TOML: {exc}") from exc
+    unknown = set(data) - set(DEFAULTS)
+    if unknown:
+        raise ConfigError(f"the config file {path!r} has an unknown key {sorted(unknown)[0]!r} (known: {', '.join(DEFAULTS)})")
+    return data
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunConfig:
+    """A validated system, channel and policy; the policy's wait table is computed on build."""
+
+    system: System
+    channel: Channel
+    policy: Policy
+    max_wait: int
+    terms: Renewal
+
+    @classmethod
+    def build(cls, values: dict[str, Any]) -> RunConfig:
+        """Build from a dict of the keys in ``DEFAULTS`` (missing keys take their defaults)."""
+        v = {**DEFAULTS, **{k: val for k, val in values.items() if val is not None}}
+        unknown = set(v) - set(DEFAULTS)
+        if unknown:
+            raise ConfigError(f"unknown configuration key {sorted(unknown)[0]!r}")
+        m = {k: (None if v[k] is None else parse_matrix(v[k], k)) for k in MATRIX_KEYS}
+        system = System.build(A=m["A"], B=m["B"], sigma=m["sigma"], K=m["K"], Q=m["Q"], R=m["R"])
+        channel = v["channel"] if isinstance(v["channel"], Channel) else parse_channel(str(v["channel"]))
+        try:
+            max_wait = int(v["max_wait"])
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"max_wait must be an integer, got {v['max_wait']!r}") from exc
+        if max_wait < 0 or max_wait != v["max_wait"]:
+            raise ConfigError(f"max_wait must be an integer >= 0, got {v['max_wait']!r}")
+        terms = renewal(system, channel, max_wait)
+        policy = parse_policy(str(v["policy"]), terms, channel.pmf())
+        return cls(system=system, channel=channel, policy=policy, max_wait=max_wait, terms=terms)
+
+    def to_json(self) -> dict[str, Any]:
+        """The configuration keys of the MCAP ``aoi_trace.config`` record (DESIGN §5)."""
+        return {**self.system.to_json(), "channel": self.channel.spec, "policy": self.policy.spec, "max_wait": self.max_wait}

@@ -1,0 +1,237 @@
+"""The plant and its controller: a validated system description and the function f(Δ).
+
+DESIGN §2 (the model) and §3 (f, finiteness). Pure functions, no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from aoi_trace.errors import ConfigError
+
+Matrix = NDArray[np.float64]
+
+
+def as_matrix(value: ArrayLike, name: str, *, square: bool = False) -> Matrix:
+    """Convert a scalar, a list or an array into a 2-D float matrix, naming it in errors.
+
+    A scalar becomes a 1×1 matrix, a flat list a column vector.
+    """
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{name} must be a number or a matrix of numbers, not {value!r}") from exc
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    elif arr.ndim == 1:
+        arr = arr.reshape(-1, 1)
+    elif arr.ndim != 2:
+        raise ConfigError(f"{name} must be a matrix (2-D), got {arr.ndim} dimensions")
+    if arr.size == 0:
+        raise ConfigError(f"{name} must not be empty")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must contain finite numbers only")
+    if square and arr.shape[0] != arr.shape[1]:
+        raise ConfigError(f"{name} must be a square matrix, got shape {arr.shape[0]}×{arr.shape[1]}")
+    return arr
+
+
+def lqr_gain(A: Matrix, B: Matrix, Q: Matrix, R: Matrix) -> Matrix:
+    """Infinite-horizon discrete LQR gain K (U = -K X) from the discrete algebraic Riccati equation.
+
+    Parameters
+    ----------
+    A : (d, d) array
+    B : (d, q) array
+    Q : (d, d) array, symmetric PSD
+    R : (q, q) array, symmetric PD
+
+    Returns
+    -------
+    K : (q, d) array
+    """
+    import scipy.linalg  # imported here: it costs a quarter of a second at start-up
+
+    try:
+        P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ConfigError(f"the LQR problem has no stabilising solution for these A, B, Q, R ({exc})") from exc
+    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+
+
+@dataclass(frozen=True, kw_only=True)
+class System:
+    """A validated LTI plant with certainty-equivalence control (DESIGN §2).
+
+    ``X[n] = A X[n-1] + B U[n-1] + W[n-1]``, ``W ~ N(0, Σ)``, ``U[n] = -K X̂[n]``.
+
+    Attributes
+    ----------
+    A : (d, d) array
+    B : (d, q) array
+    Sigma : (d, d) array, symmetric positive semi-definite (Σ)
+    K : (q, d) array, the control gain
+    """
+
+    A: Matrix
+    B: Matrix
+    Sigma: Matrix
+    K: Matrix
+
+    @property
+    def d(self) -> int:
+        return int(self.A.shape[0])
+
+    @property
+    def q(self) -> int:
+        return int(self.B.shape[1])
+
+    @classmethod
+    def build(
+        cls,
+        *,
+        A: ArrayLike,
+        B: ArrayLike | None = None,
+        sigma: ArrayLike = 1.0,
+        K: ArrayLike | None = None,
+        Q: ArrayLike | None = None,
+        R: ArrayLike | None = None,
+    ) -> System:
+        """Validate and normalise a system description.
+
+        Parameters
+        ----------
+        A : (d, d) array_like or scalar
+        B : (d, q) array_like, optional
+            Defaults to the d×d identity.
+        sigma : scalar or (d, d) array_like
+            A scalar s means Σ = s·I (s is the variance σ², not the standard deviation).
+        K : (q, d) array_like, optional
+            The control gain; when omitted, the LQR gain for Q and R (identities by default).
+        Q : (d, d) array_like, optional
+        R : (q, q) array_like, optional
+        """
+        A_m = as_matrix(A, "A", square=True)
+        d = A_m.shape[0]
+        B_m = np.eye(d) if B is None else as_matrix(B, "B")
+        if B_m.shape[0] != d:
+            raise ConfigError(f"B must have {d} rows to match A, got {B_m.shape[0]}")
+        q = B_m.shape[1]
+        Sigma_m = as_matrix(sigma, "sigma", square=True)
+        if Sigma_m.shape == (1, 1) and d > 1:
+            Sigma_m = Sigma_m[0, 0] * np.eye(d)
+        if Sigma_m.shape != (d, d):
+            raise ConfigError(f"sigma must be a scalar or a {d}×{d} matrix to match A, got {Sigma_m.shape}")
+        check_psd(Sigma_m, "sigma")
+        if K is not None:
+            if Q is not None or R is not None:
+                raise ConfigError("give either K or Q/R, not both")
+            K_m = as_matrix(K, "K")
+            if K_m.shape == (1, 1) and K_m[0, 0] == 0.0:
+                K_m = np.zeros((q, d))  # "--K 0": no control, whatever the dimensions
+            if K_m.shape != (q, d):
+                raise ConfigError(f"K must be a {q}×{d} matrix to match B and A, got {K_m.shape}")
+        else:
+            Q_m = np.eye(d) if Q is None else as_matrix(Q, "Q", square=True)
+            R_m = np.eye(q) if R is None else as_matrix(R, "R", square=True)
+            if Q_m.shape != (d, d):
+                raise ConfigError(f"Q must be {d}×{d} to match A, got {Q_m.shape}")
+            if R_m.shape != (q, q):
+                raise ConfigError(f"R must be {q}×{q} to match B, got {R_m.shape}")
+            check_psd(Q_m, "Q")
+            check_psd(R_m, "R")
+            K_m = lqr_gain(A_m, B_m, Q_m, R_m)
+        return cls(A=A_m, B=B_m, Sigma=Sigma_m, K=K_m)
+
+    def to_json(self) -> dict[str, Any]:
+        """The matrices as nested lists, as the MCAP configuration record stores them."""
+        return {
+            "A": self.A.tolist(),
+            "B": self.B.tolist(),
+            "Sigma": self.Sigma.tolist(),
+            "K": self.K.tolist(),
+        }
+
+
+def check_psd(M: Matrix, name: str) -> None:
+    """Raise ConfigError unless M is symmetric positive semi-definite (to rounding)."""
+    scale = max(1.0, float(np.max(np.abs(M))))
+    if not np.allclose(M, M.T, rtol=0.0, atol=1e-12 * scale):
+        raise ConfigError(f"{name} must be symmetric")
+    eig_min = float(np.min(np.linalg.eigvalsh(M)))
+    if eig_min < -1e-10 * scale:
+        raise ConfigError(f"{name} must be positive semi-definite (smallest eigenvalue {eig_min:.3g})")
+
+
+def spectral_radius(A: Matrix) -> float:
+    """ρ(A), the largest eigenvalue modulus."""
+    return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def noise_factor(Sigma: Matrix) -> Matrix:
+    """A (d, d) matrix L with L Lᵀ = Σ, valid for singular Σ (from the symmetric eigendecomposition)."""
+    eigval, eigvec = np.linalg.eigh(Sigma)
+    return eigvec * np.sqrt(np.clip(eigval, 0.0, None))
+
+
+def excited_spectral_radius(A: Matrix, Sigma: Matrix) -> float:
+    """Spectral radius of A on the subspace the noise reaches (the controllable subspace of (A, Σ^½)).
+
+    This, not ρ(A), is the growth rate of f: a mode the noise never excites adds nothing to the
+    error. It is 0 when Σ = 0.
+    """
+    d = A.shape[0]
+    L = noise_factor(Sigma)
+    blocks = [L]
+    for _ in range(d - 1):
+        blocks.append(A @ blocks[-1])
+    ctrb = np.hstack(blocks)
+    U, s, _ = np.linalg.svd(ctrb)
+    rank = int(np.sum(s > 1e-10 * max(1.0, float(s[0]) if s.size else 1.0)))
+    if rank == 0:
+        return 0.0
+    basis = U[:, :rank]
+    return spectral_radius(basis.T @ A @ basis)
+
+
+def f_table(A: Matrix, Sigma: Matrix, max_aoi: int, scale: float = 1.0) -> NDArray[np.float64]:
+    """f(Δ) = tr(P_Δ) for Δ = 0 .. max_aoi, divided by ``scale**Δ`` (DESIGN §3, Theorem 1).
+
+    ``P_0 = 0``, ``P_{Δ+1} = A P_Δ Aᵀ + Σ``: the covariance of the estimation error e given Δ,
+    computed by this Lyapunov recursion (never by matrix powers). With ``scale = r > 1`` the
+    recursion runs on ``P_Δ / r^Δ`` so that f of an unstable A stays in range: the theory divides
+    the growth out and multiplies it back only where it is weighted by a small probability.
+
+    Returns
+    -------
+    f : (max_aoi + 1,) float64
+    """
+    if max_aoi < 0:
+        raise ConfigError(f"max_aoi must be >= 0, got {max_aoi}")
+    d = A.shape[0]
+    out = np.empty(max_aoi + 1)
+    out[0] = 0.0
+    inv = 1.0 / scale
+    if d == 1:
+        # scalar case: the same recursion, p ← (a² p + s) / r, without matrix overhead
+        a2, s = float(A[0, 0]) ** 2, float(Sigma[0, 0])
+        p = 0.0
+        with np.errstate(over="ignore"):
+            for i in range(1, max_aoi + 1):
+                p = (a2 * p + s) * inv
+                s *= inv
+                out[i] = p
+        return out
+    P = np.zeros((d, d))
+    S = Sigma.copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i in range(1, max_aoi + 1):
+            P = (A @ P @ A.T + S) * inv
+            S *= inv
+            out[i] = np.trace(P)
+    out[np.isnan(out)] = np.inf
+    return out

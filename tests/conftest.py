@@ -1,0 +1,33 @@
+"""Shared helpers for the tests: independent, plain implementations to check the fast paths against."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def f_by_powers(A: np.ndarray, Sigma: np.ndarray, j: int) -> float:
+    """f(j) = Σ_{i<j} tr(A^iᵀ A^i Σ), the paper's Theorem 1 formula, by explicit matrix powers."""
+    total, Ai = 0.0, np.eye(A.shape[0])
+    for _ in range(j):
+        total += float(np.trace(Ai.T @ Ai @ Sigma))
+        Ai = A @ Ai
+    return total
+
+
+def ef_delta_brute(A, Sigma, support, prob, waits) -> float:
+    """E[f(Δ)] straight from the paper's equation (ExpfDelta): a double sum over (Y_{k-1}, Y_k).
+
+    ``waits`` maps y -> g(y).
+    """
+    A, Sigma = np.atleast_2d(A).astype(float), np.atleast_2d(Sigma).astype(float)
+    mean_y = float(np.dot(support, prob))
+    top = max(support) * 2 + max(waits.values()) + 1
+    f = [f_by_powers(A, Sigma, j) for j in range(top)]
+    num = 0.0
+    den = 0.0
+    for y, py in zip(support, prob, strict=True):
+        g = waits[y]
+        den += py * (g + mean_y)
+        for y2, py2 in zip(support, prob, strict=True):
+            num += py * py2 * sum(f[j] for j in range(y, y + g + y2))
+    return num / den
