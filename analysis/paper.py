@@ -42,14 +42,28 @@ def table1_theory(max_wait: int = DEFAULT_MAX_WAIT) -> list[Table1Row]:
             name: ef_delta(terms, parse_policy(name, terms, channel.pmf()).waits)
             for name in ("zero-wait", "meas", "optimal")
         }
-        rows.append(Table1Row(p=p, zero_wait_theory=value["zero-wait"], meas_theory=value["meas"],
-                              optimal_theory=value["optimal"], paper_zero_wait=paper_zw, paper_meas=paper_meas))
+        rows.append(
+            Table1Row(
+                p=p,
+                zero_wait_theory=value["zero-wait"],
+                meas_theory=value["meas"],
+                optimal_theory=value["optimal"],
+                paper_zero_wait=paper_zw,
+                paper_meas=paper_meas,
+            )
+        )
     return rows
 
 
 def format_table1(rows: list[Table1Row]) -> str:
-    head = f"{'p':>5} | {'zero-wait':>10} {'paper':>7} | {'MEAS':>10} {'paper':>7} | {'optimal':>10} {'gain vs MEAS':>12}"
-    lines = ["Table 1: time-average squared error J = E[f(Δ)], A = 1, Σ = 1, geometric(p) delays", head, "-" * len(head)]
+    head = (
+        f"{'p':>5} | {'zero-wait':>10} {'paper':>7} | {'MEAS':>10} {'paper':>7} | {'optimal':>10} {'gain vs MEAS':>12}"
+    )
+    lines = [
+        "Table 1: time-average squared error J = E[f(Δ)], A = 1, Σ = 1, geometric(p) delays",
+        head,
+        "-" * len(head),
+    ]
     for r in rows:
         gain = 100.0 * (r.meas_theory - r.optimal_theory) / r.meas_theory
         lines.append(

@@ -266,8 +266,9 @@ class NegBin(Channel):
         )
         n = _check_cut(n_k, self.spec)
         k = np.arange(0, n, dtype=np.float64)
-        log_prob = (_log_gamma(k + r) - math.lgamma(r) - _log_gamma(k + 1)
-                    + r * math.log(self.p) + k * math.log1p(-self.p))
+        log_prob = (
+            _log_gamma(k + r) - math.lgamma(r) - _log_gamma(k + 1) + r * math.log(self.p) + k * math.log1p(-self.p)
+        )
         return _finite_pmf(np.arange(1, n + 1), log_prob)
 
     def sample(self, rng: np.random.Generator, n: int) -> IntArray:
@@ -382,7 +383,9 @@ def _num(kv: dict[str, str], key: str, name: str, kind: type = float) -> float:
             return int(value)
         return float(kv[key])
     except ValueError as exc:
-        raise ConfigError(f"{name}: {key} must be {'an integer' if kind is int else 'a number'}, got {kv[key]!r}") from exc
+        raise ConfigError(
+            f"{name}: {key} must be {'an integer' if kind is int else 'a number'}, got {kv[key]!r}"
+        ) from exc
 
 
 _KEYS = {
@@ -413,7 +416,9 @@ def parse_channel(text: str) -> Channel:
     kv = _parse_kv(body, name)
     unknown = set(kv) - _KEYS[name]
     if unknown:
-        raise ConfigError(f"{name}: unknown parameter {sorted(unknown)[0]!r} (expected {', '.join(sorted(_KEYS[name]))})")
+        raise ConfigError(
+            f"{name}: unknown parameter {sorted(unknown)[0]!r} (expected {', '.join(sorted(_KEYS[name]))})"
+        )
     if name == "geometric":
         return Geometric(p=_num(kv, "p", name))
     if name == "deterministic":

@@ -38,7 +38,9 @@ def add_model_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--config", metavar="FILE.toml", help="TOML file with any of the keys below; flags override it")
     g.add_argument("--A", metavar="MATRIX", help="system matrix A: a number or a JSON matrix (default 1)")
     g.add_argument("--B", metavar="MATRIX", help="input matrix B, d×q (default the d×d identity)")
-    g.add_argument("--sigma", metavar="MATRIX", help="noise covariance Σ: a variance s (Σ = s·I) or a JSON matrix (default 1)")
+    g.add_argument(
+        "--sigma", metavar="MATRIX", help="noise covariance Σ: a variance s (Σ = s·I) or a JSON matrix (default 1)"
+    )
     g.add_argument("--K", metavar="MATRIX", help="control gain K, q×d (0 for no control; default the LQR gain)")
     g.add_argument("--Q", metavar="MATRIX", help="LQR state weight, d×d (default identity)")
     g.add_argument("--R", metavar="MATRIX", help="LQR input weight, q×q (default identity)")
@@ -157,13 +159,18 @@ def build_parser() -> argparse.ArgumentParser:
         "after a packet whose transmission took y slots.",
     )
     add_model_flags(p)
-    p.add_argument("--count", type=int, default=50, help="number of rows: y = 0 and the first COUNT-1 support points (default 50)")
+    p.add_argument(
+        "--count", type=int, default=50, help="number of rows: y = 0 and the first COUNT-1 support points (default 50)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_policy)
 
-    p = sub.add_parser("demo", help="the main job: the paper's Table 1 from the exact theory",
-                       description="Print the paper's Table 1 (A = 1, Σ = 1) from the exact theory: "
-                       "zero-wait, MEAS and the exact optimum, next to the paper's printed numbers.")
+    p = sub.add_parser(
+        "demo",
+        help="the main job: the paper's Table 1 from the exact theory",
+        description="Print the paper's Table 1 (A = 1, Σ = 1) from the exact theory: "
+        "zero-wait, MEAS and the exact optimum, next to the paper's printed numbers.",
+    )
     p.set_defaults(func=cmd_demo)
     return parser
 

@@ -54,7 +54,9 @@ def load_toml(path: str) -> dict[str, Any]:
         raise ConfigError(f"the config file {path!r} is not valid TOML: {exc}") from exc
     unknown = set(data) - set(DEFAULTS)
     if unknown:
-        raise ConfigError(f"the config file {path!r} has an unknown key {sorted(unknown)[0]!r} (known: {', '.join(DEFAULTS)})")
+        raise ConfigError(
+            f"the config file {path!r} has an unknown key {sorted(unknown)[0]!r} (known: {', '.join(DEFAULTS)})"
+        )
     return data
 
 
@@ -90,4 +92,9 @@ class RunConfig:
 
     def to_json(self) -> dict[str, Any]:
         """The configuration keys of the MCAP ``aoi_trace.config`` record (DESIGN §5)."""
-        return {**self.system.to_json(), "channel": self.channel.spec, "policy": self.policy.spec, "max_wait": self.max_wait}
+        return {
+            **self.system.to_json(),
+            "channel": self.channel.spec,
+            "policy": self.policy.spec,
+            "max_wait": self.max_wait,
+        }

@@ -24,3 +24,7 @@ class RecordError(AoiTraceError, OSError):
 
 class LogError(AoiTraceError, ValueError):
     """A log cannot be read: not an MCAP file, damaged, or not following the topic contract."""
+
+
+class SimulationError(AoiTraceError, ArithmeticError):
+    """A simulation cannot go on (the state left the range of floating point)."""

@@ -76,8 +76,9 @@ def renewal(system: System, channel: Channel, max_wait: int) -> Renewal:
     r = max(1.0, rho * rho)
     if not channel.moment_finite(r):
         empty = np.empty(0)
-        return Renewal(pmf=channel.pmf(), max_wait=max_wait, growth=r, F_scaled=empty,
-                       H_scaled=empty, weighted=empty, finite=False)
+        return Renewal(
+            pmf=channel.pmf(), max_wait=max_wait, growth=r, F_scaled=empty, H_scaled=empty, weighted=empty, finite=False
+        )
     with np.errstate(over="ignore"):
         if not np.isfinite(r**max_wait):
             raise TheoryError(f"r^M overflows for ρ² = {r:.6g} and M = {max_wait}: lower --max-wait")
@@ -91,8 +92,9 @@ def renewal(system: System, channel: Channel, max_wait: int) -> Renewal:
     H_scaled = np.correlate(F_scaled, pmf.dense(weighted), mode="valid")
     if not (np.all(np.isfinite(H_scaled)) and np.all(np.isfinite(weighted))):
         raise TheoryError(f"E[f(Δ)] overflows double precision ({channel.spec}, ρ² = {r:.6g})")
-    return Renewal(pmf=pmf, max_wait=max_wait, growth=r, F_scaled=F_scaled, H_scaled=H_scaled,
-                   weighted=weighted, finite=True)
+    return Renewal(
+        pmf=pmf, max_wait=max_wait, growth=r, F_scaled=F_scaled, H_scaled=H_scaled, weighted=weighted, finite=True
+    )
 
 
 def _scaled_cumsum(f_scaled: FloatArray, r: float) -> FloatArray:

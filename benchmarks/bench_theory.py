@@ -34,11 +34,9 @@ def main() -> None:
 
     def loop_one_sweep():  # one Dinkelbach step as a Python loop over (y, G)
         for y in range(terms.max_y + 1):
-            best, arg = float("inf"), 0
+            best = float("inf")
             for g in range(max_wait + 1):
-                v = H[y + g] - lam * g
-                if v < best:
-                    best, arg = v, g
+                best = min(best, H[y + g] - lam * g)
 
     t_loop = best_of(loop_one_sweep, repeat=1)
     print(f"support points: {terms.max_y}, max wait: {max_wait}")

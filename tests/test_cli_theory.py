@@ -54,10 +54,25 @@ def test_policy_json(capsys):
 
 def test_config_file_gives_the_same_answer_as_flags(capsys, tmp_path):
     cfg = tmp_path / "case.toml"
-    cfg.write_text('A = [[0.9, 0.1], [0, 0.8]]\nsigma = 2\nchannel = "poisson:mean=3"\npolicy = "optimal"\nmax_wait = 30\n')
+    cfg.write_text(
+        'A = [[0.9, 0.1], [0, 0.8]]\nsigma = 2\nchannel = "poisson:mean=3"\npolicy = "optimal"\nmax_wait = 30\n'
+    )
     _, from_file, _ = run(capsys, "theory", "--config", str(cfg), "--json")
-    _, from_flags, _ = run(capsys, "theory", "--A", "[[0.9, 0.1], [0, 0.8]]", "--sigma", "2",
-                           "--channel", "poisson:mean=3", "--policy", "optimal", "--max-wait", "30", "--json")
+    _, from_flags, _ = run(
+        capsys,
+        "theory",
+        "--A",
+        "[[0.9, 0.1], [0, 0.8]]",
+        "--sigma",
+        "2",
+        "--channel",
+        "poisson:mean=3",
+        "--policy",
+        "optimal",
+        "--max-wait",
+        "30",
+        "--json",
+    )
     assert json.loads(from_file) == json.loads(from_flags)
     # a flag overrides the file
     _, override, _ = run(capsys, "theory", "--config", str(cfg), "--policy", "zero-wait", "--json")
@@ -81,7 +96,10 @@ def test_config_file_gives_the_same_answer_as_flags(capsys, tmp_path):
         (["--A", "[[1,0],[0,1"], "JSON matrix"),
         (["--config", "/nonexistent/x.toml"], "cannot read the config file"),
         (["--A", "[[1, 0], [0, 1]]", "--B", "[[1], [0], [0]]"], "B must have 2 rows"),
-        (["--A", "[[1, 0], [0, 1]]", "--sigma", "[[1, 0, 0], [0, 1, 0], [0, 0, 1]]"], "sigma must be a scalar or a 2×2"),
+        (
+            ["--A", "[[1, 0], [0, 1]]", "--sigma", "[[1, 0, 0], [0, 1, 0], [0, 0, 1]]"],
+            "sigma must be a scalar or a 2×2",
+        ),
         (["--K", "[[1, 2]]"], "K must be a 1×1"),
         (["--policy", "constant:g=500", "--max-wait", "10"], "g must be an integer in 0 .. max_wait = 10"),
     ],

@@ -83,8 +83,15 @@ def test_default_max_wait_does_not_bind_on_paper_cases():
 CASES = [
     (a, ch)
     for a in (0.5, 0.7, 0.9, 1.0, -1.0, 1.05)
-    for ch in ("geometric:p=0.05", "geometric:p=0.2", "geometric:p=0.8", "poisson:mean=4",
-               "negbin:r=2,p=0.3", "uniform:low=1,high=9", "pmf:1=0.9,20=0.1")
+    for ch in (
+        "geometric:p=0.05",
+        "geometric:p=0.2",
+        "geometric:p=0.8",
+        "poisson:mean=4",
+        "negbin:r=2,p=0.3",
+        "uniform:low=1,high=9",
+        "pmf:1=0.9,20=0.1",
+    )
 ]
 
 

@@ -1,0 +1,350 @@
+"""The closed loop of DESIGN §2, simulated block by block, vectorised over slots.
+
+Per block of slots the work is:
+
+1. the packet schedule: ``G_k = g(Y_{k-1})``, ``S_k = D_{k-1} + G_k``, ``D_k = S_k + Y_k``
+   (cumulative sums over a batch of packets);
+2. the AoI: ``Δ[n] = n - T[n]``, T the generation slot of the newest departure at or before n
+   (one ``searchsorted``);
+3. the estimation error ``e[n] = Σ_{i=1..Δ} A^{i-1} W[n-i]``, which does not depend on the
+   control: for each sample k, ``ε[m+1] = A ε[m] + W[m]`` from ``ε[S_k] = 0``, run for all samples
+   of the block side by side (one numpy step per slot of the *longest* cycle, not per slot);
+4. the state under certainty-equivalence control: ``X̂ = X - e``, so
+   ``X[n] = (A - BK) X[n-1] + BK e[n-1] + W[n-1]``, a linear recursion solved in parallel
+   sub-blocks whose initial states are then chained (a two-level scan);
+5. ``X̂ = X - e`` and ``U = -K X̂``.
+
+Memory is O(block) whatever the horizon. Draws come from a :class:`Draws` source: seeded by
+default, or given (the oracle tests and replay feed recorded noise and transmission times).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aoi_trace.block import Block, Departures, Samples
+from aoi_trace.channels import Channel
+from aoi_trace.config import RunConfig
+from aoi_trace.errors import ConfigError, SimulationError
+from aoi_trace.model import noise_factor
+
+BLOCK_SLOTS = 1 << 17
+PACKET_BATCH = 4096
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+class Draws(Protocol):
+    """A source of the two random inputs, consumed in order."""
+
+    def noise(self, n: int) -> FloatArray:
+        """The next n plant-noise vectors W, shape (n, d)."""
+        ...
+
+    def transmissions(self, n: int) -> IntArray:
+        """The next n transmission times Y_k (>= 1), shape (n,)."""
+        ...
+
+
+@dataclass
+class SeededDraws:
+    """Independent noise and channel streams from one seed (``SeedSequence(seed).spawn(2)``).
+
+    The two streams are separate so that changing the policy changes neither the noise of a
+    slot nor the transmission time of a packet (common random numbers across policies).
+    """
+
+    channel: Channel
+    noise_factor: FloatArray  # L with L Lᵀ = Σ
+    seed: int
+
+    def __post_init__(self) -> None:
+        noise_seq, channel_seq = np.random.SeedSequence(self.seed).spawn(2)
+        self._noise_rng = np.random.Generator(np.random.PCG64(noise_seq))
+        self._channel_rng = np.random.Generator(np.random.PCG64(channel_seq))
+
+    def noise(self, n: int) -> FloatArray:
+        z = self._noise_rng.standard_normal((n, self.noise_factor.shape[0]))
+        L = self.noise_factor
+        if np.count_nonzero(L - np.diag(np.diag(L))) == 0:  # diagonal Σ: scale the columns
+            return z * np.diag(L)
+        return z @ L.T
+
+    def transmissions(self, n: int) -> IntArray:
+        return self.channel.sample(self._channel_rng, n)
+
+
+def seeded_draws(cfg: RunConfig, seed: int) -> SeededDraws:
+    return SeededDraws(channel=cfg.channel, noise_factor=noise_factor(cfg.system.Sigma), seed=seed)
+
+
+def _scan(
+    M: FloatArray, keep: NDArray[np.bool_] | None, drive: FloatArray, x_in: FloatArray, sub: int = 48
+) -> FloatArray:
+    """The segmented linear recursion ``X_m = keep_m · X_{m-1} Mᵀ + drive_m`` from ``X_{-1} = x_in``.
+
+    Rows are states; ``keep = None`` means never reset. Vectorised as a blocked scan: the
+    zero-state response of every sub-block of ``sub`` slots runs side by side (``sub`` numpy
+    steps), the states entering the sub-blocks solve the same recursion one level up (with
+    ``M^sub``, and a reset wherever the sub-block held one), and the free responses are added.
+    About ``sub · log_sub(n)`` numpy steps in all, not n.
+    """
+    n, d = drive.shape
+    if d == 1:  # scalars: elementwise products instead of 1×1 matrix products
+        return _scan_scalar(float(M[0, 0]), keep, drive[:, 0], float(x_in[0]), sub)[:, None]
+    Mt = M.T
+    if n <= sub:
+        out = np.empty_like(drive)
+        acc = x_in
+        for i in range(n):
+            acc = acc @ Mt
+            if keep is not None and not keep[i]:
+                acc = np.zeros(d)
+            acc = acc + drive[i]
+            out[i] = acc
+        return out
+    chunks = -(-n // sub)
+    pad = chunks * sub - n
+    # step-major layout (sub, chunks, d): each step reads and writes contiguous rows
+    drt = np.ascontiguousarray(np.concatenate((drive, np.zeros((pad, d)))).reshape(chunks, sub, d).transpose(1, 0, 2))
+    kpt = (
+        None
+        if keep is None
+        else np.ascontiguousarray(np.concatenate((keep, np.ones(pad, dtype=bool))).reshape(chunks, sub).T)
+    )
+    zero_state = np.empty_like(drt)
+    acc = np.zeros((chunks, d))
+    for i in range(sub):
+        acc = acc @ Mt
+        if kpt is not None:
+            acc *= kpt[i, :, None]
+        acc += drt[i]
+        zero_state[i] = acc
+    powers = np.empty((sub, d, d))  # powers[i] = M^(i+1)
+    powers[0] = M
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i in range(1, sub):
+            powers[i] = M @ powers[i - 1]
+        alive = None if kpt is None else np.logical_and.accumulate(kpt, axis=0)  # no reset yet in the sub-block
+        # the state entering sub-block c+1 is the last state of sub-block c
+        ends = _scan(powers[-1], None if alive is None else alive[-1], zero_state[-1], x_in, sub)
+        entry = np.concatenate((x_in[None, :], ends[:-1]))
+        free = entry[None, :, :] @ powers.transpose(0, 2, 1)  # free[i, c] = M^(i+1) entry[c]
+        if alive is not None:  # where() and not a product: a far power may overflow to inf
+            free = np.where(alive[:, :, None], free, 0.0)
+    return (zero_state + free).transpose(1, 0, 2).reshape(chunks * sub, d)[:n]
+
+
+def _scan_scalar(a: float, keep: NDArray[np.bool_] | None, drive: FloatArray, x_in: float, sub: int) -> FloatArray:
+    """:func:`_scan` for d = 1 on 1-D arrays."""
+    n = drive.shape[0]
+    if n <= sub:
+        out = np.empty(n)
+        acc = x_in
+        for i in range(n):
+            acc = (acc * a if keep is None or keep[i] else 0.0) + float(drive[i])
+            out[i] = acc
+        return out
+    chunks = -(-n // sub)
+    pad = chunks * sub - n
+    dr = np.concatenate((drive, np.zeros(pad))).reshape(chunks, sub)
+    kp = None if keep is None else np.concatenate((keep, np.ones(pad, dtype=bool))).reshape(chunks, sub)
+    zero_state = np.empty((sub, chunks))  # step-major, so each step writes a contiguous row
+    acc = np.zeros(chunks)
+    drt = np.ascontiguousarray(dr.T)
+    kpt = None if kp is None else np.ascontiguousarray(kp.T)
+    for i in range(sub):
+        acc *= a
+        if kpt is not None:
+            acc *= kpt[i]
+        acc += drt[i]
+        zero_state[i] = acc
+    with np.errstate(over="ignore", invalid="ignore"):
+        powers = a ** np.arange(1, sub + 1, dtype=np.float64)
+        alive = None if kpt is None else np.logical_and.accumulate(kpt, axis=0)
+        ends = _scan_scalar(float(powers[-1]), None if alive is None else alive[-1], zero_state[-1], x_in, sub)
+        entry = np.concatenate(([x_in], ends[:-1]))
+        free = powers[:, None] * entry[None, :]
+        if alive is not None:
+            free = np.where(alive, free, 0.0)
+    return (zero_state + free).T.reshape(chunks * sub)[:n]
+
+
+def _times(rows: FloatArray, M: FloatArray) -> FloatArray:
+    """``rows @ Mᵀ``: each row mapped by M (an elementwise product when M is 1×1)."""
+    return rows * M[0, 0] if M.shape == (1, 1) else rows @ M.T
+
+
+@dataclass
+class _Schedule:
+    """The packets generated so far that still matter: k, S_k, D_k, Y_k, G_k (packet 0 is the start)."""
+
+    packet: IntArray
+    generated: IntArray
+    departed: IntArray
+    transmission: IntArray
+    wait: IntArray
+
+
+class Simulator:
+    """Simulate ``slots`` slots of the loop, yielding :class:`Block` objects.
+
+    Parameters
+    ----------
+    cfg : RunConfig
+        System, channel and policy.
+    slots : int
+        Number of slots, n = 0 .. slots - 1.
+    draws : Draws
+        The noise and transmission-time source.
+    block_slots : int
+        Slots per block (memory is proportional to it).
+    record_noise : bool
+        Whether blocks carry W (``Block.w``).
+    """
+
+    def __init__(
+        self, cfg: RunConfig, *, slots: int, draws: Draws, block_slots: int = BLOCK_SLOTS, record_noise: bool = True
+    ) -> None:
+        if slots < 1:
+            raise ConfigError(f"slots must be >= 1, got {slots}")
+        if block_slots < 2:
+            raise ConfigError(f"block_slots must be >= 2, got {block_slots}")
+        self.cfg, self.slots, self.draws = cfg, slots, draws
+        self.block_slots, self.record_noise = block_slots, record_noise
+        sysm = cfg.system
+        self._A, self._K = sysm.A, sysm.K
+        self._BK = sysm.B @ sysm.K
+        self._A_cl = sysm.A - self._BK
+        d = sysm.d
+        zero = np.zeros(1, dtype=np.int64)
+        self._sched = _Schedule(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
+        # the values at slot s0 - 1 (zeros before slot 0: X[0] = 0 and the estimator knows it)
+        self._x_last, self._z_last, self._e_last = np.zeros(d), np.zeros(d), np.zeros(d)
+        self._w_last, self._v_last = np.zeros(d), np.zeros(d)
+        self._prev_was_sample = False
+        self._mean_y = cfg.channel.pmf().mean
+
+    def __iter__(self) -> Iterator[Block]:
+        for s0 in range(0, self.slots, self.block_slots):
+            yield self._block(s0, min(s0 + self.block_slots, self.slots))
+
+    def _extend_schedule(self, until: int) -> None:
+        """Generate packets until the last departure is at or after slot ``until``."""
+        s = self._sched
+        parts = [s]
+        last_d, last_y, last_k = int(s.departed[-1]), int(s.transmission[-1]), int(s.packet[-1])
+        while last_d < until:
+            # about the packets this block needs (each cycle is at least one transmission long)
+            batch = max(PACKET_BATCH, int((until - last_d) / self._mean_y) + 64)
+            y = self.draws.transmissions(batch).astype(np.int64)
+            if np.any(y < 1):
+                raise ConfigError("a transmission time below 1 slot was drawn; Y >= 1 is required")
+            prev_y = np.concatenate(([last_y], y[:-1]))
+            g = self.cfg.policy(prev_y)
+            departed = last_d + np.cumsum(g + y)
+            packet = last_k + 1 + np.arange(batch, dtype=np.int64)
+            parts.append(_Schedule(packet=packet, generated=departed - y, departed=departed, transmission=y, wait=g))
+            last_d, last_y, last_k = int(departed[-1]), int(y[-1]), int(packet[-1])
+        if len(parts) > 1:
+            self._sched = _Schedule(
+                *(
+                    np.concatenate([getattr(p, f) for p in parts])
+                    for f in ("packet", "generated", "departed", "transmission", "wait")
+                )
+            )
+
+    def _block(self, s0: int, s1: int) -> Block:
+        n = s1 - s0
+        self._extend_schedule(s1)
+        sc = self._sched
+        slots = np.arange(s0, s1, dtype=np.int64)
+
+        # events inside [s0, s1); the schedule starts with the newest departure at or before s0
+        in_s = (sc.generated >= s0) & (sc.generated < s1) & (sc.packet > 0)
+        in_d = (sc.departed >= s0) & (sc.departed < s1) & (sc.packet > 0)
+        is_sample = np.zeros(n + 1, dtype=bool)  # is_sample[m]: slot s0 + m - 1 is a sample slot
+        is_sample[sc.generated[in_s] - s0 + 1] = True
+        is_departure = np.zeros(n, dtype=bool)  # packet 0 included: it "departs" at slot 0
+        departed_here = sc.departed[(sc.departed >= s0) & (sc.departed < s1)]
+        is_departure[departed_here - s0] = True
+        is_sample[0] = self._prev_was_sample
+
+        # AoI: Δ[n] = n - S of the newest departure at or before n (a run of each index)
+        first = int(np.searchsorted(sc.departed, s0, side="left"))  # the first departure >= s0
+        bounds = np.concatenate(([0], departed_here - s0, [n]))
+        newest = np.repeat(np.arange(first - 1, first + departed_here.size), np.diff(bounds))
+        aoi = slots - sc.generated[newest]
+
+        # W[n-1] drives slot n: the first row is the carry from the previous block
+        w = self.draws.noise(n)
+        w_prev = np.concatenate((self._w_last[None, :], w[:-1]))
+        A = self._A
+        # z[n] = Σ A^(n-1-j) W[j] since the latest sample slot before n (reset after each sample)
+        z = _scan(A, ~is_sample[:n], w_prev, self._z_last)
+        # e[n] = A e[n-1] + W[n-1], except at a departure D_k, where e = z[D_k] (the new sample's age)
+        e_drive = np.where(is_departure[:, None], z, w_prev)
+        e = _scan(A, ~is_departure, e_drive, self._e_last)
+        # closed loop X[n] = (A - BK) X[n-1] + BK e[n-1] + W[n-1]
+        v_prev = np.concatenate((self._v_last[None, :], _times(e[:-1], self._BK) + w[:-1]))
+        x = _scan(self._A_cl, None, v_prev, self._x_last)
+        if not np.all(np.isfinite(x)):
+            bad = s0 + int(np.argmin(np.all(np.isfinite(x), axis=1)))
+            raise SimulationError(
+                f"the plant state left the floating-point range at slot {bad}: the closed loop "
+                f"A - BK is unstable (give a stabilising K, or the LQR default)"
+            )
+        x_hat = x - e
+        u = -_times(x_hat, self._K)
+
+        samples = Samples(
+            packet=sc.packet[in_s],
+            slot=sc.generated[in_s],
+            wait=sc.wait[in_s],
+            prev_transmission=np.concatenate(([0], sc.transmission[:-1]))[in_s],
+        )
+        departures = Departures(
+            packet=sc.packet[in_d],
+            generated_slot=sc.generated[in_d],
+            slot=sc.departed[in_d],
+            transmission=sc.transmission[in_d],
+        )
+
+        # carry to the next block
+        self._x_last, self._z_last, self._e_last, self._w_last = x[-1], z[-1], e[-1], w[-1]
+        self._v_last = self._BK @ e[-1] + w[-1]
+        self._prev_was_sample = bool(is_sample[n])
+        keep = max(0, int(np.searchsorted(sc.departed, s1, side="right")) - 1)
+        self._sched = _Schedule(
+            sc.packet[keep:], sc.generated[keep:], sc.departed[keep:], sc.transmission[keep:], sc.wait[keep:]
+        )
+        return Block(
+            slot=slots,
+            x=x,
+            u=u,
+            x_hat=x_hat,
+            aoi=aoi,
+            w=w if self.record_noise else None,
+            samples=samples,
+            departures=departures,
+        )
+
+
+def simulate(
+    cfg: RunConfig,
+    *,
+    slots: int,
+    seed: int = 0,
+    block_slots: int = BLOCK_SLOTS,
+    record_noise: bool = True,
+    draws: Draws | None = None,
+) -> Iterator[Block]:
+    """Simulate the loop for ``slots`` slots from ``seed`` (or from the given ``draws``)."""
+    source = draws if draws is not None else seeded_draws(cfg, seed)
+    return iter(Simulator(cfg, slots=slots, draws=source, block_slots=block_slots, record_noise=record_noise))
