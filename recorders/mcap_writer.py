@@ -9,6 +9,11 @@ fancy-indexed assignment scatters them into the chunk's records buffer, interlea
 not per message (header, schemas, channels, metadata, chunk and summary records) goes through
 the ``mcap`` package's record classes and ``RecordBuilder``.
 
+A finished chunk is compressed (zstandard / lz4.frame, as the ``mcap`` Writer does) in one
+worker thread while the caller goes on; this thread writes chunks in order, so output bytes do
+not depend on timing and write errors surface from :meth:`McapRecorder.write`. At most one
+finished chunk waits for the file at any time; each one is handed to the OS as it is written.
+
 File layout: magic, Header, Schemas, Channels, the ``aoi_trace.config`` Metadata, then Chunks,
 each followed by its MessageIndex records, then DataEnd (with the data-section CRC), the summary
 (Schemas, Channels, Statistics, ChunkIndexes, MetadataIndex, SummaryOffsets), Footer (with the
@@ -21,7 +26,9 @@ from __future__ import annotations
 import json
 import os
 import zlib
+from collections import deque
 from collections.abc import Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -83,7 +90,6 @@ class _Layout:
     channel_id: int
     dtype: np.dtype
     template: NDArray[np.uint8]
-    void: np.dtype  # the record as one opaque item, for the scatter
 
     @property
     def size(self) -> int:
@@ -103,7 +109,7 @@ def _layout(topic: str, channel_id: int, d: int, q: int) -> _Layout:
     head["_record_length"] = size - 9  # everything after opcode and length
     head["_channel_id"] = channel_id
     template = np.concatenate([head.view(np.uint8), payload_template])
-    return _Layout(channel_id, dtype, template, np.dtype((np.void, size)))
+    return _Layout(channel_id, dtype, template)
 
 
 def _records(layout: _Layout, n: int) -> NDArray[np.void]:
@@ -135,6 +141,19 @@ def _message_index_record(builder: RecordBuilder, channel_id: int, pairs: NDArra
     builder.write4(pairs.nbytes)
     builder.write(np.ascontiguousarray(pairs, dtype="<u8").tobytes())
     builder.finish_record()
+
+
+def _pack(data: NDArray[np.uint8], compression: Compression, zstd: zstandard.ZstdCompressor) -> tuple[bytes, int]:
+    """A chunk's compressed records and the CRC of the uncompressed ones (worker thread).
+
+    zstandard, lz4 and zlib release the GIL here, so this overlaps the caller's next block.
+    """
+    crc = zlib.crc32(data)
+    if compression == "zstd":
+        return zstd.compress(data), crc
+    if compression == "lz4":
+        return lz4.frame.compress(data), crc
+    return data.tobytes(), crc
 
 
 @dataclass
@@ -181,9 +200,7 @@ def _json_config(config: Mapping[str, object]) -> dict[str, str]:
         try:
             out[key] = json.dumps(value, default=plain, allow_nan=False, sort_keys=True)
         except (TypeError, ValueError) as exc:
-            raise ConfigError(
-                f"config value {key!r} cannot be stored as JSON text: {exc}"
-            ) from None
+            raise ConfigError(f"config value {key!r} cannot be stored as JSON text: {exc}") from None
     return out
 
 
@@ -220,7 +237,9 @@ class McapRecorder:
     Notes
     -----
     Use as a context manager: on leaving, even through an exception, the file is finished
-    validly and keeps every slot written before. The output depends on the inputs only.
+    validly and keeps every slot written before. The output depends on the inputs only. A hard
+    crash loses the chunk being compressed and the one being filled; everything before is in
+    the file (without a summary: ``mcap recover`` or a summary-less reader gets it back).
     """
 
     __slots__ = (
@@ -246,6 +265,8 @@ class McapRecorder:
         "_next_slot",
         "_committed_end_slot",
         "_pending",
+        "_pool",
+        "_in_flight",
         "_failed",
         "_finished",
     )
@@ -267,13 +288,9 @@ class McapRecorder:
             if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < low:
                 raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
         if compression not in _COMPRESSIONS:
-            raise ConfigError(
-                f"compression must be one of {', '.join(_COMPRESSIONS)}, got {compression!r}"
-            )
+            raise ConfigError(f"compression must be one of {', '.join(_COMPRESSIONS)}, got {compression!r}")
         if not isinstance(chunk_size_bytes, int | np.integer) or chunk_size_bytes < 1:
-            raise ConfigError(
-                f"chunk_size_bytes must be a positive integer, got {chunk_size_bytes!r}"
-            )
+            raise ConfigError(f"chunk_size_bytes must be a positive integer, got {chunk_size_bytes!r}")
         metadata = _json_config(config)
 
         self._path = Path(path)
@@ -306,6 +323,7 @@ class McapRecorder:
         self._next_slot: int | None = None
         self._committed_end_slot: int | None = None
         self._pending: _Segment | None = None
+        self._in_flight: deque[tuple[_Segment, Future[tuple[bytes, int]]]] = deque()
         self._failed = False
         self._finished = False
         self._offset = 0
@@ -328,15 +346,16 @@ class McapRecorder:
         start = bytes(MCAP0_MAGIC) + builder.end()
         Metadata(name=sc.CONFIG_METADATA_NAME, metadata=metadata).write(builder)
         meta = builder.end()
-        self._metadata_index = MetadataIndex(
-            offset=len(start), length=len(meta), name=sc.CONFIG_METADATA_NAME
-        )
+        self._metadata_index = MetadataIndex(offset=len(start), length=len(meta), name=sc.CONFIG_METADATA_NAME)
         try:
             self._write(start + meta, data_section=True)
         except RecordError:
             self._finished = True
             self._file.close()
             raise
+        # One worker compresses chunk k while this thread encodes chunk k+1 and writes chunk
+        # k-1: at most one finished chunk is ever waiting to reach the file.
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="aoi-trace-mcap")
 
     # ----------------------------------------------------------------- read-only attributes
     @property
@@ -370,10 +389,10 @@ class McapRecorder:
     @property
     def slots_written(self) -> int:
         """Slots accepted so far: in the file or in the chunk in progress (finish writes it)."""
-        if self._first_slot is None:
+        end = self._accepted_end()
+        if self._first_slot is None or end is None:
             return 0
-        end = self._committed_end_slot if self._failed else self._next_slot
-        return (end if end is not None else self._first_slot) - self._first_slot
+        return end - self._first_slot
 
     @property
     def finished(self) -> bool:
@@ -421,27 +440,35 @@ class McapRecorder:
             self._first_slot = first
             self._committed_end_slot = first
         plan = _BlockPlan(block, self._layouts, self._with_noise)
+        try:
+            start = 0  # first slot (block-relative) not yet in a segment
+            while start < n:
+                pending_size = self._pending.buf.size if self._pending is not None else 0
+                base = int(plan.slot_end[start - 1]) if start else 0
+                # Close the chunk at the first slot boundary that reaches the target size.
+                target = base + max(self._chunk_size - pending_size, 1)
+                stop = int(np.searchsorted(plan.slot_end, target, side="left")) + 1
+                segment = plan.encode(start, min(stop, n), self._slot_ns)
+                if self._pending is not None:
+                    # The segment owns the pending slots from here on, so that an interrupted
+                    # chunk write can never leave them to be written a second time.
+                    segment, self._pending = _Segment.join(self._pending, segment), None
+                if stop > n:
+                    self._pending = segment
+                    break
+                self._queue_chunk(segment)
+                start = stop
+        finally:
+            # Even after an error or interrupt mid-block, the next block must start where the
+            # accepted slots (in the file, or pending) end.
+            self._next_slot = self._accepted_end()
 
-        start = 0  # first slot (block-relative) not yet in a segment
-        while start < n:
-            pending_size = self._pending.buf.size if self._pending is not None else 0
-            base = int(plan.slot_end[start - 1]) if start else 0
-            # Close the chunk at the first slot boundary that reaches the target size.
-            target = base + max(self._chunk_size - pending_size, 1)
-            stop = int(np.searchsorted(plan.slot_end, target, side="left")) + 1
-            if stop > n:
-                segment = plan.encode(start, n, self._slot_ns)
-                self._pending = (
-                    segment if self._pending is None else _Segment.join(self._pending, segment)
-                )
-                break
-            segment = plan.encode(start, stop, self._slot_ns)
-            if self._pending is not None:
-                segment = _Segment.join(self._pending, segment)
-            self._write_chunk(segment)
-            self._pending = None
-            start = stop
-        self._next_slot = first + n
+    def _accepted_end(self) -> int | None:
+        if self._pending is not None:
+            return self._pending.end_slot
+        if self._in_flight:
+            return self._in_flight[-1][0].end_slot
+        return self._committed_end_slot
 
     def _validate(self, block: Block) -> int:
         n = len(block)
@@ -452,9 +479,7 @@ class McapRecorder:
         def check_shape(name: str, arr: NDArray | None, shape: tuple[int, ...]) -> None:
             if arr is None or arr.shape != shape:
                 got = None if arr is None else arr.shape
-                raise ConfigError(
-                    f"block.{name} must have shape {shape} for d={d}, q={q}, got {got}"
-                )
+                raise ConfigError(f"block.{name} must have shape {shape} for d={d}, q={q}, got {got}")
 
         check_shape("x", block.x, (n, d))
         check_shape("u", block.u, (n, q))
@@ -482,9 +507,7 @@ class McapRecorder:
         first, last = int(block.slot[0]), int(block.slot[-1])
         expected = self._next_slot
         if expected is not None and first != expected:
-            raise ConfigError(
-                f"block starts at slot {first}, but the previous block ended before slot {expected}"
-            )
+            raise ConfigError(f"block starts at slot {first}, but the previous block ended before slot {expected}")
         if first < 0:
             raise ConfigError(f"slots must be >= 0, got {first}")
         if last - first != n - 1 or (n > 1 and not bool(np.all(np.diff(block.slot) == 1))):
@@ -502,14 +525,26 @@ class McapRecorder:
                 raise ConfigError(f"block.{name} are not in slot order")
         return n
 
-    def _write_chunk(self, seg: _Segment) -> None:
+    def _queue_chunk(self, seg: _Segment) -> None:
+        job = self._pool.submit(_pack, seg.buf, self._compression, self._zstd)
+        self._in_flight.append((seg, job))
+        while len(self._in_flight) > 1:
+            self._commit_oldest()
+
+    def _commit_oldest(self) -> None:
+        """Write the oldest queued chunk and its message indexes, once it is compressed."""
+        seg, job = self._in_flight[0]
+        try:
+            compressed, crc = job.result()
+        except BaseException:
+            # An interrupt while waiting leaves the chunk queued (finish writes it); a failed
+            # job means that chunk can never be written, so nothing after it may be either.
+            if job.done() and not job.cancelled() and job.exception() is not None:
+                self._failed = True
+                self._in_flight.clear()
+                self._pending = None
+            raise
         data = seg.buf
-        if self._compression == "zstd":
-            compressed: bytes = self._zstd.compress(data)
-        elif self._compression == "lz4":
-            compressed = lz4.frame.compress(data)
-        else:
-            compressed = data.tobytes()
         start_time = seg.first_slot * self._slot_ns
         end_time = (seg.end_slot - 1) * self._slot_ns
         chunk = Chunk(
@@ -517,7 +552,7 @@ class McapRecorder:
             data=compressed,
             message_start_time=start_time,
             message_end_time=end_time,
-            uncompressed_crc=zlib.crc32(data),
+            uncompressed_crc=crc,
             uncompressed_size=int(data.size),
         )
         builder = RecordBuilder()
@@ -544,6 +579,7 @@ class McapRecorder:
 
         self._write(record_bytes, data_section=True)  # unbuffered: in the OS at once
         # Book-keeping only after the chunk is in the file.
+        self._in_flight.popleft()
         self._chunk_index_records += index_bytes
         self._chunk_count += 1
         for cid, pairs in seg.index.items():
@@ -561,17 +597,23 @@ class McapRecorder:
         self._finished = True
         error: RecordError | None = None
         try:
-            if not self._failed and self._pending is not None:
+            if not self._failed:
                 try:
-                    self._write_chunk(self._pending)
+                    if self._pending is not None:
+                        self._queue_chunk(self._pending)
+                        self._pending = None
+                    while self._in_flight:
+                        self._commit_oldest()
                 except RecordError as exc:
-                    error = exc  # that chunk is lost; still close the file validly
+                    error = exc  # the chunk that failed is lost; still close the file validly
             self._pending = None
+            self._in_flight.clear()
             try:
                 self._write_summary()
             except RecordError as exc:
                 error = error or exc
         finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
             self._file.close()
         if error is not None:
             raise error
@@ -583,9 +625,7 @@ class McapRecorder:
                 self._file.truncate(self._offset)
                 self._file.seek(self._offset)
         except OSError as exc:
-            raise RecordError(
-                f"cannot finish {self._path}: {exc.strerror or exc}; the file has no summary"
-            ) from exc
+            raise RecordError(f"cannot finish {self._path}: {exc.strerror or exc}; the file has no summary") from exc
         builder = RecordBuilder()
         DataEnd(data_section_crc=self._data_crc).write(builder)
         data_end = builder.end()
@@ -623,9 +663,7 @@ class McapRecorder:
 
         position = summary_start
         for opcode, group in groups:
-            SummaryOffset(group_opcode=opcode, group_start=position, group_length=len(group)).write(
-                builder
-            )
+            SummaryOffset(group_opcode=opcode, group_start=position, group_length=len(group)).write(builder)
             position += len(group)
         summary_offset_start = position
         summary = b"".join(g for _, g in groups) + builder.end()
@@ -663,9 +701,9 @@ class McapRecorder:
         except OSError as exc:
             self._failed = True
             self._pending = None
+            self._in_flight.clear()
             raise RecordError(
-                f"cannot write {self._path}: {exc.strerror or exc}; "
-                "the slots written before are kept"
+                f"cannot write {self._path}: {exc.strerror or exc}; the slots written before are kept"
             ) from exc
         # Offset and CRC move only once the whole record is in the file.
         self._offset += len(data)

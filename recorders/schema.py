@@ -93,9 +93,7 @@ def _vector(name: str, number: int) -> Field:
 
 
 TOPIC_SCHEMAS: dict[str, TopicSchema] = {
-    TOPIC_STATE: TopicSchema(
-        TOPIC_STATE, SCHEMA_STATE, (_scalar("slot", 1), _vector("x", 2), _vector("u", 3))
-    ),
+    TOPIC_STATE: TopicSchema(TOPIC_STATE, SCHEMA_STATE, (_scalar("slot", 1), _vector("x", 2), _vector("u", 3))),
     TOPIC_ESTIMATE: TopicSchema(
         TOPIC_ESTIMATE,
         SCHEMA_ESTIMATE,

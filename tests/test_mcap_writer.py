@@ -63,9 +63,7 @@ class Run:
         return sum(len(b) for b in self.blocks)
 
 
-def make_run(
-    sizes: Sequence[int], d: int, q: int, *, with_noise: bool, seed: int = 0, first: int = 0
-) -> Run:
+def make_run(sizes: Sequence[int], d: int, q: int, *, with_noise: bool, seed: int = 0, first: int = 0) -> Run:
     """Blocks of the given sizes with random columns and a sample/departure sequence.
 
     Events follow the slot conventions of DESIGN §2 (waits 0..3, transmissions 1..4), so a
@@ -227,9 +225,7 @@ def decoded_messages(path: Path, **iter_kwargs: Any) -> Iterator[tuple[Channel, 
 
 
 def as_rows(items: Iterator[tuple[Channel, Message, Any]]) -> list[Expected]:
-    return [
-        (ch.topic, m.log_time, m.publish_time, m.sequence, fields_of(dec)) for ch, m, dec in items
-    ]
+    return [(ch.topic, m.log_time, m.publish_time, m.sequence, fields_of(dec)) for ch, m, dec in items]
 
 
 def counts(expected: list[Expected]) -> Counter[str]:
@@ -343,9 +339,7 @@ def test_summary_statistics_indexes_and_crc(tmp_path: Path) -> None:
     assert summary is not None and summary.statistics is not None
     stats: Statistics = summary.statistics
     by_topic = {c.topic: cid for cid, c in summary.channels.items()}
-    assert {t: stats.channel_message_counts[by_topic[t]] for t in by_topic} == dict(
-        counts(expected)
-    )
+    assert {t: stats.channel_message_counts[by_topic[t]] for t in by_topic} == dict(counts(expected))
     assert stats.message_count == len(expected)
     assert stats.message_start_time == 5 * SLOT_NS
     assert stats.message_end_time == (5 + run.slots - 1) * SLOT_NS
@@ -371,9 +365,7 @@ def test_summary_statistics_indexes_and_crc(tmp_path: Path) -> None:
             recs = list(StreamReader(f, skip_magic=True, emit_chunks=True).records)
         chunk = recs[0]
         assert isinstance(chunk, Chunk)
-        assert ci.chunk_length == 9 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression) + 8 + len(
-            chunk.data
-        )
+        assert ci.chunk_length == 9 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression) + 8 + len(chunk.data)
         data = decompress(chunk)
         assert zlib.crc32(data) == chunk.uncompressed_crc != 0
         positions = message_positions(data)
@@ -515,15 +507,11 @@ def test_existing_file_is_refused(tmp_path: Path) -> None:
 
 # --------------------------------------------------------------------------- (g) errors
 @pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt])
-def test_exception_inside_with_keeps_a_valid_file(
-    tmp_path: Path, error: type[BaseException]
-) -> None:
+def test_exception_inside_with_keeps_a_valid_file(tmp_path: Path, error: type[BaseException]) -> None:
     run = make_run([300, 450, 250], 2, 3, with_noise=True, seed=6)
     path = tmp_path / "run.mcap"
     with pytest.raises(error):
-        with McapRecorder(
-            path, config={}, d=2, q=3, with_noise=True, chunk_size_bytes=20_000
-        ) as rec:
+        with McapRecorder(path, config={}, d=2, q=3, with_noise=True, chunk_size_bytes=20_000) as rec:
             rec.write(run.blocks[0])
             rec.write(run.blocks[1])
             raise error("stop")
@@ -639,9 +627,7 @@ def test_file_size_limit_keeps_the_chunks_written_before(tmp_path: Path) -> None
             print("slots:", rec.slots_written)
         """
     )
-    proc = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
-    )
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
     lines = dict(line.split(": ", 1) for line in proc.stdout.splitlines())
     assert str(path) in lines["RecordError"]
     slots = int(lines["slots"])
@@ -675,9 +661,7 @@ def test_config_metadata_round_trips_as_json(tmp_path: Path) -> None:
         metadata = list(reader.iter_metadata())
     assert [m.name for m in metadata] == ["aoi_trace.config"]
     values = {k: json.loads(v) for k, v in metadata[0].metadata.items()}
-    assert values == {
-        k: (v.tolist() if isinstance(v, np.ndarray | np.generic) else v) for k, v in config.items()
-    }
+    assert values == {k: (v.tolist() if isinstance(v, np.ndarray | np.generic) else v) for k, v in config.items()}
     assert list(values) == list(config)  # insertion order kept
     with open(path, "rb") as f:  # exactly one Metadata record in the file
         assert sum(isinstance(r, Metadata) for r in StreamReader(f).records) == 1
@@ -706,9 +690,7 @@ def test_rerun_mcap_importer_keeps_the_values(tmp_path: Path) -> None:
     record(path, run, chunk_size_bytes=8 << 10)
     rrd = tmp_path / "run.rrd"
     env = _rerun_env(tmp_path / "home")
-    subprocess.run(
-        [str(rerun), "analytics", "disable"], env=env, capture_output=True, timeout=60, check=False
-    )
+    subprocess.run([str(rerun), "analytics", "disable"], env=env, capture_output=True, timeout=60, check=False)
     proc = subprocess.run(
         [
             str(rerun),
@@ -797,9 +779,7 @@ def test_node_mcap_core_reader(tmp_path: Path, compression: str) -> None:
     assert {k: int(v) for k, v in stats["channel_message_counts"].items()} == want
     assert int(stats["message_count"]) == len(expected)
     assert stats["chunk_count"] == out["chunk_count"] > 1
-    assert out["metadata"] == {
-        "aoi_trace.config": {k: json.dumps(v, sort_keys=True) for k, v in config.items()}
-    }
+    assert out["metadata"] == {"aoi_trace.config": {k: json.dumps(v, sort_keys=True) for k, v in config.items()}}
     for topic in want:
         rows = [
             (
@@ -811,3 +791,57 @@ def test_node_mcap_core_reader(tmp_path: Path, compression: str) -> None:
             for m in out["messages"][topic]
         ]
         assert rows == [(t, p, s, f) for tp, t, p, s, f in expected if tp == topic], topic
+
+
+def test_interrupt_in_the_middle_of_a_block_loses_nothing_accepted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Ctrl-C while a chunk is being compressed: finish still writes every accepted slot."""
+    run = make_run([100, 5000], 1, 1, with_noise=False, seed=17)
+    path = tmp_path / "run.mcap"
+    real = McapRecorder._commit_oldest
+    calls = []
+
+    def commit_oldest(self: McapRecorder) -> None:
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        real(self)
+
+    monkeypatch.setattr(McapRecorder, "_commit_oldest", commit_oldest)
+    with pytest.raises(KeyboardInterrupt):
+        with McapRecorder(path, config={}, d=1, q=1, with_noise=False, chunk_size_bytes=20_000) as rec:
+            for b in run.blocks:
+                rec.write(b)
+    assert 100 < rec.slots_written < run.slots
+    rows = as_rows(decoded_messages(path))
+    assert counts(rows)[sc.TOPIC_STATE] == rec.slots_written
+    assert rows == expected_messages(run)[: len(rows)]
+
+
+def test_failed_chunk_job_keeps_the_chunks_before(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A chunk that cannot be compressed ends the file after the chunks written before it."""
+    from aoi_trace.recorders import mcap_writer
+
+    run = make_run([100, 5000], 1, 1, with_noise=False, seed=18)
+    path = tmp_path / "run.mcap"
+    real = mcap_writer._pack
+    calls = []
+
+    def pack(*args: Any) -> tuple[bytes, int]:
+        calls.append(1)
+        if len(calls) == 5:
+            raise MemoryError("no room to compress")
+        return real(*args)
+
+    monkeypatch.setattr(mcap_writer, "_pack", pack)
+    with pytest.raises(MemoryError):
+        with McapRecorder(path, config={}, d=1, q=1, with_noise=False, chunk_size_bytes=20_000) as rec:
+            for b in run.blocks:
+                rec.write(b)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) == 4
+    rows = as_rows(decoded_messages(path))
+    assert counts(rows)[sc.TOPIC_STATE] == rec.slots_written > 0
+    assert rows == expected_messages(run)[: len(rows)]
