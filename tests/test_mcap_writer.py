@@ -845,3 +845,15 @@ def test_failed_chunk_job_keeps_the_chunks_before(tmp_path: Path, monkeypatch: p
     rows = as_rows(decoded_messages(path))
     assert counts(rows)[sc.TOPIC_STATE] == rec.slots_written > 0
     assert rows == expected_messages(run)[: len(rows)]
+
+
+def test_sequence_wraps_modulo_2_to_the_32(tmp_path: Path) -> None:
+    first = (1 << 32) - 20
+    run = make_run([15, 25], 1, 1, with_noise=True, seed=19, first=first)
+    path = tmp_path / "run.mcap"
+    record(path, run, chunk_size_bytes=1000)
+    rows = as_rows(decoded_messages(path))
+    assert rows == expected_messages(run)
+    states = [r for r in rows if r[0] == sc.TOPIC_STATE]
+    assert [r[3] for r in states] == [n & 0xFFFFFFFF for n in range(first, first + 40)]
+    assert states[-1][4]["slot"] == first + 39 and states[-1][1] == (first + 39) * SLOT_NS
