@@ -16,7 +16,7 @@ import numpy as np
 
 from aoi_trace import __version__
 from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml
-from aoi_trace.errors import AoiTraceError
+from aoi_trace.errors import AoiTraceError, ConfigError
 from aoi_trace.model import excited_spectral_radius, spectral_radius
 from aoi_trace.theory import e_delta, ef_delta
 
@@ -126,6 +126,57 @@ def cmd_policy(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_record(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from aoi_trace.recording import record
+
+    if args.slots < 1:
+        raise ConfigError(f"--slots must be >= 1, got {args.slots}")
+    if args.slot_ns < 1:
+        raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {args.slot_ns}")
+    cfg = run_config(args)
+    show = sys.stdout.isatty() and not args.quiet
+    res = record(
+        cfg,
+        out=Path(args.output),
+        slots=args.slots,
+        seed=args.seed,
+        slot_ns=args.slot_ns,
+        compression=args.compression,
+        with_noise=not args.no_noise,
+        force=args.force,
+        progress=show,
+    )
+    rate = res.slots / res.seconds if res.seconds > 0 else float("inf")
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "path": str(res.path),
+                    "slots": res.slots,
+                    "packets": res.packets,
+                    "bytes": res.bytes,
+                    "seconds": res.seconds,
+                    "interrupted": res.interrupted,
+                }
+            )
+        )
+    elif not args.quiet:
+        print(
+            f"recorded {res.slots:,} slots, {res.packets:,} packets to {res.path} "
+            f"({res.bytes / 1e6:.1f} MB, {res.seconds:.2f} s, {rate / 1e6:.2f} M slots/s)"
+        )
+    if res.interrupted:
+        print(
+            f"aoi-trace: {res.interrupted}: stopped after {res.slots:,} of {res.slots_requested:,} slots; "
+            f"{res.path} is a complete log of those",
+            file=sys.stderr,
+        )
+        return 130
+    return EXIT_OK
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from aoi_trace.analysis.paper import format_table1, table1_theory
 
@@ -164,6 +215,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_policy)
+
+    p = sub.add_parser(
+        "record",
+        help="simulate the loop and record every slot to an MCAP log",
+        description="Simulate the closed loop (plant, sampler, channel, estimator, controller) and record "
+        "every slot to MCAP: /plant/state, /estimator/estimate, /sampler/sample, /channel/departure and "
+        "/plant/noise, protobuf-encoded, with the configuration as the aoi_trace.config metadata. The file "
+        "is written as FILE.partial and renamed when complete; Ctrl-C or SIGTERM stops early with a valid "
+        "log of the slots done. The same seed and flags give a byte-identical file.",
+    )
+    add_model_flags(p)
+    p.add_argument("-o", "--output", required=True, metavar="FILE.mcap", help="the log to write")
+    p.add_argument("--slots", type=int, default=1_000_000, help="number of slots to simulate (default 1000000)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--slot-ns", type=int, default=1_000_000, help="slot length in ns: log_time = slot × NS (default 1 ms)"
+    )
+    p.add_argument(
+        "--compression", choices=("zstd", "lz4", "none"), default="zstd", help="chunk compression (default zstd)"
+    )
+    p.add_argument("--no-noise", action="store_true", help="do not record /plant/noise")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=cmd_record)
 
     p = sub.add_parser(
         "demo",

@@ -348,3 +348,33 @@ def simulate(
     """Simulate the loop for ``slots`` slots from ``seed`` (or from the given ``draws``)."""
     source = draws if draws is not None else seeded_draws(cfg, seed)
     return iter(Simulator(cfg, slots=slots, draws=source, block_slots=block_slots, record_noise=record_noise))
+
+
+def concat_blocks(blocks: list[Block]) -> Block:
+    """One block from consecutive blocks (for data that fits in memory)."""
+    if not blocks:
+        raise ConfigError("no blocks to concatenate")
+
+    def cat(items: list[NDArray] | list[None]) -> NDArray | None:
+        return None if items[0] is None else np.concatenate(items)
+
+    return Block(
+        slot=np.concatenate([b.slot for b in blocks]),
+        x=np.concatenate([b.x for b in blocks]),
+        u=np.concatenate([b.u for b in blocks]),
+        x_hat=np.concatenate([b.x_hat for b in blocks]),
+        aoi=np.concatenate([b.aoi for b in blocks]),
+        w=cat([b.w for b in blocks]),
+        samples=Samples(
+            **{
+                f: np.concatenate([getattr(b.samples, f) for b in blocks])
+                for f in ("packet", "slot", "wait", "prev_transmission")
+            }
+        ),
+        departures=Departures(
+            **{
+                f: np.concatenate([getattr(b.departures, f) for b in blocks])
+                for f in ("packet", "generated_slot", "slot", "transmission")
+            }
+        ),
+    )

@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 import zstandard
-from aoi_trace.recorders import schema as sc
-from aoi_trace.recorders.mcap_writer import McapRecorder
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from aoi_trace.block import Block, Departures, Samples
+from aoi_trace.recorders import schema as sc
+from aoi_trace.recorders.mcap_writer import McapRecorder
 
 SLOT_NS = 1_000_000
 

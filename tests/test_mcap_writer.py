@@ -24,8 +24,6 @@ import lz4.frame
 import numpy as np
 import pytest
 import zstandard
-from aoi_trace.recorders import schema as sc
-from aoi_trace.recorders.mcap_writer import McapRecorder
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import (
     Channel,
@@ -43,6 +41,8 @@ from mcap_protobuf.decoder import DecoderFactory
 import aoi_trace
 from aoi_trace.block import Block, Departures, Samples
 from aoi_trace.errors import ConfigError, RecordError
+from aoi_trace.recorders import schema as sc
+from aoi_trace.recorders.mcap_writer import McapRecorder
 
 SLOT_NS = 1_000_000
 JS_DIR = Path(__file__).parent / "js"

@@ -1,0 +1,160 @@
+"""Simulate and record: the ``record`` job, with its file lifecycle and signal handling.
+
+The log is written to ``FILE.mcap.partial`` and renamed to ``FILE.mcap`` when it is finished. On
+SIGINT or SIGTERM the run stops at the next block boundary and the file is finished properly with
+the slots done so far. On an error the finished-but-incomplete file stays as ``.partial``, so that
+nothing recorded is lost and nothing incomplete passes for a complete log. Each finished chunk is
+on disk at once, so a hard crash (SIGKILL) loses at most the chunk in flight.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from aoi_trace import __version__
+from aoi_trace.block import Block
+from aoi_trace.config import RunConfig
+from aoi_trace.errors import AoiTraceError, RecordError
+from aoi_trace.recorders.mcap_writer import Compression, McapRecorder
+from aoi_trace.simulator import simulate
+
+DEFAULT_SLOT_NS = 1_000_000  # 1 ms slots
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecordResult:
+    """What a record run wrote."""
+
+    path: Path
+    slots: int
+    slots_requested: int
+    packets: int
+    bytes: int
+    seconds: float
+    interrupted: str | None  # the signal's name when stopped early
+
+
+def log_config(cfg: RunConfig, *, seed: int, slots: int, slot_ns: int) -> dict[str, Any]:
+    """The ``aoi_trace.config`` Metadata of a simulated log (DESIGN §5)."""
+    return {
+        **cfg.to_json(),
+        "seed": seed,
+        "slots": slots,
+        "slot_ns": slot_ns,
+        "tool": {"name": "aoi-trace", "version": __version__},
+    }
+
+
+def partial_path(out: Path) -> Path:
+    return out.with_name(out.name + ".partial")
+
+
+def check_output(out: Path, *, force: bool) -> None:
+    """Refuse an output that exists (unless ``force``) or whose directory is missing."""
+    part = partial_path(out)
+    try:
+        if not out.parent.is_dir():
+            raise RecordError(f"the output directory {str(out.parent)!r} does not exist")
+        if out.exists() and not force:
+            raise RecordError(f"{out} already exists; use --force to overwrite it")
+        if part.exists() and not force:
+            raise RecordError(f"{part} exists (left by an interrupted record?); recover or remove it, or use --force")
+    except OSError as exc:
+        raise RecordError(f"cannot write {out}: {exc.strerror or exc}") from exc
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[list[str]]:
+    """Turn SIGINT and SIGTERM into a request to stop at the next block (the list gets its name)."""
+    requested: list[str] = []
+
+    def handler(signum: int, _frame: object) -> None:
+        requested.append(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield requested
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def record(
+    cfg: RunConfig,
+    *,
+    out: Path,
+    slots: int,
+    seed: int,
+    slot_ns: int = DEFAULT_SLOT_NS,
+    compression: Compression = "zstd",
+    with_noise: bool = True,
+    force: bool = False,
+    progress: bool = False,
+    on_block: Callable[[Block], None] | None = None,
+    blocks: Iterator[Block] | None = None,
+    config_extra: dict[str, Any] | None = None,
+) -> RecordResult:
+    """Simulate ``slots`` slots (or consume ``blocks``) and record them to ``out``.
+
+    ``on_block`` sees every block after it is written (a live viewer, for example).
+    """
+    check_output(out, force=force)
+    part = partial_path(out)
+    config = {**log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), **(config_extra or {})}
+    source = blocks if blocks is not None else simulate(cfg, slots=slots, seed=seed, record_noise=with_noise)
+    bar = _progress(slots) if progress else None
+    packets, t0 = 0, time.perf_counter()
+    with stop_on_signals() as stop:
+        with McapRecorder(
+            part,
+            config=config,
+            d=cfg.system.d,
+            q=cfg.system.q,
+            with_noise=with_noise,
+            slot_ns=slot_ns,
+            compression=compression,
+            overwrite=force,
+        ) as writer:
+            try:
+                for block in source:
+                    writer.write(block)
+                    packets += len(block.departures)
+                    if on_block is not None:
+                        on_block(block)
+                    if bar is not None:
+                        bar.update(len(block))
+                    if stop:
+                        break
+                writer.finish()
+            except AoiTraceError as exc:
+                writer.finish()  # keep what was recorded, under the .partial name
+                raise type(exc)(f"{exc}; the {writer.slots_written} slots recorded before are kept in {part}") from exc
+            written = writer.slots_written
+        if bar is not None:
+            bar.close()
+    try:
+        part.replace(out)
+    except OSError as exc:
+        raise RecordError(f"cannot rename {part} to {out}: {exc.strerror or exc}; the log is kept as {part}") from exc
+    return RecordResult(
+        path=out,
+        slots=written,
+        slots_requested=slots,
+        packets=packets,
+        bytes=out.stat().st_size,
+        seconds=time.perf_counter() - t0,
+        interrupted=stop[0] if stop else None,
+    )
+
+
+def _progress(total: int) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="slot", unit_scale=True, file=sys.stderr, dynamic_ncols=True)

@@ -1,0 +1,136 @@
+"""Record throughput, end to end, against the baselines measured in the same run.
+
+usage: python benchmarks/bench_record.py [--slots N] [--memory-slots N] [--baseline-slots N]
+
+Prints, on this machine:
+- ``aoi-trace record`` throughput (simulate + encode + compress + write, zstd) for d = 1 and
+  d = 4, in slots/s;
+- the same messages through the ``mcap`` package's per-message ``Writer.add_message`` (protobuf
+  encoding included), measured on a slice of ``--baseline-slots`` and scaled, and the ratio;
+- the simulator alone against the per-slot oracle of the tests (on a slice, scaled) and against
+  the time to draw the same normal variates with numpy (the floor), as ratios;
+- the peak memory of a ``--memory-slots`` record (10^8 by default) from ``/usr/bin/time -v``.
+Targets: >= 1,000,000 slots/s (d = 1, zstd); >= 10x the per-message path; the simulator within 5x
+of the floor; < 500 MB peak for 10^8 slots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from bench_mcap_writer import bench_baseline, encoded_messages
+
+from aoi_trace.config import RunConfig
+from aoi_trace.recording import record
+from aoi_trace.simulator import concat_blocks, simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from oracle import oracle  # noqa: E402
+
+CASES = {
+    1: {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"},
+    4: {"A": str(np.diag([1.0, 0.9, 0.8, 1.02]).tolist()), "channel": "geometric:p=0.1", "policy": "meas"},
+}
+
+
+def bench_record(cfg: RunConfig, slots: int, tmp: Path, tag: str) -> tuple[float, int]:
+    out = tmp / f"record-{tag}.mcap"
+    t = time.perf_counter()
+    res = record(cfg, out=out, slots=slots, seed=1)
+    dt = time.perf_counter() - t
+    out.unlink()
+    return dt, res.bytes
+
+
+def bench_simulator(cfg: RunConfig, slots: int) -> float:
+    t = time.perf_counter()
+    for _ in simulate(cfg, slots=slots, seed=1):
+        pass
+    return time.perf_counter() - t
+
+
+def bench_floor(d: int, slots: int) -> float:
+    rng = np.random.default_rng(1)
+    t = time.perf_counter()
+    for _ in range(0, slots, 1 << 17):
+        rng.standard_normal((1 << 17, d))
+    return time.perf_counter() - t
+
+
+def bench_oracle(cfg: RunConfig, slots: int) -> float:
+    rng = np.random.default_rng(1)
+    W = rng.standard_normal((slots, cfg.system.d))
+    Y = cfg.channel.sample(rng, slots)
+    t = time.perf_counter()
+    oracle(cfg.system.A, cfg.system.B, cfg.system.K, lambda y: int(cfg.policy(np.array([y]))[0]), W, Y, slots)
+    return time.perf_counter() - t
+
+
+def peak_memory(slots: int, tmp: Path) -> str:
+    if not Path("/usr/bin/time").exists():
+        return "n/a (/usr/bin/time is not installed)"
+    cli = str(Path(sys.executable).parent / "aoi-trace")
+    out = tmp / "memory.mcap"
+    cmd = ["/usr/bin/time", "-v", cli, "record", "--slots", str(slots), "-o", str(out), "--quiet", "--json"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    out.unlink(missing_ok=True)
+    lines = [ln.strip() for ln in proc.stderr.splitlines()]
+    keep = [ln for ln in lines if ln.startswith(("Maximum resident", "Elapsed (wall"))]
+    return "; ".join(keep) + f"; record said {proc.stdout.strip()}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--slots", type=int, default=2_000_000)
+    ap.add_argument("--baseline-slots", type=int, default=200_000)
+    ap.add_argument("--oracle-slots", type=int, default=20_000)
+    ap.add_argument("--memory-slots", type=int, default=100_000_000, help="0 to skip the memory run")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-"))
+    try:
+        print(f"{args.slots:,} slots per run, zstd, channel geometric:p=0.1, policy meas")
+        for d, values in CASES.items():
+            cfg = RunConfig.build(values)
+            dt, size = bench_record(cfg, args.slots, tmp, f"d{d}")
+            rate = args.slots / dt
+            print(f"d={d}: record {dt:6.2f} s = {rate / 1e6:5.2f} M slots/s, {size / args.slots:5.1f} bytes/slot")
+            if d == 1:
+                # the per-message path on a slice of the same run, scaled to the full slot count
+                block = concat_blocks(list(simulate(cfg, slots=args.baseline_slots, seed=1)))
+                t = time.perf_counter()
+                messages = encoded_messages(block)
+                t_encode = time.perf_counter() - t
+                t_write = bench_baseline(messages, tmp / "baseline.mcap")
+                scale = args.slots / args.baseline_slots
+                per_msg = (t_encode + t_write) * scale
+                print(
+                    f"      per-message path (protobuf encode + Writer.add_message): {per_msg:6.2f} s scaled "
+                    f"from {args.baseline_slots:,} slots = {args.slots / per_msg / 1e6:5.3f} M slots/s; "
+                    f"record is {per_msg / dt:5.1f}x faster"
+                )
+            t_sim = bench_simulator(cfg, args.slots)
+            t_floor = bench_floor(d, args.slots)
+            t_oracle = bench_oracle(cfg, args.oracle_slots) * args.slots / args.oracle_slots
+            print(
+                f"      simulator alone {t_sim:6.3f} s ({args.slots / t_sim / 1e6:5.2f} M slots/s): "
+                f"{t_sim / t_floor:4.1f}x the normal-drawing floor ({t_floor:5.3f} s), "
+                f"{t_oracle / t_sim:7.0f}x faster than the per-slot oracle ({t_oracle:7.1f} s scaled "
+                f"from {args.oracle_slots:,} slots)"
+            )
+        if args.memory_slots:
+            print(
+                f"peak memory of a {args.memory_slots:,}-slot record (d=1, zstd): {peak_memory(args.memory_slots, tmp)}"
+            )
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,280 @@
+"""`aoi-trace record`: files other readers accept, the trace against the oracle, the lifecycle."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+from oracle import oracle
+
+from aoi_trace.cli import main
+from aoi_trace.config import RunConfig
+
+ROOT = Path(__file__).resolve().parent.parent
+CLI = str(Path(sys.executable).parent / "aoi-trace")
+SAMPLES = ROOT / "sample_logs"
+
+
+def decode_all(path: Path) -> dict:
+    """Every message of a log through the mcap reader and mcap-protobuf-support, CRCs checked."""
+    with path.open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        config = {
+            k: json.loads(v)
+            for m in reader.iter_metadata()
+            if m.name == "aoi_trace.config"
+            for k, v in m.metadata.items()
+        }
+        out: dict = {
+            "config": config,
+            "counts": Counter(),
+            "state": [],
+            "estimate": [],
+            "sample": [],
+            "departure": [],
+            "noise": [],
+            "times": [],
+        }
+        for _schema, channel, message, msg in reader.iter_decoded_messages(log_time_order=False):
+            topic = channel.topic
+            out["counts"][topic] += 1
+            if topic == "/plant/state":
+                out["state"].append((msg.slot, list(msg.x), list(msg.u)))
+            elif topic == "/estimator/estimate":
+                out["estimate"].append((msg.slot, list(msg.x_hat), msg.aoi))
+            elif topic == "/sampler/sample":
+                out["sample"].append((msg.packet, msg.slot, msg.wait, msg.prev_transmission))
+            elif topic == "/channel/departure":
+                out["departure"].append((msg.packet, msg.generated_slot, msg.slot, msg.transmission))
+                out["times"].append((message.log_time, message.publish_time, msg.slot, msg.generated_slot))
+            elif topic == "/plant/noise":
+                out["noise"].append((msg.slot, list(msg.w)))
+        return out
+
+
+def record(tmp_path: Path, *flags: str, name: str = "run.mcap") -> Path:
+    path = tmp_path / name
+    assert main(["record", *flags, "-o", str(path), "--quiet"]) == 0
+    return path
+
+
+def test_recorded_trace_matches_the_oracle_fed_with_the_logged_draws(tmp_path):
+    flags = [
+        "--A",
+        "[[1.0, 0.1], [0.0, 0.95]]",
+        "--B",
+        "[[0], [1]]",
+        "--channel",
+        "geometric:p=0.25",
+        "--policy",
+        "optimal",
+        "--max-wait",
+        "20",
+        "--slots",
+        "1500",
+        "--seed",
+        "7",
+    ]
+    log = decode_all(record(tmp_path, *flags))
+    cfg = RunConfig.build(
+        {
+            "A": "[[1.0, 0.1], [0.0, 0.95]]",
+            "B": "[[0], [1]]",
+            "channel": "geometric:p=0.25",
+            "policy": "optimal",
+            "max_wait": 20,
+        }
+    )
+    W = np.array([w for _, w in sorted(log["noise"])])
+    Y = [y for *_, y in sorted(log["departure"])] + [10**9]  # the packet in flight departs after the end
+    ref = oracle(cfg.system.A, cfg.system.B, cfg.system.K, lambda y: int(cfg.policy(np.array([y]))[0]), W, Y, 1500)
+    state = sorted(log["state"])
+    est = sorted(log["estimate"])
+    assert [s for s, _, _ in state] == list(range(1500))
+    np.testing.assert_allclose(np.array([x for _, x, _ in state]), ref.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(np.array([u for _, _, u in state]), ref.u, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(np.array([x for _, x, _ in est]), ref.x_hat, rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal([a for _, _, a in est], ref.aoi)
+    assert sorted(log["sample"]) == ref.samples
+    assert sorted(log["departure"]) == ref.departures
+
+
+def test_topic_counts_times_and_configuration(tmp_path):
+    path = record(
+        tmp_path,
+        "--channel",
+        "geometric:p=0.3",
+        "--policy",
+        "meas",
+        "--slots",
+        "3000",
+        "--seed",
+        "3",
+        "--slot-ns",
+        "250000",
+    )
+    log = decode_all(path)
+    c = log["counts"]
+    assert c["/plant/state"] == c["/estimator/estimate"] == c["/plant/noise"] == 3000
+    assert c["/sampler/sample"] == len(log["sample"]) > 500
+    assert c["/channel/departure"] == len(log["departure"])
+    assert c["/sampler/sample"] - c["/channel/departure"] in (0, 1)  # at most one packet in flight
+    for log_time, publish_time, slot, generated in log["times"]:
+        assert log_time == slot * 250_000 and publish_time == generated * 250_000
+    cfg = log["config"]
+    assert cfg["channel"] == "geometric:p=0.3" and cfg["policy"] == "meas" and cfg["seed"] == 3
+    assert cfg["slots"] == 3000 and cfg["slot_ns"] == 250_000 and cfg["max_wait"] == 200
+    assert cfg["A"] == [[1.0]] and cfg["Sigma"] == [[1.0]] and len(cfg["K"]) == 1
+    assert cfg["tool"]["name"] == "aoi-trace"
+
+
+def test_no_noise_flag_drops_the_noise_topic(tmp_path):
+    log = decode_all(record(tmp_path, "--slots", "500", "--no-noise"))
+    assert "/plant/noise" not in log["counts"] and log["counts"]["/plant/state"] == 500
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+def test_same_seed_and_flags_give_byte_identical_files(tmp_path, compression):
+    flags = ["--slots", "20000", "--seed", "11", "--policy", "optimal", "--compression", compression]
+    a = record(tmp_path, *flags, name="a.mcap")
+    b = record(tmp_path, *flags, name="b.mcap")
+    c = record(tmp_path, *flags[:3], "12", *flags[4:], name="c.mcap")
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes() != c.read_bytes()
+
+
+def test_existing_output_is_refused_unless_force(tmp_path, capsys):
+    path = record(tmp_path, "--slots", "100")
+    before = path.read_bytes()
+    assert main(["record", "--slots", "200", "-o", str(path), "--quiet"]) == 2
+    assert "already exists" in capsys.readouterr().err
+    assert path.read_bytes() == before
+    assert main(["record", "--slots", "200", "-o", str(path), "--quiet", "--force"]) == 0
+    assert path.read_bytes() != before
+
+
+def test_missing_directory_is_an_error_before_any_work(tmp_path, capsys):
+    t0 = time.perf_counter()
+    assert main(["record", "--slots", "100000000", "-o", str(tmp_path / "nope" / "x.mcap")]) == 2
+    assert time.perf_counter() - t0 < 5
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_read_only_directory_is_an_error_before_any_work():
+    if shutil.which("setpriv") is None:
+        pytest.skip("setpriv (util-linux) is needed to drop root for a read-only directory")
+    base = Path(tempfile.mkdtemp())  # pytest's tmp_path is private to root; this one is traversable
+    base.chmod(0o755)
+    ro = base / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    cmd = [
+        "setpriv",
+        "--reuid=65534",
+        "--regid=65534",
+        "--clear-groups",
+        CLI,
+        "record",
+        "--slots",
+        "100000000",
+        "-o",
+        str(ro / "x.mcap"),
+    ]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "cannot create" in proc.stderr and "Traceback" not in proc.stderr
+    assert time.perf_counter() - t0 < 20
+    assert list(ro.iterdir()) == []
+    shutil.rmtree(base)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_finishes_a_valid_log_of_the_slots_done(tmp_path, sig):
+    path = tmp_path / "long.mcap"
+    proc = subprocess.Popen(
+        [CLI, "record", "--slots", "200000000", "-o", str(path), "--quiet", "--no-noise"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    part = tmp_path / "long.mcap.partial"
+    deadline = time.time() + 30
+    while time.time() < deadline and (not part.exists() or part.stat().st_size < 3_000_000):
+        time.sleep(0.05)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert f"{sig.name}: stopped after" in err and "Traceback" not in err
+    assert path.exists() and not part.exists()
+    with path.open("rb") as fh:
+        reader = make_reader(fh)
+        stats = reader.get_summary().statistics
+        counts = {reader.get_summary().channels[i].topic: n for i, n in stats.channel_message_counts.items()}
+    slots = counts["/plant/state"]
+    assert 0 < slots < 200_000_000 and counts["/estimator/estimate"] == slots
+    assert f"{slots:,} of 200,000,000" in err
+
+
+def test_simulation_error_keeps_the_partial_log(tmp_path, capsys):
+    # an unstable plant with no control overflows: a clear sentence, and what came before is kept
+    out = tmp_path / "boom.mcap"
+    assert main(["record", "--A", "50", "--K", "0", "--slots", "1000000", "-o", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "left the floating-point range" in err and "kept in" in err
+    assert not out.exists() and (tmp_path / "boom.mcap.partial").exists()
+
+
+def test_bad_flags_exit_2(capsys, tmp_path):
+    assert main(["record", "--slots", "0", "-o", str(tmp_path / "x.mcap")]) == 2
+    assert "--slots must be >= 1" in capsys.readouterr().err
+    assert main(["record", "--channel", "geometric:p=2", "-o", str(tmp_path / "x.mcap")]) == 2
+    assert "p must be in" in capsys.readouterr().err
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_sample_logs_regenerate_byte_for_byte(tmp_path):
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import make_sample_logs
+    finally:
+        sys.path.pop(0)
+    made = make_sample_logs.make(tmp_path)
+    assert {p.name for p in made} == {p.name for p in SAMPLES.glob("*.mcap")}
+    for p in made:
+        assert p.read_bytes() == (SAMPLES / p.name).read_bytes(), p.name
+        assert p.stat().st_size <= 1_000_000
+
+
+def test_sample_logs_cover_d1_d2_and_the_three_policies():
+    seen = set()
+    for p in SAMPLES.glob("*.mcap"):
+        cfg = decode_all(p)["config"]
+        seen.add((len(cfg["A"]), cfg["policy"]))
+    assert {(1, "zero-wait"), (1, "meas"), (1, "optimal"), (2, "optimal")} <= seen
+
+
+def test_progress_bar_only_on_a_terminal(tmp_path):
+    # stdout is a pipe here: no progress bar on stderr
+    proc = subprocess.run(
+        [CLI, "record", "--slots", "300000", "-o", str(tmp_path / "p.mcap")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "COLUMNS": "80"},
+    )
+    assert proc.returncode == 0
+    assert "recorded 300,000 slots" in proc.stdout
+    assert "slot/s" not in proc.stderr and "it/s" not in proc.stderr
