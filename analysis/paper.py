@@ -1,14 +1,17 @@
-"""The paper's reproductions: Table 1 (A = 1, Σ = 1, geometric delays)."""
+"""The paper's reproductions: Table 1 (A = 1, Σ = 1, geometric delays), from theory and from logs."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import tempfile
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
 
 from aoi_trace.channels import Geometric
-from aoi_trace.config import DEFAULT_MAX_WAIT
-from aoi_trace.model import System
+from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig
 from aoi_trace.policies import parse_policy
-from aoi_trace.theory import ef_delta, renewal
+from aoi_trace.theory import ef_delta
 
 # the paper's Table 1 as printed: p -> (zero-wait, MEAS)
 PAPER_TABLE1: dict[float, tuple[float, float]] = {
@@ -19,6 +22,7 @@ PAPER_TABLE1: dict[float, tuple[float, float]] = {
     0.4: (4.0, 4.0),
     0.8: (1.5, 1.5),
 }
+TABLE1_SLOTS = 2_000_000
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -29,45 +33,80 @@ class Table1Row:
     optimal_theory: float
     paper_zero_wait: float
     paper_meas: float
+    zero_wait_sim: dict[str, float | None] | None = None  # {"mean", "ci95_low", "ci95_high"}
+    meas_sim: dict[str, float | None] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
 
 
 def table1_theory(max_wait: int = DEFAULT_MAX_WAIT) -> list[Table1Row]:
     """Table 1 from the exact theory: zero-wait, MEAS and the exact optimum for each p."""
-    system = System.build(A=1.0, sigma=1.0)
     rows = []
     for p, (paper_zw, paper_meas) in PAPER_TABLE1.items():
-        channel = Geometric(p=p)
-        terms = renewal(system, channel, max_wait)
+        cfg = RunConfig.build({"A": 1.0, "sigma": 1.0, "channel": Geometric(p=p), "max_wait": max_wait})
+        terms = cfg.terms
         value = {
-            name: ef_delta(terms, parse_policy(name, terms, channel.pmf()).waits)
+            name: ef_delta(terms, parse_policy(name, terms, cfg.channel.pmf()).waits)
             for name in ("zero-wait", "meas", "optimal")
         }
         rows.append(
-            Table1Row(
-                p=p,
-                zero_wait_theory=value["zero-wait"],
-                meas_theory=value["meas"],
-                optimal_theory=value["optimal"],
-                paper_zero_wait=paper_zw,
-                paper_meas=paper_meas,
-            )
-        )
+            Table1Row(p=p, zero_wait_theory=value["zero-wait"], meas_theory=value["meas"],
+                      optimal_theory=value["optimal"], paper_zero_wait=paper_zw, paper_meas=paper_meas)
+        )  # fmt: skip
     return rows
 
 
+def table1(
+    *, slots: int = TABLE1_SLOTS, seed: int = 1, progress: Callable[[str], None] | None = None
+) -> list[Table1Row]:
+    """Table 1 from theory and from simulated, recorded and analyzed runs (their time-average ||e||²)."""
+    from aoi_trace.analysis.report import analyze_log
+    from aoi_trace.recording import record
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="aoi-table1-") as tmp:
+        for row in table1_theory():
+            sims = {}
+            for policy in ("zero-wait", "meas"):
+                cfg = RunConfig.build({"A": 1.0, "sigma": 1.0, "channel": Geometric(p=row.p), "policy": policy})
+                out = Path(tmp) / f"p{row.p}-{policy}.mcap"
+                if progress:
+                    progress(f"p = {row.p}, {policy}: recording {slots:,} slots")
+                record(cfg, out=out, slots=slots, seed=seed, with_noise=False)
+                sims[policy] = analyze_log(out)["time_avg_sq_error"]
+                out.unlink()
+            rows.append(Table1Row(**{**asdict(row), "zero_wait_sim": sims["zero-wait"], "meas_sim": sims["meas"]}))
+    return rows
+
+
+def _sim(est: dict[str, float | None] | None) -> str:
+    if est is None or est["mean"] is None:
+        return ""
+    if est["ci95_low"] is None or est["ci95_high"] is None:
+        return f"{est['mean']:.3f}"
+    return f"{est['mean']:.3f} ± {(est['ci95_high'] - est['ci95_low']) / 2:.3f}"
+
+
 def format_table1(rows: list[Table1Row]) -> str:
-    head = (
-        f"{'p':>5} | {'zero-wait':>10} {'paper':>7} | {'MEAS':>10} {'paper':>7} | {'optimal':>10} {'gain vs MEAS':>12}"
-    )
+    with_sim = any(r.zero_wait_sim is not None for r in rows)
+    sim_w = 17
+    head = f"{'p':>5} | {'zero-wait':>9} {'paper':>6}" + (f" {'simulated':>{sim_w}}" if with_sim else "")
+    head += f" | {'MEAS':>9} {'paper':>6}" + (f" {'simulated':>{sim_w}}" if with_sim else "")
+    head += f" | {'optimal':>9} {'vs MEAS':>8}"
     lines = [
-        "Table 1: time-average squared error J = E[f(Δ)], A = 1, Σ = 1, geometric(p) delays",
+        "Table 1: time-average squared estimation error J = E[f(Δ)], A = 1, Σ = 1, geometric(p) delays",
         head,
         "-" * len(head),
     ]
     for r in rows:
-        gain = 100.0 * (r.meas_theory - r.optimal_theory) / r.meas_theory
-        lines.append(
-            f"{r.p:>5g} | {r.zero_wait_theory:>10.4f} {r.paper_zero_wait:>7g} | {r.meas_theory:>10.4f} "
-            f"{r.paper_meas:>7g} | {r.optimal_theory:>10.4f} {gain:>11.2f}%"
-        )
+        gain = 100.0 * (r.optimal_theory - r.meas_theory) / r.meas_theory
+        line = f"{r.p:>5g} | {r.zero_wait_theory:>9.4f} {r.paper_zero_wait:>6g}"
+        line += f" {_sim(r.zero_wait_sim):>{sim_w}}" if with_sim else ""
+        line += f" | {r.meas_theory:>9.4f} {r.paper_meas:>6g}"
+        line += f" {_sim(r.meas_sim):>{sim_w}}" if with_sim else ""
+        line += f" | {r.optimal_theory:>9.4f} {gain:>+7.2f}%"
+        lines.append(line)
+    if with_sim:
+        lines.append("simulated: mean ± half-width of the 95 % batch-means interval, recomputed from each MCAP log")
     return "\n".join(lines)

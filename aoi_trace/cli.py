@@ -177,10 +177,89 @@ def cmd_record(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
-    from aoi_trace.analysis.paper import format_table1, table1_theory
+def _say(message: str) -> None:
+    """Progress lines on stderr, on a terminal only."""
+    if sys.stderr.isatty():
+        print(f"  {message}", file=sys.stderr)
 
-    print(format_table1(table1_theory()))
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    import csv
+
+    from aoi_trace.analysis.report import CSV_COLUMNS, analyze_log, flat, format_row
+
+    rows, failed = [], False
+    for path in args.files:
+        try:
+            row = analyze_log(path, validate_crc=not args.no_crc)
+        except AoiTraceError as exc:
+            print(f"aoi-trace: error: {path}: {exc}", file=sys.stderr)
+            failed = True
+            continue
+        for w in row["warnings"]:
+            print(f"aoi-trace: warning: {path}: {w}", file=sys.stderr)
+        rows.append(row)
+    if args.json:
+        if rows:
+            print(json.dumps(rows[0] if len(args.files) == 1 else rows))
+    elif args.csv:
+        writer = csv.DictWriter(sys.stdout, fieldnames=CSV_COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow(flat(row))
+    else:
+        print("\n\n".join(format_row(r) for r in rows))
+    return EXIT_USAGE if failed else EXIT_OK
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from aoi_trace.analysis.paper import format_table1, table1
+
+    if args.slots < 1000:
+        raise ConfigError(f"--slots must be >= 1000, got {args.slots}")
+    rows = table1(slots=args.slots, seed=args.seed, progress=_say)
+    if args.json:
+        print(json.dumps([r.to_json() for r in rows]))
+    else:
+        print(format_table1(rows))
+    return EXIT_OK
+
+
+def cmd_figure(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from aoi_trace.analysis import figures
+
+    out = Path(args.output)
+    if args.kind == "waits":
+        figures.figure_waits(out)
+    else:
+        figures.figure_error_vs_p(out, slots=args.slots, seed=args.seed, progress=_say)
+    print(f"wrote {out}")
+    return EXIT_OK
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from aoi_trace.analysis import figures
+    from aoi_trace.analysis.paper import format_table1, table1
+    from aoi_trace.analysis.report import analyze_log, format_row
+    from aoi_trace.recording import record
+
+    runs = Path(args.runs)
+    runs.mkdir(parents=True, exist_ok=True)
+    print(f"The paper's case A = 1, Σ = 1, geometric:p=0.1, {args.slots:,} slots per policy, logs in {runs}/\n")
+    for policy in ("zero-wait", "meas", "optimal"):
+        cfg = RunConfig.build({"A": 1.0, "channel": "geometric:p=0.1", "policy": policy})
+        out = runs / f"{policy}.mcap"
+        record(cfg, out=out, slots=args.slots, seed=1, force=True)
+        print(format_row(analyze_log(out)) + "\n")
+    print(format_table1(table1(slots=args.table_slots, seed=1, progress=_say)) + "\n")
+    for name, make in (("waits", figures.figure_waits), ("error-vs-p", figures.figure_error_vs_p)):
+        path = runs / f"{name}.png"
+        make(path)
+        print(f"wrote {path}")
     return EXIT_OK
 
 
@@ -242,11 +321,56 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser(
-        "demo",
-        help="the main job: the paper's Table 1 from the exact theory",
-        description="Print the paper's Table 1 (A = 1, Σ = 1) from the exact theory: "
-        "zero-wait, MEAS and the exact optimum, next to the paper's printed numbers.",
+        "analyze",
+        help="recompute the error, E[f(Δ)] and E[Δ] from MCAP logs, next to the theory",
+        description="Recompute from each log (never from the simulator) the time-average squared estimation "
+        "error, the empirical E[f(Δ)] with f from the logged A and Σ, the renewal estimate from the departures "
+        "alone and E[Δ], with 95 %% batch-means intervals; the exact theory of the logged configuration; and the "
+        "checks: the logged AoI against the AoI recomputed from the departures, Theorem 1 (error average = "
+        "E[f(Δ)]) and, for orthogonal A, the corollary. A truncated log is analyzed up to its last complete "
+        "chunk, with a warning.",
     )
+    p.add_argument("files", nargs="+", metavar="FILE.mcap", help="one or more logs; one row each")
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--json", action="store_true", help="one JSON object (a list for several files)")
+    fmt.add_argument("--csv", action="store_true", help="CSV, a header and one row per file")
+    p.add_argument("--no-crc", action="store_true", help="skip the chunk CRC checks")
+    p.set_defaults(func=cmd_analyze)
+
+    p = sub.add_parser(
+        "table",
+        help="the paper's Table 1 from theory and from recorded and analyzed runs",
+        description="Table 1 of the paper (A = 1, Σ = 1, geometric(p)): zero-wait and MEAS from the exact theory "
+        "and from simulated, recorded and analyzed runs (95 %% intervals), the exact optimum, and the paper's "
+        "printed numbers side by side.",
+    )
+    p.add_argument("--slots", type=int, default=2_000_000, help="slots per simulated run (default 2000000)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--json", action="store_true", help="a JSON list of rows")
+    p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser(
+        "figure",
+        help="the paper's figures: waits (Fig. 2) or error-vs-p (Fig. 3)",
+        description="waits: g(y) against y for several p, MEAS and the exact optimum (Fig. 2). error-vs-p: J "
+        "against p for A in {0.5, 0.7, 0.9, 1}, zero-wait, MEAS and the optimum, theory as lines and "
+        "simulations as markers with 95 %% intervals (Fig. 3). PNG, SVG or PDF by the file's suffix.",
+    )
+    p.add_argument("kind", choices=("waits", "error-vs-p"), help="which figure")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.png", help="the image to write (.png, .svg, .pdf)")
+    p.add_argument("--slots", type=int, default=200_000, help="slots per simulated point of error-vs-p")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.set_defaults(func=cmd_figure)
+
+    p = sub.add_parser(
+        "demo",
+        help="the main job: the paper's case under three policies, Table 1 and the figures",
+        description="Record the paper's case (A = 1, p = 0.1) under zero-wait, MEAS and the exact optimum into "
+        "RUNS/, analyze the logs, print Table 1 from theory and simulation, and write both figures.",
+    )
+    p.add_argument("--runs", default="runs", help="output directory (default runs)")
+    p.add_argument("--slots", type=int, default=1_000_000, help="slots per recorded policy (default 1000000)")
+    p.add_argument("--table-slots", type=int, default=500_000, help="slots per Table 1 run (default 500000)")
     p.set_defaults(func=cmd_demo)
     return parser
 

@@ -278,3 +278,32 @@ def test_progress_bar_only_on_a_terminal(tmp_path):
     assert proc.returncode == 0
     assert "recorded 300,000 slots" in proc.stdout
     assert "slot/s" not in proc.stderr and "it/s" not in proc.stderr
+
+
+@pytest.mark.parametrize("name", ["d1_meas.mcap", "d2_optimal.mcap"])
+def test_sample_logs_open_in_the_node_reader_and_rerun_importer(tmp_path, name):
+    from test_mcap_writer import JS_DIR, _node_reader_ready, _rerun_env
+
+    path = SAMPLES / name
+    counts = dict(decode_all(path)["counts"])
+    reason = _node_reader_ready()
+    if reason:
+        pytest.skip(reason)
+    proc = subprocess.run(
+        ["node", str(JS_DIR / "read_mcap.mjs"), str(path)], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["topics"] == counts
+    rerun = Path(sys.executable).parent / "rerun"
+    if not rerun.exists():
+        pytest.skip("the rerun console script (rerun-sdk) is not installed beside python")
+    rrd = tmp_path / "x.rrd"
+    proc = subprocess.run(
+        [str(rerun), "mcap", "convert", str(path), "-o", str(rrd)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=_rerun_env(tmp_path / "home"),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert rrd.stat().st_size > 10_000

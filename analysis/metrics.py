@@ -1,0 +1,246 @@
+"""Streaming metrics over blocks of slots: what ``aoi-trace analyze`` computes from a log.
+
+Everything is recomputed from the blocks (from a log, never from the simulator's memory):
+the time-average squared error, the empirical E[f(Δ)] and E[Δ], the renewal estimate from the
+departures alone, and the consistency checks. Memory is O(block).
+
+Confidence intervals: batch means. The per-slot series are strongly correlated (Δ is a
+saw-tooth), so their slots are grouped into contiguous batches and the batch averages are
+treated as independent: ``mean ± t_{0.975, k-1} · sd(batches) / √k``. The batch rule: batches
+start one slot long and double in length (adjacent batches merged) whenever there would be
+``2 · MIN_BATCHES`` full ones, so a run of n slots ends with k ∈ [MIN_BATCHES, 2·MIN_BATCHES)
+equal batches of at least n / (2·MIN_BATCHES) slots (a partial last batch is left out of the
+interval, not of the mean). The intervals are valid when a batch is much longer than an AoI cycle;
+:class:`LogMetrics` warns when a batch spans fewer than 50 departures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aoi_trace.block import Block
+from aoi_trace.model import f_table
+
+MIN_BATCHES = 32
+FloatArray = NDArray[np.float64]
+
+
+def t_quantile_975(dof: int) -> float:
+    """The 97.5 % quantile of Student's t with ``dof`` degrees of freedom."""
+    from scipy.special import stdtrit  # imported here: scipy.special costs a fifth of a second
+
+    return float(stdtrit(dof, 0.975))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Estimate:
+    """A mean with its 95 % batch-means confidence interval."""
+
+    mean: float
+    ci95_low: float
+    ci95_high: float
+    batches: int
+    batch_slots: int
+
+    def to_json(self) -> dict[str, float | None]:
+        return {"mean": _num(self.mean), "ci95_low": _num(self.ci95_low), "ci95_high": _num(self.ci95_high)}
+
+    def covers(self, value: float) -> bool:
+        return self.ci95_low <= value <= self.ci95_high
+
+
+def _num(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+class BatchMeans:
+    """Batch means of k per-slot series at once, with the doubling batch rule of the module docstring."""
+
+    def __init__(self, columns: int, min_batches: int = MIN_BATCHES) -> None:
+        self.k, self.min_batches = columns, min_batches
+        self.batch = 1  # slots per batch
+        self.full: list[FloatArray] = []  # sums of the full batches, each (k,)
+        self.partial = np.zeros(columns)
+        self.fill = 0  # slots in the partial batch
+        self.total = np.zeros(columns)
+        self.n = 0
+
+    def add(self, values: FloatArray) -> None:
+        """Append per-slot values, shape (n, k)."""
+        n = values.shape[0]
+        self.total += values.sum(axis=0)
+        self.n += n
+        pos = 0
+        while pos < n:
+            take = min(self.batch - self.fill, n - pos)
+            if self.fill == 0 and take == self.batch:
+                # whole batches at once: as many as fit before the next doubling
+                room = 2 * self.min_batches - len(self.full)
+                count = min((n - pos) // self.batch, room)
+                sums = values[pos : pos + count * self.batch].reshape(count, self.batch, self.k).sum(axis=1)
+                self.full.extend(sums)
+                pos += count * self.batch
+            else:
+                self.partial += values[pos : pos + take].sum(axis=0)
+                self.fill += take
+                pos += take
+                if self.fill == self.batch:
+                    self.full.append(self.partial)
+                    self.partial, self.fill = np.zeros(self.k), 0
+            if len(self.full) >= 2 * self.min_batches:
+                self._double()
+
+    def _double(self) -> None:
+        sums = np.asarray(self.full)
+        self.full = list(sums[0::2] + sums[1::2])
+        # the partial batch's slots now count toward a batch twice as long
+        self.batch *= 2
+
+    def estimates(self) -> list[Estimate]:
+        """One Estimate per column; the interval is NaN while there are fewer than 2 full batches."""
+        mean = self.total / self.n if self.n else np.full(self.k, np.nan)
+        k = len(self.full)
+        if k < 2:
+            return [
+                Estimate(mean=float(m), ci95_low=math.nan, ci95_high=math.nan, batches=k, batch_slots=self.batch)
+                for m in mean
+            ]
+        batch_means = np.asarray(self.full) / self.batch
+        half = t_quantile_975(k - 1) * batch_means.std(axis=0, ddof=1) / math.sqrt(k)
+        return [
+            Estimate(mean=float(m), ci95_low=float(m - h), ci95_high=float(m + h), batches=k, batch_slots=self.batch)
+            for m, h in zip(mean, half, strict=True)
+        ]
+
+
+class FTable:
+    """f(Δ) from A and Σ, extended on demand as larger AoI values appear."""
+
+    def __init__(self, A: FloatArray, Sigma: FloatArray) -> None:
+        self.A, self.Sigma = A, Sigma
+        self.values = f_table(A, Sigma, 256)
+
+    def __call__(self, aoi: NDArray[np.int64]) -> FloatArray:
+        top = int(aoi.max()) if aoi.size else 0
+        if top >= self.values.size:
+            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size))
+        return self.values[aoi]
+
+    def F(self, m: NDArray[np.int64]) -> FloatArray:
+        """F(m) = Σ_{j<m} f(j)."""
+        top = int(m.max()) if m.size else 0
+        if top >= self.values.size:
+            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size))
+        cum = np.concatenate(([0.0], np.cumsum(self.values)))
+        return cum[m]
+
+
+@dataclass
+class LogMetrics:
+    """Accumulate the metrics of one log block by block (DESIGN §3, Theorem 1).
+
+    Parameters
+    ----------
+    A, Sigma : (d, d) arrays
+        From the log's configuration; f(Δ) is built from them.
+    """
+
+    A: FloatArray
+    Sigma: FloatArray
+    f: FTable = field(init=False)
+    series: BatchMeans = field(init=False)
+    slots: int = 0
+    packets: int = 0
+    aoi_mismatches: int = 0
+    first_mismatch: int | None = None
+    renewal_sum: float = 0.0
+    renewal_slots: int = 0
+    first_slot: int | None = None
+    _last_generated: int = 0  # S of the newest departure so far (the estimator knows X[0]: T = 0)
+    _last_departure: int = 0  # D_{k-1}
+    _last_transmission: int = 0  # Y_{k-1}
+
+    def __post_init__(self) -> None:
+        self.f = FTable(self.A, self.Sigma)
+        # columns: ||x - x̂||², f(Δ), Δ, ||x - x̂||² - f(Δ)
+        self.series = BatchMeans(4)
+
+    def add(self, block: Block) -> None:
+        n = len(block)
+        if n == 0:
+            return
+        if self.first_slot is None:
+            self.first_slot = block.first_slot
+        e = block.x - block.x_hat
+        sq = np.einsum("ij,ij->i", e, e)
+        fa = self.f(block.aoi)
+        self.series.add(np.column_stack((sq, fa, block.aoi.astype(np.float64), sq - fa)))
+        self._check_aoi(block)
+        self._renewal(block)
+        self.slots += n
+        self.packets += len(block.departures)
+
+    def _check_aoi(self, block: Block) -> None:
+        """Δ[n] = n - S of the newest departure at or before n, recomputed from the departures."""
+        dep = block.departures
+        idx = np.searchsorted(dep.slot, block.slot, side="right") - 1
+        generated = np.where(idx >= 0, dep.generated_slot[np.maximum(idx, 0)], self._last_generated)
+        expected = block.slot - generated
+        bad = np.flatnonzero(expected != block.aoi)
+        if bad.size:
+            self.aoi_mismatches += int(bad.size)
+            if self.first_mismatch is None:
+                self.first_mismatch = int(block.slot[bad[0]])
+        if len(dep):
+            self._last_generated = int(dep.generated_slot[-1])
+
+    def _renewal(self, block: Block) -> None:
+        """ζ_k = F(Y_{k-1} + D_k - D_{k-1}) - F(Y_{k-1}) summed over complete cycles (Theorem 1's proof)."""
+        dep = block.departures
+        if not len(dep):
+            return
+        prev_d = np.concatenate(([self._last_departure], dep.slot[:-1]))
+        prev_y = np.concatenate(([self._last_transmission], dep.transmission[:-1]))
+        cycle = dep.slot - prev_d
+        self.renewal_sum += float(np.sum(self.f.F(prev_y + cycle) - self.f.F(prev_y)))
+        self.renewal_slots += int(np.sum(cycle))
+        self._last_departure, self._last_transmission = int(dep.slot[-1]), int(dep.transmission[-1])
+
+    def estimates(self) -> tuple[Estimate, Estimate, Estimate, Estimate]:
+        """||x - x̂||², f(Δ), Δ and their difference ||x - x̂||² - f(Δ), each with its interval."""
+        sq, fa, aoi, diff = self.series.estimates()
+        return sq, fa, aoi, diff
+
+    def report(self) -> dict[str, Any]:
+        """The metrics as ``analyze --json`` prints them (without the theory columns)."""
+        sq, fa, aoi, diff = self.estimates()
+        warnings = []
+        if self.first_slot not in (None, 0):
+            warnings.append(f"the log starts at slot {self.first_slot}, not 0: the AoI check assumes T = 0 before it")
+        per_batch = self.packets * sq.batch_slots / max(self.slots, 1)
+        if sq.batches >= 2 and per_batch < 50:
+            warnings.append(
+                f"a batch holds about {per_batch:.0f} departures (< 50): the confidence intervals may be too "
+                f"narrow; record more slots"
+            )
+        theorem1 = diff.covers(0.0) if math.isfinite(diff.ci95_low) else None
+        return {
+            "slots": self.slots,
+            "packets": self.packets,
+            "time_avg_sq_error": sq.to_json(),
+            "ef_delta_empirical": fa.to_json(),
+            "e_delta_empirical": aoi.to_json(),
+            "ef_delta_renewal": self.renewal_sum / self.renewal_slots if self.renewal_slots else None,
+            "aoi_consistent": self.aoi_mismatches == 0,
+            "aoi_mismatches": self.aoi_mismatches,
+            "theorem1_consistent": theorem1,
+            "sq_error_minus_ef_delta": diff.to_json(),
+            "batches": sq.batches,
+            "batch_slots": sq.batch_slots,
+            "warnings": warnings,
+        }

@@ -1,0 +1,143 @@
+"""``aoi-trace analyze``: the metrics of a log next to the exact theory of its configuration."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aoi_trace.analysis.metrics import LogMetrics
+from aoi_trace.config import RunConfig
+from aoi_trace.errors import AoiTraceError
+from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.theory import e_delta, ef_delta
+
+ESTIMATE_KEYS = ("time_avg_sq_error", "ef_delta_empirical", "e_delta_empirical")
+
+
+def theory_of(config: dict[str, Any] | None) -> tuple[float | None, float | None, str | None]:
+    """(E[f(Δ)], E[Δ], why-not) of a logged configuration; None where infinite or not computable."""
+    if not config or "channel" not in config or "policy" not in config:
+        return None, None, "the log's configuration names no channel and policy: no theory columns"
+    try:
+        cfg = RunConfig.build(
+            {
+                "A": config["A"],
+                "B": config.get("B"),
+                "sigma": config["Sigma"],
+                "K": config.get("K", 0),
+                "channel": config["channel"],
+                "policy": config["policy"],
+                "max_wait": config.get("max_wait"),
+            }
+        )
+    except (AoiTraceError, KeyError, TypeError) as exc:
+        return None, None, f"the theory of the logged configuration cannot be computed: {exc}"
+    ef = ef_delta(cfg.terms, cfg.policy.waits)
+    return (ef if math.isfinite(ef) else None), e_delta(cfg.channel.pmf(), cfg.policy.waits), None
+
+
+def is_orthogonal(A: np.ndarray) -> bool:
+    return bool(np.allclose(A.T @ A, np.eye(A.shape[0]), atol=1e-12))
+
+
+def analyze_log(path: str | Path, *, validate_crc: bool = True) -> dict[str, Any]:
+    """Read a log and compute every metric of ``analyze --json`` (one row)."""
+    with open_log(path, validate_crc=validate_crc) as log:
+        config = log.config
+        notes: list[str] = []
+        if config is None or "A" not in config or "Sigma" not in config:
+            notes.append("the log has no aoi_trace.config with A and Sigma: f(Δ) is taken as Δ (A = 1, Σ = 1)")
+            A, Sigma = np.eye(log.d), np.eye(log.d) / log.d
+        else:
+            A, Sigma = np.array(config["A"], dtype=float), np.array(config["Sigma"], dtype=float)
+        metrics = LogMetrics(A=A, Sigma=Sigma)
+        for block in log.blocks():
+            metrics.add(block)
+        notes = list(log.warnings) + notes
+    row: dict[str, Any] = {"path": str(path)}
+    row.update(metrics.report())
+    row["warnings"] = notes + row["warnings"]
+    ef_theory, ed_theory, why = theory_of(config)
+    if why:
+        row["warnings"].append(why)
+    row["ef_delta_theory"] = ef_theory
+    row["e_delta_theory"] = ed_theory
+    row["channel"] = (config or {}).get("channel")
+    row["policy"] = (config or {}).get("policy")
+    row["seed"] = (config or {}).get("seed")
+    if is_orthogonal(A):
+        # Corollary 1: f(j) = tr(Σ) j, so E[f(Δ)] = tr(Σ) E[Δ] and J = tr(Σ) E[Δ]
+        ef, ed = row["ef_delta_empirical"]["mean"], row["e_delta_empirical"]["mean"]
+        row["corollary_consistent"] = bool(
+            ef is not None
+            and ed is not None
+            and math.isclose(ef, float(np.trace(Sigma)) * ed, rel_tol=1e-9)
+            and row["theorem1_consistent"] is not False
+        )
+    else:
+        row["corollary_consistent"] = None
+    return row
+
+
+CSV_COLUMNS = (
+    "path", "slots", "packets",
+    "time_avg_sq_error", "time_avg_sq_error_ci95_low", "time_avg_sq_error_ci95_high",
+    "ef_delta_empirical", "ef_delta_empirical_ci95_low", "ef_delta_empirical_ci95_high",
+    "e_delta_empirical", "e_delta_empirical_ci95_low", "e_delta_empirical_ci95_high",
+    "ef_delta_renewal", "ef_delta_theory", "e_delta_theory",
+    "aoi_consistent", "theorem1_consistent", "corollary_consistent", "channel", "policy", "seed",
+)  # fmt: skip
+
+
+def flat(row: dict[str, Any]) -> dict[str, Any]:
+    """One flat dict: each estimate as ``name``, ``name_ci95_low``, ``name_ci95_high``."""
+    out = dict(row)
+    for key in ESTIMATE_KEYS:
+        est = row[key]
+        out[key], out[f"{key}_ci95_low"], out[f"{key}_ci95_high"] = est["mean"], est["ci95_low"], est["ci95_high"]
+    return {k: out.get(k) for k in CSV_COLUMNS}
+
+
+def _fmt(x: Any) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "NO"
+    if isinstance(x, float):
+        return f"{x:.6g}"
+    if isinstance(x, int):
+        return f"{x:,}"
+    return str(x)
+
+
+def format_row(row: dict[str, Any]) -> str:
+    """A readable report of one log."""
+
+    def est(key: str) -> str:
+        e = row[key]
+        if e["mean"] is None:
+            return "—"
+        if e["ci95_low"] is None:
+            return f"{e['mean']:.6g}"
+        return f"{e['mean']:.6g}  [{e['ci95_low']:.6g}, {e['ci95_high']:.6g}]"
+
+    lines = [
+        f"{row['path']}",
+        f"  slots {_fmt(row['slots'])}, packets {_fmt(row['packets'])}, channel {_fmt(row['channel'])}, "
+        f"policy {_fmt(row['policy'])}",
+        f"  time-average ||x - x̂||²   {est('time_avg_sq_error')}",
+        f"  E[f(Δ)] empirical         {est('ef_delta_empirical')}",
+        f"  E[f(Δ)] renewal estimate  {_fmt(row['ef_delta_renewal'])}",
+        f"  E[f(Δ)] theory            {_fmt(row['ef_delta_theory'])}",
+        f"  E[Δ] empirical            {est('e_delta_empirical')}",
+        f"  E[Δ] theory               {_fmt(row['e_delta_theory'])}",
+        f"  AoI consistent with departures: {_fmt(row['aoi_consistent'])}; Theorem 1 (error = E[f(Δ)]): "
+        f"{_fmt(row['theorem1_consistent'])}"
+        + ("" if row["corollary_consistent"] is None else f"; corollary: {_fmt(row['corollary_consistent'])}"),
+        f"  95 % intervals from {row['batches']} batch means of {row['batch_slots']:,} slots",
+    ]
+    lines += [f"  warning: {w}" for w in row["warnings"]]
+    return "\n".join(lines)
