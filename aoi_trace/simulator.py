@@ -159,10 +159,12 @@ def _scan_scalar(a: float, keep: NDArray[np.bool_] | None, drive: FloatArray, x_
     acc = np.zeros(chunks)
     drt = np.ascontiguousarray(dr.T)
     kpt = None if kp is None else np.ascontiguousarray(kp.T)
+    coef = None if kpt is None else np.where(kpt, a, 0.0)  # a where the recursion goes on, 0 at a reset
     for i in range(sub):
-        acc *= a
-        if kpt is not None:
-            acc *= kpt[i]
+        if coef is None:
+            acc *= a
+        else:
+            acc *= coef[i]
         acc += drt[i]
         zero_state[i] = acc
     with np.errstate(over="ignore", invalid="ignore"):
@@ -172,8 +174,12 @@ def _scan_scalar(a: float, keep: NDArray[np.bool_] | None, drive: FloatArray, x_
         entry = np.concatenate(([x_in], ends[:-1]))
         free = powers[:, None] * entry[None, :]
         if alive is not None:
-            free = np.where(alive, free, 0.0)
-    return (zero_state + free).T.reshape(chunks * sub)[:n]
+            if np.all(np.isfinite(powers)):
+                free *= alive
+            else:  # where() and not a product: inf · 0 would be nan
+                free = np.where(alive, free, 0.0)
+    zero_state += free
+    return zero_state.T.reshape(chunks * sub)[:n]
 
 
 def _times(rows: FloatArray, M: FloatArray) -> FloatArray:
@@ -266,20 +272,22 @@ class Simulator:
         sc = self._sched
         slots = np.arange(s0, s1, dtype=np.int64)
 
-        # events inside [s0, s1); the schedule starts with the newest departure at or before s0
-        in_s = (sc.generated >= s0) & (sc.generated < s1) & (sc.packet > 0)
-        in_d = (sc.departed >= s0) & (sc.departed < s1) & (sc.packet > 0)
+        # events inside [s0, s1): slices, as S_k and D_k increase with k. The schedule starts with
+        # the newest departure at or before s0 (packet 0, the start, at s0 = 0; it is no event)
+        s_lo, s_hi = np.searchsorted(sc.generated, (s0, s1), side="left")
+        first, d_hi = np.searchsorted(sc.departed, (s0, s1), side="left")  # first: the first departure >= s0
+        s_lo = max(int(s_lo), 1)  # index 0 is generated before s0, or is packet 0
+        ev = slice(first + int(sc.packet[first] == 0), d_hi)
         is_sample = np.zeros(n + 1, dtype=bool)  # is_sample[m]: slot s0 + m - 1 is a sample slot
-        is_sample[sc.generated[in_s] - s0 + 1] = True
-        is_departure = np.zeros(n, dtype=bool)  # packet 0 included: it "departs" at slot 0
-        departed_here = sc.departed[(sc.departed >= s0) & (sc.departed < s1)]
-        is_departure[departed_here - s0] = True
+        is_sample[sc.generated[s_lo:s_hi] - s0 + 1] = True
         is_sample[0] = self._prev_was_sample
+        departed_here = sc.departed[first:d_hi]  # packet 0 included: it "departs" at slot 0
+        is_departure = np.zeros(n, dtype=bool)
+        is_departure[departed_here - s0] = True
 
         # AoI: Δ[n] = n - S of the newest departure at or before n (a run of each index)
-        first = int(np.searchsorted(sc.departed, s0, side="left"))  # the first departure >= s0
         bounds = np.concatenate(([0], departed_here - s0, [n]))
-        newest = np.repeat(np.arange(first - 1, first + departed_here.size), np.diff(bounds))
+        newest = np.repeat(np.arange(first - 1, d_hi), np.diff(bounds))
         aoi = slots - sc.generated[newest]
 
         # W[n-1] drives slot n: the first row is the carry from the previous block
@@ -304,16 +312,16 @@ class Simulator:
         u = -_times(x_hat, self._K)
 
         samples = Samples(
-            packet=sc.packet[in_s],
-            slot=sc.generated[in_s],
-            wait=sc.wait[in_s],
-            prev_transmission=np.concatenate(([0], sc.transmission[:-1]))[in_s],
+            packet=sc.packet[s_lo:s_hi],
+            slot=sc.generated[s_lo:s_hi],
+            wait=sc.wait[s_lo:s_hi],
+            prev_transmission=sc.transmission[s_lo - 1 : s_hi - 1],
         )
         departures = Departures(
-            packet=sc.packet[in_d],
-            generated_slot=sc.generated[in_d],
-            slot=sc.departed[in_d],
-            transmission=sc.transmission[in_d],
+            packet=sc.packet[ev],
+            generated_slot=sc.generated[ev],
+            slot=sc.departed[ev],
+            transmission=sc.transmission[ev],
         )
 
         # carry to the next block
