@@ -163,6 +163,8 @@ class _Chunk:
 
     number: int  # position among the file's chunks, from 0
     offset: int  # file offset of the Chunk record's opcode
+    start_time: int
+    end_time: int
     compression: str
     uncompressed_size: int
     crc: int
@@ -186,6 +188,7 @@ class _Scan:
     chunks: list[_Chunk] = field(default_factory=list)
     loose_messages: list[tuple[int, int]] = field(default_factory=list)  # (body offset, length)
     truncated: bool = False
+    data_end: bool = False  # the DataEnd record was read: every chunk is there
     stop_offset: int = 0
     stop_reason: str = ""
     notes: list[str] = field(default_factory=list)
@@ -276,6 +279,8 @@ def _scan(f: _File) -> _Scan:
                 out.library = c.string()
             elif opcode == Opcode.FOOTER:
                 break
+            elif opcode == Opcode.DATA_END:
+                out.data_end = True
             elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
                 rec: Schema | Channel
                 if opcode == Opcode.SCHEMA:
@@ -328,8 +333,7 @@ def _opcode_name(opcode: int) -> str:
 def _chunk_header(f: _File, number: int, pos: int, body: int, length: int) -> _Chunk:
     # Fixed fields (40 bytes with an empty compression name), then the compressed records.
     c = _Cursor(f.read(body, min(length, 64)))
-    c.u("<Q")  # message_start_time
-    c.u("<Q")  # message_end_time
+    start_time, end_time = c.u("<Q"), c.u("<Q")
     uncompressed_size, crc = c.u("<Q"), c.u("<I")
     name_length = c.u("<I")
     if 32 + name_length + 8 > length:
@@ -343,7 +347,7 @@ def _chunk_header(f: _File, number: int, pos: int, body: int, length: int) -> _C
         raise _Malformed(f"its records claim {data_length} bytes, more than the record holds")
     if uncompressed_size > _MAX_UNCOMPRESSED_CHUNK:
         raise _Malformed(f"it claims an absurd uncompressed size of {uncompressed_size} bytes")
-    return _Chunk(number, pos, compression, uncompressed_size, crc, data_offset, data_length)
+    return _Chunk(number, pos, start_time, end_time, compression, uncompressed_size, crc, data_offset, data_length)
 
 
 def _load_chunk(f: _File, chunk: _Chunk, validate_crc: bool) -> bytes:
@@ -713,6 +717,10 @@ class _Assembler:
             for topic in topics:
                 cols = part.get(topic)
                 slots = cols["slot"] if cols is not None else np.zeros(0, dtype=np.int64)
+                if cols is not None and slots.size > 1 and not bool(np.all(slots[1:] > slots[:-1])):
+                    order = np.argsort(slots, kind="stable")  # out of order inside the part
+                    cols = part[topic] = {k: v[order] for k, v in cols.items()}
+                    slots = cols["slot"]
                 why = _first_bad_slot(topic, slots, first, n)
                 if why:
                     raise self._fail(why)
@@ -883,10 +891,8 @@ class LogReader:
                 f"{self.path} is truncated ({scan.stop_reason}) before its first complete chunk; "
                 "no slot can be recovered"
             )
-        self.fast_path = fast and self._recorder_format(scan)
-        if self.fast_path:
-            self._open_fast(scan)
-        else:
+        self.fast_path = fast and self._recorder_format(scan) and self._open_fast(scan)
+        if not self.fast_path:
             self._open_general(scan)
         cd, _ = _config_dimensions(self.config)
         if cd is not None and cd != self.d:
@@ -928,23 +934,40 @@ class LogReader:
                 self.warnings.append(f"the log has no {topic} channel; its table is empty")
         self.has_noise = sc.TOPIC_NOISE in topics
 
-    def _open_fast(self, scan: _Scan) -> None:
+    def _open_fast(self, scan: _Scan) -> bool:
+        """Prepare the fast path; False if the chunks are not laid out as the recorder does."""
         topics = self._topic_channels(scan.channels)
-        self._check_topics(topics)
         dims = None
-        for chunk in scan.chunks:
-            if chunk.uncompressed_size:
+        for i, chunk in enumerate(scan.chunks):
+            if chunk.uncompressed_size == 0:
+                continue
+            try:
                 dims = self._dimensions_of(chunk)
-                if dims is not None:
-                    break
+            except LogError:
+                if scan.truncated and i == len(scan.chunks) - 1:
+                    break  # a torn last chunk: dropped below
+                raise
+            if dims is None:
+                return False  # not the recorder's message lengths
+            break
         if dims is None:
             d, q = _config_dimensions(self.config)
             if d is None or q is None:
-                raise LogError(f"{self.path} has no slots and no configuration: its dimensions are unknown")
+                return False
             dims = (d, q)
         self.d, self.q = dims
         self._layouts = {ids[0]: _channel_layout(t, ids[0], self.d, self.q) for t, ids in topics.items()}
-        self._update_decoders(scan)  # for chunks the indexes do not describe (built here: threads share them)
+        # The recorder's chunks hold whole slots in increasing time order and are indexed
+        # exactly; only the last chunk of a truncated file may have lost its indexes. Anything
+        # else (another writer claiming the library) is read by the general path.
+        body = scan.chunks[:-1] if scan.truncated else scan.chunks
+        if not all(self._indexes_fit(c) for c in body) or any(
+            a.end_time >= b.start_time for a, b in zip(scan.chunks, scan.chunks[1:], strict=False)
+        ):
+            self._layouts = {}
+            return False
+        self._check_topics(topics)
+        self._update_decoders(scan)  # for a chunk the indexes do not describe (built here: threads share them)
         state_id = topics[sc.TOPIC_STATE][0]
         slots = 0
         for i, chunk in enumerate(scan.chunks):
@@ -963,17 +986,21 @@ class LogReader:
                 break
             state = part.get(sc.TOPIC_STATE)
             slots += 0 if state is None else int(state["slot"].size)
-        if scan.truncated and not self._chunks:
+        if scan.truncated and slots == 0:
             raise LogError(f"{self.path} is truncated ({scan.stop_reason}); no complete chunk can be recovered")
         self.slots = slots
         if scan.truncated:
-            self.warnings.insert(0, self._truncation_warning(scan, slots, len(self._chunks)))
+            self.warnings.insert(0, self._truncation_warning(scan, slots, len(self._chunks), exact=True))
+        return True
 
-    def _truncation_warning(self, scan: _Scan, slots: int, chunks: int) -> str:
-        return (
-            f"the log is truncated ({scan.stop_reason}; no summary): recovered {slots} slots "
-            f"from {chunks} complete chunks"
+    def _truncation_warning(self, scan: _Scan, slots: int, chunks: int, *, exact: bool) -> str:
+        where = "in its summary, after all its data" if scan.data_end else "no summary"
+        text = (
+            f"the log is truncated ({scan.stop_reason}; {where}): recovered {slots} slots from {chunks} complete chunks"
         )
+        if not exact and not scan.data_end:
+            text += " (the events near the cut are complete if each topic was written in slot order)"
+        return text
 
     def _dimensions_of(self, chunk: _Chunk) -> tuple[int, int] | None:
         buf = _load_chunk(self._file, chunk, self.validate_crc)
@@ -1086,14 +1113,17 @@ class LogReader:
             add(self._decode_groups(groups))
         if scan.loose_messages:
             add(self._decode_loose(scan))
+        self._update_decoders(scan)  # checks the schema of every contract channel, even an empty one
         topics = self._topic_channels(scan.channels)
         self._check_topics(topics)
         merged = {t: _concat_columns(p) for t, p in parts.items()}
         self._part = self._validated(merged, scan)
         state = self._part[sc.TOPIC_STATE]
         self.slots = int(state["slot"].size)
+        if scan.truncated and self.slots == 0:
+            raise LogError(f"{self.path} is truncated ({scan.stop_reason}); no complete chunk can be recovered")
         if scan.truncated:
-            self.warnings.insert(0, self._truncation_warning(scan, self.slots, len(self._chunks)))
+            self.warnings.insert(0, self._truncation_warning(scan, self.slots, len(self._chunks), exact=False))
 
     def _decode_loose(self, scan: _Scan) -> dict[str, Columns]:
         """Messages outside chunks (an unchunked file), decoded in batches."""
@@ -1109,6 +1139,8 @@ class LogReader:
 
     def _validated(self, merged: dict[str, Columns], scan: _Scan) -> dict[str, Columns]:
         """Sort every topic by slot, fix d and q, and trim a truncated log to its common prefix."""
+        # In file order, the last event of a topic bounds what a cut can have lost of it.
+        last_events = {t: int(merged[t]["slot"][-1]) for t in sc.EVENT_TOPICS if t in merged and merged[t]["slot"].size}
         for topic, cols in merged.items():
             slot = cols["slot"]
             if slot.size > 1 and not bool(np.all(slot[1:] >= slot[:-1])):
@@ -1142,21 +1174,25 @@ class LogReader:
                     f"but {sc.TOPIC_STATE} has x of length {self.d}"
                 )
         per_slot = [sc.TOPIC_STATE, sc.TOPIC_ESTIMATE] + ([sc.TOPIC_NOISE] if self.has_noise else [])
-        if scan.truncated:
-            merged = self._common_prefix(merged, per_slot)
+        if scan.truncated and not scan.data_end:
+            merged = self._common_prefix(merged, per_slot, last_events)
         return merged
 
-    def _common_prefix(self, merged: dict[str, Columns], per_slot: list[str]) -> dict[str, Columns]:
-        """Trim a truncated log to the slots every per-slot topic covers one by one from the start.
+    def _common_prefix(
+        self, merged: dict[str, Columns], per_slot: list[str], last_events: dict[str, int]
+    ) -> dict[str, Columns]:
+        """Trim a truncated log to the slots whose messages all survived the cut.
 
-        A writer that interleaves topics unevenly across chunks loses different slots of each
-        topic to a cut; what all of them have, without a gap, is the recovered prefix.
+        A per-slot topic is complete up to its first missing slot. An event topic is complete up
+        to (and including) the slot of its last message in file order, if the writer wrote each
+        topic in slot order, as the contract asks (DESIGN §5); for a writer that did not, the
+        recovered events near the cut may be incomplete.
         """
         if any(merged[t]["slot"].size == 0 for t in per_slot):
             start = end = 0
         else:
             start = max(int(merged[t]["slot"][0]) for t in per_slot)
-            end = None
+            end = min(last + 1 for last in last_events.values()) if last_events else None
             for t in per_slot:
                 s = merged[t]["slot"]
                 s = s[s >= start]
@@ -1164,6 +1200,7 @@ class LogReader:
                 run = int(gaps[0]) if gaps.size else int(s.size)
                 end = start + run if end is None else min(end, start + run)
             assert end is not None
+            end = max(end, start)
         for t, cols in merged.items():
             s = cols["slot"]
             keep = (s >= start) & (s < end)
