@@ -10,8 +10,9 @@ treated as independent: ``mean ± t_{0.975, k-1} · sd(batches) / √k``. The ba
 start one slot long and double in length (adjacent batches merged) whenever there would be
 ``2 · MIN_BATCHES`` full ones, so a run of n slots ends with k ∈ [MIN_BATCHES, 2·MIN_BATCHES)
 equal batches of at least n / (2·MIN_BATCHES) slots (a partial last batch is left out of the
-interval, not of the mean). The intervals are valid when a batch is much longer than an AoI cycle;
-:class:`LogMetrics` warns when a batch spans fewer than 50 departures.
+interval, not of the mean). The intervals are valid when a batch is much longer than an AoI cycle:
+on a short log :class:`LogMetrics` merges batches (down to 8) until each spans 50 departures, and
+warns when even then a batch spans fewer.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from aoi_trace.block import Block
 from aoi_trace.model import f_table
 
 MIN_BATCHES = 32
+MIN_FINAL_BATCHES = 8
+DEPARTURES_PER_BATCH = 50
 FloatArray = NDArray[np.float64]
 
 
@@ -101,19 +104,25 @@ class BatchMeans:
         # the partial batch's slots now count toward a batch twice as long
         self.batch *= 2
 
-    def estimates(self) -> list[Estimate]:
-        """One Estimate per column; the interval is NaN while there are fewer than 2 full batches."""
+    def estimates(self, merges: int = 0) -> list[Estimate]:
+        """One Estimate per column; the interval is NaN while there are fewer than 2 full batches.
+
+        ``merges`` times, adjacent batches are merged first (an odd last batch is then left out).
+        """
         mean = self.total / self.n if self.n else np.full(self.k, np.nan)
-        k = len(self.full)
+        sums, batch = np.asarray(self.full).reshape(-1, self.k), self.batch
+        for _ in range(merges):
+            even = sums.shape[0] // 2 * 2
+            sums, batch = sums[0:even:2] + sums[1:even:2], batch * 2
+        k = sums.shape[0]
         if k < 2:
             return [
-                Estimate(mean=float(m), ci95_low=math.nan, ci95_high=math.nan, batches=k, batch_slots=self.batch)
+                Estimate(mean=float(m), ci95_low=math.nan, ci95_high=math.nan, batches=k, batch_slots=batch)
                 for m in mean
             ]
-        batch_means = np.asarray(self.full) / self.batch
-        half = t_quantile_975(k - 1) * batch_means.std(axis=0, ddof=1) / math.sqrt(k)
+        half = t_quantile_975(k - 1) * (sums / batch).std(axis=0, ddof=1) / math.sqrt(k)
         return [
-            Estimate(mean=float(m), ci95_low=float(m - h), ci95_high=float(m + h), batches=k, batch_slots=self.batch)
+            Estimate(mean=float(m), ci95_low=float(m - h), ci95_high=float(m + h), batches=k, batch_slots=batch)
             for m, h in zip(mean, half, strict=True)
         ]
 
@@ -212,8 +221,16 @@ class LogMetrics:
         self._last_departure, self._last_transmission = int(dep.slot[-1]), int(dep.transmission[-1])
 
     def estimates(self) -> tuple[Estimate, Estimate, Estimate, Estimate]:
-        """||x - x̂||², f(Δ), Δ and their difference ||x - x̂||² - f(Δ), each with its interval."""
-        sq, fa, aoi, diff = self.series.estimates()
+        """||x - x̂||², f(Δ), Δ and their difference ||x - x̂||² - f(Δ), each with its interval.
+
+        On a short log, batches are merged (down to MIN_FINAL_BATCHES) until each spans about
+        DEPARTURES_PER_BATCH departures, so that adjacent batch means are nearly independent.
+        """
+        merges, batches = 0, len(self.series.full)
+        per_batch = self.packets / max(self.slots, 1) * self.series.batch
+        while per_batch < DEPARTURES_PER_BATCH and batches // 2 >= MIN_FINAL_BATCHES:
+            merges, batches, per_batch = merges + 1, batches // 2, per_batch * 2
+        sq, fa, aoi, diff = self.series.estimates(merges)
         return sq, fa, aoi, diff
 
     def report(self) -> dict[str, Any]:
@@ -223,10 +240,10 @@ class LogMetrics:
         if self.first_slot not in (None, 0):
             warnings.append(f"the log starts at slot {self.first_slot}, not 0: the AoI check assumes T = 0 before it")
         per_batch = self.packets * sq.batch_slots / max(self.slots, 1)
-        if sq.batches >= 2 and per_batch < 50:
+        if sq.batches >= 2 and per_batch < DEPARTURES_PER_BATCH:
             warnings.append(
-                f"a batch holds about {per_batch:.0f} departures (< 50): the confidence intervals may be too "
-                f"narrow; record more slots"
+                f"a batch holds about {per_batch:.0f} departures (< {DEPARTURES_PER_BATCH}): the confidence "
+                f"intervals may be too narrow; record more slots"
             )
         theorem1 = diff.covers(0.0) if math.isfinite(diff.ci95_low) else None
         return {

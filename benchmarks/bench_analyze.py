@@ -1,0 +1,75 @@
+"""Analyze throughput (read + every metric), against the ``mcap`` package's decoded-message path.
+
+usage: python benchmarks/bench_analyze.py [--slots N] [--baseline-slots N] [--memory-slots N]
+
+Records the record benchmark's 2·10⁶-slot log (d = 1, zstd, A = 1, geometric:p=0.1, MEAS) and
+prints, on this machine, the time of ``analyze_log`` (CRC checks on) in slots/s, next to
+``iter_decoded_messages`` of mcap-protobuf-support over the same file (on its first
+``--baseline-slots`` slots, scaled), and the ratio. With ``--memory-slots N`` (10⁸ in the notes)
+it also records an N-slot log without noise and reports the peak memory of ``aoi-trace analyze``
+on it (``/usr/bin/time -v``). Targets: >= 2,000,000 slots/s, >= 20x, memory bounded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from bench_reader import bench_baseline
+
+from aoi_trace.analysis.report import analyze_log
+from aoi_trace.config import RunConfig
+from aoi_trace.recording import record
+
+CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
+
+
+def peak_memory(path: Path) -> str:
+    cli = str(Path(sys.executable).parent / "aoi-trace")
+    proc = subprocess.run(["/usr/bin/time", "-v", cli, "analyze", str(path), "--json"], capture_output=True, text=True)
+    keep = [ln.strip() for ln in proc.stderr.splitlines() if "Maximum resident" in ln or "Elapsed (wall" in ln]
+    return "; ".join(keep)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--slots", type=int, default=2_000_000)
+    ap.add_argument("--baseline-slots", type=int, default=200_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--memory-slots", type=int, default=0, help="also measure peak memory on a log this long")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-"))
+    try:
+        cfg = RunConfig.build(CASE)
+        path = tmp / "bench.mcap"
+        record(cfg, out=path, slots=args.slots, seed=1)
+        size = path.stat().st_size
+        best = float("inf")
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            row = analyze_log(path)
+            best = min(best, time.perf_counter() - t)
+        assert row["slots"] == args.slots
+        t_base, base_slots = bench_baseline(path, args.baseline_slots)
+        t_base_scaled = t_base * args.slots / base_slots
+        print(f"{args.slots:,}-slot log, {size / 1e6:.0f} MB, zstd, d = 1")
+        print(f"analyze (read + all metrics, CRCs on): {best:6.2f} s = {args.slots / best / 1e6:5.2f} M slots/s")
+        print(f"mcap iter_decoded_messages:            {t_base_scaled:6.2f} s (scaled from {base_slots:,} slots) = "
+              f"{args.slots / t_base_scaled / 1e6:5.3f} M slots/s")
+        print(f"ratio: analyze is {t_base_scaled / best:5.1f}x faster than decoding the messages")
+        if args.memory_slots:
+            big = tmp / "big.mcap"
+            record(cfg, out=big, slots=args.memory_slots, seed=1, with_noise=False)
+            print(f"peak memory of analyze on {args.memory_slots:,} slots ({big.stat().st_size / 1e9:.1f} GB): "
+                  f"{peak_memory(big)}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
