@@ -6,12 +6,12 @@ and then takes one of two paths:
 Fast path, for logs written by this package's recorder (the Header's ``library`` starts with
 ``aoi-trace/``, every channel is a contract topic with exactly the recorder's protobuf schema).
 Every message of a channel then has the same length, so a chunk is decoded with no Python loop
-per message: its MessageIndex records give the message offsets, and one fancy-indexed gather
-per field pulls the values out of the decompressed records into numpy columns. Chunks are read,
-decompressed, CRC-checked and gathered by a few worker threads (zstandard, zlib and numpy release
-the GIL), in file order, a few chunks ahead of the consumer: memory is O(chunk), not O(file).
-A chunk whose message indexes do not describe it exactly (the last chunk of a truncated file)
-is decoded message by message instead.
+per message: its MessageIndex records give the message offsets, one fancy-indexed gather per
+channel copies the records into a contiguous array, and each field is a strided copy out of it.
+Chunks are read, decompressed, CRC-checked and gathered by a few worker threads (zstandard, zlib
+and numpy release the GIL), in file order, a few chunks ahead of the consumer: memory is
+O(chunk), not O(file). A chunk whose message indexes do not describe it exactly (the last chunk
+of a truncated file) is decoded message by message instead.
 
 General path, for any other log that follows the topic contract: any chunking, compression,
 channel interleaving or message order, protobuf messages decoded by the schema's
@@ -19,6 +19,11 @@ channel interleaving or message order, protobuf messages decoded by the schema's
 same field names. It decodes the whole file at open, sorts each topic by slot, checks the
 per-slot topics cover one contiguous slot range with one message per slot, and holds the decoded
 columns (not the messages) of the whole log in memory.
+
+The file's records are walked here rather than by the ``mcap`` package's readers, because a
+crash-truncated file must be recovered up to its last complete chunk, a damaged chunk must be
+named by index and offset, and no length field may be trusted before it is checked against the
+file size; the ``mcap`` package supplies the opcodes and record types.
 
 Damaged input is a :class:`~aoi_trace.errors.LogError` with one sentence: not MCAP, empty, a bad
 chunk CRC (naming the chunk), a malformed record, a missing required topic or field. A truncated
@@ -75,6 +80,7 @@ _FOOTER_RECORD_SIZE = 9 + 20
 _MAX_UNCOMPRESSED_CHUNK = 1 << 32  # a larger claimed size is corruption, not data
 _INT64_MAX = (1 << 63) - 1
 _WORKERS = max(1, min(4, os.cpu_count() or 1))
+_LOOSE_BATCH = 1 << 16  # messages outside chunks decoded per batch
 
 _INTEGER_TYPES = frozenset(
     {
@@ -93,6 +99,12 @@ _INTEGER_TYPES = frozenset(
 _FLOAT_TYPES = frozenset({FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT})
 
 Columns = dict[str, NDArray[Any]]
+
+
+def _is_repeated(fd: FieldDescriptor) -> bool:
+    # ``is_repeated`` is new in protobuf 6; ``label`` is deprecated there.
+    flag = getattr(fd, "is_repeated", None)
+    return bool(flag) if flag is not None else fd.label == FieldDescriptor.LABEL_REPEATED
 
 
 class _Malformed(Exception):
@@ -508,13 +520,17 @@ def _protobuf_decoder(schema: Schema, topic: str) -> _Decoder:
     for f in sc.TOPIC_SCHEMAS[topic].fields:
         fd = desc.fields_by_name.get(f.name)
         if fd is None:
-            raise LogError(f"the schema {schema.name!r} of {topic} has no field {f.name!r} (DESIGN §5 names it)")
-        numeric = fd.type in _INTEGER_TYPES or fd.type in _FLOAT_TYPES
-        if not numeric or (fd.is_repeated and not f.repeated):
-            kind = "repeated " if fd.is_repeated else ""
             raise LogError(
-                f"the field {f.name!r} of the schema {schema.name!r} of {topic} is {kind}of protobuf type "
-                f"{fd.type}, not {'numbers' if f.repeated else 'one integer'}"
+                f"the schema {schema.name!r} of {topic} has no field {f.name!r}, which the topic contract needs"
+            )
+        numeric = fd.type in _INTEGER_TYPES or fd.type in _FLOAT_TYPES
+        repeated = _is_repeated(fd)
+        if not numeric or (repeated and not f.repeated):
+            kind = "repeated " if repeated else ""
+            type_name = descriptor_pb2.FieldDescriptorProto.Type.Name(fd.type).removeprefix("TYPE_").lower()
+            raise LogError(
+                f"the field {f.name!r} of the schema {schema.name!r} of {topic} is {kind}{type_name}, "
+                f"not {'numbers' if f.repeated else 'one integer'}"
             )
     cls = message_factory.GetMessageClass(desc)
     return _Decoder(topic, "protobuf", cls.FromString, getattr)
@@ -680,8 +696,8 @@ def _first_bad_slot(topic: str, slots: NDArray[np.int64], first: int, n: int) ->
         s = int(slots[i])
         if i > 0 and s == int(slots[i - 1]):
             return f"{topic} has more than one message for slot {s}"
-        if s < first:
-            return f"{topic} has a message for slot {s}, before the first slot {first} of {sc.TOPIC_STATE}"
+        if s < int(expected[i]):
+            return f"{topic} has a message for slot {s} where slot {int(expected[i])} was due (out of order)"
         return f"{topic} has no message for slot {int(expected[i])} (the first bad slot)"
     if m < n:
         return f"{topic} has no message for slot {first + m} (the first bad slot)"
@@ -866,6 +882,15 @@ class LogReader:
         Whether the log is read by the recorder-format fast path.
     """
 
+    path: Path
+    config: dict[str, Any] | None
+    d: int
+    q: int
+    has_noise: bool
+    slots: int
+    warnings: list[str]
+    fast_path: bool
+
     def __init__(self, path: str | os.PathLike[str], *, validate_crc: bool = True, fast: bool = True) -> None:
         self.path = Path(path)
         self.validate_crc = validate_crc
@@ -880,8 +905,8 @@ class LogReader:
     def _open(self, fast: bool) -> None:
         scan = _scan(self._file)
         self._scan_result = scan
-        self.warnings: list[str] = list(scan.notes)
-        self.config: dict[str, Any] | None = _decode_config(scan.config_raw, self.warnings)
+        self.warnings = list(scan.notes)
+        self.config = _decode_config(scan.config_raw, self.warnings)
         self._chunks = scan.chunks
         self._part: dict[str, Columns] | None = None
         self._layouts: dict[int, _ChannelLayout] = {}
@@ -1111,8 +1136,8 @@ class LogReader:
             groups = self._group_messages(buf, where, scan)
             self._update_decoders(scan)  # the chunk may have defined channels
             add(self._decode_groups(groups))
-        if scan.loose_messages:
-            add(self._decode_loose(scan))
+        for decoded in self._decode_loose(scan):
+            add(decoded)
         self._update_decoders(scan)  # checks the schema of every contract channel, even an empty one
         topics = self._topic_channels(scan.channels)
         self._check_topics(topics)
@@ -1125,17 +1150,20 @@ class LogReader:
         if scan.truncated:
             self.warnings.insert(0, self._truncation_warning(scan, self.slots, len(self._chunks), exact=False))
 
-    def _decode_loose(self, scan: _Scan) -> dict[str, Columns]:
-        """Messages outside chunks (an unchunked file), decoded in batches."""
+    def _decode_loose(self, scan: _Scan) -> Iterator[dict[str, Columns]]:
+        """Messages outside chunks (an unchunked file), decoded in batches of bounded size."""
+        self._update_decoders(scan)
         groups: dict[int, tuple[list[bytes], list[int]]] = {}
-        for body, length in scan.loose_messages:
+        for i, (body, length) in enumerate(scan.loose_messages, start=1):
             raw = self._file.read(body, length)
             cid, _, log_time = struct.unpack_from("<HIQ", raw)
             group = groups.setdefault(cid, ([], []))
             group[0].append(raw[22:])
             group[1].append(log_time)
-        self._update_decoders(scan)
-        return self._decode_groups(groups)
+            if i % _LOOSE_BATCH == 0:
+                yield self._decode_groups(groups)
+                groups = {}
+        yield self._decode_groups(groups)
 
     def _validated(self, merged: dict[str, Columns], scan: _Scan) -> dict[str, Columns]:
         """Sort every topic by slot, fix d and q, and trim a truncated log to its common prefix."""
@@ -1289,26 +1317,22 @@ class LogReader:
         except ImportError:
             raise LogError("to_pandas needs pandas (pip install pandas)") from None
         blocks = list(self.blocks())
-        per_slot: dict[str, NDArray[Any]] = {}
 
-        def cat(get: Callable[[Block], NDArray[Any]], width: int) -> NDArray[Any]:
-            if not blocks:
-                return np.zeros((0, width)) if width >= 0 else np.zeros(0, dtype=np.int64)
-            return np.concatenate([get(b) for b in blocks])
+        def column(get: Callable[[Block], NDArray[Any]], empty: NDArray[Any]) -> NDArray[Any]:
+            return np.concatenate([get(b) for b in blocks]) if blocks else empty
 
-        per_slot["slot"] = cat(lambda b: b.slot, -1)
+        no_ints = np.zeros(0, dtype=np.int64)
+        per_slot: dict[str, NDArray[Any]] = {"slot": column(lambda b: b.slot, no_ints)}
         for name, width in (("x", self.d), ("u", self.q), ("x_hat", self.d)):
-            values = cat(lambda b, n=name: getattr(b, n), width)
-            for j in range(width):
-                per_slot[f"{name}_{j}"] = values[:, j]
-        per_slot["aoi"] = cat(lambda b: b.aoi, -1)
+            values = column(lambda b, name=name: getattr(b, name), np.zeros((0, width)))
+            per_slot.update({f"{name}_{j}": values[:, j] for j in range(width)})
+        per_slot["aoi"] = column(lambda b: b.aoi, no_ints)
         if self.has_noise:
-            w = cat(lambda b: b.w, self.d)
-            for j in range(self.d):
-                per_slot[f"w_{j}"] = w[:, j]
+            w = column(lambda b: b.w, np.zeros((0, self.d)))
+            per_slot.update({f"w_{j}": w[:, j] for j in range(self.d)})
 
         def table(attr: str, names: tuple[str, ...]) -> pandas.DataFrame:
-            return pd.DataFrame({n: cat(lambda b, n=n: getattr(getattr(b, attr), n), -1) for n in names})
+            return pd.DataFrame({n: column(lambda b, n=n: getattr(getattr(b, attr), n), no_ints) for n in names})
 
         return {
             "slots": pd.DataFrame(per_slot),
