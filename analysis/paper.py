@@ -101,6 +101,7 @@ def format_table1(rows: list[Table1Row]) -> str:
     ]
     for r in rows:
         gain = 100.0 * (r.optimal_theory - r.meas_theory) / r.meas_theory
+        gain = 0.0 if abs(gain) < 0.005 else gain  # no "-0.00 %"
         line = f"{r.p:>5g} | {r.zero_wait_theory:>9.4f} {r.paper_zero_wait:>6g}"
         line += f" {_sim(r.zero_wait_sim):>{sim_w}}" if with_sim else ""
         line += f" | {r.meas_theory:>9.4f} {r.paper_meas:>6g}"

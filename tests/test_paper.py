@@ -1,0 +1,79 @@
+"""The paper's reproductions: `table`, `figure` and `demo`."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from aoi_trace.analysis.paper import PAPER_TABLE1
+from aoi_trace.cli import main
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_table_json_rows_from_theory_and_recorded_runs(capsys):
+    assert main(["table", "--slots", "40000", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["p"] for r in rows] == sorted(PAPER_TABLE1)
+    keys = {
+        "p",
+        "zero_wait_theory",
+        "zero_wait_sim",
+        "meas_theory",
+        "meas_sim",
+        "optimal_theory",
+        "paper_zero_wait",
+        "paper_meas",
+    }
+    for r in rows:
+        assert keys <= r.keys()
+        assert r["zero_wait_theory"] == pytest.approx((4 - r["p"]) / (2 * r["p"]) - 0.5, abs=1e-9)
+        assert r["meas_theory"] == pytest.approx(r["paper_meas"], rel=2e-3)
+        assert r["optimal_theory"] <= r["meas_theory"] + 1e-12
+        for sim in (r["zero_wait_sim"], r["meas_sim"]):
+            assert sim["ci95_low"] < sim["mean"] < sim["ci95_high"]
+    # the short runs are still near the theory where cycles are short
+    fast = [r for r in rows if r["p"] >= 0.2]
+    for r in fast:
+        assert r["zero_wait_sim"]["mean"] == pytest.approx(r["zero_wait_theory"], rel=0.05)
+
+
+def test_table_readable_output_has_the_paper_columns(capsys):
+    assert main(["table", "--slots", "20000"]) == 0
+    out = capsys.readouterr().out
+    assert "189.15" in out and "zero-wait" in out and "simulated" in out
+
+
+@pytest.mark.parametrize("suffix", [".png", ".svg"])
+def test_figures_are_written_by_suffix(tmp_path, capsys, suffix):
+    waits = tmp_path / f"waits{suffix}"
+    assert main(["figure", "waits", "-o", str(waits)]) == 0
+    err = tmp_path / f"err{suffix}"
+    assert main(["figure", "error-vs-p", "-o", str(err), "--slots", "5000"]) == 0
+    for path in (waits, err):
+        data = path.read_bytes()
+        assert len(data) > 10_000
+        if suffix == ".png":
+            assert data.startswith(PNG_MAGIC)
+        else:
+            assert b"<svg" in data[:2000] and b"MEAS" in data
+
+
+def test_figure_bad_suffix_or_directory_exit_2(tmp_path, capsys):
+    assert main(["figure", "waits", "-o", str(tmp_path / "w.txt")]) == 2
+    assert "must end in .png" in capsys.readouterr().err
+    assert main(["figure", "waits", "-o", str(tmp_path / "no" / "w.png")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_demo_records_analyzes_and_draws(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    assert main(["demo", "--runs", str(runs), "--slots", "20000", "--table-slots", "5000"]) == 0
+    out = capsys.readouterr().out
+    for policy in ("zero-wait", "meas", "optimal"):
+        assert (runs / f"{policy}.mcap").stat().st_size > 10_000
+        assert f"policy {policy}" in out
+    assert (runs / "waits.png").read_bytes().startswith(PNG_MAGIC)
+    assert (runs / "error-vs-p.png").read_bytes().startswith(PNG_MAGIC)
+    assert "Table 1" in out
