@@ -372,6 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--slots", type=int, default=1_000_000, help="slots per recorded policy (default 1000000)")
     p.add_argument("--table-slots", type=int, default=500_000, help="slots per Table 1 run (default 500000)")
     p.set_defaults(func=cmd_demo)
+
+    # commands defined in their own modules register here, one line each: module.add_parser(sub)
     return parser
 
 
