@@ -231,7 +231,7 @@ def cmd_figure(args: argparse.Namespace) -> int:
     from aoi_trace.analysis import figures
 
     out = Path(args.output)
-    if args.kind == "waits":
+    if args.figure == "waits":
         figures.figure_waits(out)
     else:
         figures.figure_error_vs_p(out, slots=args.slots, seed=args.seed, progress=_say)
@@ -351,16 +351,28 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "figure",
-        help="the paper's figures: waits (Fig. 2) or error-vs-p (Fig. 3)",
-        description="waits: g(y) against y for several p, MEAS and the exact optimum (Fig. 2). error-vs-p: J "
-        "against p for A in {0.5, 0.7, 0.9, 1}, zero-wait, MEAS and the optimum, theory as lines and "
-        "simulations as markers with 95 %% intervals (Fig. 3). PNG, SVG or PDF by the file's suffix.",
+        help="figures: waits (the paper's Fig. 2), error-vs-p (Fig. 3)",
+        description="Draw a figure; PNG, SVG or PDF by the output file's suffix.",
     )
-    p.add_argument("kind", choices=("waits", "error-vs-p"), help="which figure")
-    p.add_argument("-o", "--output", required=True, metavar="FILE.png", help="the image to write (.png, .svg, .pdf)")
-    p.add_argument("--slots", type=int, default=200_000, help="slots per simulated point of error-vs-p")
-    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
-    p.set_defaults(func=cmd_figure)
+    figs = p.add_subparsers(dest="figure", metavar="KIND", required=True)
+    f = figs.add_parser(
+        "waits",
+        help="g(y) against y for several p, MEAS and the exact optimum (Fig. 2)",
+        description="g(y) against y for p in {0.05, 0.1, 0.2, 0.4}, MEAS and the exact optimum, A = 1.",
+    )
+    f.add_argument("-o", "--output", required=True, metavar="FILE.png", help="the image to write (.png, .svg, .pdf)")
+    f.set_defaults(func=cmd_figure)
+    f = figs.add_parser(
+        "error-vs-p",
+        help="J against p for several A and policies (Fig. 3)",
+        description="J against p for A in {0.5, 0.7, 0.9, 1}, zero-wait, MEAS and the exact optimum: "
+        "theory as lines, simulations as markers with 95 %% intervals.",
+    )
+    f.add_argument("-o", "--output", required=True, metavar="FILE.png", help="the image to write (.png, .svg, .pdf)")
+    f.add_argument("--slots", type=int, default=200_000, help="slots per simulated point (default 200000)")
+    f.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    f.set_defaults(func=cmd_figure)
+    # figure kinds defined in their own modules register here, one line each: module.add_figure_parser(figs)
 
     p = sub.add_parser(
         "demo",
