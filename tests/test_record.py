@@ -8,7 +8,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -172,33 +171,24 @@ def test_missing_directory_is_an_error_before_any_work(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_read_only_directory_is_an_error_before_any_work():
-    if shutil.which("setpriv") is None:
-        pytest.skip("setpriv (util-linux) is needed to drop root for a read-only directory")
-    base = Path(tempfile.mkdtemp())  # pytest's tmp_path is private to root; this one is traversable
-    base.chmod(0o755)
-    ro = base / "ro"
+def test_read_only_directory_is_an_error_before_any_work(tmp_path):
+    # a read-only file system (a tmpfs mounted ro in a private mount namespace): root cannot write
+    # there either, unlike a chmod 555 directory
+    if shutil.which("unshare") is None:
+        pytest.skip("unshare (util-linux) is needed for a read-only mount")
+    ro = tmp_path / "ro"
     ro.mkdir()
-    ro.chmod(0o555)
-    cmd = [
-        "setpriv",
-        "--reuid=65534",
-        "--regid=65534",
-        "--clear-groups",
-        CLI,
-        "record",
-        "--slots",
-        "100000000",
-        "-o",
-        str(ro / "x.mcap"),
-    ]
+    script = f'mount -t tmpfs -o ro tmpfs "{ro}" || exit 99; exec "$@"'
+    cmd = ["unshare", "-m", "sh", "-c", script, "sh", CLI, "record", "--slots", "100000000", "-o", str(ro / "x.mcap")]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    if proc.returncode == 99 or "unshare failed" in proc.stderr:
+        pytest.skip(f"a private read-only mount is not permitted here: {proc.stderr.strip()}")
     assert proc.returncode == 2, proc.stderr
-    assert "cannot create" in proc.stderr and "Traceback" not in proc.stderr
+    assert "cannot create" in proc.stderr and "Read-only file system" in proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
     assert time.perf_counter() - t0 < 20
-    assert list(ro.iterdir()) == []
-    shutil.rmtree(base)
+    assert list(ro.iterdir()) == []  # outside the namespace: nothing was written to the directory
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
