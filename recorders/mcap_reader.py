@@ -645,6 +645,18 @@ def _field(recs: NDArray[np.void], position: int, dtype: np.dtype) -> NDArray[An
     )
 
 
+def _message_offsets(buf: bytes, where: str) -> dict[int, NDArray[np.int64]] | None:
+    """Record offsets per channel id, by walking the records; None if any is not a Message."""
+    offsets: dict[int, list[int]] = {}
+    channel = struct.Struct("<H").unpack_from
+    for opcode, body, _length in _walk(buf, where):
+        if opcode != Opcode.MESSAGE:
+            return None
+        (cid,) = channel(buf, body)
+        offsets.setdefault(cid, []).append(body - 9)
+    return {cid: np.asarray(v, dtype=np.int64) for cid, v in offsets.items()}
+
+
 def _fast_columns(
     buf: bytes, pairs: dict[int, NDArray[np.int64]], layouts: dict[int, _ChannelLayout]
 ) -> dict[str, Columns] | None:
@@ -709,8 +721,11 @@ def _first_bad_slot(topic: str, slots: NDArray[np.int64], first: int, n: int) ->
 class _Assembler:
     """Turns decoded parts (per-topic columns, slot-ordered) into blocks of contiguous slots."""
 
-    def __init__(self, path: Path, d: int, q: int, has_noise: bool, block_slots: int | None) -> None:
+    def __init__(
+        self, path: Path, d: int, q: int, has_noise: bool, block_slots: int | None, *, copy: bool = False
+    ) -> None:
         self.path, self.d, self.q, self.has_noise, self.block_slots = path, d, q, has_noise, block_slots
+        self.copy = copy  # blocks get their own arrays (when the parts are kept by the reader)
         self.first_slot: int | None = None  # the log's first slot
         self.next_slot: int | None = None  # first slot not received yet
         self.emitted: int | None = None  # first slot not yet in a block
@@ -820,6 +835,9 @@ class _Assembler:
             else:
                 tables[topic] = {f: np.concatenate([t[f] for t in taken]) for f in _EVENT_FIELDS[topic]}
         self.emitted = end
+        if self.copy:
+            cols = {k: v.copy() for k, v in cols.items()}
+            tables = {t: {k: v.copy() for k, v in table.items()} for t, table in tables.items()}
         return Block(
             slot=slot,
             x=cols["x"],
@@ -911,6 +929,7 @@ class LogReader:
         self._part: dict[str, Columns] | None = None
         self._layouts: dict[int, _ChannelLayout] = {}
         self._decoders: dict[int, _Decoder] = {}
+        self._tail: tuple[int, dict[str, Columns]] | None = None  # (chunk number, decoded columns)
         if scan.truncated and not scan.chunks and not scan.loose_messages:
             raise LogError(
                 f"{self.path} is truncated ({scan.stop_reason}) before its first complete chunk; "
@@ -1009,6 +1028,8 @@ class LogReader:
                 self._chunks = scan.chunks[:-1]
                 self.warnings.append(f"the last complete chunk is dropped: {exc}")
                 break
+            if torn:
+                self._tail = (chunk.number, part)  # decoded once: blocks() takes it from here
             state = part.get(sc.TOPIC_STATE)
             slots += 0 if state is None else int(state["slot"].size)
         if scan.truncated and slots == 0:
@@ -1052,7 +1073,12 @@ class LogReader:
 
     def _load_part(self, chunk: _Chunk) -> dict[str, Columns]:
         """One chunk decoded into per-topic columns (runs in a worker thread on the fast path)."""
+        cached = self._tail
+        if cached is not None and cached[0] == chunk.number:
+            # copies: the caller may change a block in place, the next read must not see it
+            return {t: {k: v.copy() for k, v in cols.items()} for t, cols in cached[1].items()}
         buf = _load_chunk(self._file, chunk, self.validate_crc)
+        where = f"{self.path}: {chunk.describe()}"
         if self._indexes_fit(chunk):
             pairs = {}
             for cid, (offset, count) in chunk.message_indexes.items():
@@ -1061,9 +1087,13 @@ class LogReader:
             cols = _fast_columns(buf, pairs, self._layouts)
             if cols is not None:
                 return cols
-        # No index, or one that does not match: decode message by message, by the schema.
-        groups = self._group_messages(buf, f"{self.path}: {chunk.describe()}", None)
-        return self._decode_groups(groups)
+        # No usable index: find the records by walking them (one short Python step per record),
+        # then gather as above; if even that does not fit, decode message by message.
+        walked = _message_offsets(buf, where)
+        cols = None if walked is None else _fast_columns(buf, walked, self._layouts)
+        if cols is not None:
+            return cols
+        return self._decode_groups(self._group_messages(buf, where, None))
 
     # ----------------------------------------------------------------- general decoding
     def _update_decoders(self, scan: _Scan) -> None:
@@ -1268,7 +1298,8 @@ class LogReader:
 
     def _general_blocks(self, size: int) -> Iterator[Block]:
         assert self._part is not None
-        asm = _Assembler(self.path, self.d, self.q, self.has_noise, size)
+        # The reader keeps the decoded log: every block gets copies, so reading it again is safe.
+        asm = _Assembler(self.path, self.d, self.q, self.has_noise, size, copy=True)
         yield from asm.add(self._part)
         yield from asm.finish()
 

@@ -304,6 +304,19 @@ def test_block_boundaries_and_sizes(logs: dict[tuple[int, bool], Path]) -> None:
         log.blocks()
 
 
+def test_blocks_can_be_read_again_after_changing_them(tmp_path: Path, logs: dict[tuple[int, bool], Path]) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = logs[(1, True)].read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])  # its torn last chunk is decoded at open
+    for path, fast in ((logs[(1, True)], False), (cut, True)):
+        with open_log(path, fast=fast) as log:
+            first = concat_blocks(list(log.blocks()))
+            for b in log.blocks():
+                b.x[:] = 0.0
+                b.samples.slot[:] = -1
+            assert_blocks_equal(concat_blocks(list(log.blocks())), first)
+
+
 def test_fast_path_memory_is_bounded_by_chunks(tmp_path: Path) -> None:
     # 200,000 slots: about 20 MB of file and 34 MB of records; reading holds a few chunks only.
     path = tmp_path / "long.mcap"
@@ -662,6 +675,36 @@ def test_truncated_general_log_recovers_a_common_prefix(tmp_path: Path) -> None:
         want = prefix(full, len(got))
         assert got.x.tobytes() == want.x.tobytes() and got.aoi.tobytes() == want.aoi.tobytes()
         assert set(got.departures.packet.tolist()) <= set(want.departures.packet.tolist())
+
+
+def test_random_damage_is_a_log_error_or_a_reading(tmp_path: Path) -> None:
+    """Random byte damage (and cuts), with and without CRC checks, on both paths: never a traceback."""
+    full = concat_blocks(list(sim_blocks(1, True, 1_000, 500)))
+    sources = [
+        small_chunk_log(tmp_path / "small.mcap", slots=1_000, compression="none"),
+        write_other(tmp_path / "json.mcap", full, encoding="json", compression=CompressionType.NONE, shuffle=7),
+    ]
+    rng = np.random.default_rng(2019)
+    damaged = tmp_path / "damaged.mcap"
+    t0 = time.perf_counter()
+    for src in sources:
+        data = src.read_bytes()
+        for _ in range(40):
+            b = bytearray(data)
+            for i in rng.integers(0, len(b), size=int(rng.choice([1, 2, 5]))):
+                b[i] = int(rng.integers(0, 256))
+            if rng.random() < 0.3:
+                b = b[: int(rng.integers(0, len(b)))]
+            damaged.write_bytes(bytes(b))
+            for validate_crc in (True, False):
+                for fast in (True, False):
+                    try:
+                        with open_log(damaged, validate_crc=validate_crc, fast=fast) as log:
+                            for _block in log.blocks(int(rng.choice([100, 777]))):
+                                pass
+                    except LogError as exc:
+                        assert "\n" not in str(exc)
+    assert time.perf_counter() - t0 < 30
 
 
 # --------------------------------------------------------------------------- (d) pandas
