@@ -33,12 +33,16 @@ from aoi_trace.recording import record
 
 CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
 
+# VmHWM, not getrusage's ru_maxrss: Linux keeps ru_maxrss across execve, so a child would report
+# the benchmark process's own peak (the general path holds the whole decoded log).
 PEAK_SCRIPT = """
-import resource, sys
+import sys
 from aoi_trace.recorders.mcap_reader import open_log
 with open_log(sys.argv[1]) as log:
     n = sum(len(b) for b in log.blocks())
-print(n, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+with open("/proc/self/status") as fh:
+    kb = next(line.split()[1] for line in fh if line.startswith("VmHWM:"))
+print(n, kb)
 """
 
 
