@@ -47,6 +47,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
@@ -611,8 +612,10 @@ def _channel_layout(topic: str, channel_id: int, d: int, q: int) -> _ChannelLayo
     payload, _ = sc.payload_layout(topic, d, q)
     size = _MESSAGE_HEADER_SIZE + payload.itemsize
     fields = []
+    by_name = payload.fields
+    assert by_name is not None
     for f in sc.TOPIC_SCHEMAS[topic].fields:
-        dtype, position = payload.fields[f.name][:2]
+        dtype, position = by_name[f.name][:2]
         # Integers are read as <i8: the recorder writes non-negative int64 values only.
         fields.append((f.name, _MESSAGE_HEADER_SIZE + position, dtype if f.repeated else np.dtype("<i8")))
     return _ChannelLayout(
@@ -1246,18 +1249,16 @@ class LogReader:
         topic in slot order, as the contract asks (DESIGN §5); for a writer that did not, the
         recovered events near the cut may be incomplete.
         """
-        if any(merged[t]["slot"].size == 0 for t in per_slot):
-            start = end = 0
-        else:
+        start, end = 0, 0
+        if all(merged[t]["slot"].size for t in per_slot):
             start = max(int(merged[t]["slot"][0]) for t in per_slot)
-            end = min(last + 1 for last in last_events.values()) if last_events else None
+            end = min((last + 1 for last in last_events.values()), default=_INT64_MAX)
             for t in per_slot:
                 s = merged[t]["slot"]
                 s = s[s >= start]
                 gaps = np.flatnonzero(s != start + np.arange(s.size))
                 run = int(gaps[0]) if gaps.size else int(s.size)
-                end = start + run if end is None else min(end, start + run)
-            assert end is not None
+                end = min(end, start + run)
             end = max(end, start)
         for t, cols in merged.items():
             s = cols["slot"]
@@ -1353,17 +1354,16 @@ class LogReader:
             return np.concatenate([get(b) for b in blocks]) if blocks else empty
 
         no_ints = np.zeros(0, dtype=np.int64)
-        per_slot: dict[str, NDArray[Any]] = {"slot": column(lambda b: b.slot, no_ints)}
-        for name, width in (("x", self.d), ("u", self.q), ("x_hat", self.d)):
-            values = column(lambda b, name=name: getattr(b, name), np.zeros((0, width)))
+        per_slot: dict[str, NDArray[Any]] = {"slot": column(attrgetter("slot"), no_ints)}
+        vectors = [("x", self.d), ("u", self.q), ("x_hat", self.d)] + ([("w", self.d)] if self.has_noise else [])
+        for name, width in vectors:
+            values = column(attrgetter(name), np.zeros((0, width)))
             per_slot.update({f"{name}_{j}": values[:, j] for j in range(width)})
-        per_slot["aoi"] = column(lambda b: b.aoi, no_ints)
-        if self.has_noise:
-            w = column(lambda b: b.w, np.zeros((0, self.d)))
-            per_slot.update({f"w_{j}": w[:, j] for j in range(self.d)})
+            if name == "x_hat":
+                per_slot["aoi"] = column(attrgetter("aoi"), no_ints)
 
         def table(attr: str, names: tuple[str, ...]) -> pandas.DataFrame:
-            return pd.DataFrame({n: column(lambda b, n=n: getattr(getattr(b, attr), n), no_ints) for n in names})
+            return pd.DataFrame({n: column(attrgetter(f"{attr}.{n}"), no_ints) for n in names})
 
         return {
             "slots": pd.DataFrame(per_slot),

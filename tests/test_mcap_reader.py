@@ -288,6 +288,26 @@ def test_recorder_log_gives_back_the_simulator_blocks(logs: dict[tuple[int, bool
         assert_blocks_equal(concat_blocks(list(log.blocks(7_777))), concat_blocks(list(want)))
 
 
+@pytest.mark.parametrize("compression", ["lz4", "none"])
+def test_recorder_compressions(tmp_path: Path, compression: str) -> None:
+    path = small_chunk_log(tmp_path / "c.mcap", d=2, slots=3_000, compression=compression)
+    with open_log(path) as log:
+        assert log.fast_path and log.slots == 3_000
+        assert_blocks_equal(concat_blocks(list(log.blocks())), concat_blocks(list(sim_blocks(2, True, 3_000, 1_000))))
+
+
+def test_recorder_log_with_16_dimensions(tmp_path: Path) -> None:
+    # 16 doubles take 128 bytes: the packed-field length varint is two bytes long
+    cfg = RunConfig.build({"A": json.dumps((0.9 * np.eye(16)).tolist()), "policy": "zero-wait"})
+    path = tmp_path / "d16.mcap"
+    record(cfg, out=path, slots=2_000, seed=1)
+    with open_log(path) as log:
+        assert log.fast_path and (log.d, log.q) == (16, 16)
+        got = concat_blocks(list(log.blocks()))
+    assert_blocks_equal(got, concat_blocks(list(simulate(cfg, slots=2_000, seed=1))))
+    assert_blocks_equal(read_all(path, fast=False), got)
+
+
 def test_block_boundaries_and_sizes(logs: dict[tuple[int, bool], Path]) -> None:
     with open_log(logs[(1, True)]) as log:
         blocks = list(log.blocks(4_096))
