@@ -42,6 +42,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import threading
 import zlib
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -50,7 +51,7 @@ from dataclasses import dataclass, field
 from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import lz4.frame
 import numpy as np
@@ -81,6 +82,7 @@ _FOOTER_RECORD_SIZE = 9 + 20
 _MAX_UNCOMPRESSED_CHUNK = 1 << 32  # a larger claimed size is corruption, not data
 _INT64_MAX = (1 << 63) - 1
 _WORKERS = max(1, min(4, os.cpu_count() or 1))
+_PREAD: Callable[[int, int, int], bytes] | None = getattr(os, "pread", None)
 _LOOSE_BATCH = 1 << 16  # messages outside chunks decoded per batch
 
 _INTEGER_TYPES = frozenset(
@@ -208,35 +210,56 @@ class _Scan:
 
 
 class _File:
-    """A file read with ``os.pread`` (thread-safe, no shared file position, no buffer)."""
+    """Positioned reads of one file, safe from several threads.
+
+    ``os.pread`` where the OS has it (no shared file position, no lock); elsewhere (Windows) a
+    seek and read under a lock.
+    """
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        self._lock = threading.Lock()
+        self._fh: BinaryIO | None = None
         try:
-            self.fd = os.open(path, os.O_RDONLY)
+            self._fh = open(path, "rb", buffering=0)  # closed by close(), or when collected
         except OSError as exc:
             raise LogError(f"cannot open {path}: {exc.strerror or exc}") from None
         try:
-            self.size = os.fstat(self.fd).st_size
+            self.size = os.fstat(self._fh.fileno()).st_size
         except OSError as exc:
-            os.close(self.fd)
+            self.close()
             raise LogError(f"cannot read {path}: {exc.strerror or exc}") from None
 
+    @property
+    def closed(self) -> bool:
+        return self._fh is None
+
     def read(self, offset: int, length: int) -> bytes:
+        fh = self._fh
+        if fh is None:
+            raise LogError(f"{self.path} is closed")
         if length < 0 or offset + length > self.size:
             raise LogError(f"{self.path}: a read of {length} bytes at byte {offset} runs past the end of the file")
         try:
-            data = os.pread(self.fd, length, offset)
-        except OSError as exc:
-            raise LogError(f"cannot read {self.path}: {exc.strerror or exc}") from None
+            if _PREAD is not None:
+                data = _PREAD(fh.fileno(), length, offset)
+            else:
+                with self._lock:
+                    fh.seek(offset)
+                    data = fh.read(length)
+        except (OSError, ValueError) as exc:  # ValueError: closed by another thread meanwhile
+            raise LogError(f"cannot read {self.path}: {getattr(exc, 'strerror', None) or exc}") from None
         if len(data) != length:
             raise LogError(f"{self.path} changed size while it was read")
         return data
 
     def close(self) -> None:
-        if self.fd >= 0:
-            os.close(self.fd)
-            self.fd = -1
+        fh, self._fh = self._fh, None
+        if fh is not None:
+            fh.close()
+
+    def __del__(self) -> None:
+        self.close()
 
 
 def _has_footer(f: _File) -> bool:
@@ -1291,7 +1314,7 @@ class LogReader:
             not isinstance(max_slots_per_block, int | np.integer) or max_slots_per_block < 1
         ):
             raise ConfigError(f"max_slots_per_block must be a positive integer, got {max_slots_per_block!r}")
-        if self._file.fd < 0:
+        if self._file.closed:
             raise LogError(f"{self.path} is closed")
         if self.fast_path:
             return self._fast_blocks(max_slots_per_block)
