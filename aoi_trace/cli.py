@@ -372,6 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--slots", type=int, default=200_000, help="slots per simulated point (default 200000)")
     f.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     f.set_defaults(func=cmd_figure)
+    from aoi_trace import sweep
+    sweep.add_figure_parser(figs)
     # figure kinds defined in their own modules register here, one line each: module.add_figure_parser(figs)
 
     p = sub.add_parser(
@@ -385,6 +387,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--table-slots", type=int, default=500_000, help="slots per Table 1 run (default 500000)")
     p.set_defaults(func=cmd_demo)
 
+    sweep.add_parser(sub)
+    from aoi_trace import replay
+    replay.add_parser(sub)
+    from aoi_trace import compare
+    compare.add_parser(sub)
     # commands defined in their own modules register here, one line each: module.add_parser(sub)
     return parser
 
