@@ -386,13 +386,24 @@ def _chunk_header(f: _File, number: int, pos: int, body: int, length: int) -> _C
     return _Chunk(number, pos, start_time, end_time, compression, uncompressed_size, crc, data_offset, data_length)
 
 
+_local = threading.local()
+
+
+def _zstd() -> zstandard.ZstdDecompressor:
+    """This thread's decompressor: a context is not thread-safe, and reusing it saves time."""
+    dctx = getattr(_local, "zstd", None)
+    if dctx is None:
+        dctx = _local.zstd = zstandard.ZstdDecompressor()
+    return dctx
+
+
 def _load_chunk(f: _File, chunk: _Chunk, validate_crc: bool) -> bytes:
     """A chunk's records: read, decompressed and (when asked) checked against the stored CRC."""
     data = f.read(chunk.data_offset, chunk.data_length)
     size = chunk.uncompressed_size
     try:
         if chunk.compression == "zstd":
-            out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+            out = _zstd().decompress(data, max_output_size=size)
         elif chunk.compression == "lz4":
             out = lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size)
         elif chunk.compression == "":
@@ -1108,8 +1119,8 @@ class LogReader:
         if self._indexes_fit(chunk):
             pairs = {}
             for cid, (offset, count) in chunk.message_indexes.items():
-                raw = np.frombuffer(self._file.read(offset, 16 * count), dtype="<u8").reshape(count, 2)
-                pairs[cid] = raw[:, 1].astype(np.int64)
+                # (log_time, offset) pairs: the offsets, as a view (they are < 2**63)
+                pairs[cid] = np.frombuffer(self._file.read(offset, 16 * count), dtype="<i8")[1::2]
             cols = _fast_columns(buf, pairs, self._layouts)
             if cols is not None:
                 return cols
