@@ -1,8 +1,8 @@
 """Transmission-time distributions Y ∈ {1, 2, ...} (slots), parsed from their CLI string forms.
 
 Every channel gives its pmf on a (possibly truncated) support and a numpy-Generator sampler.
-Pure functions and frozen dataclasses; reading an ``empirical`` file is the only I/O, done once
-when the string is parsed.
+Pure functions and frozen dataclasses; reading an ``empirical`` or ``trace`` file is the only I/O,
+done once when the string is parsed.
 
 Truncation of unbounded supports (geometric, poisson, negbin): the support is cut at the first N
 whose *weighted* tail ``Σ_{y>N} p_y r^y`` is at most ``tol · E[r^Y]`` (``tol`` = 1e-15 by default),
@@ -15,6 +15,7 @@ fraction of its value, so ``E[Δ]`` and ``E[f(Δ)]`` carry a relative truncation
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -360,6 +361,157 @@ def empirical(path: str, slot_ns: int | None = None) -> Explicit:
     return ch
 
 
+class ChannelWarning(UserWarning):
+    """Something a run should know about its channel: a delay trace that ran out and is cycled."""
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_STREAMS_KEPT = 1024  # a trace remembers the positions of this many random streams
+
+
+def _state_key(rng: np.random.Generator) -> object:
+    """A hashable fingerprint of a generator's state."""
+
+    def freeze(value: object) -> object:
+        if isinstance(value, dict):
+            return tuple(sorted((k, freeze(v)) for k, v in value.items()))
+        if isinstance(value, np.ndarray):
+            return (value.dtype.str, value.tobytes())
+        if isinstance(value, list | tuple):
+            return tuple(freeze(v) for v in value)
+        return value
+
+    return freeze(rng.bit_generator.state)
+
+
+def _advance(rng: np.random.Generator, n: int) -> None:
+    """Move a generator n steps on (``advance`` where the bit generator has it, else n raw draws)."""
+    bits = rng.bit_generator
+    advance = getattr(bits, "advance", None)
+    if advance is not None:
+        advance(n)
+    elif n:
+        bits.random_raw(n)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Trace(Channel):
+    """``trace:path=FILE[,slot_ns=…]``: a measured delay sequence, replayed in order.
+
+    FILE is a delay file (the format of :func:`read_delays`) or an MCAP log, whose
+    ``/channel/departure`` transmission times are taken in packet order. The pmf — what the
+    theory and the policies that need one (``meas``, ``optimal``) see — is the empirical
+    distribution of the sequence. That treats the delays as i.i.d.; a bursty trace is not, and a
+    run over it may differ from that theory by more than its confidence interval.
+
+    The sampler is deterministic: every random stream gets the sequence from its start, in order,
+    and when the sequence runs out it starts again, with a :class:`ChannelWarning` (once per
+    stream). The position of a stream is carried by the generator itself, so that the channel
+    stays an immutable value and a seeded run stays reproducible: drawing n delays advances the
+    generator n steps, and the position is looked up by the generator's state. A new generator
+    (a new run, whatever its seed) starts at the first delay; a copy of one continues with it.
+
+    Attributes
+    ----------
+    path : str
+        The file, as given.
+    slot_ns : int or None
+        Slot length for a delay file in seconds (None: the file is in slots).
+    delays : (L,) int64
+        The sequence, every value >= 1.
+    """
+
+    path: str
+    slot_ns: int | None = None
+    delays: IntArray = field(repr=False)
+    _pmf: Pmf = field(init=False, repr=False)
+    _positions: dict[object, int] = field(init=False, repr=False, default_factory=dict)
+
+    def __post_init__(self) -> None:
+        delays = np.array(self.delays, dtype=np.int64).reshape(-1)
+        if delays.size == 0:
+            raise ConfigError(f"trace: {self.path} holds no delays")
+        if np.any(delays < 1):
+            i = int(np.argmax(delays < 1))
+            raise ConfigError(
+                f"trace: delay {i + 1} of {self.path} is {int(delays[i])} slots; transmission times must be >= 1"
+            )
+        delays.setflags(write=False)
+        object.__setattr__(self, "delays", delays)
+        values, counts = np.unique(delays, return_counts=True)
+        object.__setattr__(self, "_pmf", _finite_pmf(values, np.log(counts / delays.size)))
+        suffix = "" if self.slot_ns is None else f",slot_ns={self.slot_ns}"
+        object.__setattr__(self, "spec", f"trace:path={self.path}{suffix}")
+
+    def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
+        return self._pmf
+
+    def take(self, start: int, n: int) -> IntArray:
+        """Delays ``start .. start + n - 1`` of the sequence (0-based; cycled past its end, with a warning)."""
+        size = self.delays.size
+        if start < size < start + n:
+            warnings.warn(
+                f"{self.spec}: the trace holds {size:,} delays; packets from {size + 1:,} on take them again "
+                f"from its start (the sequence is cycled)",
+                ChannelWarning,
+                stacklevel=3,
+            )
+        return self.delays[(start + np.arange(n, dtype=np.int64)) % size]
+
+    def sample(self, rng: np.random.Generator, n: int) -> IntArray:
+        """The next n delays of the stream ``rng`` (the first n for a new stream)."""
+        start = self._positions.get(_state_key(rng), 0)
+        out = self.take(start, n)
+        _advance(rng, n)
+        if len(self._positions) >= _STREAMS_KEPT:
+            self._positions.pop(next(iter(self._positions)))
+        self._positions[_state_key(rng)] = start + n
+        return out
+
+
+def _is_mcap(path: Path) -> bool:
+    if path.suffix.lower() == ".mcap":
+        return True
+    try:
+        with path.open("rb") as fh:
+            return fh.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+    except OSError:
+        return False  # read_delays says why
+
+
+def logged_transmissions(path: Path) -> IntArray:
+    """The transmission times Y_k of an MCAP log's ``/channel/departure`` topic, in packet order."""
+    # The one import against the layering (channels are mathematics): a trace that names a log
+    # needs the reader, imported here and only then.
+    from aoi_trace.recorders.mcap_reader import open_log
+
+    with open_log(path) as log:
+        parts = [(b.departures.packet, b.departures.transmission) for b in log.blocks()]
+    if not parts or sum(p.size for p, _ in parts) == 0:
+        raise ConfigError(f"trace: the log {path} has no departures on /channel/departure: no delays to replay")
+    packet = np.concatenate([p for p, _ in parts])
+    delays = np.concatenate([y for _, y in parts])
+    bad = np.flatnonzero(delays < 1)
+    if bad.size:
+        raise ConfigError(
+            f"trace: packet {int(packet[bad[0]])} of {path} has a transmission time of {int(delays[bad[0]])} "
+            f"slots; transmission times must be >= 1"
+        )
+    return delays
+
+
+def trace(path: str, slot_ns: int | None = None) -> Trace:
+    """``trace:path=FILE[,slot_ns=…]``: the delays of a delay file or of an MCAP log, replayed in order."""
+    file = Path(path)
+    if _is_mcap(file):
+        if slot_ns is not None:
+            raise ConfigError("trace: slot_ns applies to a delay file; an MCAP log's transmission times are in slots")
+        delays = logged_transmissions(file)
+    else:
+        delays = read_delays(file, slot_ns)
+    return Trace(path=path, slot_ns=slot_ns, delays=delays)
+
+
 def _parse_kv(body: str, name: str) -> dict[str, str]:
     out: dict[str, str] = {}
     for part in body.split(","):
@@ -395,6 +547,7 @@ _KEYS = {
     "poisson": {"mean"},
     "negbin": {"r", "p"},
     "empirical": {"path", "slot_ns"},
+    "trace": {"path", "slot_ns"},
 }
 
 
@@ -430,8 +583,10 @@ def parse_channel(text: str) -> Channel:
     if name == "negbin":
         return NegBin(r=_num(kv, "r", name), p=_num(kv, "p", name))
     if "path" not in kv:
-        raise ConfigError("empirical: missing path=FILE")
+        raise ConfigError(f"{name}: missing path=FILE")
     slot_ns = int(_num(kv, "slot_ns", name, int)) if "slot_ns" in kv else None
     if slot_ns is not None and slot_ns <= 0:
-        raise ConfigError(f"empirical: slot_ns must be > 0, got {slot_ns}")
+        raise ConfigError(f"{name}: slot_ns must be > 0, got {slot_ns}")
+    if name == "trace":
+        return trace(kv["path"], slot_ns)
     return empirical(kv["path"], slot_ns)
