@@ -388,6 +388,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     sweep.add_parser(sub)
+    from aoi_trace import replay
+    replay.add_parser(sub)
+    from aoi_trace import compare
+    compare.add_parser(sub)
     # commands defined in their own modules register here, one line each: module.add_parser(sub)
     return parser
 

@@ -1,0 +1,533 @@
+"""``aoi-trace compare``: the difference of two logs' errors, paired when they share their draws.
+
+Everything is the second log minus the first, from the logs alone.
+
+**Are the draws shared?** The noise is compared slot by slot (``/plant/noise``, or recovered from
+the state and control as replay does; recorded against recorded must be equal, a recovered value
+agree to 1e-9 relative), the transmission times packet by packet over the packets both logs hold.
+Two replays of one log share both, and so do two ``record`` runs with the same seed and channel
+(the simulator draws the noise and the channel from separate streams). Otherwise the comparison
+says so and falls back, estimate by estimate, to the unpaired one.
+
+**Time-average squared error.** Per slot, ``s[n] = ||x[n] - x̂[n]||²``. Paired (the noise is
+shared), the estimate is the time average of ``s_B[n] - s_A[n]`` over the common slots, with the
+batch-means interval of that one series. Unpaired, it is the difference of the two logs' own
+averages, with a Welch interval: ``se² = se_A² + se_B²`` from each log's batch means,
+Welch–Satterthwaite degrees of freedom.
+
+**E[f(Δ)], by cycles.** Cycle k is the slots ``D_{k-1} .. D_k - 1``; over it the AoI runs
+``Y_{k-1}, ..., Y_{k-1} + L_k - 1`` with ``L_k = D_k - D_{k-1} = G_k + Y_k``, so it contributes
+``ζ_k = F(Y_{k-1} + L_k) - F(Y_{k-1})`` to the sum of f(Δ). E[f(Δ)] = E[ζ] / E[L] (Theorem 1) is
+estimated by the ratio ``R = Σ ζ_k / Σ L_k`` (analyze's renewal estimate). Paired (the transmission
+times are shared, so both runs' cycle k see the same ``Y_{k-1}`` and ``Y_k``), the cycles
+1 .. K that both logs hold are batched by packet index into b batches of m consecutive cycles with
+sums ``Z^A_j, L^A_j, Z^B_j, L^B_j``, and ``θ = R_B - R_A`` with R over those K cycles. By the
+delta method, ``R_X - r_X ≈ mean_j(Z^X_j - r_X L^X_j) / mean_j(L^X_j)``, so
+``θ̂ - θ ≈ mean_j u_j`` with
+
+    u_j = (Z^B_j - R_B L^B_j) / mean(L^B) - (Z^A_j - R_A L^A_j) / mean(L^A),
+
+and the 95 % interval is ``θ̂ ± t_{0.975, b-1} sd(u) / √b``. The pairing acts through ``u_j``: the
+same delays move both runs' ζ and L together, so ``u_j`` varies far less than either of its
+terms. Unpaired, each log's R has the interval of its own residuals (one term of ``u_j``), over
+all its cycles, and the two are combined by Welch. (The jackknife on the same batch sums gives
+the same interval to first order; the tests check that, and the coverage over seeds.)
+
+Batches double as in :class:`~aoi_trace.analysis.metrics.BatchMeans` (32 to 63 full batches); on a
+short log they are merged, down to 8, until each spans 50 departures (or cycles), as analyze does.
+
+**better** is decided on E[f(Δ)], the lower-variance estimate of the same J (Theorem 1):
+``"second"`` when the whole interval of the difference is below 0, ``"first"`` when above, else
+null.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aoi_trace.errors import LogError
+
+if TYPE_CHECKING:
+    from aoi_trace.analysis.metrics import BatchMeans, FTable
+    from aoi_trace.recorders.mcap_reader import LogReader
+
+FloatArray = NDArray[np.float64]
+NOISE_RTOL = 1e-9  # a recovered noise value agrees with the other log's to this, relative
+
+
+@dataclass(frozen=True, kw_only=True)
+class Difference:
+    """The second log's value minus the first's, with its 95 % interval.
+
+    ``batch_length`` is in slots for the squared error and in cycles for E[f(Δ)].
+    """
+
+    mean: float
+    ci95_low: float
+    ci95_high: float
+    paired: bool
+    batches: int
+    batch_length: int | None  # None for an unpaired difference: each log has its own batches
+
+    @property
+    def width(self) -> float:
+        return self.ci95_high - self.ci95_low
+
+    def better(self) -> str | None:
+        """``"second"`` if the whole interval is below 0 (lower is better), ``"first"`` if above."""
+        if not math.isfinite(self.width):
+            return None
+        if self.ci95_high < 0.0:
+            return "second"
+        if self.ci95_low > 0.0:
+            return "first"
+        return None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "mean": _num(self.mean),
+            "ci95_low": _num(self.ci95_low),
+            "ci95_high": _num(self.ci95_high),
+            "paired": self.paired,
+            "batches": self.batches,
+            "batch_length": self.batch_length,
+        }
+
+
+def _num(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+# --------------------------------------------------------------------------- interval arithmetic
+def _merges(batch_length: int, batches: int, events_per_unit: float) -> int:
+    """How often to merge adjacent batches so each spans DEPARTURES_PER_BATCH events (analyze's rule)."""
+    from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES
+
+    merges, per_batch = 0, events_per_unit * batch_length
+    while per_batch < DEPARTURES_PER_BATCH and batches // 2 >= MIN_FINAL_BATCHES:
+        merges, batches, per_batch = merges + 1, batches // 2, per_batch * 2
+    return merges
+
+
+def _batch_sums(bm: BatchMeans, events_per_unit: float) -> tuple[FloatArray, int]:
+    """The full batches' sums (b, k), merged by the short-log rule, and the batch length."""
+    sums, length = np.asarray(bm.full, dtype=np.float64).reshape(-1, bm.k), bm.batch
+    for _ in range(_merges(length, sums.shape[0], events_per_unit)):
+        even = sums.shape[0] // 2 * 2
+        sums, length = sums[0:even:2] + sums[1:even:2], length * 2
+    return sums, length
+
+
+def _half(se: float, dof: float) -> float:
+    from aoi_trace.analysis.metrics import t_quantile_975
+
+    if not (dof >= 1 and math.isfinite(se)):
+        return math.nan
+    return t_quantile_975(int(dof)) * se  # Welch dof rounded down: the interval only widens
+
+
+def _interval(mean: float, se: float, dof: float, *, paired: bool, batches: int, length: int | None) -> Difference:
+    h = _half(se, dof)
+    return Difference(
+        mean=mean, ci95_low=mean - h, ci95_high=mean + h, paired=paired, batches=batches, batch_length=length
+    )
+
+
+def _welch(se_a: float, dof_a: int, se_b: float, dof_b: int) -> tuple[float, float]:
+    """(se, dof) of a difference of two independent estimates (Welch–Satterthwaite)."""
+    se2 = se_a**2 + se_b**2
+    if not (dof_a >= 1 and dof_b >= 1) or not math.isfinite(se2):
+        return math.nan, math.nan
+    if se2 == 0.0:
+        return 0.0, float(min(dof_a, dof_b))
+    return math.sqrt(se2), se2**2 / (se_a**4 / dof_a + se_b**4 / dof_b)
+
+
+@dataclass(frozen=True)
+class _MeanSE:
+    mean: float
+    se: float
+    dof: int
+    batches: int
+    length: int
+
+
+def _plain(bm: BatchMeans, events_per_unit: float) -> _MeanSE:
+    """Mean of a per-slot series and the standard error of its batch means."""
+    mean = float(bm.total[0] / bm.n) if bm.n else math.nan
+    sums, length = _batch_sums(bm, events_per_unit)
+    b = sums.shape[0]
+    se = float(np.std(sums[:, 0] / length, ddof=1) / math.sqrt(b)) if b >= 2 else math.nan
+    return _MeanSE(mean, se, b - 1, b, length)
+
+
+def _ratio_residuals(z: FloatArray, length: FloatArray, ratio: float) -> FloatArray:
+    """Delta-method residuals of a ratio estimate ``Σz / Σl`` per batch: ``(z_j - R l_j) / mean(l)``."""
+    return (z - ratio * length) / float(np.mean(length))
+
+
+def _ratio(bm: BatchMeans) -> _MeanSE:
+    """E[f(Δ)] of one log by the ratio Σζ/ΣL over its cycles, with its delta-method standard error."""
+    ratio = float(bm.total[0] / bm.total[1]) if bm.n and bm.total[1] > 0 else math.nan
+    sums, length = _batch_sums(bm, 1.0)
+    b = sums.shape[0]
+    if b < 2:
+        return _MeanSE(ratio, math.nan, b - 1, b, length)
+    u = _ratio_residuals(sums[:, 0], sums[:, 1], ratio)
+    return _MeanSE(ratio, float(np.std(u, ddof=1) / math.sqrt(b)), b - 1, b, length)
+
+
+def paired_ratio_difference(bm: BatchMeans) -> Difference:
+    """``R_B - R_A`` from cycles paired by packet index: columns ζ_A, L_A, ζ_B, L_B (module docstring)."""
+    tot = bm.total
+    r_a = float(tot[0] / tot[1]) if tot[1] > 0 else math.nan
+    r_b = float(tot[2] / tot[3]) if tot[3] > 0 else math.nan
+    sums, length = _batch_sums(bm, 1.0)
+    b = sums.shape[0]
+    se = math.nan
+    if b >= 2:
+        u = _ratio_residuals(sums[:, 2], sums[:, 3], r_b) - _ratio_residuals(sums[:, 0], sums[:, 1], r_a)
+        se = float(np.std(u, ddof=1) / math.sqrt(b))
+    return _interval(r_b - r_a, se, b - 1, paired=True, batches=b, length=length)
+
+
+# --------------------------------------------------------------------------- one log
+@dataclass
+class _Side:
+    path: Path
+    log: LogReader
+    f: FTable
+    A: FloatArray | None  # for recovering the noise (None: not possible)
+    B: FloatArray | None
+    notes: list[str] = field(default_factory=list)
+
+
+def _side(path: Path, log: LogReader) -> _Side:
+    from aoi_trace.analysis.metrics import FTable
+
+    config = log.config or {}
+    notes = list(log.warnings)
+    try:
+        A = np.atleast_2d(np.asarray(config["A"], dtype=float))
+        Sigma = np.atleast_2d(np.asarray(config["Sigma"], dtype=float))
+        if A.shape != (log.d, log.d) or Sigma.shape != (log.d, log.d):
+            raise ValueError
+        f = FTable(A, Sigma)
+    except (KeyError, TypeError, ValueError):
+        notes.append("the log has no usable A and Sigma in its configuration: f(Δ) is taken as Δ (A = 1, Σ = 1)")
+        A, f = None, FTable(np.eye(log.d), np.eye(log.d) / log.d)
+    B = None
+    if A is not None and not log.has_noise:
+        try:
+            B = np.atleast_2d(np.asarray(config["B"], dtype=float))
+            if B.shape != (log.d, log.q):
+                raise ValueError
+        except (KeyError, TypeError, ValueError):
+            notes.append("the log has no noise topic and no usable B: its noise cannot be recovered")
+    return _Side(path=path, log=log, f=f, A=A, B=B, notes=notes)
+
+
+def _slot_rows(side: _Side) -> Any:
+    from aoi_trace.replay import slot_noise
+
+    for block, w in slot_noise(side.log, side.A, side.B, last=math.nan):
+        e = block.x - block.x_hat
+        yield np.einsum("ij,ij->i", e, e), (w if w is not None else np.full(block.x.shape, math.nan))
+
+
+def _cycle_rows(side: _Side) -> Any:
+    last_d = last_y = 0
+    for block in side.log.blocks():
+        dep = block.departures
+        if not len(dep):
+            continue
+        prev_d = np.concatenate(([last_d], dep.slot[:-1]))
+        prev_y = np.concatenate(([last_y], dep.transmission[:-1]))
+        cycle = dep.slot - prev_d
+        zeta = side.f.F(prev_y + cycle) - side.f.F(prev_y)
+        yield zeta, cycle.astype(np.float64), dep.transmission
+        last_d, last_y = int(dep.slot[-1]), int(dep.transmission[-1])
+
+
+def _noise_agrees(wa: FloatArray, wb: FloatArray, exact: bool) -> tuple[bool, int]:
+    """(agree, rows compared) over the rows where both are known."""
+    if wa.shape != wb.shape:
+        return False, 0
+    known = np.all(np.isfinite(wa), axis=1) & np.all(np.isfinite(wb), axis=1)
+    a, b = wa[known], wb[known]
+    ok = bool(np.array_equal(a, b)) if exact else bool(np.all(np.abs(a - b) <= NOISE_RTOL * (1.0 + np.abs(a))))
+    return ok, int(known.sum())
+
+
+# --------------------------------------------------------------------------- the comparison
+def compare_logs(first: str | Path, second: str | Path, *, validate_crc: bool = True) -> dict[str, Any]:
+    """Compare two logs: every key of ``compare --json`` (see the module docstring)."""
+    from aoi_trace.recorders.mcap_reader import open_log
+
+    with open_log(first, validate_crc=validate_crc) as log_a, open_log(second, validate_crc=validate_crc) as log_b:
+        return compare_readers(log_a, log_b)
+
+
+def compare_readers(log_a: LogReader, log_b: LogReader) -> dict[str, Any]:
+    """:func:`compare_logs` on two open logs (anything with a LogReader's ``path``, ``config``, ``d``,
+    ``q``, ``has_noise``, ``slots``, ``warnings`` and ``blocks()``: each log is read twice)."""
+    from aoi_trace.analysis.metrics import BatchMeans
+    from aoi_trace.analysis.report import theory_of
+    from aoi_trace.replay import aligned
+
+    pa, pb = Path(log_a.path), Path(log_b.path)
+    a, b = _side(pa, log_a), _side(pb, log_b)
+
+    # pass 1, slot by slot: the squared error, and whether the noise is the same
+    sq_a, sq_b, sq_d = BatchMeans(1), BatchMeans(1), BatchMeans(1)
+    exact = log_a.has_noise and log_b.has_noise
+    noise_same, noise_rows = True, 0
+    for ra, rb in aligned(_slot_rows(a), _slot_rows(b)):
+        if ra is not None:
+            sq_a.add(ra[0][:, None])
+        if rb is not None:
+            sq_b.add(rb[0][:, None])
+        if ra is not None and rb is not None:
+            sq_d.add((rb[0] - ra[0])[:, None])
+            if noise_same:
+                ok, rows = _noise_agrees(ra[1], rb[1], exact)
+                noise_same, noise_rows = ok, noise_rows + rows
+
+    # pass 2, packet by packet: the cycles, and whether the transmission times are the same
+    cy_a, cy_b, cy_p = BatchMeans(2), BatchMeans(2), BatchMeans(4)
+    channel_same, packets_compared = True, 0
+    for ra, rb in aligned(_cycle_rows(a), _cycle_rows(b)):
+        if ra is not None:
+            cy_a.add(np.column_stack(ra[:2]))
+        if rb is not None:
+            cy_b.add(np.column_stack(rb[:2]))
+        if ra is not None and rb is not None:
+            cy_p.add(np.column_stack((ra[0], ra[1], rb[0], rb[1])))
+            channel_same = channel_same and bool(np.array_equal(ra[2], rb[2]))
+            packets_compared += len(ra[0])
+    notes = [f"first: {n}" for n in a.notes] + [f"second: {n}" for n in b.notes]
+    config_a, config_b = log_a.config or {}, log_b.config or {}
+    noise_a = "recorded" if log_a.has_noise else ("recovered" if a.B is not None else "unknown")
+    noise_b = "recorded" if log_b.has_noise else ("recovered" if b.B is not None else "unknown")
+
+    if cy_a.n == 0 or cy_b.n == 0:
+        empty = pa if cy_a.n == 0 else pb
+        raise LogError(f"{empty} has no departures: E[f(Δ)] cannot be estimated by cycles")
+    noise_shared = noise_same and noise_rows > 0
+    channel_shared = channel_same and packets_compared > 0
+    if not noise_shared:
+        why = "the noise of one log is unknown" if noise_rows == 0 else "their noise differs"
+        notes.append(f"the logs do not share their noise ({why}): the squared error is compared unpaired")
+    if not channel_shared:
+        notes.append(
+            "the logs do not share their transmission times: E[f(Δ)] is compared unpaired"
+            if packets_compared
+            else "the logs have no packets in common: E[f(Δ)] is compared unpaired"
+        )
+    if noise_shared and sq_a.n != sq_b.n:
+        notes.append(f"the logs differ in length: the squared error is paired over their first {sq_d.n:,} slots")
+
+    rate_a, rate_b = cy_a.n / max(sq_a.n, 1), cy_b.n / max(sq_b.n, 1)  # departures per slot
+    # the squared error
+    ea, eb = _plain(sq_a, rate_a), _plain(sq_b, rate_b)
+    se, dof = _welch(ea.se, ea.dof, eb.se, eb.dof)
+    sq_unpaired = _interval(eb.mean - ea.mean, se, dof, paired=False, batches=min(ea.batches, eb.batches), length=None)
+    ed = _plain(sq_d, min(rate_a, rate_b))
+    sq_paired = _interval(ed.mean, ed.se, ed.dof, paired=True, batches=ed.batches, length=ed.length)
+    # E[f(Δ)]
+    ra_, rb_ = _ratio(cy_a), _ratio(cy_b)
+    se, dof = _welch(ra_.se, ra_.dof, rb_.se, rb_.dof)
+    ef_unpaired = _interval(
+        rb_.mean - ra_.mean, se, dof, paired=False, batches=min(ra_.batches, rb_.batches), length=None
+    )
+    ef_paired = paired_ratio_difference(cy_p) if packets_compared else None
+
+    sq_diff = sq_paired if noise_shared else sq_unpaired
+    ef_diff = ef_paired if channel_shared and ef_paired is not None else ef_unpaired
+    theory_a, theory_b = theory_of(config_a)[0], theory_of(config_b)[0]
+
+    def summary(
+        side: _Side, config: dict[str, Any], packets: int, e: _MeanSE, r: _MeanSE, noise: str, ef_t: float | None
+    ) -> dict[str, Any]:
+        return {
+            "path": str(side.path),
+            "policy": config.get("policy"),
+            "channel": config.get("channel"),
+            "slots": side.log.slots,
+            "packets": packets,
+            "noise": noise,
+            "time_avg_sq_error": _estimate(e),
+            "ef_delta": _estimate(r),
+            "ef_delta_theory": ef_t,
+        }
+
+    relation = _relation(pa, pb, config_a, config_b)
+    if relation and not (noise_shared and channel_shared):
+        notes.append(f"{relation} by its replay_of metadata, but the draws differ")
+    report = {
+        "first": summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a),
+        "second": summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b),
+        "paired": noise_shared and channel_shared,
+        "noise_shared": noise_shared,
+        "channel_shared": channel_shared,
+        "relation": relation,
+        "paired_slots": sq_d.n if noise_shared else 0,
+        "paired_cycles": packets_compared if channel_shared else 0,
+        "sq_error_difference": sq_diff.to_json(),
+        "ef_delta_difference": ef_diff.to_json(),
+        "sq_error_difference_unpaired": sq_unpaired.to_json(),
+        "ef_delta_difference_unpaired": ef_unpaired.to_json(),
+        "sq_error_width_ratio": _num(sq_unpaired.width / sq_diff.width) if sq_diff.width > 0 else None,
+        "ef_delta_width_ratio": _num(ef_unpaired.width / ef_diff.width) if ef_diff.width > 0 else None,
+        "ef_delta_theory_difference": None if theory_a is None or theory_b is None else theory_b - theory_a,
+        "better": ef_diff.better(),
+        "better_by_sq_error": sq_diff.better(),
+        "warnings": notes,
+    }
+    return report
+
+
+def _estimate(e: _MeanSE) -> dict[str, float | None]:
+    h = _half(e.se, e.dof)
+    return {"mean": _num(e.mean), "ci95_low": _num(e.mean - h), "ci95_high": _num(e.mean + h)}
+
+
+def _relation(pa: Path, pb: Path, config_a: dict[str, Any], config_b: dict[str, Any]) -> str | None:
+    """What the replay_of metadata says about the two logs (hashes read only when there is some)."""
+    from aoi_trace.replay import sha256_of
+
+    of_a, of_b = config_a.get("replay_of"), config_b.get("replay_of")
+    if isinstance(of_b, dict) and of_b.get("sha256") == sha256_of(pa):
+        return "the second is a replay of the first"
+    if isinstance(of_a, dict) and of_a.get("sha256") == sha256_of(pb):
+        return "the first is a replay of the second"
+    if isinstance(of_a, dict) and isinstance(of_b, dict) and of_a.get("sha256") == of_b.get("sha256"):
+        return "both are replays of the same log"
+    return None
+
+
+# --------------------------------------------------------------------------- the command
+def _fmt_interval(d: dict[str, Any]) -> str:
+    if d["mean"] is None:
+        return "—"
+    if d["ci95_low"] is None:
+        return f"{d['mean']:+.6g}"
+    return f"{d['mean']:+.6g}  [{d['ci95_low']:+.6g}, {d['ci95_high']:+.6g}]"
+
+
+def _fmt_estimate(d: dict[str, Any]) -> str:
+    if d["mean"] is None:
+        return "—"
+    if d["ci95_low"] is None:
+        return f"{d['mean']:.6g}"
+    return f"{d['mean']:.6g}  [{d['ci95_low']:.6g}, {d['ci95_high']:.6g}]"
+
+
+def format_comparison(rep: dict[str, Any]) -> str:
+    """A readable report of :func:`compare_logs`."""
+    lines = []
+    for key in ("first", "second"):
+        s = rep[key]
+        lines.append(
+            f"{key:<7} {s['path']}   {s['policy'] or '—'} on {s['channel'] or '—'}, {s['slots']:,} slots, "
+            f"{s['packets']:,} packets, noise {s['noise']}"
+        )
+    if rep["relation"]:
+        lines.append(f"        ({rep['relation']})")
+    if rep["paired"]:
+        lines.append(
+            f"paired: the same noise in {rep['paired_slots']:,} slots and the same transmission times for the "
+            f"{rep['paired_cycles']:,} packets both logs hold"
+        )
+    else:
+        shared = [w for w, s in (("noise", rep["noise_shared"]), ("transmission times", rep["channel_shared"])) if s]
+        lines.append(
+            "unpaired: the logs do not share their noise and transmission times"
+            + (f" (only their {shared[0]})" if shared else "")
+        )
+
+    def block(title: str, key: str, est: str, how: str, ratio: float | None, theory: bool) -> None:
+        diff, unpaired = rep[f"{key}_difference"], rep[f"{key}_difference_unpaired"]
+        lines.append(title)
+        lines.append(f"  first            {_fmt_estimate(rep['first'][est])}")
+        lines.append(f"  second           {_fmt_estimate(rep['second'][est])}")
+        tail = ""
+        if diff["paired"]:
+            tail = f"   {how}; unpaired [{_g(unpaired['ci95_low'])}, {_g(unpaired['ci95_high'])}]"
+            if ratio is not None:
+                tail += f", {ratio:.3g}× wider"
+        lines.append(f"  second − first   {_fmt_interval(diff)}{tail}")
+        if theory and rep["ef_delta_theory_difference"] is not None:
+            lines.append(
+                f"  theory           {rep['first']['ef_delta_theory']:.6g}, {rep['second']['ef_delta_theory']:.6g}; "
+                f"difference {rep['ef_delta_theory_difference']:+.6g}"
+            )
+
+    block(
+        "time-average squared error ||x - x̂||²",
+        "sq_error",
+        "time_avg_sq_error",
+        "paired by slot",
+        rep["sq_error_width_ratio"],
+        False,
+    )
+    block(
+        "E[f(Δ)], the renewal estimate Σζ/ΣL over cycles",
+        "ef_delta",
+        "ef_delta",
+        "paired by packet",
+        rep["ef_delta_width_ratio"],
+        True,
+    )
+    names = {"first": rep["first"]["policy"], "second": rep["second"]["policy"]}
+    better = rep["better"]
+    lines.append(
+        f"better at 95 % (on E[f(Δ)]): the {better} ({names[better] or 'its policy'})"
+        if better
+        else "better at 95 % (on E[f(Δ)]): neither (the interval of the difference contains 0)"
+    )
+    return "\n".join(lines)
+
+
+def _g(x: float | None) -> str:
+    return "—" if x is None else f"{x:+.6g}"
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    rep = compare_logs(args.first, args.second, validate_crc=not args.no_crc)
+    for w in rep["warnings"]:
+        print(f"aoi-trace: warning: {w}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(rep))
+    else:
+        print(format_comparison(rep))
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="the difference of two logs' squared error and E[f(Δ)], paired when they share their draws",
+        description="Compare two logs (second minus first): the time-average squared estimation error and "
+        "E[f(Δ)], each with a 95 % interval, and which is better. When the logs share their noise (slot by slot) "
+        "and transmission times (packet by packet) — a log and its `aoi-trace replay`, or two records with the "
+        "same seed and channel — the differences are paired: the squared error slot by slot, E[f(Δ)] cycle by "
+        "cycle (both runs' cycle k see the same Y_{k-1} and Y_k), with intervals from paired batch means (a "
+        "delta-method interval for the ratio estimate of E[f(Δ)]); these are far narrower than the unpaired "
+        "intervals, which are shown beside them. Otherwise the command says so and compares unpaired (Welch). "
+        "'better' is decided on E[f(Δ)].",
+    )
+    p.add_argument("first", metavar="A.mcap", help="the first log")
+    p.add_argument("second", metavar="B.mcap", help="the second log (differences are B - A)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--no-crc", action="store_true", help="skip the chunk CRC checks")
+    p.set_defaults(func=cmd_compare)

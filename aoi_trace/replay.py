@@ -1,0 +1,643 @@
+"""Counterfactual replay: a recorded run again, under another policy or gain, on the same draws.
+
+A log holds the two random inputs of its run, and replay feeds them to the simulator (the
+:class:`~aoi_trace.simulator.Draws` protocol) in the order it consumes them:
+
+- the plant noise ``w[n]``, slot by slot: the ``/plant/noise`` topic, or, without it, recovered
+  from the state and control, ``w[n-1] = x[n] - A x[n-1] - B u[n-1]`` (what makes replay work on
+  a test bed's log). The last slot's ``w`` drives ``x[N]``, past the log's end; it changes no
+  slot of the run and is taken as 0.
+- the transmission times ``Y_k``, packet by packet, from ``/channel/departure``.
+
+The replayed run is then the same run under the other policy (common random numbers): slot n
+sees the same noise, and packet k takes the same time, so two policies differ only by what they
+do. The replay of a log under its own policy (and the simulator's default block size) reproduces
+the log's per-slot data and events bit for bit.
+
+Packets past the log. The log knows ``Y_1 .. Y_K``, the transmissions that departed before its
+end, and that the packet in flight at the end, ``K + 1`` (if it was sampled, at ``S_{K+1}``),
+takes at least ``N - S_{K+1}`` slots. A policy that samples more often needs more: those are
+drawn afresh (seeded) from the logged channel, packet ``K + 1`` from the channel's distribution
+conditioned on what the log knows of it (``Y >= N - S_{K+1}``), and the replay says how many it
+drew. A trace channel continues its sequence instead (packet k takes delay k). Whether any fresh
+draw is needed is known before the run, from the recorded ``Y_k`` and the new wait table alone;
+a log without a usable channel in its configuration then fails before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+import time
+import warnings
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aoi_trace.errors import AoiTraceError, ConfigError, LogError
+
+if TYPE_CHECKING:
+    from aoi_trace.block import Block
+    from aoi_trace.channels import Channel
+    from aoi_trace.config import RunConfig
+    from aoi_trace.policies import Policy
+    from aoi_trace.recorders.mcap_reader import LogReader
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+Columns = tuple[NDArray[Any], ...]
+
+#: Policies whose wait table is computed from the channel's pmf.
+PMF_POLICIES = ("meas", "optimal")
+_FRESH_SEED_TAG = 0x7265706C  # "repl": fresh draws are a stream of their own, apart from the run's seed
+
+
+# --------------------------------------------------------------------------- row queues
+class RowQueue:
+    """A FIFO of row-aligned columns read from an iterator of column tuples.
+
+    ``take(n)`` returns exactly n rows (fewer only when the source is exhausted), whatever the
+    sizes of the parts the source yields: this is what lets the simulator's blocks, the log's
+    chunks and a stream of packets run at their own sizes and rates.
+    """
+
+    def __init__(self, source: Iterator[Columns]) -> None:
+        self._source = source
+        self._parts: deque[Columns] = deque()
+        self.buffered = 0
+        self.exhausted = False
+
+    def ensure(self, n: int) -> int:
+        """Read parts until at least n rows are buffered (or the source ends); the rows buffered."""
+        while self.buffered < n and not self.exhausted:
+            part = next(self._source, None)
+            if part is None:
+                self.exhausted = True
+            elif len(part[0]):
+                self._parts.append(part)
+                self.buffered += len(part[0])
+        return self.buffered
+
+    def take(self, n: int) -> Columns | None:
+        """The next n rows (fewer at the end; None when there are none)."""
+        self.ensure(n)
+        need = min(n, self.buffered)
+        if need == 0:
+            return None
+        out: list[Columns] = []
+        self.buffered -= need
+        while need:
+            part = self._parts.popleft()
+            size = len(part[0])
+            if size <= need:
+                out.append(part)
+                need -= size
+            else:
+                out.append(tuple(c[:need] for c in part))
+                self._parts.appendleft(tuple(c[need:] for c in part))
+                need = 0
+        if len(out) == 1:
+            return tuple(np.array(c) for c in out[0])  # a copy: never a view into a reader's buffer
+        return tuple(np.concatenate([p[i] for p in out]) for i in range(len(out[0])))
+
+
+def aligned(a: Iterator[Columns], b: Iterator[Columns]) -> Iterator[tuple[Columns | None, Columns | None]]:
+    """Pairs of equal-length pieces of two row streams over their common prefix, then the rest of the longer."""
+    qa, qb = RowQueue(a), RowQueue(b)
+    while True:
+        na, nb = qa.ensure(1), qb.ensure(1)
+        if na == 0 or nb == 0:
+            break
+        m = min(na, nb)
+        yield qa.take(m), qb.take(m)
+    for q, first in ((qa, True), (qb, False)):
+        while (rest := q.take(max(q.ensure(1), 1))) is not None:
+            yield (rest, None) if first else (None, rest)
+
+
+# --------------------------------------------------------------------------- the log's noise
+def recovered_noise(block: Block, next_x: FloatArray | None, A: FloatArray, B: FloatArray, last: float) -> FloatArray:
+    """``w[n] = x[n+1] - A x[n] - B u[n]`` for the slots of ``block``.
+
+    ``next_x`` is the state of the slot after the block (None at the log's end, where the last
+    row is ``last``: 0 for a replay, NaN for a comparison).
+    """
+    x, u = block.x, block.u
+    after = np.concatenate((x[1:], next_x[None, :] if next_x is not None else np.full((1, x.shape[1]), np.nan)))
+    w = after - x @ A.T - u @ B.T
+    if next_x is None:
+        w[-1] = last
+    return w
+
+
+def slot_noise(
+    log: LogReader, A: FloatArray | None, B: FloatArray | None, *, last: float
+) -> Iterator[tuple[Block, FloatArray | None]]:
+    """Each block of the log with its noise: recorded, or recovered (None without A and B).
+
+    Recovery needs the first state of the next block, so the stream reads one block ahead.
+    """
+    blocks = log.blocks()
+    block = next(blocks, None)
+    while block is not None:
+        following = next(blocks, None)
+        if block.w is not None:
+            w: FloatArray | None = block.w
+        elif A is None or B is None:
+            w = None
+        else:
+            w = recovered_noise(block, None if following is None else following.x[0], A, B, last)
+        yield block, w
+        block = following
+
+
+# --------------------------------------------------------------------------- the pre-pass
+@dataclass(frozen=True, kw_only=True)
+class Survey:
+    """What one pass over the log says about replaying it under a wait table.
+
+    Attributes
+    ----------
+    slots : int
+        N, the log's slot count.
+    packets : int
+        K, the departures recorded (``Y_1 .. Y_K`` are known).
+    in_flight_sample : int
+        ``S_{K+1}`` in the log: the slot the packet in flight at the end was sampled at (N when
+        the log sampled no packet K + 1).
+    replay_next_sample : int
+        ``S'_{K+1}`` under the new waits, from the recorded ``Y_k`` alone.
+    first_state_norm : float
+        ``||x[0]||``: the simulator starts from ``X[0] = 0``.
+    """
+
+    slots: int
+    packets: int
+    in_flight_sample: int
+    replay_next_sample: int
+    first_state_norm: float
+
+    @property
+    def needs_fresh(self) -> bool:
+        """Whether the replay depends on a transmission time the log does not hold.
+
+        Packet K + 1 sampled no earlier than in the log is still in flight at the end whatever
+        its time (the log says it takes at least ``N - S_{K+1}`` slots); sampled earlier, its
+        time decides what happens before the end.
+        """
+        return self.replay_next_sample < min(self.in_flight_sample, self.slots)
+
+
+def survey(log: LogReader, policy: Policy) -> Survey:
+    """One pass over the log: its size, its packets, and the replayed schedule under ``policy``."""
+    slots = packets = 0
+    last_y = 0
+    replay_departure = 0  # D'_k of the last recorded packet under the new waits
+    last_sample_packet, last_sample_slot = 0, -1
+    first_norm = 0.0
+    for block in log.blocks():
+        if slots == 0:
+            if block.first_slot != 0:
+                raise LogError(
+                    f"{log.path} starts at slot {block.first_slot}, not 0: replay needs the run from its start"
+                )
+            first_norm = float(np.linalg.norm(block.x[0]))
+        slots += len(block)
+        dep = block.departures
+        if len(dep):
+            expected = packets + 1 + np.arange(len(dep), dtype=np.int64)
+            if not np.array_equal(dep.packet, expected):
+                bad = int(np.argmax(dep.packet != expected))
+                raise LogError(
+                    f"{log.path}: departure {packets + bad + 1} is numbered {int(dep.packet[bad])}; replay needs "
+                    f"the packets numbered 1, 2, ... in order"
+                )
+            y = dep.transmission
+            if np.any(y < 1):
+                bad = int(np.argmax(y < 1))
+                raise LogError(
+                    f"{log.path}: packet {int(dep.packet[bad])} has a transmission time of {int(y[bad])} slots "
+                    f"(Y >= 1 is required)"
+                )
+            prev_y = np.concatenate(([last_y], y[:-1]))
+            departures = replay_departure + np.cumsum(policy(prev_y) + y)
+            replay_departure, last_y = int(departures[-1]), int(y[-1])
+            packets += len(dep)
+        if len(block.samples):
+            last_sample_packet, last_sample_slot = int(block.samples.packet[-1]), int(block.samples.slot[-1])
+    if slots == 0:
+        raise LogError(f"{log.path} has no slots")
+    if packets == 0:
+        raise LogError(f"{log.path} has no departures on /channel/departure: there are no transmission times to replay")
+    if last_sample_packet < packets:
+        raise LogError(
+            f"{log.path} has {packets} departures but samples only up to packet {last_sample_packet} on "
+            f"/sampler/sample: replay needs both topics"
+        )
+    in_flight = last_sample_slot if last_sample_packet == packets + 1 else slots
+    return Survey(
+        slots=slots,
+        packets=packets,
+        in_flight_sample=in_flight,
+        replay_next_sample=replay_departure + int(policy(np.array([last_y]))[0]),
+        first_state_norm=first_norm,
+    )
+
+
+# --------------------------------------------------------------------------- the draws
+@dataclass
+class LogDraws:
+    """The draws of a recorded log, in the order the simulator consumes them (the ``Draws`` protocol).
+
+    Parameters
+    ----------
+    noise_rows : iterator of (w,)
+        The noise, slot by slot (see :func:`slot_noise`).
+    transmission_rows : iterator of (Y,)
+        The recorded transmission times, packet by packet.
+    recorded : int
+        K, the number of recorded transmission times.
+    censor : int
+        What the log knows of ``Y_{K+1}``: at least this many slots.
+    fresh : Channel or None
+        The channel to draw packets past the log from; None: such a packet gets a placeholder
+        longer than the run (the caller has made sure none can matter).
+    seed : int
+        Seed of the fresh draws.
+    slots : int
+        N (the placeholder's length).
+    """
+
+    noise_rows: Iterator[Columns]
+    transmission_rows: Iterator[Columns]
+    recorded: int
+    censor: int
+    fresh: Channel | None
+    seed: int
+    slots: int
+    handed: int = field(default=0, init=False)  # transmission times handed out so far
+
+    def __post_init__(self) -> None:
+        self._noise = RowQueue(self.noise_rows)
+        self._transmissions = RowQueue(self.transmission_rows)
+        self._rng = np.random.default_rng(np.random.SeedSequence([self.seed, _FRESH_SEED_TAG]))
+
+    def noise(self, n: int) -> FloatArray:
+        got = self._noise.take(n)
+        if got is None or len(got[0]) != n:
+            raise LogError(f"the log's noise ran out: {n} more slots were asked for")
+        return got[0]
+
+    def transmissions(self, n: int) -> IntArray:
+        got = self._transmissions.take(n) if self.handed < self.recorded else None
+        recorded = np.zeros(0, dtype=np.int64) if got is None else got[0].astype(np.int64)
+        parts = [recorded]
+        if recorded.size < n:
+            parts.append(self._past_the_log(self.handed + recorded.size, n - recorded.size))
+        self.handed += n
+        return np.concatenate(parts)
+
+    def _past_the_log(self, start: int, n: int) -> IntArray:
+        """Transmission times of packets ``start + 1 .. start + n`` (0-based ``start`` >= K)."""
+        from aoi_trace.channels import Trace
+
+        if self.fresh is None:
+            return np.full(n, self.slots + 1, dtype=np.int64)
+        if isinstance(self.fresh, Trace):
+            return self.fresh.take(start, n)  # packet k takes the trace's delay k
+        out = []
+        if start == self.recorded:  # packet K + 1: its time given what the log knows of it
+            out.append(np.array([self._censored()], dtype=np.int64))
+            n -= 1
+        if n:
+            out.append(self.fresh.sample(self._rng, n).astype(np.int64))
+        return np.concatenate(out)
+
+    def _censored(self) -> int:
+        assert self.fresh is not None
+        pmf = self.fresh.pmf()
+        keep = pmf.support >= self.censor
+        if not np.any(keep):  # the channel cannot take that long: the least time consistent with the log
+            return self.censor
+        prob = pmf.prob[keep] / pmf.prob[keep].sum()
+        return int(pmf.support[keep][self._rng.choice(prob.size, p=prob)])
+
+
+# --------------------------------------------------------------------------- replay
+@dataclass(frozen=True, kw_only=True)
+class ReplayResult:
+    """What a replay wrote."""
+
+    path: Path
+    source: Path
+    slots: int
+    packets: int  # departures of the replayed run
+    recorded_packets: int  # K, the transmission times the log holds
+    fresh_packets: int  # packets past the log that the replayed run depends on
+    noise: str  # "recorded" or "recovered"
+    policy: str
+    channel: str
+    seconds: float
+    interrupted: str | None
+    warnings: list[str]
+
+
+def sha256_of(path: Path) -> str:
+    with path.open("rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def _needs_pmf(policy: str) -> bool:
+    return policy.strip().partition(":")[0].strip().lower() in PMF_POLICIES
+
+
+def replay_config(
+    log: LogReader,
+    *,
+    policy: str | None = None,
+    K: Any = None,
+    max_wait: int | None = None,
+    channel: str | None = None,
+) -> tuple[RunConfig, Channel | None, list[str]]:
+    """The RunConfig of a replay, the channel to draw packets past the log from (None: none), and notes."""
+    from aoi_trace.channels import parse_channel, trace
+    from aoi_trace.config import RunConfig
+
+    config = log.config
+    where = str(log.path)
+    if not config:
+        raise LogError(f"{where} has no aoi_trace.config metadata: replay needs at least A, B and Sigma from it")
+    missing = [k for k in ("A", "B", "Sigma") if k not in config] + (["K"] if K is None and "K" not in config else [])
+    if missing:
+        raise LogError(
+            f"the configuration of {where} has no {', '.join(missing)}: replay cannot rebuild the loop"
+            + (" (give the gain with --K)" if missing == ["K"] else "")
+        )
+    try:
+        A = np.atleast_2d(np.asarray(config["A"], dtype=float))
+    except (TypeError, ValueError) as exc:
+        raise LogError(f"the configuration of {where} has an A that is not a matrix: {config['A']!r}") from exc
+    if A.shape != (log.d, log.d):
+        raise LogError(f"the configuration of {where} has a {A.shape} A, but its messages have d = {log.d}")
+    policy_text = policy if policy is not None else config.get("policy")
+    if not isinstance(policy_text, str) or not policy_text:
+        raise LogError(f"the configuration of {where} names no policy; give one with --policy")
+    notes: list[str] = []
+    fresh: Channel | None = None
+    why = ""
+    if channel is not None:
+        fresh = parse_channel(channel)
+    elif isinstance(config.get("channel"), str):
+        try:
+            fresh = parse_channel(config["channel"])
+        except AoiTraceError as exc:
+            why = f"its channel {config['channel']!r} cannot be rebuilt ({exc})"
+    else:
+        why = "its configuration names no channel"
+    if fresh is None:
+        hint = f"give one with --channel SPEC (--channel trace:path={where} is the log's own transmission times)"
+        if _needs_pmf(policy_text):
+            raise ConfigError(f"policy {policy_text!r} needs the channel's pmf, but {where}: {why}; {hint}")
+        notes.append(f"{where}: {why}; the replay runs on the log's own transmission times and can draw no more")
+    table_channel = fresh if fresh is not None else trace(where)
+    max_wait = max_wait if max_wait is not None else config.get("max_wait")
+    cfg = RunConfig.build(
+        {
+            "A": config["A"],
+            "B": config["B"],
+            "sigma": config["Sigma"],
+            "K": K if K is not None else config["K"],
+            "channel": table_channel,
+            "policy": policy_text,
+            "max_wait": max_wait,
+        }
+    )
+    return cfg, fresh, notes
+
+
+def replay_log(
+    source: str | Path,
+    *,
+    out: str | Path,
+    policy: str | None = None,
+    K: Any = None,
+    max_wait: int | None = None,
+    channel: str | None = None,
+    seed: int | None = None,
+    force: bool = False,
+    progress: bool = False,
+) -> ReplayResult:
+    """Replay a recorded log under another policy and/or gain, and record the result.
+
+    Parameters
+    ----------
+    source : path
+        The recorded log (an MCAP file that follows the topic contract, DESIGN §5).
+    out : path
+        The new log; its ``aoi_trace.config`` has a ``replay_of`` entry naming the source (path,
+        SHA-256, its policy and gain, where the noise came from, fresh draws).
+    policy : str, optional
+        The policy's CLI form; default the log's own.
+    K : matrix-like, optional
+        The control gain; default the log's own. (The estimation error does not depend on it.)
+    max_wait : int, optional
+        M; default the log's.
+    channel : str, optional
+        The channel for the policy's pmf and for packets past the log; default the log's.
+    seed : int, optional
+        Seed of the fresh draws; default the log's seed (0 if it has none).
+    force, progress :
+        As for ``record``.
+    """
+    from aoi_trace.channels import Trace
+    from aoi_trace.recorders.mcap_reader import open_log
+    from aoi_trace.recording import DEFAULT_SLOT_NS, check_output, record
+    from aoi_trace.simulator import simulate
+
+    source, out = Path(source), Path(out)
+    check_output(out, force=force)
+    try:
+        if out.resolve() == source.resolve():
+            raise ConfigError(f"the output {out} is the log being replayed; write the replay to another file")
+    except OSError:
+        pass
+    with open_log(source) as log:
+        notes = list(log.warnings)
+        cfg, fresh, more = replay_config(log, policy=policy, K=K, max_wait=max_wait, channel=channel)
+        notes += more
+        config = log.config or {}
+        info = survey(log, cfg.policy)
+        if info.needs_fresh and fresh is None:
+            raise ConfigError(
+                f"under policy {cfg.policy.spec!r} the replay samples packet {info.packets + 1} at slot "
+                f"{info.replay_next_sample}, before {source} knows its transmission time (it holds "
+                f"{info.packets} packets), and there is no channel to draw more from; give one with --channel SPEC"
+            )
+        if info.first_state_norm != 0.0:
+            notes.append(
+                f"{source} starts from x[0] != 0 (norm {info.first_state_norm:.3g}); the replay starts from 0 "
+                f"(the estimation error is the same, the state differs by a decaying transient)"
+            )
+        A, B = cfg.system.A, cfg.system.B
+        logged_seed = config.get("seed")
+        fresh_seed: int = seed if seed is not None else (logged_seed if isinstance(logged_seed, int) else 0)
+        draws = LogDraws(
+            noise_rows=((w,) for _, w in slot_noise(log, A, B, last=0.0) if w is not None),  # never None: A, B given
+            transmission_rows=((b.departures.transmission,) for b in log.blocks()),
+            recorded=info.packets,
+            censor=max(1, info.slots - info.in_flight_sample),
+            fresh=fresh,
+            seed=fresh_seed,
+            slots=info.slots,
+        )
+        noise = "recorded" if log.has_noise else "recovered"
+        replay_of = {
+            "path": str(source),
+            "sha256": sha256_of(source),
+            "policy": config.get("policy"),
+            "K": config.get("K"),
+            "noise": noise,
+            "recorded_packets": info.packets,
+            "fresh_packets_needed": info.needs_fresh,
+            "fresh_channel": None if fresh is None else fresh.spec,
+            "fresh_seed": fresh_seed,
+        }
+        newest = [0]
+
+        def watch(block: Block) -> None:
+            if len(block.samples):
+                newest[0] = int(block.samples.packet[-1])
+
+        logged_ns = config.get("slot_ns")
+        slot_ns: int = logged_ns if isinstance(logged_ns, int) else DEFAULT_SLOT_NS
+        res = record(
+            cfg,
+            out=out,
+            slots=info.slots,
+            seed=fresh_seed,
+            slot_ns=slot_ns,
+            with_noise=log.has_noise,
+            force=force,
+            progress=progress,
+            blocks=simulate(cfg, slots=info.slots, draws=draws, record_noise=log.has_noise),
+            on_block=watch,
+            config_extra={"replay_of": replay_of},
+        )
+    fresh_packets = max(0, newest[0] - info.packets) if info.needs_fresh else 0
+    if fresh_packets and fresh is not None:
+        how = (
+            f"taken from {fresh.spec} (packet k takes its delay k, cycled)"
+            if isinstance(fresh, Trace)
+            else f"drawn from {fresh.spec} with seed {fresh_seed}"
+        )
+        notes.append(
+            f"the replay depends on {fresh_packets:,} packets past the {info.packets:,} that {source} recorded "
+            f"(from packet {info.packets + 1:,} on), {how}"
+        )
+    return ReplayResult(
+        path=res.path,
+        source=source,
+        slots=res.slots,
+        packets=res.packets,
+        recorded_packets=info.packets,
+        fresh_packets=fresh_packets,
+        noise=noise,
+        policy=cfg.policy.spec,
+        channel=cfg.channel.spec,
+        seconds=res.seconds,
+        interrupted=res.interrupted,
+        warnings=notes,
+    )
+
+
+# --------------------------------------------------------------------------- the command
+def cmd_replay(args: argparse.Namespace) -> int:
+    from aoi_trace.config import parse_matrix
+
+    show = sys.stdout.isatty() and not args.quiet
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = replay_log(
+            args.file,
+            out=args.output,
+            policy=args.policy,
+            K=None if args.K is None else parse_matrix(args.K, "K"),
+            max_wait=args.max_wait,
+            channel=args.channel,
+            seed=args.seed,
+            force=args.force,
+            progress=show,
+        )
+    notes = res.warnings + [str(w.message) for w in caught]
+    for note in notes:
+        print(f"aoi-trace: warning: {note}", file=sys.stderr)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "path": str(res.path),
+                    "source": str(res.source),
+                    "slots": res.slots,
+                    "packets": res.packets,
+                    "recorded_packets": res.recorded_packets,
+                    "fresh_packets": res.fresh_packets,
+                    "noise": res.noise,
+                    "policy": res.policy,
+                    "channel": res.channel,
+                    "seconds": time.perf_counter() - t0,
+                    "interrupted": res.interrupted,
+                    "warnings": notes,
+                }
+            )
+        )
+    elif not args.quiet:
+        fresh = f", {res.fresh_packets:,} drawn past the log" if res.fresh_packets else ""
+        print(
+            f"replayed {res.source} under {res.policy}: {res.slots:,} slots, {res.packets:,} packets "
+            f"({res.recorded_packets:,} transmission times from the log{fresh}; noise {res.noise}) to {res.path} "
+            f"({time.perf_counter() - t0:.2f} s)"
+        )
+    if res.interrupted:
+        print(
+            f"aoi-trace: {res.interrupted}: stopped after {res.slots:,} slots; {res.path} holds those", file=sys.stderr
+        )
+        return 130
+    return 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "replay",
+        help="re-run a recorded log under another policy or gain, on the same noise and transmission times",
+        description="Counterfactual replay: re-run the loop of a recorded log under another policy (or gain K) "
+        "with the same plant noise slot by slot (/plant/noise, or recovered as w[n-1] = x[n] - A x[n-1] - "
+        "B u[n-1] when the log has none) and the same transmission times packet by packet (/channel/departure), "
+        "and record the result as a new log whose configuration names the source (replay_of: path and SHA-256). "
+        "Under the log's own policy the replay reproduces the log bit for bit. A policy that samples more often "
+        "than the log's needs transmission times past the recorded ones: they are drawn (seeded) from the "
+        "logged channel, and the command says how many. Compare the two logs with `aoi-trace compare`.",
+    )
+    p.add_argument("file", metavar="FILE.mcap", help="the recorded log")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.mcap", help="the replayed log to write")
+    p.add_argument("--policy", metavar="SPEC", help="the policy to replay under (default the log's own)")
+    p.add_argument("--K", metavar="MATRIX", help="control gain, q×d, a number or a JSON matrix (default the log's)")
+    p.add_argument("--max-wait", type=int, metavar="M", help="largest wait in slots (default the log's)")
+    p.add_argument(
+        "--channel",
+        metavar="SPEC",
+        help="channel for the policy's pmf and for packets past the log (default the log's; "
+        "trace:path=FILE.mcap is the empirical distribution of FILE's own transmission times)",
+    )
+    p.add_argument("--seed", type=int, help="seed of the draws past the log (default the log's seed)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing output")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.set_defaults(func=cmd_replay)

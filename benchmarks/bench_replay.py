@@ -1,0 +1,102 @@
+"""Replay and compare, against record and analyze measured in the same run.
+
+usage: python benchmarks/bench_replay.py [--slots N] [--repeat R] [--memory-slots N]
+
+Records the paper's A = 0.9, p = 0.2 case under zero-wait (with and without /plant/noise) and
+prints, on this machine: the time of ``record`` (the baseline: simulate and write), of
+``replay`` under optimal (read the log three times — survey, noise, transmission times — hash
+it, simulate and write), of the replay of the noise-less twin (noise recovered from the state and
+control), and of ``compare`` of the log and its replay (two passes over each log) next to
+``analyze_log`` of both (one pass each), as ratios. With ``--memory-slots N`` it also records an
+N-slot log and reports the peak memory of ``aoi-trace replay`` on it (``/usr/bin/time -v``):
+memory is O(block), so it must not grow with N. Targets: replay within 3x record, compare within
+3x analyzing both, the paired E[f(Δ)] interval >= 5x narrower than the unpaired one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from aoi_trace.analysis.report import analyze_log
+from aoi_trace.compare import compare_logs
+from aoi_trace.config import RunConfig
+from aoi_trace.recording import record
+from aoi_trace.replay import replay_log
+
+CASE = {"A": 0.9, "channel": "geometric:p=0.2", "policy": "zero-wait"}
+
+
+def best_of(repeat: int, job: Callable[[], object]) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        job()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def peak_memory(argv: list[str]) -> str:
+    cli = str(Path(sys.executable).parent / "aoi-trace")
+    proc = subprocess.run(["/usr/bin/time", "-v", cli, *argv], capture_output=True, text=True)
+    keep = [ln.strip() for ln in proc.stderr.splitlines() if "Maximum resident" in ln or "Elapsed (wall" in ln]
+    return "; ".join(keep)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--slots", type=int, default=1_000_000)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--memory-slots", type=int, default=0, help="also measure peak memory of replay on a log this long")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-"))
+    try:
+        cfg = RunConfig.build(CASE)
+        src, bare = tmp / "zw.mcap", tmp / "zw-bare.mcap"
+        t_record = best_of(args.repeat, lambda: record(cfg, out=src, slots=args.slots, seed=1, force=True))
+        record(cfg, out=bare, slots=args.slots, seed=1, with_noise=False)
+        out = tmp / "opt.mcap"
+        t_replay = best_of(args.repeat, lambda: replay_log(src, out=out, policy="optimal", force=True))
+        t_bare = best_of(args.repeat, lambda: replay_log(bare, out=tmp / "b.mcap", policy="optimal", force=True))
+        t_analyze = best_of(args.repeat, lambda: (analyze_log(src), analyze_log(out)))
+        rep: dict = {}
+        t_compare = best_of(args.repeat, lambda: rep.update(compare_logs(src, out)))
+        n = args.slots / 1e6
+        print(f"{args.slots:,} slots of A = 0.9, geometric:p=0.2, zero-wait replayed under optimal, d = 1")
+        print(f"record (baseline)            {t_record:6.2f} s  {n / t_record:5.2f} M slots/s")
+        print(
+            f"replay, noise recorded       {t_replay:6.2f} s  {n / t_replay:5.2f} M slots/s  "
+            f"{t_replay / t_record:4.2f}x record"
+        )
+        print(
+            f"replay, noise recovered      {t_bare:6.2f} s  {n / t_bare:5.2f} M slots/s  "
+            f"{t_bare / t_record:4.2f}x record"
+        )
+        print(f"analyze both logs (baseline) {t_analyze:6.2f} s")
+        print(f"compare                      {t_compare:6.2f} s  {t_compare / t_analyze:4.2f}x analyzing both")
+        print(
+            f"interval widths, unpaired / paired: E[f(Δ)] {rep['ef_delta_width_ratio']:.1f}x, "
+            f"squared error {rep['sq_error_width_ratio']:.2f}x"
+        )
+        if args.memory_slots:
+            big = tmp / "big.mcap"
+            record(cfg, out=big, slots=args.memory_slots, seed=1)
+            argv = ["replay", str(big), "--policy", "optimal", "-o", str(tmp / "big-opt.mcap"), "--quiet"]
+            print(
+                f"peak memory of replay on {args.memory_slots:,} slots ({big.stat().st_size / 1e9:.1f} GB): "
+                f"{peak_memory(argv)}"
+            )
+            small = ["replay", str(src), "--policy", "optimal", "-o", str(tmp / "small-opt.mcap"), "--quiet"]
+            print(f"peak memory of replay on {args.slots:,} slots: {peak_memory(small)}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
