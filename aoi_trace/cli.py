@@ -9,6 +9,7 @@ import argparse
 import json
 import math
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -25,7 +26,8 @@ EXIT_OK, EXIT_USAGE = 0, 2
 CHANNEL_HELP = (
     "transmission-time distribution, in slots >= 1: geometric:p=P | deterministic:y=Y | "
     "uniform:low=L,high=H | poisson:mean=M (1 + Poisson(M-1)) | negbin:r=R,p=P (shifted to 1) | "
-    "pmf:1=0.2,3=0.8 | empirical:path=FILE[,slot_ns=NS] (default geometric:p=0.1)"
+    "pmf:1=0.2,3=0.8 | empirical:path=FILE[,slot_ns=NS] (their distribution) | trace:path=FILE[,slot_ns=NS] "
+    "(the delays in order; FILE a delay file or an MCAP log) (default geometric:p=0.1)"
 )
 POLICY_HELP = (
     "sampling policy g(y): zero-wait | constant:g=G | threshold:beta=B (g = max(ceil(B-y), 0)) | "
@@ -325,7 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="recompute the error, E[f(Δ)] and E[Δ] from MCAP logs, next to the theory",
         description="Recompute from each log (never from the simulator) the time-average squared estimation "
         "error, the empirical E[f(Δ)] with f from the logged A and Σ, the renewal estimate from the departures "
-        "alone and E[Δ], with 95 %% batch-means intervals; the exact theory of the logged configuration; and the "
+        "alone and E[Δ], with 95 % batch-means intervals; the exact theory of the logged configuration; and the "
         "checks: the logged AoI against the AoI recomputed from the departures, Theorem 1 (error average = "
         "E[f(Δ)]) and, for orthogonal A, the corollary. A truncated log is analyzed up to its last complete "
         "chunk, with a warning.",
@@ -341,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
         "table",
         help="the paper's Table 1 from theory and from recorded and analyzed runs",
         description="Table 1 of the paper (A = 1, Σ = 1, geometric(p)): zero-wait and MEAS from the exact theory "
-        "and from simulated, recorded and analyzed runs (95 %% intervals), the exact optimum, and the paper's "
+        "and from simulated, recorded and analyzed runs (95 % intervals), the exact optimum, and the paper's "
         "printed numbers side by side.",
     )
     p.add_argument("--slots", type=int, default=2_000_000, help="slots per simulated run (default 2000000)")
@@ -366,7 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
         "error-vs-p",
         help="J against p for several A and policies (Fig. 3)",
         description="J against p for A in {0.5, 0.7, 0.9, 1}, zero-wait, MEAS and the exact optimum: "
-        "theory as lines, simulations as markers with 95 %% intervals.",
+        "theory as lines, simulations as markers with 95 % intervals.",
     )
     f.add_argument("-o", "--output", required=True, metavar="FILE.png", help="the image to write (.png, .svg, .pdf)")
     f.add_argument("--slots", type=int, default=200_000, help="slots per simulated point (default 200000)")
@@ -398,7 +400,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+def _show_warning(message: Warning | str, category: type[Warning], *_args: object, **_kwargs: object) -> None:
+    print(f"aoi-trace: warning: {message}", file=sys.stderr)
+
+
     args = parser.parse_args(argv)
+    warnings.showwarning = _show_warning  # one line per warning, like the errors
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)
