@@ -54,6 +54,7 @@ DEFAULT_SLOTS = 1_000_000
 DEFAULT_TIMEOUT = 10.0  # seconds to reach a scheduler (and to see its first worker)
 FLUSH_SECONDS = 1.0  # rewrite the Parquet file at most this often while results arrive
 FLUSH_ROWS = 50  # ... or after this many new rows, whichever comes first
+TEMP_COMPRESSION = "none"  # for the logs that are not kept
 TOP_KEYS = ("slots", "seeds", "keep_logs", "base", "grid")
 EXTRA_HINT = "install the distributed extra: pip install 'aoi-trace[distributed]'"
 
@@ -227,7 +228,7 @@ def load_sweep(path: str | Path) -> Sweep:
 # ---------------------------------------------------------------------------- one task (on a worker)
 
 
-def _record(cfg: RunConfig, out: Path, *, slots: int, seed: int, with_noise: bool) -> None:
+def _record(cfg: RunConfig, out: Path, *, slots: int, seed: int, with_noise: bool, compression: str) -> None:
     """Simulate and record one run to ``out`` (written as ``out.partial``, renamed when complete).
 
     The same lifecycle as :func:`aoi_trace.recording.record`, without its signal handlers: those
@@ -240,7 +241,13 @@ def _record(cfg: RunConfig, out: Path, *, slots: int, seed: int, with_noise: boo
     part = partial_path(out)
     config = log_config(cfg, seed=seed, slots=slots, slot_ns=DEFAULT_SLOT_NS)
     with McapRecorder(
-        part, config=config, d=cfg.system.d, q=cfg.system.q, with_noise=with_noise, overwrite=True
+        part,
+        config=config,
+        d=cfg.system.d,
+        q=cfg.system.q,
+        with_noise=with_noise,
+        compression=compression,  # type: ignore[arg-type]
+        overwrite=True,
     ) as writer:
         for block in simulate(cfg, slots=slots, seed=seed, record_noise=with_noise):
             writer.write(block)
@@ -272,13 +279,15 @@ def run_point(point: Point, log_dir: str | None = None) -> dict[str, Any]:
         cfg = RunConfig.build(point.values)
         if log_dir is not None:
             out = Path(log_dir) / point.log_name
-            _record(cfg, out, slots=point.slots, seed=point.seed, with_noise=True)
+            _record(cfg, out, slots=point.slots, seed=point.seed, with_noise=True, compression="zstd")
             analysis = flat(analyze_log(out))
             row["log"] = str(out)
         else:
             with tempfile.TemporaryDirectory(prefix="aoi-sweep-") as tmp:
                 out = Path(tmp) / point.log_name
-                _record(cfg, out, slots=point.slots, seed=point.seed, with_noise=False)
+                # a log read once and deleted: no noise topic and no compression, which would cost
+                # CPU twice (and in extra threads, which compete with the other workers' tasks)
+                _record(cfg, out, slots=point.slots, seed=point.seed, with_noise=False, compression=TEMP_COMPRESSION)
                 analysis = flat(analyze_log(out))
         row["packets"] = analysis["packets"]
         for col in (*METRIC_COLUMNS, *CHECK_COLUMNS):
@@ -457,14 +466,24 @@ def dask_client(scheduler: str | None, *, workers: int | None, timeout: float) -
     import logging
 
     if scheduler is None:
+        import dask
+
         n = workers or available_cores()
-        cluster = distributed.LocalCluster(
-            n_workers=n,
-            threads_per_worker=1,
-            processes=True,  # the simulation holds the GIL: one single-threaded process per core
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
+        # Dask starts worker processes with MALLOC_TRIM_THRESHOLD_ set, which turns off glibc's
+        # dynamic mmap threshold: every large numpy temporary is then mapped and unmapped afresh,
+        # which makes a task here about 1.5x slower. The thread limits stay.
+        environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+        environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+            cluster = distributed.LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,  # the simulation holds the GIL: one single-threaded process per core
+                host="127.0.0.1",
+                dashboard_address=None,
+                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},  # its HTTP server on a free port
+                silence_logs=logging.ERROR,
+            )
         try:
             with distributed.Client(cluster) as client:
                 yield client

@@ -1,0 +1,117 @@
+"""Sweep scaling on Dask: a 24-point grid on two local worker processes against one, and Dask's overhead.
+
+usage: python benchmarks/bench_sweep.py [--slots N] [--repeat R]
+
+The grid: A = 0.9, geometric(p) for 6 values of p, zero-wait / MEAS / optimal / constant:g=2, one
+seed: 24 tasks, each simulating, recording to MCAP (a temporary file) and analyzing the log. It
+prints, on this machine:
+
+- the tasks run one after another in this process, no Dask (the baseline of the tasks' own time);
+- the sweep (``run_sweep``, Parquet included) on a LocalCluster of 1 and of 2 worker processes,
+  wall time from the first submit to the last row (the clusters' start, timed on their own, and a
+  warm-up call per worker that imports the package, are outside it);
+- the speed-up of 2 workers over 1 (target >= 1.7x on 2 cores), and Dask's overhead per task:
+  (wall × workers − Σ task time measured inside the worker) / tasks, relative to the mean task time.
+
+The three are interleaved ``--repeat`` times and the best of each is kept, so that the load of a
+shared machine weighs on all alike. With the default 10⁶ slots a task takes about 0.6 s; at 2·10⁵
+slots (0.14 s) the ratio is within the noise of a shared 2-core machine (1.5x to 1.8x seen).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from contextlib import ExitStack
+from pathlib import Path
+
+from aoi_trace.sweep import Sweep, dask_client, load_sweep, run_point, run_sweep
+
+PS = (0.15, 0.2, 0.3, 0.4, 0.5, 0.6)
+POLICIES = ("zero-wait", "meas", "optimal", "constant:g=2")
+
+
+def grid(tmp: Path, slots: int) -> Sweep:
+    spec = tmp / "bench.toml"
+    channels = ", ".join(f'"geometric:p={p}"' for p in PS)
+    policies = ", ".join(f'"{p}"' for p in POLICIES)
+    spec.write_text(
+        f"slots = {slots}\nseeds = [1]\n[base]\nA = 0.9\n[grid]\nchannel = [{channels}]\npolicy = [{policies}]\n"
+    )
+    sweep = load_sweep(spec)
+    assert len(sweep.points) == 24
+    return sweep
+
+
+def _warm() -> None:
+    import aoi_trace.analysis.report  # noqa: F401
+    import aoi_trace.recording  # noqa: F401
+
+
+def serial(sweep: Sweep) -> tuple[float, float]:
+    """Wall time and Σ task time of the tasks in this process, one after another."""
+    t = time.perf_counter()
+    rows = [run_point(p) for p in sweep.points]
+    wall = time.perf_counter() - t
+    assert all(r["error"] is None for r in rows), [r["error"] for r in rows if r["error"]]
+    return wall, sum(r["seconds"] for r in rows)
+
+
+def on_dask(client: object, sweep: Sweep, tmp: Path, tag: str) -> tuple[float, float]:
+    """(wall of run_sweep, Σ task time measured inside the workers) of one run on ``client``."""
+    import pandas as pd
+
+    out = tmp / f"{tag}.parquet"
+    res = run_sweep(sweep, out, client=client)
+    assert res.ran == 24 and res.failed == 0
+    return res.seconds, float(pd.read_parquet(out)["seconds"].sum())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--slots", type=int, default=1_000_000, help="slots per point (default 1000000)")
+    ap.add_argument("--repeat", type=int, default=2, help="runs per measurement, best kept (default 2)")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-sweep-"))
+    try:
+        sweep = grid(tmp, args.slots)
+        run_point(sweep.points[0])  # imports and caches, outside the timing
+        with ExitStack() as stack:
+            clients, starts = {}, {}
+            for workers in (1, 2):
+                t = time.perf_counter()
+                clients[workers] = stack.enter_context(dask_client(None, workers=workers, timeout=30))
+                starts[workers] = time.perf_counter() - t
+                clients[workers].run(_warm)
+            # interleaved, so that a change in the machine's load hits every measurement alike
+            best: dict[object, tuple[float, float]] = {}
+            for i in range(args.repeat):
+                runs = {"serial": serial(sweep)}
+                for workers, client in clients.items():
+                    runs[workers] = on_dask(client, sweep, tmp, f"w{workers}-{i}")
+                for k, v in runs.items():
+                    best[k] = min(best.get(k, v), v)
+        s_wall, s_busy = best["serial"]
+        print(
+            f"24 points × {args.slots:,} slots (A = 0.9, 6 p × {len(POLICIES)} policies), record + analyze each; "
+            f"best of {args.repeat}"
+        )
+        print(f"serial, no Dask:        {s_wall:6.2f} s wall   mean task {s_busy / 24 * 1e3:6.1f} ms")
+        for workers in (1, 2):
+            wall, busy = best[workers]
+            overhead = (wall * workers - busy) / 24
+            print(
+                f"LocalCluster {workers} worker{'s' if workers > 1 else ' '}: {wall:6.2f} s wall   "
+                f"mean task {busy / 24 * 1e3:6.1f} ms   Dask overhead/task {overhead * 1e3:6.1f} ms = "
+                f"{overhead / (busy / 24):5.1%} of the task   (cluster start {starts[workers]:.2f} s)"
+            )
+        print(f"speed-up, 2 workers over 1: {best[1][0] / best[2][0]:.2f}x (target >= 1.7x)")
+        print(f"1 worker against serial:    {best[1][0] / s_wall:.2f} (wall ratio; 1.00 = Dask costs nothing)")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
