@@ -180,7 +180,7 @@ def load_sweep(path: str | Path) -> Sweep:
         raise ConfigError(f"seeds in {where} repeat a value: {list(seeds)}")
     keep = data.get("keep_logs", False)
     if isinstance(keep, str) and keep:
-        keep_logs: bool | Path = path.parent / keep
+        keep_logs: bool | Path = Path(keep)  # relative to the current directory, like every path here
     elif isinstance(keep, bool):
         keep_logs = keep
     else:
@@ -675,11 +675,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     if args.json:
         print(json.dumps({**res.to_json(), "seconds": wall}))
+    elif res.ran == 0 and not res.interrupted:
+        print(f"swept {res.points} points: all already in {output}, nothing to run")
     else:
         where = scheduler or f"a local cluster of {args.workers or available_cores()} worker process(es)"
         print(
-            f"swept {res.points} points: {res.ran} run on {where if res.ran else 'no cluster'} "
-            f"({res.failed} failed), {res.skipped} already in {output}; {wall:.1f} s"
+            f"swept {res.points} points: {res.ran} run on {where} ({res.failed} failed), "
+            f"{res.skipped} already in {output}; {wall:.1f} s"
         )
     if res.interrupted:
         left = res.points - res.skipped - res.ran
@@ -706,11 +708,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="run a parameter grid on Dask: record and analyze every point, one Parquet row each",
         description="Run every (grid point, seed) of a TOML sweep description as one Dask task: simulate, "
         "record to MCAP, analyze the log (as aoi-trace analyze), and write one row per point to a Parquet "
-        "file: the parameters, the analysis with 95 %% intervals, the theory, and error (the message of a "
+        "file: the parameters, the analysis with 95 % intervals, the theory, and error (the message of a "
         "point that failed; a failure never stops the sweep). Rows are written as they complete; running "
         "the same command again runs only the points missing from the output (and those that failed). "
         "Without --scheduler (or DASK_SCHEDULER_ADDRESS) a local cluster of worker processes, one per core. "
         "On a cluster every worker needs aoi-trace installed, and --logs a directory every worker can write. "
+        "A log not kept is written uncompressed to the worker's temporary directory (about 190 bytes per "
+        "slot) and deleted after its analysis. "
         "Exit status 0, 1 if some point failed, 2 for bad input or an unreachable cluster, 130 if interrupted.",
         epilog='The description: slots = N; seeds = [..]; keep_logs = true|false|"DIR"; [base] fixed model '
         "keys; [grid] model keys with a list of values each (the keys of --config files: A, B, sigma, K, Q, R, "
@@ -779,7 +783,7 @@ def _label(col: str) -> str:
 def figure_sweep(df: Any, out: Path, *, x: str, y: str, hue: str | None = None, theory: bool = True) -> Any:
     """Plot column ``y`` against ``x``, one series per value of ``hue``; returns the Figure.
 
-    Each row is a marker, with the 95 %% interval of ``y`` as an error bar when the
+    Each row is a marker, with the 95 % interval of ``y`` as an error bar when the
     ``y_ci95_low``/``_high`` columns exist; a line joins the mean over rows (seeds) at each x.
     For a measured E[f(Δ)], E[Δ] or error column the matching theory is drawn dashed.
     Failed rows (with an error) are left out.
@@ -862,7 +866,7 @@ def add_figure_parser(figs: argparse._SubParsersAction) -> None:
         "sweep",
         help="any two columns of a sweep's results, one series per --hue",
         description="Plot column Y against column X of an aoi-trace sweep's Parquet results, one series per "
-        "value of --hue: each row a marker with its 95 %% interval when the Y_ci95_low/_high columns exist, a "
+        "value of --hue: each row a marker with its 95 % interval when the Y_ci95_low/_high columns exist, a "
         "line through the mean over seeds, and the exact theory dashed for the measured error, E[f(Δ)] and "
         "E[Δ] columns. Failed points are left out.",
     )
