@@ -7,6 +7,7 @@ over (y, G) pairs.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,8 +61,9 @@ class Renewal:
         return int(self.pmf.support[-1])
 
     def growth_powers(self) -> FloatArray:
-        """``r^G`` for G = 0 .. M."""
-        return self.growth ** np.arange(self.max_wait + 1, dtype=np.float64)
+        """``r^G`` for G = 0 .. M (``inf`` where it leaves double range: such a wait is never optimal)."""
+        with np.errstate(over="ignore"):
+            return self.growth ** np.arange(self.max_wait + 1, dtype=np.float64)
 
 
 def renewal(system: System, channel: Channel, max_wait: int) -> Renewal:
@@ -79,22 +81,40 @@ def renewal(system: System, channel: Channel, max_wait: int) -> Renewal:
         return Renewal(
             pmf=channel.pmf(), max_wait=max_wait, growth=r, F_scaled=empty, H_scaled=empty, weighted=empty, finite=False
         )
-    with np.errstate(over="ignore"):
-        if not np.isfinite(r**max_wait):
-            raise TheoryError(f"r^M overflows for ρ² = {r:.6g} and M = {max_wait}: lower --max-wait")
+    # r^M may leave double range (a strongly unstable A over a bounded channel): the tables stay
+    # scaled, and only a policy that really waits that long has an E[f(Δ)] beyond it (ef_delta).
     pmf = channel.pmf(growth=r)
     n = int(pmf.support[-1])
     f_scaled = f_table(system.A, system.Sigma, 2 * n + max_wait, scale=r)
     # F(m+1) = F(m) + f(m), divided by r^(m+1): F_s[m+1] = (F_s[m] + f_s[m]) / r
     F_scaled = _scaled_cumsum(f_scaled, r)
-    weighted = pmf.weighted(r)
+    with np.errstate(over="ignore"):
+        weighted = pmf.weighted(r)
+    if not np.all(np.isfinite(weighted)):
+        raise TheoryError(f"E[f(Δ)] is beyond double precision: E[ρ^(2Y)] overflows ({channel.spec}, ρ² = {r:.6g})")
     # H_s[m] = Σ_j p_j r^j F_s[m + j] for m = 0 .. N + M: one correlation, not a loop over m
-    H_scaled = np.correlate(F_scaled, pmf.dense(weighted), mode="valid")
-    if not (np.all(np.isfinite(H_scaled)) and np.all(np.isfinite(weighted))):
+    with np.errstate(over="ignore", invalid="ignore"):
+        H_scaled = _correlate_valid(F_scaled, pmf.dense(weighted))
+    if not np.all(np.isfinite(H_scaled)):
         raise TheoryError(f"E[f(Δ)] overflows double precision ({channel.spec}, ρ² = {r:.6g})")
     return Renewal(
         pmf=pmf, max_wait=max_wait, growth=r, F_scaled=F_scaled, H_scaled=H_scaled, weighted=weighted, finite=True
     )
+
+
+#: Multiply-adds up to which H is a direct correlation; past it (long supports near the
+#: finiteness boundary, where the direct sum takes minutes) an FFT one, O(n log n). Both are
+#: accurate to about 1e-12 relative on these positive tables (tests/test_robustness.py).
+_DIRECT_CORRELATION_MAX = 1 << 24
+
+
+def _correlate_valid(a: FloatArray, v: FloatArray) -> FloatArray:
+    """``out[m] = Σ_j a[m + j] v[j]`` for m = 0 .. len(a) - len(v) (``np.correlate``'s "valid" mode)."""
+    if a.size * v.size <= _DIRECT_CORRELATION_MAX:
+        return np.correlate(a, v, mode="valid")
+    from scipy.signal import fftconvolve  # imported here: scipy costs time at start-up
+
+    return np.asarray(fftconvolve(a, v[::-1], mode="valid"), dtype=np.float64)
 
 
 def _scaled_cumsum(f_scaled: FloatArray, r: float) -> FloatArray:
@@ -123,8 +143,20 @@ def ef_delta(terms: Renewal, waits: IntArray) -> float:
         return float("inf")
     y = terms.pmf.support
     g = wait_at(waits, y)
-    numerator = float(terms.weighted @ (terms.growth_powers()[g] * terms.H_scaled[y + g] - terms.F_scaled[y]))
-    return numerator / (float(terms.pmf.prob @ g) + terms.pmf.mean)
+    with np.errstate(over="ignore", invalid="ignore"):
+        numerator = float(terms.weighted @ (terms.growth_powers()[g] * terms.H_scaled[y + g] - terms.F_scaled[y]))
+        if not math.isfinite(numerator):
+            # r^g alone left double range: multiply the factors as logarithms (p_y r^y may be tiny)
+            with np.errstate(divide="ignore"):
+                log_h = np.log(terms.weighted) + g * math.log(terms.growth) + np.log(terms.H_scaled[y + g])
+            numerator = float(np.sum(np.exp(log_h) - terms.weighted * terms.F_scaled[y]))
+    value = numerator / (float(terms.pmf.prob @ g) + terms.pmf.mean)
+    if not math.isfinite(value):
+        raise TheoryError(
+            f"E[f(Δ)] is finite but beyond double precision for this policy (waits up to {int(g.max())} slots "
+            f"at ρ² = {terms.growth:.6g}); a policy with shorter waits, or a smaller --max-wait, has a finite value"
+        )
+    return value
 
 
 def e_delta(pmf: Pmf, waits: IntArray) -> float:
