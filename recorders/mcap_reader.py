@@ -187,6 +187,8 @@ class _Chunk:
     data_length: int
     # channel id -> (file offset of the (log_time, offset) pairs, number of pairs)
     message_indexes: dict[int, tuple[int, int]] = field(default_factory=dict)
+    record_end: int = 0  # file offset just past the Chunk record
+    index_end: int = 0  # file offset just past its last MessageIndex record (record_end if none)
 
     def describe(self) -> str:
         return f"chunk {self.number} (at byte {self.offset})"
@@ -197,6 +199,7 @@ class _Scan:
     """What one pass over the file's records found."""
 
     library: str = ""
+    profile: str = ""
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
     config_raw: dict[str, str] | None = None
@@ -207,6 +210,14 @@ class _Scan:
     stop_offset: int = 0
     stop_reason: str = ""
     notes: list[str] = field(default_factory=list)
+    # For `aoi-trace info --check` and `recover`: where the other records are (file offsets).
+    # Metadata records as (offset, record length, name, map or None when the map is malformed).
+    metadata: list[tuple[int, int, str, dict[str, str] | None]] = field(default_factory=list)
+    attachments: int = 0
+    data_end_offset: int | None = None
+    data_end_crc: int = 0
+    footer_offset: int | None = None
+    summary: list[tuple[int, int, int]] = field(default_factory=list)  # (opcode, offset, length) after DataEnd
 
 
 class _File:
@@ -271,11 +282,13 @@ def _has_footer(f: _File) -> bool:
     return tail[-8:] == MAGIC and opcode == Opcode.FOOTER and length == 20
 
 
-def _scan(f: _File) -> _Scan:
+def _scan(f: _File, *, strict: bool = True) -> _Scan:
     """Walk the file's records from the start, reading headers only; stop at the Footer.
 
-    In a finished file (footer present) a malformed record is an error. In an unfinished one the
-    walk stops at the first record that does not fit or parse: what comes before is recovered.
+    In a finished file (footer present) a malformed record is an error, unless ``strict`` is
+    False (``info --check`` and ``recover`` want to know how far the file is sound). In an
+    unfinished one the walk stops at the first record that does not fit or parse: what comes
+    before is recovered.
     """
     path = f.path
     if f.size == 0:
@@ -284,13 +297,13 @@ def _scan(f: _File) -> _Scan:
     if head != MAGIC:
         if f.size < 8 and MAGIC.startswith(head):
             raise LogError(f"{path} is truncated inside the MCAP magic ({f.size} bytes); nothing can be recovered")
-        raise LogError(f"{path} is not an MCAP file (bad magic {head!r})")
+        raise LogError(f"{path} is not an MCAP file (bad magic {head!r}{_looks_like(head)})")
     out = _Scan(truncated=not _has_footer(f))
     pos = 8
     after_chunk = False  # MessageIndex records belong to the chunk right before them
 
     def stop(reason: str) -> None:
-        if not out.truncated:
+        if strict and not out.truncated:
             raise LogError(f"{path} is damaged: {reason}")
         out.stop_offset, out.stop_reason = pos, reason
 
@@ -308,15 +321,21 @@ def _scan(f: _File) -> _Scan:
             break
         if pos == 8 and opcode != Opcode.HEADER:
             raise LogError(f"{path} is not a valid MCAP file: its first record is not a Header")
+        if out.data_end and opcode != Opcode.FOOTER:
+            out.summary.append((opcode, pos, length))
         try:
             if opcode == Opcode.HEADER:
                 c = _Cursor(f.read(body, length))
-                c.string()  # profile
+                out.profile = c.string()
                 out.library = c.string()
             elif opcode == Opcode.FOOTER:
+                out.footer_offset = pos
                 break
             elif opcode == Opcode.DATA_END:
                 out.data_end = True
+                out.data_end_offset = pos
+                if length >= 4:
+                    out.data_end_crc = struct.unpack("<I", f.read(body, 4))[0]
             elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
                 rec: Schema | Channel
                 if opcode == Opcode.SCHEMA:
@@ -336,16 +355,26 @@ def _scan(f: _File) -> _Scan:
                     if nbytes % 16 or 6 + nbytes > length:
                         raise _Malformed("a MessageIndex holds a partial (log_time, offset) pair")
                     out.chunks[-1].message_indexes[cid] = (body + 6, nbytes // 16)
+                    out.chunks[-1].index_end = body + length
             elif opcode == Opcode.MESSAGE:
                 if length < _MESSAGE_HEADER_SIZE - 9:
                     raise _Malformed("a Message record is shorter than its header")
                 out.loose_messages.append((body, length))
+            elif opcode == Opcode.ATTACHMENT:
+                out.attachments += 1
             elif opcode == Opcode.METADATA:
                 c = _Cursor(f.read(body, length))
                 name = c.string()
+                try:
+                    values: dict[str, str] | None = c.string_map()
+                except _Malformed:
+                    if name == sc.CONFIG_METADATA_NAME:
+                        raise
+                    values = None  # another tool's metadata: not ours to judge here
+                out.metadata.append((pos, 9 + length, name, values))
                 if name == sc.CONFIG_METADATA_NAME:
                     if out.config_raw is None:
-                        out.config_raw = c.string_map()
+                        out.config_raw = values
                     else:
                         out.notes.append(f"the log has more than one {name} metadata record; the first is used")
         except _Malformed as exc:
@@ -357,6 +386,18 @@ def _scan(f: _File) -> _Scan:
             after_chunk = False
         pos = body + length
     return out
+
+
+def _looks_like(head: bytes) -> str:
+    """What a file that is not MCAP seems to be, for the error sentence ("" when unknown)."""
+    if head.startswith(b"RRF"):
+        return "; it is a Rerun recording (.rrd), which `rerun` opens, not an MCAP log"
+    stripped = head.lstrip()
+    if stripped[:1] in (b"{", b"["):
+        return "; it looks like JSON text"
+    if head and not head.strip(b"\x00"):
+        return "; the file starts with zero bytes"
+    return ""
 
 
 def _opcode_name(opcode: int) -> str:
@@ -383,7 +424,11 @@ def _chunk_header(f: _File, number: int, pos: int, body: int, length: int) -> _C
         raise _Malformed(f"its records claim {data_length} bytes, more than the record holds")
     if uncompressed_size > _MAX_UNCOMPRESSED_CHUNK:
         raise _Malformed(f"it claims an absurd uncompressed size of {uncompressed_size} bytes")
-    return _Chunk(number, pos, start_time, end_time, compression, uncompressed_size, crc, data_offset, data_length)
+    end = body + length
+    return _Chunk(
+        number, pos, start_time, end_time, compression, uncompressed_size, crc, data_offset, data_length,
+        record_end=end, index_end=end,
+    )  # fmt: skip
 
 
 _local = threading.local()
@@ -424,7 +469,8 @@ def _load_chunk(f: _File, chunk: _Chunk, validate_crc: bool) -> bytes:
         if actual != chunk.crc:
             raise LogError(
                 f"{f.path}: {chunk.describe()} fails its CRC check (stored {chunk.crc:#010x}, computed "
-                f"{actual:#010x}); the file is damaged (validate_crc=False reads it anyway)"
+                f"{actual:#010x}); the file is damaged (aoi-trace recover keeps the chunks before it; --no-crc or "
+                "validate_crc=False reads it anyway)"
             )
     return out
 
