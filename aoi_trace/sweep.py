@@ -271,7 +271,7 @@ def run_point(point: Point, log_dir: str | None = None) -> dict[str, Any]:
     """
     from aoi_trace.analysis.report import analyze_log, flat
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"point": point.key, **point.params, "seed": point.seed, "slots": point.slots}
     row["error"] = None
     row["log"] = None
@@ -295,6 +295,7 @@ def run_point(point: Point, log_dir: str | None = None) -> dict[str, Any]:
     except Exception as exc:  # a failed point is data, never the end of the sweep
         row["error"] = _error_text(exc)
     row["seconds"] = time.perf_counter() - t0
+    row["cpu_seconds"] = time.process_time() - c0  # of the worker process: well below seconds = an oversubscribed host
     row["worker"] = _worker_address()
     row["finished"] = datetime.now(UTC)
     return row
@@ -320,6 +321,7 @@ def _column_order(sweep_keys: Sequence[str]) -> list[str]:
         *CHECK_COLUMNS,
         "error",
         "seconds",
+        "cpu_seconds",
         "worker",
         "log",
         "finished",
@@ -346,7 +348,7 @@ def results_frame(rows: list[dict[str, Any]], order: dict[str, int]) -> Any:
                 columns[col] = pd.array([math.nan if v is None else float(v) for v in values], dtype="float64")
             else:
                 columns[col] = pd.array([None if v is None else _matrix_text(v) for v in values], dtype="object")
-        elif col in ("p", *METRIC_COLUMNS, "seconds"):
+        elif col in ("p", *METRIC_COLUMNS, "seconds", "cpu_seconds"):
             columns[col] = pd.array([math.nan if v is None else float(v) for v in values], dtype="float64")
         elif col in ("seed", "slots", "max_wait", "packets"):
             columns[col] = pd.array(values, dtype="Int64")
@@ -768,6 +770,7 @@ LABELS = {
     "ef_delta_theory": "E[f(Δ)], theory",
     "e_delta_theory": "E[Δ], theory (slots)",
     "seconds": "task time (s)",
+    "cpu_seconds": "task CPU time (s)",
 }
 THEORY_OF = {
     "time_avg_sq_error": "ef_delta_theory",

@@ -11,7 +11,10 @@ prints, on this machine:
   wall time from the first submit to the last row (the clusters' start, timed on their own, and a
   warm-up call per worker that imports the package, are outside it);
 - the speed-up of 2 workers over 1 (target >= 1.7x on 2 cores), and Dask's overhead per task:
-  (wall × workers − Σ task time measured inside the worker) / tasks, relative to the mean task time.
+  (wall × workers − Σ task time measured inside the worker) / tasks, relative to the mean task time;
+- the tasks' CPU time over their wall time: about 1.0 to 1.2 on an idle machine (a task's reader
+  and writer use a helper thread a little); clearly lower means other processes took the cores,
+  and the speed-up measured then says more about the machine than about the sweep.
 
 The three are interleaved ``--repeat`` times and the best of each is kept, so that the load of a
 shared machine weighs on all alike. With the default 10⁶ slots a task takes about 0.6 s; at 2·10⁵
@@ -50,23 +53,24 @@ def _warm() -> None:
     import aoi_trace.recording  # noqa: F401
 
 
-def serial(sweep: Sweep) -> tuple[float, float]:
-    """Wall time and Σ task time of the tasks in this process, one after another."""
+def serial(sweep: Sweep) -> tuple[float, float, float]:
+    """Wall time, Σ task time and Σ task CPU time of the tasks in this process, one after another."""
     t = time.perf_counter()
     rows = [run_point(p) for p in sweep.points]
     wall = time.perf_counter() - t
     assert all(r["error"] is None for r in rows), [r["error"] for r in rows if r["error"]]
-    return wall, sum(r["seconds"] for r in rows)
+    return wall, sum(r["seconds"] for r in rows), sum(r["cpu_seconds"] for r in rows)
 
 
-def on_dask(client: object, sweep: Sweep, tmp: Path, tag: str) -> tuple[float, float]:
-    """(wall of run_sweep, Σ task time measured inside the workers) of one run on ``client``."""
+def on_dask(client: object, sweep: Sweep, tmp: Path, tag: str) -> tuple[float, float, float]:
+    """(wall of run_sweep, Σ task time, Σ task CPU time measured inside the workers) of one run on ``client``."""
     import pandas as pd
 
     out = tmp / f"{tag}.parquet"
     res = run_sweep(sweep, out, client=client)
     assert res.ran == 24 and res.failed == 0
-    return res.seconds, float(pd.read_parquet(out)["seconds"].sum())
+    df = pd.read_parquet(out)
+    return res.seconds, float(df["seconds"].sum()), float(df["cpu_seconds"].sum())
 
 
 def main() -> None:
@@ -86,26 +90,30 @@ def main() -> None:
                 starts[workers] = time.perf_counter() - t
                 clients[workers].run(_warm)
             # interleaved, so that a change in the machine's load hits every measurement alike
-            best: dict[object, tuple[float, float]] = {}
+            best: dict[object, tuple[float, float, float]] = {}
             for i in range(args.repeat):
                 runs = {"serial": serial(sweep)}
                 for workers, client in clients.items():
                     runs[workers] = on_dask(client, sweep, tmp, f"w{workers}-{i}")
                 for k, v in runs.items():
                     best[k] = min(best.get(k, v), v)
-        s_wall, s_busy = best["serial"]
+        s_wall, s_busy, s_cpu = best["serial"]
         print(
             f"24 points × {args.slots:,} slots (A = 0.9, 6 p × {len(POLICIES)} policies), record + analyze each; "
             f"best of {args.repeat}"
         )
-        print(f"serial, no Dask:        {s_wall:6.2f} s wall   mean task {s_busy / 24 * 1e3:6.1f} ms")
+        print(
+            f"serial, no Dask:        {s_wall:6.2f} s wall   mean task {s_busy / 24 * 1e3:6.1f} ms   "
+            f"CPU/wall of the tasks {s_cpu / s_busy:4.2f}"
+        )
         for workers in (1, 2):
-            wall, busy = best[workers]
+            wall, busy, cpu = best[workers]
             overhead = (wall * workers - busy) / 24
             print(
                 f"LocalCluster {workers} worker{'s' if workers > 1 else ' '}: {wall:6.2f} s wall   "
                 f"mean task {busy / 24 * 1e3:6.1f} ms   Dask overhead/task {overhead * 1e3:6.1f} ms = "
-                f"{overhead / (busy / 24):5.1%} of the task   (cluster start {starts[workers]:.2f} s)"
+                f"{overhead / (busy / 24):5.1%} of the task   CPU/wall of the tasks {cpu / busy:4.2f}   "
+                f"(cluster start {starts[workers]:.2f} s)"
             )
         print(f"speed-up, 2 workers over 1: {best[1][0] / best[2][0]:.2f}x (target >= 1.7x)")
         print(f"1 worker against serial:    {best[1][0] / s_wall:.2f} (wall ratio; 1.00 = Dask costs nothing)")
