@@ -105,7 +105,7 @@ def renewal(system: System, channel: Channel, max_wait: int) -> Renewal:
 #: Multiply-adds up to which H is a direct correlation; past it (long supports near the
 #: finiteness boundary, where the direct sum takes minutes) an FFT one, O(n log n). Both are
 #: accurate to about 1e-12 relative on these positive tables (tests/test_robustness.py).
-_DIRECT_CORRELATION_MAX = 1 << 24
+_DIRECT_CORRELATION_MAX = 1 << 28  # about 0.2 s here; scipy.signal alone costs 0.8 s to import
 
 
 def _correlate_valid(a: FloatArray, v: FloatArray) -> FloatArray:
