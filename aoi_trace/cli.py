@@ -394,6 +394,12 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_parser(sub)
     from aoi_trace import compare
     compare.add_parser(sub)
+    from aoi_trace import view
+    view.add_parser(sub)
+    from aoi_trace import loginfo
+    loginfo.add_parser(sub)
+    from aoi_trace import recover
+    recover.add_parser(sub)
     # commands defined in their own modules register here, one line each: module.add_parser(sub)
     return parser
 

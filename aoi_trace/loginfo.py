@@ -1,0 +1,141 @@
+"""``aoi-trace info``: what a log holds, and with ``--check`` whether it is sound (like ``mcap doctor``).
+
+The work is done by :mod:`aoi_trace.recorders.mcap_doctor`; this module prints it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from aoi_trace.recorders.mcap_doctor import check, describe
+
+EXIT_OK, EXIT_PROBLEMS = 0, 1
+
+
+def _size(n: float) -> str:
+    for unit in ("bytes", "kB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:,.0f} {unit}" if unit == "bytes" else f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n} TB"  # pragma: no cover
+
+
+def _slot_length(ns: int) -> str:
+    for unit, size in (("s", 10**9), ("ms", 10**6), ("µs", 10**3)):
+        if ns % size == 0:
+            return f"{ns // size:,} {unit}"
+    return f"{ns:,} ns"
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.6g} s"
+    if seconds < 2 * 3600:
+        return f"{seconds / 60:.4g} min"
+    return f"{seconds / 3600:.4g} h"
+
+
+def format_info(info: dict[str, Any]) -> str:
+    """The text ``aoi-trace info`` prints for one log."""
+    state = "finished (summary and footer)" if info["finished"] else f"not finished: {info['damage'] or 'no footer'}"
+    lines = [f"{info['path']}   {info['bytes']:,} bytes, written by {info['library'] or '?'}, {state}"]
+
+    def row(label: str, text: str) -> None:
+        lines.append(f"  {label:<12} {text}")
+
+    if info["slots"] is not None:
+        first = info["first_slot"] or 0
+        span = f"{first:,} .. {first + info['slots'] - 1:,}" if info["slots"] else "none"
+        per = ""
+        if info["slot_ns"] is not None:
+            per = f", {_duration(info['duration_s'])} at {_slot_length(info['slot_ns'])} per slot"
+        noise = "with noise" if info["noise"] else "no noise"
+        row("slots", f"{info['slots']:,} ({span}){per}; d = {info['d']}, q = {info['q']}, {noise}")
+        row("packets", f"{info['packets']:,} departures, {info['samples']:,} samples")
+    if info["error"]:
+        row("unreadable", info["error"])
+    width = max((len(t["topic"]) for t in info["topics"]), default=0)
+    for i, t in enumerate(info["topics"]):
+        count = "?" if t["messages"] is None else f"{t['messages']:,}"
+        schema = t["schema"] or "(no schema)"
+        row("topics" if i == 0 else "", f"{t['topic']:<{width}}  {count:>12}  {t['message_encoding']:<9} {schema}")
+    ch = info["chunks"]
+    if ch["count"]:
+        kinds = ", ".join(f"{n} {name}" for name, n in ch["compression"].items())
+        ratio = ch["uncompressed_bytes"] / ch["compressed_bytes"] if ch["compressed_bytes"] else 1.0
+        row(
+            "chunks",
+            f"{ch['count']:,} ({kinds}): {_size(ch['uncompressed_bytes'])} of records in "
+            f"{_size(ch['compressed_bytes'])} (ratio {ratio:.3g}), "
+            f"{_size(ch['smallest_uncompressed'])} .. {_size(ch['largest_uncompressed'])} each",
+        )
+    else:
+        row("chunks", f"none ({info['unchunked_messages']:,} messages outside chunks)")
+    row("metadata", ", ".join(info["metadata"]) or "none")
+    if info["recovery"]:
+        rec = info["recovery"]
+        row(
+            "recovered", f"from {rec.get('source')} ({rec.get('chunks_kept')} of {rec.get('chunks_found')} chunks kept)"
+        )
+    config = info["config"]
+    if config:
+        keys = list(config)
+        w = max(len(k) for k in keys)
+        for i, key in enumerate(keys):
+            row("config" if i == 0 else "", f"{key:<{w}}  {json.dumps(config[key])}")
+        asked = config.get("slots")
+        if isinstance(asked, int) and info["slots"] is not None and asked != info["slots"]:
+            row("", f"(the run asked for {asked:,} slots; the log holds {info['slots']:,})")
+    else:
+        row("config", "none (no aoi_trace.config metadata: analyze has no theory columns)")
+    for w in info["warnings"]:
+        row("warning", w)
+    return "\n".join(lines)
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    code = EXIT_OK
+    rows = []
+    for path in args.files:
+        info = describe(path)
+        if args.check:
+            result = check(path)
+            info["problems"], info["notes"] = result.problems, result.notes
+            if result.problems:
+                code = EXIT_PROBLEMS
+        rows.append(info)
+    if args.json:
+        print(json.dumps(rows[0] if len(rows) == 1 else rows))
+        return code
+    out = []
+    for info in rows:
+        text = format_info(info)
+        if args.check:
+            problems = info["problems"]
+            verdict = "sound: no problems found" if not problems else f"{len(problems)} problem(s):"
+            text += f"\n  {'check':<12} {verdict}"
+            text += "".join(f"\n    - {p}" for p in problems)
+            text += "".join(f"\n  {'note':<12} {n}" for n in info["notes"])
+        out.append(text)
+    print("\n\n".join(out))
+    return code
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "info",
+        help="what an MCAP log holds (slots, topics, chunks, configuration); --check validates it",
+        description="Describe MCAP logs, in the spirit of `mcap info`: slots and duration, packets, topics with "
+        "their message counts and encodings, compression and chunks, and the configuration the log was recorded "
+        "with. With --check, validate each one like `mcap doctor`: the record structure, the CRCs of the chunks, "
+        "of the data section and of the summary, the indexes and statistics against the data, the order of the "
+        "messages on each channel, and the topic contract (one message per slot per per-slot topic, contiguous "
+        "slots, log_time = slot x slot_ns, publish times, sequence numbers). Exit status 1 when a problem is "
+        "found, 0 when every log is sound, 2 when a file is not an MCAP log at all.",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE.mcap", help="one or more logs")
+    p.add_argument("--json", action="store_true", help="one JSON object (a list for several files)")
+    p.add_argument("--check", action="store_true", help="validate the log; list every problem, exit 1 if any")
+    p.set_defaults(func=cmd_info)

@@ -1,0 +1,710 @@
+"""``aoi-trace view``: inspect a log (or a live run) in Rerun.
+
+The blocks of a log go through :class:`~aoi_trace.recorders.rerun_sink.RerunSink` into one of
+four targets:
+
+- ``save``: an ``.rrd`` file, written as ``OUT.rrd.partial`` and renamed when complete;
+- ``spawn``: the native viewer (needs a display);
+- ``serve``: the web viewer and a gRPC server hosted by the Rerun binary on 127.0.0.1 (another
+  address only when the user names one with ``--bind``); the process serves until Ctrl-C;
+- ``connect``: a viewer (or server) that is already running, by its ``rerun+http://…/proxy`` URL.
+
+Without a target: spawn where a display exists, otherwise save ``FILE.rrd`` next to the log.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+from urllib.parse import quote, urlsplit
+
+from aoi_trace.block import Block
+from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
+
+TargetKind = Literal["save", "spawn", "serve", "connect"]
+LOCALHOST = "127.0.0.1"
+_VIEWER_START_TIMEOUT = 30.0  # seconds for the Rerun binary to open its ports
+_FLUSH_TIMEOUT = 120.0
+
+
+class ViewerError(AoiTraceError, OSError):
+    """A Rerun viewer or server cannot be started or reached."""
+
+
+# --------------------------------------------------------------------------- targets
+@dataclass(frozen=True, kw_only=True)
+class Target:
+    """Where a recording goes.
+
+    Attributes
+    ----------
+    kind : {"save", "spawn", "serve", "connect"}
+    path : pathlib.Path or None
+        The ``.rrd`` to write (``save``).
+    url : str or None
+        The gRPC URL of a running viewer (``connect``).
+    bind : str
+        The address the served viewer listens on (``serve``).
+    grpc_port, web_port : int
+        Ports of the served viewer; 0 picks free ones.
+    force : bool
+        Overwrite an existing ``.rrd`` (``save``).
+    """
+
+    kind: TargetKind
+    path: Path | None = None
+    url: str | None = None
+    bind: str = LOCALHOST
+    grpc_port: int = 0
+    web_port: int = 0
+    force: bool = False
+
+
+def has_display() -> bool:
+    """Whether a native viewer window can open here."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def default_rrd_path(log_path: str | os.PathLike[str]) -> Path:
+    """``run.mcap`` -> ``run.rrd``, next to the log."""
+    return Path(log_path).with_suffix(".rrd")
+
+
+def default_target(log_path: str | os.PathLike[str] | None, *, force: bool = False) -> Target:
+    """Spawn where a display exists; otherwise save next to the log (or serve, for a live run)."""
+    if has_display():
+        return Target(kind="spawn")
+    if log_path is None:
+        return Target(kind="serve")
+    return Target(kind="save", path=default_rrd_path(log_path), force=force)
+
+
+def parse_slots(text: str | None) -> tuple[int | None, int | None]:
+    """``A:B`` (slots A <= slot < B), ``A:`` or ``:B``; None for no window."""
+    if text is None:
+        return None, None
+    a, sep, b = text.partition(":")
+    try:
+        start = int(a) if a.strip() else None
+        end = int(b) if b.strip() else None
+    except ValueError:
+        start = end = -1
+    if not sep or (start is not None and start < 0) or (end is not None and end < 0):
+        raise ConfigError(f"--slots must be A:B with integers 0 <= A < B (either may be left out), got {text!r}")
+    if start is not None and end is not None and end <= start:
+        raise ConfigError(f"--slots {text}: the end must be greater than the start")
+    return start, end
+
+
+def parse_connect_url(url: str) -> str:
+    """Check a ``--connect`` URL: ``rerun+http://HOST:PORT/proxy`` (or rerun://, rerun+https://)."""
+    parts = urlsplit(url)
+    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname or parts.path != "/proxy":
+        raise ConfigError(f"--connect needs a Rerun gRPC URL such as rerun+http://127.0.0.1:9876/proxy, got {url!r}")
+    return url
+
+
+def _reachable(host: str, port: int, timeout: float = 1.0) -> bool:
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def _free_port(bind: str) -> int:
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.bind((bind, 0))
+        return int(s.getsockname()[1])
+
+
+def _url_host(bind: str) -> str:
+    if bind in ("0.0.0.0", "::", ""):
+        return LOCALHOST
+    return f"[{bind}]" if ":" in bind else bind
+
+
+def rerun_binary() -> str:
+    """The Rerun viewer binary itself (not the ``rerun`` console script, a Python wrapper around it)."""
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin:
+        exe = Path(spec.origin).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+        if exe.is_file():
+            return str(exe)
+    found = shutil.which("rerun")
+    if found is None:
+        raise ViewerError("the Rerun viewer is not installed (pip install rerun-sdk)")
+    return found
+
+
+# --------------------------------------------------------------------------- the served viewer
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child
+    """Linux: the viewer gets SIGTERM if aoi-trace dies, so a killed parent leaves no server behind."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except OSError:
+            pass
+
+
+class ServedViewer:
+    """The Rerun binary hosting the web viewer and a gRPC server (``rerun --serve-web``).
+
+    It runs in its own process group, so Ctrl-C in the terminal reaches aoi-trace only, which
+    then stops the viewer; :meth:`stop` ends the whole group.
+    """
+
+    def __init__(self, *, bind: str = LOCALHOST, grpc_port: int = 0, web_port: int = 0) -> None:
+        self.bind = bind
+        self.grpc_port = grpc_port or _free_port(bind)
+        self.web_port = web_port or _free_port(bind)
+        host = _url_host(bind)
+        self.grpc_url = f"rerun+http://{host}:{self.grpc_port}/proxy"
+        self.url = f"http://{host}:{self.web_port}/?url={quote(self.grpc_url, safe=':/')}"
+        self._log = tempfile.TemporaryFile()
+        cmd = [
+            rerun_binary(),
+            "--serve-web",
+            "--bind",
+            bind,
+            "--port",
+            str(self.grpc_port),
+            "--web-viewer-port",
+            str(self.web_port),
+        ]
+        try:
+            self.process = subprocess.Popen(
+                cmd,
+                stdin=subprocess.DEVNULL,
+                stdout=self._log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,  # noqa: PLW1509
+            )
+        except OSError as exc:
+            raise ViewerError(f"cannot start the Rerun viewer {cmd[0]}: {exc.strerror or exc}") from exc
+        try:
+            self._wait_ready(host.strip("[]"))
+        except BaseException:
+            self.stop()
+            raise
+
+    def _wait_ready(self, host: str) -> None:
+        deadline = time.monotonic() + _VIEWER_START_TIMEOUT
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise ViewerError(
+                    f"the Rerun viewer exited with status {self.process.returncode} on start: {self._last_line()}"
+                )
+            if _reachable(host, self.grpc_port, 0.2) and _reachable(host, self.web_port, 0.2):
+                return
+            time.sleep(0.1)
+        raise ViewerError(
+            f"the Rerun viewer did not open ports {self.grpc_port} and {self.web_port} "
+            f"within {_VIEWER_START_TIMEOUT:.0f} s"
+        )
+
+    def _last_line(self) -> str:
+        self._log.seek(0)
+        lines = [ln for ln in self._log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+        return lines[-1].strip() if lines else "no output"
+
+    def wait(self) -> None:
+        """Serve until Ctrl-C or SIGTERM (or until the viewer exits), then stop the viewer."""
+        try:
+            with _sigterm_as_interrupt():
+                self.process.wait()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+
+    def stop(self) -> None:
+        """End the viewer's process group (SIGTERM, then SIGKILL after 5 s)."""
+        if self.process.poll() is None:
+            try:
+                os.killpg(self.process.pid, signal.SIGTERM)
+                self.process.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.process.pid, signal.SIGKILL)
+                self.process.wait()
+            except ProcessLookupError:
+                pass
+        self._log.close()
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    def handler(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+# --------------------------------------------------------------------------- a viewing session
+@dataclass
+class ViewResult:
+    """What a view sent, and where."""
+
+    target: TargetKind
+    path: Path | None
+    url: str | None
+    slots: int
+    first_slot: int | None
+    last_slot: int | None
+    bucket: int
+    max_points: int | None
+    rows: dict[str, int] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def decimated(self) -> bool:
+        return self.bucket > 1
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "target": self.target,
+            "rrd": None if self.path is None else str(self.path),
+            "url": self.url,
+            "slots": self.slots,
+            "first_slot": self.first_slot,
+            "last_slot": self.last_slot,
+            "decimated": self.decimated,
+            "bucket_slots": self.bucket,
+            "max_points": self.max_points,
+            "rows": self.rows,
+            "warnings": self.warnings,
+        }
+
+
+def _partial(path: Path) -> Path:
+    return path.with_name(path.name + ".partial")
+
+
+def _check_rrd_output(path: Path, *, force: bool) -> None:
+    if path.suffix != ".rrd":
+        raise ConfigError(f"--save needs a file name ending in .rrd, got {str(path)!r}")
+    if not path.parent.is_dir():
+        raise RecordError(f"the output directory {str(path.parent)!r} does not exist")
+    if path.exists() and not force:
+        raise RecordError(f"{path} already exists; use --force to overwrite it")
+
+
+class ViewSession:
+    """One recording on its way to a target: feed blocks with :meth:`add`, then :meth:`finish`.
+
+    Parameters
+    ----------
+    target : Target
+    config : dict or None
+        The ``aoi_trace.config`` of the log (DESIGN §5).
+    d : int
+        State dimension.
+    window : (int, int)
+        Slots start <= slot < end to show (end sizes the decimation buckets).
+    max_points : int or None
+        Rows per series at most (min/max envelope); None or 0 keeps every slot.
+    source : str
+        The recording's name (the log's file name).
+    """
+
+    def __init__(
+        self,
+        target: Target,
+        *,
+        config: dict[str, Any] | None,
+        d: int,
+        window: tuple[int, int],
+        max_points: int | None,
+        source: str,
+    ) -> None:
+        import rerun as rr
+
+        from aoi_trace.recorders.rerun_sink import APPLICATION_ID, RerunSink, default_blueprint
+
+        self.target, self.max_points = target, max_points
+        self.viewer: ServedViewer | None = None
+        self.url: str | None = None
+        self._closed = False
+        self.rec = rr.RecordingStream(APPLICATION_ID)
+        blueprint = default_blueprint()
+        if target.kind == "save":
+            assert target.path is not None
+            _check_rrd_output(target.path, force=target.force)
+            self.rec.save(_partial(target.path), default_blueprint=blueprint)
+        elif target.kind == "spawn":
+            rr.spawn(recording=self.rec, executable_path=rerun_binary(), default_blueprint=blueprint)
+        elif target.kind == "serve":
+            self.viewer = ServedViewer(bind=target.bind, grpc_port=target.grpc_port, web_port=target.web_port)
+            self.url = self.viewer.url
+            self.rec.connect_grpc(self.viewer.grpc_url, default_blueprint=blueprint)
+        else:
+            url = parse_connect_url(target.url or "")
+            parts = urlsplit(url)
+            port = parts.port or (443 if parts.scheme in ("rerun", "rerun+https") else 80)
+            if not _reachable(parts.hostname or LOCALHOST, port):
+                raise ViewerError(f"no Rerun viewer is listening at {url} (start one with `rerun`, or use --spawn)")
+            self.url = url
+            self.rec.connect_grpc(url, default_blueprint=blueprint)
+        try:
+            self.sink = RerunSink(self.rec, config=config, d=d, window=window, max_points=max_points, source=source)
+        except BaseException:
+            self.close()
+            raise
+
+    def add(self, block: Block) -> None:
+        """Send one block (its part inside the window)."""
+        self.sink.add(block)
+
+    def finish(self) -> ViewResult:
+        """Send the last buckets and flush; a saved ``.rrd`` is complete and renamed when this returns.
+
+        A served viewer keeps running: :meth:`wait` serves until Ctrl-C.
+        """
+        stats = self.sink.finish()
+        self.rec.flush(timeout_sec=_FLUSH_TIMEOUT)
+        self.rec.disconnect()  # a file gets its footer; a served viewer keeps what it was sent
+        path = None
+        if self.target.kind == "save":
+            assert self.target.path is not None
+            path = self.target.path
+            _partial(path).replace(path)
+        return ViewResult(
+            target=self.target.kind,
+            path=path,
+            url=self.url,
+            slots=stats.slots,
+            first_slot=stats.first_slot,
+            last_slot=stats.last_slot,
+            bucket=stats.bucket,
+            max_points=self.max_points,
+            rows=dict(stats.rows),
+        )
+
+    def wait(self) -> None:
+        """A served viewer: serve until Ctrl-C or SIGTERM, then stop it. Other targets: return at once."""
+        if self.viewer is not None:
+            self.viewer.wait()
+        self.close()
+
+    def on_block(self, block: Block) -> None:
+        """The callback for ``aoi_trace.recording.record(..., on_block=...)``."""
+        self.add(block)
+
+    def close(self) -> None:
+        """Stop everything (idempotent); an unfinished ``.rrd`` is removed."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.rec.disconnect()
+        finally:
+            if self.viewer is not None:
+                self.viewer.stop()
+            if self.target.kind == "save" and self.target.path is not None:
+                _partial(self.target.path).unlink(missing_ok=True)
+
+
+# --------------------------------------------------------------------------- from a log
+def _window(start: int | None, end: int | None, first: int, stop: int, path: Path) -> tuple[int, int]:
+    lo = first if start is None else max(start, first)
+    hi = stop if end is None else min(end, stop)
+    if hi <= lo:
+        raise ConfigError(
+            f"--slots {'' if start is None else start}:{'' if end is None else end} selects no slot of {path}, "
+            f"which has slots {first} to {stop - 1}"
+        )
+    return lo, hi
+
+
+def _progress(total: int) -> Any:
+    if not sys.stdout.isatty():
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="slot", unit_scale=True, file=sys.stderr, dynamic_ncols=True)
+
+
+def view_log(
+    log_path: str | os.PathLike[str],
+    target: Target,
+    *,
+    slots: tuple[int | None, int | None] = (None, None),
+    max_points: int | None = None,
+    progress: bool = False,
+    validate_crc: bool = True,
+) -> tuple[ViewResult, ViewSession]:
+    """Stream a log's blocks (those inside ``slots``) to ``target``.
+
+    Returns the result and the session; for ``serve``, call ``session.wait()`` to keep serving.
+    """
+    from aoi_trace.recorders.mcap_reader import open_log
+    from aoi_trace.recorders.rerun_sink import DEFAULT_MAX_POINTS
+
+    path = Path(log_path)
+    if max_points is None:
+        max_points = DEFAULT_MAX_POINTS
+    if max_points < 0:
+        raise ConfigError(f"--max-points must be 0 (keep every slot) or at least 2, got {max_points}")
+    with open_log(path, validate_crc=validate_crc) as log:
+        blocks = log.blocks()
+        first = next(blocks, None)
+        if first is None:
+            raise ConfigError(f"{path} has no slots to view")
+        window = _window(slots[0], slots[1], first.first_slot, first.first_slot + log.slots, path)
+        session = ViewSession(
+            target, config=log.config, d=log.d, window=window, max_points=max_points, source=path.name
+        )
+        bar = _progress(window[1] - window[0]) if progress else None
+        try:
+            block: Block | None = first
+            while block is not None:
+                if block.first_slot >= window[1]:
+                    break  # past the window: stop reading
+                session.add(block)
+                if bar is not None:
+                    bar.update(max(0, min(block.end_slot, window[1]) - max(block.first_slot, window[0])))
+                block = next(blocks, None)
+            result = session.finish()
+        except BaseException:
+            session.close()
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+            blocks.close()
+        result.warnings = list(log.warnings)
+    return result, session
+
+
+def save_rrd(
+    log_path: str | os.PathLike[str],
+    rrd_path: str | os.PathLike[str],
+    *,
+    slots: tuple[int | None, int | None] = (None, None),
+    max_points: int | None = None,
+    force: bool = True,
+) -> Path:
+    """Write the Rerun recording of a log to ``rrd_path`` (``make demo``'s ``runs/*.rrd``).
+
+    ``max_points`` None means the default decimation (:data:`~aoi_trace.recorders.rerun_sink.DEFAULT_MAX_POINTS`
+    rows per series), 0 keeps every slot. An existing file is replaced unless ``force`` is False.
+    """
+    target = Target(kind="save", path=Path(rrd_path), force=force)
+    result, _ = view_log(log_path, target, slots=slots, max_points=max_points)
+    assert result.path is not None
+    return result.path
+
+
+# --------------------------------------------------------------------------- live, from the simulator
+def live_view(
+    config: dict[str, Any],
+    *,
+    d: int,
+    slots: int,
+    target: Target | None = None,
+    max_points: int | None = None,
+    source: str = "live",
+) -> ViewSession:
+    """A session that streams a live run: pass ``session.on_block`` to ``record(..., on_block=...)``.
+
+    Parameters
+    ----------
+    config : dict
+        The run's ``aoi_trace.config`` (``aoi_trace.recording.log_config(cfg, seed=, slots=, slot_ns=)``).
+    d : int
+        State dimension (``cfg.system.d``).
+    slots : int
+        Slots the run will simulate (sizes the decimation buckets).
+    target : Target, optional
+        Default: spawn the native viewer where a display exists, otherwise serve the web viewer on
+        127.0.0.1 (``session.url`` is the address to open).
+    max_points : int, optional
+        As for :func:`view_log`.
+
+    After the run, ``session.finish()`` flushes; for a served viewer ``session.wait()`` then serves
+    until Ctrl-C. On an error, ``session.close()``.
+    """
+    from aoi_trace.recorders.rerun_sink import DEFAULT_MAX_POINTS
+
+    if slots < 1:
+        raise ConfigError(f"slots must be >= 1, got {slots}")
+    return ViewSession(
+        target or default_target(None),
+        config=config,
+        d=d,
+        window=(0, slots),
+        max_points=DEFAULT_MAX_POINTS if max_points is None else max_points,
+        source=source,
+    )
+
+
+# --------------------------------------------------------------------------- the command
+def _size(path: Path) -> str:
+    n = path.stat().st_size
+    return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.1f} kB"
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    with _sigterm_as_interrupt():  # SIGTERM cleans up as Ctrl-C does: no .partial, no viewer left running
+        return _view(args)
+
+
+def _view(args: argparse.Namespace) -> int:
+    slots = parse_slots(args.slots)
+    if args.save is not None:
+        target = Target(kind="save", path=Path(args.save), force=args.force)
+    elif args.spawn:
+        if not has_display():
+            raise ViewerError("--spawn needs a display (DISPLAY or WAYLAND_DISPLAY); use --serve or --save here")
+        target = Target(kind="spawn")
+    elif args.serve:
+        target = Target(kind="serve", bind=args.bind, grpc_port=args.grpc_port, web_port=args.web_port)
+    elif args.connect is not None:
+        target = Target(kind="connect", url=parse_connect_url(args.connect))
+    else:
+        target = default_target(args.file, force=args.force)
+    if target.kind != "serve" and (args.bind != LOCALHOST or args.grpc_port or args.web_port):
+        raise ConfigError("--bind, --grpc-port and --web-port only apply with --serve")
+
+    from aoi_trace.recorders.rerun_sink import DEFAULT_MAX_POINTS
+
+    max_points = DEFAULT_MAX_POINTS if args.max_points is None else args.max_points
+    result, session = view_log(args.file, target, slots=slots, max_points=max_points, progress=True)
+    for w in result.warnings:
+        print(f"aoi-trace: warning: {args.file}: {w}", file=sys.stderr)
+    if result.decimated:
+        print(
+            f"aoi-trace: note: {result.slots:,} slots is more than --max-points {max_points:,}: each series keeps "
+            f"the minimum and maximum of every {result.bucket:,}-slot bucket (--max-points 0 keeps every slot)",
+            file=sys.stderr,
+        )
+    points = sum(result.rows.values())
+    what = f"slots {result.first_slot:,} to {result.last_slot:,} of {args.file}, {points:,} points"
+    if args.json:
+        print(json.dumps(result.to_json()), flush=True)
+    elif result.target == "save":
+        assert result.path is not None
+        reason = "" if args.save is not None else " (no display here)"
+        print(f"wrote {result.path}{reason}: {what} ({_size(result.path)}); open it with: rerun {result.path}")
+    elif result.target == "serve":
+        print(
+            f"serving {what}", f"open {result.url}", f"(web viewer and gRPC on {target.bind}; Ctrl-C stops)", sep="\n"
+        )
+        sys.stdout.flush()  # a script waits for the URL
+    elif result.target == "spawn":
+        print(f"sent {what} to the native viewer")
+    else:
+        print(f"sent {what} to {result.url}")
+    session.wait()
+    return 0
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port number 0..65535 (0 picks a free one), got {text!r}")
+    return port
+
+
+def _max_points(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0 or n == 1:
+        raise argparse.ArgumentTypeError(f"0 (keep every slot) or an integer >= 2, got {text!r}")
+    return n
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Register ``aoi-trace view``."""
+    from aoi_trace.recorders.rerun_sink import DEFAULT_MAX_POINTS
+
+    p = sub.add_parser(
+        "view",
+        help="inspect a log in Rerun: state vs estimate, the AoI saw-tooth, samples and departures",
+        description="Stream a log into Rerun: the state x and the estimate x̂ per dimension, the AoI Δ with the "
+        "samples (value G_k) and departures (value Y_k) as markers, ||x - x̂||² with the running averages of "
+        "||e||² and f(Δ) and the theory E[f(Δ)] as a constant line, and the configuration, laid out by a default "
+        "blueprint, on the timelines `slot` and `time` (slot × slot_ns). Without a target: the native viewer "
+        "where a display exists, otherwise FILE.rrd next to the log.",
+    )
+    p.add_argument("file", metavar="FILE.mcap", help="the log to view")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording file (open it with `rerun OUT.rrd`)")
+    where.add_argument("--spawn", action="store_true", help="open the native viewer (needs a display)")
+    where.add_argument(
+        "--serve",
+        action="store_true",
+        help="host the web viewer and a gRPC server (on 127.0.0.1 unless --bind), print the URL to open, and serve "
+        "until Ctrl-C",
+    )
+    where.add_argument(
+        "--connect", metavar="URL", help="stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy"
+    )
+    p.add_argument(
+        "--slots", metavar="A:B", help="only slots A <= slot < B (A: or :B for one side); the averages start at A"
+    )
+    p.add_argument(
+        "--max-points",
+        type=_max_points,
+        metavar="N",
+        help=f"at most N rows per series: longer windows keep the min and max of each bucket of slots, so spikes "
+        f"stay visible (default {DEFAULT_MAX_POINTS}; 0 keeps every slot)",
+    )
+    p.add_argument(
+        "--bind",
+        default=LOCALHOST,
+        metavar="ADDR",
+        help=f"with --serve: the address to listen on (default {LOCALHOST}, this machine only; 0.0.0.0 opens it to "
+        "the network)",
+    )
+    p.add_argument("--grpc-port", type=_port, default=0, metavar="PORT", help="with --serve: gRPC port (default: free)")
+    p.add_argument("--web-port", type=_port, default=0, metavar="PORT", help="with --serve: web port (default: free)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing .rrd")
+    p.add_argument("--json", action="store_true", help="print what was sent as one JSON object")
+    p.set_defaults(func=cmd_view)
+
+
+__all__ = [
+    "ServedViewer",
+    "Target",
+    "ViewResult",
+    "ViewSession",
+    "ViewerError",
+    "add_parser",
+    "default_target",
+    "has_display",
+    "live_view",
+    "parse_slots",
+    "rerun_binary",
+    "save_rrd",
+    "view_log",
+]
