@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -72,8 +73,14 @@ def check_output(out: Path, *, force: bool) -> None:
 
 @contextmanager
 def stop_on_signals() -> Iterator[list[str]]:
-    """Turn SIGINT and SIGTERM into a request to stop at the next block (the list gets its name)."""
+    """Turn SIGINT and SIGTERM into a request to stop at the next block (the list gets its name).
+
+    Signal handlers can only be installed in a process's main thread; elsewhere this does nothing.
+    """
     requested: list[str] = []
+    if threading.current_thread() is not threading.main_thread():  # a worker thread (Dask): no handlers
+        yield requested
+        return
 
     def handler(signum: int, _frame: object) -> None:
         requested.append(signal.Signals(signum).name)

@@ -228,32 +228,6 @@ def load_sweep(path: str | Path) -> Sweep:
 # ---------------------------------------------------------------------------- one task (on a worker)
 
 
-def _record(cfg: RunConfig, out: Path, *, slots: int, seed: int, with_noise: bool, compression: str) -> None:
-    """Simulate and record one run to ``out`` (written as ``out.partial``, renamed when complete).
-
-    The same lifecycle as :func:`aoi_trace.recording.record`, without its signal handlers: those
-    can only be installed from a process's main thread, and Dask runs tasks in worker threads.
-    """
-    from aoi_trace.recorders.mcap_writer import McapRecorder
-    from aoi_trace.recording import DEFAULT_SLOT_NS, log_config, partial_path
-    from aoi_trace.simulator import simulate
-
-    part = partial_path(out)
-    config = log_config(cfg, seed=seed, slots=slots, slot_ns=DEFAULT_SLOT_NS)
-    with McapRecorder(
-        part,
-        config=config,
-        d=cfg.system.d,
-        q=cfg.system.q,
-        with_noise=with_noise,
-        compression=compression,  # type: ignore[arg-type]
-        overwrite=True,
-    ) as writer:
-        for block in simulate(cfg, slots=slots, seed=seed, record_noise=with_noise):
-            writer.write(block)
-    part.replace(out)
-
-
 def _worker_address() -> str | None:
     try:
         from distributed import get_worker
@@ -270,6 +244,7 @@ def run_point(point: Point, log_dir: str | None = None) -> dict[str, Any]:
     written to a temporary directory and removed after the analysis.
     """
     from aoi_trace.analysis.report import analyze_log, flat
+    from aoi_trace.recording import record
 
     t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"point": point.key, **point.params, "seed": point.seed, "slots": point.slots}
@@ -279,7 +254,7 @@ def run_point(point: Point, log_dir: str | None = None) -> dict[str, Any]:
         cfg = RunConfig.build(point.values)
         if log_dir is not None:
             out = Path(log_dir) / point.log_name
-            _record(cfg, out, slots=point.slots, seed=point.seed, with_noise=True, compression="zstd")
+            record(cfg, out=out, slots=point.slots, seed=point.seed, force=True)
             analysis = flat(analyze_log(out))
             row["log"] = str(out)
         else:
@@ -287,7 +262,7 @@ def run_point(point: Point, log_dir: str | None = None) -> dict[str, Any]:
                 out = Path(tmp) / point.log_name
                 # a log read once and deleted: no noise topic and no compression, which would cost
                 # CPU twice (and in extra threads, which compete with the other workers' tasks)
-                _record(cfg, out, slots=point.slots, seed=point.seed, with_noise=False, compression=TEMP_COMPRESSION)
+                record(cfg, out=out, slots=point.slots, seed=point.seed, with_noise=False, compression=TEMP_COMPRESSION)
                 analysis = flat(analyze_log(out))
         row["packets"] = analysis["packets"]
         for col in (*METRIC_COLUMNS, *CHECK_COLUMNS):
