@@ -23,7 +23,8 @@ lint: $(STAMP)
 	$(BIN)/ruff check aoi_trace recorders analysis tests benchmarks scripts
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_theory.py
+	for b in theory record mcap_writer reader analyze replay sweep; do \
+		echo "== benchmarks/bench_$$b.py"; $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
