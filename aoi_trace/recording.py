@@ -141,8 +141,16 @@ def record(
                         break
                 writer.finish()
             except AoiTraceError as exc:
-                writer.finish()  # keep what was recorded, under the .partial name
-                raise type(exc)(f"{exc}; the {writer.slots_written} slots recorded before are kept in {part}") from exc
+                # Keep what was recorded, under the .partial name: a finished log when the disk
+                # still takes the summary, else its whole chunks, which `recover` makes valid.
+                try:
+                    writer.finish()
+                    kept = f"{part}, a complete log of them"
+                except RecordError:
+                    kept = f"{part} without its summary (aoi-trace recover {part} -o {out} makes it a valid log)"
+                message = str(exc).removesuffix("; the slots written before are kept")
+                done = writer.slots_written
+                raise type(exc)(f"{message}; the {done:,} slots recorded before are kept in {kept}") from exc
             written = writer.slots_written
         if bar is not None:
             bar.close()
