@@ -461,8 +461,8 @@ def view_log(
 
     Returns the result and the session; for ``serve``, call ``session.wait()`` to keep serving.
     """
+    from aoi_trace.recorders import DEFAULT_MAX_POINTS
     from aoi_trace.recorders.mcap_reader import open_log
-    from aoi_trace.recorders.rerun_sink import DEFAULT_MAX_POINTS
 
     path = Path(log_path)
     if max_points is None:
@@ -548,7 +548,7 @@ def live_view(
     After the run, ``session.finish()`` flushes; for a served viewer ``session.wait()`` then serves
     until Ctrl-C. On an error, ``session.close()``.
     """
-    from aoi_trace.recorders.rerun_sink import DEFAULT_MAX_POINTS
+    from aoi_trace.recorders import DEFAULT_MAX_POINTS
 
     if slots < 1:
         raise ConfigError(f"slots must be >= 1, got {slots}")
@@ -590,7 +590,7 @@ def _view(args: argparse.Namespace) -> int:
     if target.kind != "serve" and (args.bind != LOCALHOST or args.grpc_port or args.web_port):
         raise ConfigError("--bind, --grpc-port and --web-port only apply with --serve")
 
-    from aoi_trace.recorders.rerun_sink import DEFAULT_MAX_POINTS
+    from aoi_trace.recorders import DEFAULT_MAX_POINTS
 
     max_points = DEFAULT_MAX_POINTS if args.max_points is None else args.max_points
     result, session = view_log(args.file, target, slots=slots, max_points=max_points, progress=True)
@@ -645,7 +645,7 @@ def _max_points(text: str) -> int:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Register ``aoi-trace view``."""
-    from aoi_trace.recorders.rerun_sink import DEFAULT_MAX_POINTS
+    from aoi_trace.recorders import DEFAULT_MAX_POINTS
 
     p = sub.add_parser(
         "view",

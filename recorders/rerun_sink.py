@@ -46,11 +46,10 @@ from aoi_trace.analysis.metrics import FTable
 from aoi_trace.analysis.report import theory_of
 from aoi_trace.block import Block, Departures, Samples
 from aoi_trace.errors import ConfigError
+from aoi_trace.recorders import DEFAULT_MAX_POINTS  # rows per series above which a window is decimated
 
 APPLICATION_ID = "aoi-trace"
 DEFAULT_SLOT_NS = 1_000_000  # DESIGN §5: 1 ms slots unless the log says otherwise
-#: Rows per series above which a window is decimated; 10⁵ keeps the viewer (native or web) responsive.
-DEFAULT_MAX_POINTS = 100_000
 
 TIMELINE_SLOT = "slot"
 TIMELINE_TIME = "time"
