@@ -292,6 +292,8 @@ def _contract_channels(scan: _Scan) -> dict[int, str]:
 def _sentence(exc: Exception, path: Path) -> str:
     """A reader error as a sentence about "the log" rather than about its path."""
     text = str(exc)
+    if text.startswith(f"{path} does not follow the topic contract: "):
+        return text.split(": ", 1)[1]  # the check says "the topic contract:" itself
     if text.startswith(f"{path}: "):
         return text[len(str(path)) + 2 :]
     if text.startswith(f"{path} "):
@@ -358,10 +360,12 @@ class _Tally:
             self.counts[(topic, kind)] = (count + n, first or example(int(np.argmax(bad))))
 
     def sentences(self) -> list[str]:
-        return [
-            f"{topic}: {_plural(n, 'message')} {kind} (the first: {first})"
-            for (topic, kind), (n, first) in self.counts.items()
-        ]
+        out = []
+        for (topic, kind), (n, first) in self.counts.items():
+            if n == 1:  # the kinds are written for the plural
+                kind = kind.replace("have ", "has ", 1).replace("are ", "is ", 1)
+            out.append(f"{topic}: {_plural(n, 'message')} {kind} (the first: {first})")
+        return out
 
 
 # --------------------------------------------------------------------------- check
