@@ -139,17 +139,32 @@ def cmd_record(args: argparse.Namespace) -> int:
         raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {args.slot_ns}")
     cfg = run_config(args)
     show = sys.stdout.isatty() and not args.quiet
-    res = record(
-        cfg,
-        out=Path(args.output),
-        slots=args.slots,
-        seed=args.seed,
-        slot_ns=args.slot_ns,
-        compression=args.compression,
-        with_noise=not args.no_noise,
-        force=args.force,
-        progress=show,
-    )
+    session = None
+    if args.view:
+        from aoi_trace.recording import log_config
+        from aoi_trace.view import live_view
+
+        config = log_config(cfg, seed=args.seed, slots=args.slots, slot_ns=args.slot_ns)
+        session = live_view(config, d=cfg.system.d, slots=args.slots)
+        if session.url:
+            print(f"open {session.url}", flush=True)
+    try:
+        res = record(
+            cfg,
+            out=Path(args.output),
+            slots=args.slots,
+            seed=args.seed,
+            slot_ns=args.slot_ns,
+            compression=args.compression,
+            with_noise=not args.no_noise,
+            force=args.force,
+            progress=show,
+            on_block=None if session is None else session.on_block,
+        )
+    except BaseException:
+        if session is not None:
+            session.close()
+        raise
     rate = res.slots / res.seconds if res.seconds > 0 else float("inf")
     if args.json:
         print(
@@ -169,6 +184,9 @@ def cmd_record(args: argparse.Namespace) -> int:
             f"recorded {res.slots:,} slots, {res.packets:,} packets to {res.path} "
             f"({res.bytes / 1e6:.1f} MB, {res.seconds:.2f} s, {rate / 1e6:.2f} M slots/s)"
         )
+    if session is not None:
+        session.finish()
+        session.wait()  # a served viewer serves until Ctrl-C; the other targets return at once
     if res.interrupted:
         print(
             f"aoi-trace: {res.interrupted}: stopped after {res.slots:,} of {res.slots_requested:,} slots; "
@@ -248,6 +266,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from aoi_trace.analysis.paper import format_table1, table1
     from aoi_trace.analysis.report import analyze_log, format_row
     from aoi_trace.recording import record
+    from aoi_trace.view import save_rrd
 
     runs = Path(args.runs)
     runs.mkdir(parents=True, exist_ok=True)
@@ -256,7 +275,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         cfg = RunConfig.build({"A": 1.0, "channel": "geometric:p=0.1", "policy": policy})
         out = runs / f"{policy}.mcap"
         record(cfg, out=out, slots=args.slots, seed=1, force=True)
-        print(format_row(analyze_log(out)) + "\n")
+        print(format_row(analyze_log(out)))
+        rrd = save_rrd(out, out.with_suffix(".rrd"))
+        print(f"  Rerun recording: {rrd} (open it with: rerun {rrd})\n")
     print(format_table1(table1(slots=args.table_slots, seed=1, progress=_say)) + "\n")
     for name, make in (("waits", figures.figure_waits), ("error-vs-p", figures.figure_error_vs_p)):
         path = runs / f"{name}.png"
@@ -320,6 +341,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="stream the run live to Rerun: the native viewer where a display exists, else the web viewer on "
+        "127.0.0.1 (the URL is printed; it serves until Ctrl-C after the run)",
+    )
     p.set_defaults(func=cmd_record)
 
     p = sub.add_parser(
@@ -375,6 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     f.set_defaults(func=cmd_figure)
     from aoi_trace import sweep
+
     sweep.add_figure_parser(figs)
     # figure kinds defined in their own modules register here, one line each: module.add_figure_parser(figs)
 
@@ -391,14 +419,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     sweep.add_parser(sub)
     from aoi_trace import replay
+
     replay.add_parser(sub)
     from aoi_trace import compare
+
     compare.add_parser(sub)
     from aoi_trace import view
+
     view.add_parser(sub)
     from aoi_trace import loginfo
+
     loginfo.add_parser(sub)
     from aoi_trace import recover
+
     recover.add_parser(sub)
     # commands defined in their own modules register here, one line each: module.add_parser(sub)
     return parser

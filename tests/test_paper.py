@@ -73,6 +73,7 @@ def test_demo_records_analyzes_and_draws(tmp_path, capsys):
     out = capsys.readouterr().out
     for policy in ("zero-wait", "meas", "optimal"):
         assert (runs / f"{policy}.mcap").stat().st_size > 10_000
+        assert (runs / f"{policy}.rrd").read_bytes()[:4] == b"RRF2"  # a Rerun recording
         assert f"policy {policy}" in out
     assert (runs / "waits.png").read_bytes().startswith(PNG_MAGIC)
     assert (runs / "error-vs-p.png").read_bytes().startswith(PNG_MAGIC)

@@ -297,3 +297,33 @@ def test_sample_logs_open_in_the_node_reader_and_rerun_importer(tmp_path, name):
     )
     assert proc.returncode == 0, proc.stderr
     assert rrd.stat().st_size > 10_000
+
+
+def test_record_view_serves_the_live_run_on_loopback_and_stops_on_ctrl_c(tmp_path):
+    rerun = Path(sys.executable).parent / "rerun"
+    if not rerun.exists():
+        pytest.skip("the rerun console script (rerun-sdk) is not installed beside python")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    out = tmp_path / "live.mcap"
+    proc = subprocess.Popen(
+        [CLI, "record", "--slots", "50000", "-o", str(out), "--view", "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,
+    )
+    try:
+        url = proc.stdout.readline().strip()
+        assert url.startswith("open http://127.0.0.1:"), url
+        deadline = time.time() + 60
+        while time.time() < deadline and not out.exists():
+            time.sleep(0.1)
+        assert out.exists()  # the run finished and was renamed while the viewer keeps serving
+        assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode in (0, 130), err
+    assert "Traceback" not in err
+    assert decode_all(out)["counts"]["/plant/state"] == 50_000
