@@ -68,6 +68,7 @@ from .mcap_reader import (
     _File,
     _gather_records,
     _load_chunk,
+    _Malformed,
     _parse_channel,
     _parse_schema,
     _Scan,
@@ -189,6 +190,18 @@ def walk_messages(buf: bytes, where: str) -> Messages:
         else:
             others.append((opcode, body, length))
     return Messages.of(buf, np.asarray(offsets, dtype=np.int64), others)
+
+
+def _register(buf: bytes, msgs: Messages, schemas: dict[int, Schema], channels: dict[int, Channel]) -> None:
+    """Add the Schema and Channel records found inside a chunk (the first of each id counts)."""
+    for opcode, body, length in msgs.others:
+        if opcode == Opcode.CHANNEL:
+            c = _parse_channel(memoryview(buf)[body : body + length])
+            channels.setdefault(c.id, c)
+        elif opcode == Opcode.SCHEMA:
+            s = _parse_schema(memoryview(buf)[body : body + length])
+            if s.id:
+                schemas.setdefault(s.id, s)
 
 
 def _loose_batches(f: _File, scan: _Scan) -> Iterator[bytes]:
@@ -439,10 +452,13 @@ def _check(f: _File) -> CheckResult:
             notes.extend(w for w in log.warnings if "truncated" not in w)
     except LogError as exc:
         contract_error = _sentence(exc, f.path)
+        if scan.stop_reason and not scan.truncated:  # the walk's own problem, said above
+            contract_error = None
+            notes.append("the topic contract is not checked: the reader stops at the damage too")
     decoding = _Decoding(scan, d, q, fast)
 
     # chunks: CRC, structure, indexes, times, order, the contract of every message
-    damaged = False
+    damaged = bool(scan.stop_reason) and not scan.truncated  # the walk stopped inside a finished file
     counts: dict[int, int] = {}
     first_time: int | None = None
     last_time: int | None = None
@@ -454,15 +470,11 @@ def _check(f: _File) -> CheckResult:
 
     def messages(buf: bytes, msgs: Messages, where: str) -> None:
         nonlocal first_time, last_time, slot_ns
-        for opcode, body, length in msgs.others:
-            if opcode == Opcode.CHANNEL:
-                c = _parse_channel(memoryview(buf)[body : body + length])
-                scan.channels.setdefault(c.id, c)
-                if c.topic in sc.TOPIC_SCHEMAS:
-                    topics[c.id] = c.topic
-            elif opcode == Opcode.SCHEMA:
-                s = _parse_schema(memoryview(buf)[body : body + length])
-                scan.schemas.setdefault(s.id, s)
+        try:
+            _register(buf, msgs, scan.schemas, scan.channels)
+        except _Malformed as exc:
+            problems.append(f"{where} holds a malformed Schema or Channel record ({exc})")
+        topics.update(_contract_channels(scan))
         if not len(msgs):
             return
         lo, hi = int(msgs.log_time.min()), int(msgs.log_time.max())
@@ -1107,14 +1119,10 @@ def _copy(f: _File, scan: _Scan, out: _Out) -> tuple[int, list[str]]:
             stop_at = chunk.number
             break
         _write_chunk(f, chunk, buf, msgs, out)
-        for opcode, body, length in msgs.others:  # records defined inside the chunk, for the summary
-            if opcode == Opcode.CHANNEL:
-                c = _parse_channel(memoryview(buf)[body : body + length])
-                channels.setdefault(c.id, c)
-            elif opcode == Opcode.SCHEMA:
-                s = _parse_schema(memoryview(buf)[body : body + length])
-                if s.id:
-                    schemas.setdefault(s.id, s)
+        try:  # records defined inside the chunk, for the summary
+            _register(buf, msgs, schemas, channels)
+        except _Malformed:
+            pass  # the reader, reading the output back, says what is wrong with it
         kept += 1
         if chunk.uncompressed_size:
             prev_end = chunk.end_time
@@ -1165,6 +1173,8 @@ def _copy(f: _File, scan: _Scan, out: _Out) -> tuple[int, list[str]]:
 
 def _torn(f: _File, scan: _Scan) -> str:
     """What the unreadable end of a file is, in words."""
+    if not scan.truncated:  # a finished file whose walk broke in the middle
+        return f"damaged records ({scan.stop_reason}); nothing after them can be walked"
     opcode = f.read(scan.stop_offset, 1)[0] if scan.stop_offset < f.size else None
     last = scan.chunks[-1] if scan.chunks else None
     if opcode == Opcode.MESSAGE_INDEX and last is not None and last.index_end == scan.stop_offset:

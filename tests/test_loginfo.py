@@ -410,3 +410,17 @@ def test_recover_unchunked_log(tmp_path: Path) -> None:
     got = read_all(res.path)
     want = prefix(full, res.slots)
     assert np.array_equal(got.x, want.x) and np.array_equal(got.aoi, want.aoi)
+
+
+def test_a_broken_record_length_in_a_finished_file(small: Path, tmp_path: Path) -> None:
+    """The walk cannot go past a record whose length is absurd: check says where, recover keeps what is before."""
+    table = chunk_table(small)
+    bad = patched(small, tmp_path / "walk.mcap", table[15][0] + 1, struct.pack("<Q", 10**12))
+    problems = check(bad).problems
+    assert problems == [
+        f"the file is damaged: the record at byte {table[15][0]} claims 1000000000000 bytes, past the end of the "
+        f"file at byte {bad.stat().st_size}; the records from byte {table[15][0]} on cannot be walked"
+    ]
+    res = recover(bad, tmp_path / "fixed.mcap")
+    assert res.slots == table[14][2] and "damaged records" in res.dropped[0]
+    assert_blocks_equal(read_all(res.path), prefix(read_all(small), res.slots))

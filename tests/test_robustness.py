@@ -502,6 +502,28 @@ def test_sigkill_leaves_a_partial_that_recovers_to_a_prefix(tmp_path: Path) -> N
     assert code == 2 and part.exists()
 
 
+def test_sigterm_log_passes_the_check_and_is_a_prefix(tmp_path: Path) -> None:
+    """tests/test_record.py checks the counts after SIGINT and SIGTERM; this checks the whole log."""
+    out = tmp_path / "stopped.mcap"
+    part = tmp_path / "stopped.mcap.partial"
+    proc = subprocess.Popen(
+        [CLI, "record", *RUN_FLAGS, "--slots", "100000000", "-o", str(out), "--quiet"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 60
+    while time.time() < deadline and (not part.exists() or part.stat().st_size < 3_000_000):
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err
+    assert out.exists() and not part.exists()
+    assert check(out).problems == []
+    got = read_all(out)
+    assert_blocks_equal(got, reference(tmp_path, int(got.slot.size)))
+
+
 def _limited(limit: int) -> Any:
     def preexec() -> None:
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails with EFBIG instead
