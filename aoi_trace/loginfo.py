@@ -69,7 +69,8 @@ def format_info(info: dict[str, Any]) -> str:
             "chunks",
             f"{ch['count']:,} ({kinds}): {_size(ch['uncompressed_bytes'])} of records in "
             f"{_size(ch['compressed_bytes'])} (ratio {ratio:.3g}), "
-            f"{_size(ch['smallest_uncompressed'])} .. {_size(ch['largest_uncompressed'])} each",
+            f"{_size(ch['smallest_uncompressed'])} .. {_size(ch['largest_uncompressed'])} each; "
+            f"message indexes {_size(ch['message_index_bytes'])}",
         )
     else:
         row("chunks", f"none ({info['unchunked_messages']:,} messages outside chunks)")

@@ -854,6 +854,7 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
                 "uncompressed_bytes": sum(uncompressed),
                 "largest_uncompressed": max(uncompressed, default=0),
                 "smallest_uncompressed": min(uncompressed, default=0),
+                "message_index_bytes": sum(c.index_end - c.record_end for c in scan.chunks),
             },
             "unchunked_messages": len(scan.loose_messages),
             "metadata": [name for _, _, name, _ in scan.metadata],

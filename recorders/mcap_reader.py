@@ -309,7 +309,10 @@ def _scan(f: _File, *, strict: bool = True) -> _Scan:
 
     while True:
         if pos + 9 > f.size:
-            stop(f"it ends at byte {f.size}, inside the record header at byte {pos}")
+            if pos == f.size:
+                stop(f"it ends at byte {f.size}, after a whole record")
+            else:
+                stop(f"it ends at byte {f.size}, inside the record header at byte {pos}")
             break
         opcode, length = struct.unpack("<BQ", f.read(pos, 9))
         body = pos + 9
