@@ -1116,7 +1116,7 @@ def _copy(f: _File, scan: _Scan, out: _Out) -> tuple[int, list[str]]:
                 )
         if reason is not None:
             times = (chunk.start_time, chunk.end_time)
-            dropped.append(f"{reason} ({_slot_range(times, slot_ns)})")
+            dropped.append(f"{reason}; it held {_slot_range(times, slot_ns)}")
             stop_at = chunk.number
             break
         _write_chunk(f, chunk, buf, msgs, out)
