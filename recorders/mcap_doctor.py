@@ -489,11 +489,12 @@ def _check(f: _File) -> CheckResult:
             times = msgs.log_time[sel].astype(np.int64)
             prev = last_per_channel.get(cid)
             steps = np.diff(times, prepend=times[0] if prev is None else prev)
+
+            def at(i: int, t: NDArray[np.int64] = times) -> str:
+                return f"log time {int(t[i])} ns in {where}"
+
             order.add(
-                scan.channels[cid].topic,
-                "are older than the message before them on their channel",
-                steps < 0,
-                lambda i, t=times, w=where: f"log time {int(t[i])} ns in {w}",
+                scan.channels[cid].topic, "are older than the message before them on their channel", steps < 0, at
             )
             last_per_channel[cid] = int(times[-1])
         if contract_error is not None:
@@ -726,16 +727,16 @@ def _check_summary(
     if times is None:
         notes.append("the statistics are not checked against the damaged chunks")
         return
-    start, end = times
-    actual = {
+    first_time, last_time = times
+    actual: dict[str, int] = {
         "message_count": sum(counts.values()),
         "chunk_count": len(scan.chunks),
         "schema_count": len(scan.schemas),
         "channel_count": len(scan.channels),
         "metadata_count": len(scan.metadata),
         "attachment_count": scan.attachments,
-        "message_start_time": start or 0,
-        "message_end_time": end or 0,
+        "message_start_time": first_time or 0,
+        "message_end_time": last_time or 0,
     }
     for key, value in actual.items():
         if getattr(st, key) != value:
@@ -802,7 +803,9 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
             if log.slots:
                 blocks = log.blocks()
                 first = next(blocks, None)
-                blocks.close()  # stops the reading threads
+                close = getattr(blocks, "close", None)
+                if close is not None:
+                    close()  # a generator: stops the reading threads
                 reader["first_slot"] = None if first is None else first.first_slot
     except LogError as exc:
         error = str(exc)
