@@ -198,7 +198,10 @@ class LogMetrics:
         """Δ[n] = n - S of the newest departure at or before n, recomputed from the departures."""
         dep = block.departures
         idx = np.searchsorted(dep.slot, block.slot, side="right") - 1
-        generated = np.where(idx >= 0, dep.generated_slot[np.maximum(idx, 0)], self._last_generated)
+        # S of that departure; before the block's first departure, the newest one of earlier blocks
+        generated = np.full(idx.shape, self._last_generated, dtype=np.int64)
+        seen = idx >= 0
+        generated[seen] = dep.generated_slot[idx[seen]]
         expected = block.slot - generated
         bad = np.flatnonzero(expected != block.aoi)
         if bad.size:

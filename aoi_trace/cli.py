@@ -213,15 +213,17 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         try:
             row = analyze_log(path, validate_crc=not args.no_crc)
         except AoiTraceError as exc:
-            print(f"aoi-trace: error: {path}: {exc}", file=sys.stderr)
+            where = "" if str(path) in str(exc) else f"{path}: "  # the reader's sentences name the file
+            print(f"aoi-trace: error: {where}{exc}", file=sys.stderr)
             failed = True
             continue
         for w in row["warnings"]:
             print(f"aoi-trace: warning: {path}: {w}", file=sys.stderr)
         rows.append(row)
-    if args.json:
-        if rows:
-            print(json.dumps(rows[0] if len(args.files) == 1 else rows))
+    if not rows:
+        pass
+    elif args.json:
+        print(json.dumps(rows[0] if len(args.files) == 1 else rows))
     elif args.csv:
         writer = csv.DictWriter(sys.stdout, fieldnames=CSV_COLUMNS, lineterminator="\n")
         writer.writeheader()

@@ -303,12 +303,6 @@ def test_byte_flips_inside_chunks_name_the_chunk(
             assert "\n" not in str(exc)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=IndexError,
-    reason="analysis/metrics.py LogMetrics._check_aoi indexes the departures of a block that has none "
-    "(np.where evaluates both branches); reported to the analysis owner",
-)
 def test_analyze_a_log_with_a_chunk_without_departures(tmp_path: Path) -> None:
     """A sparse channel (a departure every 2,000 slots on average) leaves chunks without departures."""
     path = tmp_path / "sparse.mcap"
@@ -317,6 +311,10 @@ def test_analyze_a_log_with_a_chunk_without_departures(tmp_path: Path) -> None:
     with open_log(path) as log:
         assert any(len(b.departures) == 0 for b in log.blocks())
     assert main(["analyze", str(path)]) == 0
+    from aoi_trace.analysis.report import analyze_log
+
+    row = analyze_log(path)
+    assert row["aoi_consistent"] is True and row["slots"] == 20_000
 
 
 # --------------------------------------------------------------------------- not a log
