@@ -289,10 +289,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    # imported here, not at the top: they import the recorders, which the theory commands do not need
+    from aoi_trace import compare, loginfo, recover, replay, sweep, view
+
     parser = argparse.ArgumentParser(
         prog="aoi-trace",
-        description="Networked control over random-delay links: the exact theory of the Age of "
-        "Information in a single-loop NCS (Champati et al.), simulation to MCAP, and analysis.",
+        description="Networked control over random-delay links: the exact theory of the Age of Information in a "
+        "single-loop NCS (Champati et al.) and its exact optimal sampling policy; simulation recorded to MCAP; "
+        "analysis of any log; Rerun views; replay under other policies; parameter sweeps on Dask.",
     )
     parser.add_argument("--version", action="version", version=f"aoi-trace {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -382,7 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "figure",
-        help="figures: waits (the paper's Fig. 2), error-vs-p (Fig. 3)",
+        help="figures: waits (the paper's Fig. 2), error-vs-p (Fig. 3), sweep (any two columns of a sweep)",
         description="Draw a figure; PNG, SVG or PDF by the output file's suffix.",
     )
     figs = p.add_subparsers(dest="figure", metavar="KIND", required=True)
@@ -403,10 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--slots", type=int, default=200_000, help="slots per simulated point (default 200000)")
     f.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
     f.set_defaults(func=cmd_figure)
-    from aoi_trace import sweep
-
     sweep.add_figure_parser(figs)
-    # figure kinds defined in their own modules register here, one line each: module.add_figure_parser(figs)
 
     p = sub.add_parser(
         "demo",
@@ -419,23 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--table-slots", type=int, default=500_000, help="slots per Table 1 run (default 500000)")
     p.set_defaults(func=cmd_demo)
 
-    sweep.add_parser(sub)
-    from aoi_trace import replay
-
-    replay.add_parser(sub)
-    from aoi_trace import compare
-
-    compare.add_parser(sub)
-    from aoi_trace import view
-
-    view.add_parser(sub)
-    from aoi_trace import loginfo
-
-    loginfo.add_parser(sub)
-    from aoi_trace import recover
-
-    recover.add_parser(sub)
-    # commands defined in their own modules register here, one line each: module.add_parser(sub)
+    for module in (view, replay, compare, sweep, loginfo, recover):  # commands in modules of their own
+        module.add_parser(sub)
     return parser
 
 
