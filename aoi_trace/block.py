@@ -110,3 +110,28 @@ class Block:
     def end_slot(self) -> int:
         """One past the last slot of the block."""
         return int(self.slot[-1]) + 1
+
+    def window(self, start: int, end: int) -> Block:
+        """The slots ``start <= slot < end`` of this block, with the events inside them (views, not copies)."""
+        lo = min(max(start - self.first_slot, 0), len(self))
+        hi = max(min(end - self.first_slot, len(self)), lo)
+        s, d = self.samples, self.departures
+        in_s = (s.slot >= start) & (s.slot < end)
+        in_d = (d.slot >= start) & (d.slot < end)
+        return Block(
+            slot=self.slot[lo:hi],
+            x=self.x[lo:hi],
+            u=self.u[lo:hi],
+            x_hat=self.x_hat[lo:hi],
+            aoi=self.aoi[lo:hi],
+            w=None if self.w is None else self.w[lo:hi],
+            samples=Samples(
+                packet=s.packet[in_s], slot=s.slot[in_s], wait=s.wait[in_s], prev_transmission=s.prev_transmission[in_s]
+            ),
+            departures=Departures(
+                packet=d.packet[in_d],
+                generated_slot=d.generated_slot[in_d],
+                slot=d.slot[in_d],
+                transmission=d.transmission[in_d],
+            ),
+        )

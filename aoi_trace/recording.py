@@ -93,6 +93,26 @@ def stop_on_signals() -> Iterator[list[str]]:
             signal.signal(s, h)
 
 
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt, so that a long command cleans up as it does on Ctrl-C.
+
+    Only in a process's main thread (signal handlers cannot be installed elsewhere).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def record(
     cfg: RunConfig,
     *,

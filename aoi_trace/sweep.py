@@ -34,7 +34,6 @@ import itertools
 import json
 import math
 import os
-import signal
 import sys
 import tempfile
 import time
@@ -487,29 +486,6 @@ def dask_client(scheduler: str | None, *, workers: int | None, timeout: float) -
         client.close()
 
 
-@contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM stops the sweep like Ctrl-C: the rows done are written, the rest is left for a rerun."""
-    if sys.platform == "win32" or not _main_thread():
-        yield
-        return
-
-    def handler(_signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
-def _main_thread() -> bool:
-    import threading
-
-    return threading.current_thread() is threading.main_thread()
-
-
 def run_sweep(
     sweep: Sweep,
     output: Path,
@@ -545,11 +521,13 @@ def run_sweep(
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), unit="point", file=sys.stderr, dynamic_ncols=True)
+    from aoi_trace.recording import sigterm_as_interrupt
+
     token = uuid.uuid4().hex[:8]
     futures: list[Any] = []
     by_future: dict[Any, Point] = {}
     try:
-        with _sigterm_as_interrupt():
+        with sigterm_as_interrupt():
             try:
                 logs = None if log_dir is None else str(log_dir)
                 for p in todo:

@@ -25,8 +25,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -230,8 +228,10 @@ class ServedViewer:
 
     def wait(self) -> None:
         """Serve until Ctrl-C or SIGTERM (or until the viewer exits), then stop the viewer."""
+        from aoi_trace.recording import sigterm_as_interrupt
+
         try:
-            with _sigterm_as_interrupt():
+            with sigterm_as_interrupt():
                 self.process.wait()
         except KeyboardInterrupt:
             pass
@@ -250,18 +250,6 @@ class ServedViewer:
             except ProcessLookupError:
                 pass
         self._log.close()
-
-
-@contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    def handler(_signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 # --------------------------------------------------------------------------- a viewing session
@@ -569,7 +557,9 @@ def _size(path: Path) -> str:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    with _sigterm_as_interrupt():  # SIGTERM cleans up as Ctrl-C does: no .partial, no viewer left running
+    from aoi_trace.recording import sigterm_as_interrupt
+
+    with sigterm_as_interrupt():  # SIGTERM cleans up as Ctrl-C does: no .partial, no viewer left running
         return _view(args)
 
 

@@ -58,36 +58,8 @@ def synthetic_block(first: int, n: int, seed: int = 0) -> Block:
 
 
 def split(block: Block, size: int) -> list[Block]:
-    out = []
-    for lo in range(0, len(block), size):
-        hi = min(lo + size, len(block))
-        a, b = int(block.slot[lo]), int(block.slot[hi - 1]) + 1
-        s, p = block.samples, block.departures
-        si = (s.slot >= a) & (s.slot < b)
-        di = (p.slot >= a) & (p.slot < b)
-        out.append(
-            Block(
-                slot=block.slot[lo:hi],
-                x=block.x[lo:hi],
-                u=block.u[lo:hi],
-                x_hat=block.x_hat[lo:hi],
-                aoi=block.aoi[lo:hi],
-                w=None if block.w is None else block.w[lo:hi],
-                samples=Samples(
-                    packet=s.packet[si],
-                    slot=s.slot[si],
-                    wait=s.wait[si],
-                    prev_transmission=s.prev_transmission[si],
-                ),
-                departures=Departures(
-                    packet=p.packet[di],
-                    generated_slot=p.generated_slot[di],
-                    slot=p.slot[di],
-                    transmission=p.transmission[di],
-                ),
-            )
-        )
-    return out
+    first = block.first_slot
+    return [block.window(first + lo, first + lo + size) for lo in range(0, len(block), size)]
 
 
 _RUNS = iter(range(1_000_000))

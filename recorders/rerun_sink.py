@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from aoi_trace.analysis.metrics import FTable
 from aoi_trace.analysis.report import theory_of
-from aoi_trace.block import Block, Departures, Samples
+from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError
 from aoi_trace.recorders import DEFAULT_MAX_POINTS  # rows per series above which a window is decimated
 
@@ -334,27 +334,7 @@ def _slice_block(block: Block, start: int, end: int) -> Block | None:
         return None
     if first >= start and stop <= end:
         return block
-    lo, hi = max(start - first, 0), min(end, stop) - first
-    s, dp = block.samples, block.departures
-    in_s = (s.slot >= start) & (s.slot < end)
-    in_d = (dp.slot >= start) & (dp.slot < end)
-    return Block(
-        slot=block.slot[lo:hi],
-        x=block.x[lo:hi],
-        u=block.u[lo:hi],
-        x_hat=block.x_hat[lo:hi],
-        aoi=block.aoi[lo:hi],
-        w=None if block.w is None else block.w[lo:hi],
-        samples=Samples(
-            packet=s.packet[in_s], slot=s.slot[in_s], wait=s.wait[in_s], prev_transmission=s.prev_transmission[in_s]
-        ),
-        departures=Departures(
-            packet=dp.packet[in_d],
-            generated_slot=dp.generated_slot[in_d],
-            slot=dp.slot[in_d],
-            transmission=dp.transmission[in_d],
-        ),
-    )
+    return block.window(start, end)
 
 
 class RerunSink:
