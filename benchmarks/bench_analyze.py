@@ -59,14 +59,18 @@ def main() -> None:
         t_base_scaled = t_base * args.slots / base_slots
         print(f"{args.slots:,}-slot log, {size / 1e6:.0f} MB, zstd, d = 1")
         print(f"analyze (read + all metrics, CRCs on): {best:6.2f} s = {args.slots / best / 1e6:5.2f} M slots/s")
-        print(f"mcap iter_decoded_messages:            {t_base_scaled:6.2f} s (scaled from {base_slots:,} slots) = "
-              f"{args.slots / t_base_scaled / 1e6:5.3f} M slots/s")
+        print(
+            f"mcap iter_decoded_messages:            {t_base_scaled:6.2f} s (scaled from {base_slots:,} slots) = "
+            f"{args.slots / t_base_scaled / 1e6:5.3f} M slots/s"
+        )
         print(f"ratio: analyze is {t_base_scaled / best:5.1f}x faster than decoding the messages")
         if args.memory_slots:
             big = tmp / "big.mcap"
             record(cfg, out=big, slots=args.memory_slots, seed=1, with_noise=False)
-            print(f"peak memory of analyze on {args.memory_slots:,} slots ({big.stat().st_size / 1e9:.1f} GB): "
-                  f"{peak_memory(big)}")
+            print(
+                f"peak memory of analyze on {args.memory_slots:,} slots ({big.stat().st_size / 1e9:.1f} GB): "
+                f"{peak_memory(big)}"
+            )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
