@@ -23,7 +23,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check aoi_trace recorders analysis tests benchmarks scripts
 
 bench: $(STAMP)
-	for b in theory record mcap_writer reader analyze replay sweep; do \
+	for b in theory record mcap_writer reader analyze view replay sweep doctor; do \
 		echo "== benchmarks/bench_$$b.py"; $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
 
 clean:
