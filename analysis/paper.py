@@ -106,7 +106,7 @@ def format_table1(rows: list[Table1Row]) -> str:
         line += f" {_sim(r.zero_wait_sim):>{sim_w}}" if with_sim else ""
         line += f" | {r.meas_theory:>9.4f} {r.paper_meas:>6g}"
         line += f" {_sim(r.meas_sim):>{sim_w}}" if with_sim else ""
-        line += f" | {r.optimal_theory:>9.4f} {gain:>+7.2f}%"
+        line += f" | {r.optimal_theory:>9.4f} {gain:>7.2f}%"
         lines.append(line)
     if with_sim:
         lines.append("simulated: mean ± half-width of the 95 % batch-means interval, recomputed from each MCAP log")

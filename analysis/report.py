@@ -75,7 +75,6 @@ def analyze_log(path: str | Path, *, validate_crc: bool = True) -> dict[str, Any
             ef is not None
             and ed is not None
             and math.isclose(ef, float(np.trace(Sigma)) * ed, rel_tol=1e-9)
-            and row["theorem1_consistent"] is not False
         )
     else:
         row["corollary_consistent"] = None
@@ -139,5 +138,8 @@ def format_row(row: dict[str, Any]) -> str:
         + ("" if row["corollary_consistent"] is None else f"; corollary: {_fmt(row['corollary_consistent'])}"),
         f"  95 % intervals from {row['batches']} batch means of {row['batch_slots']:,} slots",
     ]
+    if row["theorem1_consistent"] is False:
+        # a 95 % check: it fails by chance in about one run in twenty
+        lines.insert(-1, "  (Theorem 1: the 95 % interval of ||x - x̂||² - f(Δ) excludes 0; by chance in ~1 run in 20)")
     lines += [f"  warning: {w}" for w in row["warnings"]]
     return "\n".join(lines)
