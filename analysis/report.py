@@ -72,9 +72,7 @@ def analyze_log(path: str | Path, *, validate_crc: bool = True) -> dict[str, Any
         # Corollary 1: f(j) = tr(Σ) j, so E[f(Δ)] = tr(Σ) E[Δ] and J = tr(Σ) E[Δ]
         ef, ed = row["ef_delta_empirical"]["mean"], row["e_delta_empirical"]["mean"]
         row["corollary_consistent"] = bool(
-            ef is not None
-            and ed is not None
-            and math.isclose(ef, float(np.trace(Sigma)) * ed, rel_tol=1e-9)
+            ef is not None and ed is not None and math.isclose(ef, float(np.trace(Sigma)) * ed, rel_tol=1e-9)
         )
     else:
         row["corollary_consistent"] = None
@@ -112,16 +110,21 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
+def format_estimate(e: dict[str, Any], *, signed: bool = False) -> str:
+    """``mean  [low, high]`` of a ``{"mean", "ci95_low", "ci95_high"}`` object (— when there is no mean)."""
+    if e["mean"] is None:
+        return "—"
+    fmt = "+.6g" if signed else ".6g"
+    if e["ci95_low"] is None:
+        return f"{e['mean']:{fmt}}"
+    return f"{e['mean']:{fmt}}  [{e['ci95_low']:{fmt}}, {e['ci95_high']:{fmt}}]"
+
+
 def format_row(row: dict[str, Any]) -> str:
     """A readable report of one log."""
 
     def est(key: str) -> str:
-        e = row[key]
-        if e["mean"] is None:
-            return "—"
-        if e["ci95_low"] is None:
-            return f"{e['mean']:.6g}"
-        return f"{e['mean']:.6g}  [{e['ci95_low']:.6g}, {e['ci95_high']:.6g}]"
+        return format_estimate(row[key])
 
     lines = [
         f"{row['path']}",

@@ -416,24 +416,10 @@ def _relation(pa: Path, pb: Path, config_a: dict[str, Any], config_b: dict[str, 
 
 
 # --------------------------------------------------------------------------- the command
-def _fmt_interval(d: dict[str, Any]) -> str:
-    if d["mean"] is None:
-        return "—"
-    if d["ci95_low"] is None:
-        return f"{d['mean']:+.6g}"
-    return f"{d['mean']:+.6g}  [{d['ci95_low']:+.6g}, {d['ci95_high']:+.6g}]"
-
-
-def _fmt_estimate(d: dict[str, Any]) -> str:
-    if d["mean"] is None:
-        return "—"
-    if d["ci95_low"] is None:
-        return f"{d['mean']:.6g}"
-    return f"{d['mean']:.6g}  [{d['ci95_low']:.6g}, {d['ci95_high']:.6g}]"
-
-
 def format_comparison(rep: dict[str, Any]) -> str:
     """A readable report of :func:`compare_logs`."""
+    from aoi_trace.analysis.report import format_estimate
+
     lines = []
     for key in ("first", "second"):
         s = rep[key]
@@ -458,14 +444,14 @@ def format_comparison(rep: dict[str, Any]) -> str:
     def block(title: str, key: str, est: str, how: str, ratio: float | None, theory: bool) -> None:
         diff, unpaired = rep[f"{key}_difference"], rep[f"{key}_difference_unpaired"]
         lines.append(title)
-        lines.append(f"  first            {_fmt_estimate(rep['first'][est])}")
-        lines.append(f"  second           {_fmt_estimate(rep['second'][est])}")
+        lines.append(f"  first            {format_estimate(rep['first'][est])}")
+        lines.append(f"  second           {format_estimate(rep['second'][est])}")
         tail = ""
         if diff["paired"]:
             tail = f"   {how}; unpaired [{_g(unpaired['ci95_low'])}, {_g(unpaired['ci95_high'])}]"
             if ratio is not None:
                 tail += f", {ratio:.3g}× wider"
-        lines.append(f"  second − first   {_fmt_interval(diff)}{tail}")
+        lines.append(f"  second − first   {format_estimate(diff, signed=True)}{tail}")
         if theory and rep["ef_delta_theory_difference"] is not None:
             lines.append(
                 f"  theory           {rep['first']['ef_delta_theory']:.6g}, {rep['second']['ef_delta_theory']:.6g}; "
