@@ -112,7 +112,9 @@ def test_info_command_text_and_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert "finished (summary and footer)" in out
     assert re.search(r"slots\s+6,000 \(0 \.\. 5,999\), 6 s at 1 ms per slot", out)
     assert re.search(r"/plant/state\s+6,000\s+protobuf\s+aoi_trace\.PlantState", out)
-    assert "check" not in out
+    assert not re.search(r"^\s+check\s", out, re.M)  # no check line unless asked (the path may hold "check")
+    assert main(["info", "--check", str(sample)]) == 0
+    assert re.search(r"^\s+check\s+sound: no problems found$", capsys.readouterr().out, re.M)
     assert main(["info", "--json", "--check", str(sample), str(SAMPLE_LOGS[1])]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert [r["path"] for r in rows] == [str(sample), str(SAMPLE_LOGS[1])]
