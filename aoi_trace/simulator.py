@@ -1,18 +1,16 @@
-"""The closed loop of DESIGN §2, simulated block by block, vectorised over slots.
+"""The closed loop of DESIGN §2, simulated block by block.
 
 Per block of slots the work is:
 
 1. the packet schedule: ``G_k = g(Y_{k-1})``, ``S_k = D_{k-1} + G_k``, ``D_k = S_k + Y_k``
-   (cumulative sums over a batch of packets);
+   (cumulative sums over a batch of packets, in numpy);
 2. the AoI: ``Δ[n] = n - T[n]``, T the generation slot of the newest departure at or before n
-   (one ``searchsorted``);
+   (one ``repeat``);
 3. the estimation error ``e[n] = Σ_{i=1..Δ} A^{i-1} W[n-i]``, which does not depend on the
-   control: for each sample k, ``ε[m+1] = A ε[m] + W[m]`` from ``ε[S_k] = 0``, run for all samples
-   of the block side by side (one numpy step per slot of the *longest* cycle, not per slot);
-4. the state under certainty-equivalence control: ``X̂ = X - e``, so
-   ``X[n] = (A - BK) X[n-1] + BK e[n-1] + W[n-1]``, a linear recursion solved in parallel
-   sub-blocks whose initial states are then chained (a two-level scan);
-5. ``X̂ = X - e`` and ``U = -K X̂``.
+   control, and the state under certainty-equivalence control, ``X̂ = X - e``, so
+   ``X[n] = (A - BK) X[n-1] + BK e[n-1] + W[n-1]``: three first-order recursions over the slots,
+   run by one compiled loop (:mod:`aoi_trace.kernel`);
+4. ``X̂ = X - e`` and ``U = -K X̂``.
 
 Memory is O(block) whatever the horizon. Draws come from a :class:`Draws` source: seeded by
 default, or given (the oracle tests and replay feed recorded noise and transmission times).
@@ -31,6 +29,7 @@ from aoi_trace.block import Block, Departures, Samples
 from aoi_trace.channels import Channel
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError, SimulationError
+from aoi_trace.kernel import run_recursions
 from aoi_trace.model import noise_factor
 
 BLOCK_SLOTS = 1 << 17
@@ -84,104 +83,6 @@ def seeded_draws(cfg: RunConfig, seed: int) -> SeededDraws:
     return SeededDraws(channel=cfg.channel, noise_factor=noise_factor(cfg.system.Sigma), seed=seed)
 
 
-def _scan(
-    M: FloatArray, keep: NDArray[np.bool_] | None, drive: FloatArray, x_in: FloatArray, sub: int = 48
-) -> FloatArray:
-    """The segmented linear recursion ``X_m = keep_m · X_{m-1} Mᵀ + drive_m`` from ``X_{-1} = x_in``.
-
-    Rows are states; ``keep = None`` means never reset. Vectorised as a blocked scan: the
-    zero-state response of every sub-block of ``sub`` slots runs side by side (``sub`` numpy
-    steps), the states entering the sub-blocks solve the same recursion one level up (with
-    ``M^sub``, and a reset wherever the sub-block held one), and the free responses are added.
-    About ``sub · log_sub(n)`` numpy steps in all, not n.
-    """
-    n, d = drive.shape
-    if d == 1:  # scalars: elementwise products instead of 1×1 matrix products
-        return _scan_scalar(float(M[0, 0]), keep, drive[:, 0], float(x_in[0]), sub)[:, None]
-    Mt = M.T
-    if n <= sub:
-        out = np.empty_like(drive)
-        acc = x_in
-        for i in range(n):
-            acc = acc @ Mt
-            if keep is not None and not keep[i]:
-                acc = np.zeros(d)
-            acc = acc + drive[i]
-            out[i] = acc
-        return out
-    chunks = -(-n // sub)
-    pad = chunks * sub - n
-    # step-major layout (sub, chunks, d): each step reads and writes contiguous rows
-    drt = np.ascontiguousarray(np.concatenate((drive, np.zeros((pad, d)))).reshape(chunks, sub, d).transpose(1, 0, 2))
-    kpt = (
-        None
-        if keep is None
-        else np.ascontiguousarray(np.concatenate((keep, np.ones(pad, dtype=bool))).reshape(chunks, sub).T)
-    )
-    zero_state = np.empty_like(drt)
-    acc = np.zeros((chunks, d))
-    for i in range(sub):
-        acc = acc @ Mt
-        if kpt is not None:
-            acc *= kpt[i, :, None]
-        acc += drt[i]
-        zero_state[i] = acc
-    powers = np.empty((sub, d, d))  # powers[i] = M^(i+1)
-    powers[0] = M
-    with np.errstate(over="ignore", invalid="ignore"):
-        for i in range(1, sub):
-            powers[i] = M @ powers[i - 1]
-        alive = None if kpt is None else np.logical_and.accumulate(kpt, axis=0)  # no reset yet in the sub-block
-        # the state entering sub-block c+1 is the last state of sub-block c
-        ends = _scan(powers[-1], None if alive is None else alive[-1], zero_state[-1], x_in, sub)
-        entry = np.concatenate((x_in[None, :], ends[:-1]))
-        free = entry[None, :, :] @ powers.transpose(0, 2, 1)  # free[i, c] = M^(i+1) entry[c]
-        if alive is not None:  # where() and not a product: a far power may overflow to inf
-            free = np.where(alive[:, :, None], free, 0.0)
-    return (zero_state + free).transpose(1, 0, 2).reshape(chunks * sub, d)[:n]
-
-
-def _scan_scalar(a: float, keep: NDArray[np.bool_] | None, drive: FloatArray, x_in: float, sub: int) -> FloatArray:
-    """:func:`_scan` for d = 1 on 1-D arrays."""
-    n = drive.shape[0]
-    if n <= sub:
-        out = np.empty(n)
-        acc = x_in
-        for i in range(n):
-            acc = (acc * a if keep is None or keep[i] else 0.0) + float(drive[i])
-            out[i] = acc
-        return out
-    chunks = -(-n // sub)
-    pad = chunks * sub - n
-    dr = np.concatenate((drive, np.zeros(pad))).reshape(chunks, sub)
-    kp = None if keep is None else np.concatenate((keep, np.ones(pad, dtype=bool))).reshape(chunks, sub)
-    zero_state = np.empty((sub, chunks))  # step-major, so each step writes a contiguous row
-    acc = np.zeros(chunks)
-    drt = np.ascontiguousarray(dr.T)
-    kpt = None if kp is None else np.ascontiguousarray(kp.T)
-    coef = None if kpt is None else np.where(kpt, a, 0.0)  # a where the recursion goes on, 0 at a reset
-    for i in range(sub):
-        if coef is None:
-            acc *= a
-        else:
-            acc *= coef[i]
-        acc += drt[i]
-        zero_state[i] = acc
-    with np.errstate(over="ignore", invalid="ignore"):
-        powers = a ** np.arange(1, sub + 1, dtype=np.float64)
-        alive = None if kpt is None else np.logical_and.accumulate(kpt, axis=0)
-        ends = _scan_scalar(float(powers[-1]), None if alive is None else alive[-1], zero_state[-1], x_in, sub)
-        entry = np.concatenate(([x_in], ends[:-1]))
-        free = powers[:, None] * entry[None, :]
-        if alive is not None:
-            if np.all(np.isfinite(powers)):
-                free *= alive
-            else:  # where() and not a product: inf · 0 would be nan
-                free = np.where(alive, free, 0.0)
-    zero_state += free
-    return zero_state.T.reshape(chunks * sub)[:n]
-
-
 def _times(rows: FloatArray, M: FloatArray) -> FloatArray:
     """``rows @ Mᵀ``: each row mapped by M (an elementwise product when M is 1×1)."""
     return rows * M[0, 0] if M.shape == (1, 1) else rows @ M.T
@@ -233,7 +134,7 @@ class Simulator:
         self._sched = _Schedule(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
         # the values at slot s0 - 1 (zeros before slot 0: X[0] = 0 and the estimator knows it)
         self._x_last, self._z_last, self._e_last = np.zeros(d), np.zeros(d), np.zeros(d)
-        self._w_last, self._v_last = np.zeros(d), np.zeros(d)
+        self._w_last = np.zeros(d)
         self._prev_was_sample = False
         self._mean_y = cfg.channel.pmf().mean
 
@@ -293,15 +194,9 @@ class Simulator:
         # W[n-1] drives slot n: the first row is the carry from the previous block
         w = self.draws.noise(n)
         w_prev = np.concatenate((self._w_last[None, :], w[:-1]))
-        A = self._A
-        # z[n] = Σ A^(n-1-j) W[j] since the latest sample slot before n (reset after each sample)
-        z = _scan(A, ~is_sample[:n], w_prev, self._z_last)
-        # e[n] = A e[n-1] + W[n-1], except at a departure D_k, where e = z[D_k] (the new sample's age)
-        e_drive = np.where(is_departure[:, None], z, w_prev)
-        e = _scan(A, ~is_departure, e_drive, self._e_last)
-        # closed loop X[n] = (A - BK) X[n-1] + BK e[n-1] + W[n-1]
-        v_prev = np.concatenate((self._v_last[None, :], _times(e[:-1], self._BK) + w[:-1]))
-        x = _scan(self._A_cl, None, v_prev, self._x_last)
+        z, e, x = run_recursions(
+            self._A, self._A_cl, self._BK, w_prev, is_sample[:n], is_departure, self._z_last, self._e_last, self._x_last
+        )
         if not np.all(np.isfinite(x)):
             bad = s0 + int(np.argmin(np.all(np.isfinite(x), axis=1)))
             raise SimulationError(
@@ -326,7 +221,6 @@ class Simulator:
 
         # carry to the next block
         self._x_last, self._z_last, self._e_last, self._w_last = x[-1], z[-1], e[-1], w[-1]
-        self._v_last = self._BK @ e[-1] + w[-1]
         self._prev_was_sample = bool(is_sample[n])
         keep = max(0, int(np.searchsorted(sc.departed, s1, side="right")) - 1)
         self._sched = _Schedule(
