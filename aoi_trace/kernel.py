@@ -1,13 +1,15 @@
-"""The simulator's per-slot recursions, compiled with numba.
+"""The simulator's per-slot loop, compiled with numba.
 
-For the slots m = 0 .. n-1 of a block, from the carries ``z0, e0, x0`` (the values at the slot
-before the block) and the drive ``w_prev[m] = W[m-1]``:
+For the slots m = 0 .. n-1 of a block, from the carries (the values at the slot before the
+block) and the drive ``w_prev[m] = W[m-1]``:
 
 - ``z[m] = A z[m-1] + W[m-1]``, restarted (``z[m] = W[m-1]``) where ``restart_z[m]``, that is
   when slot m-1 was a sample slot: the error a sample taken now would carry when it arrives;
 - ``e[m] = A e[m-1] + W[m-1]``, except at a departure, where ``e[m] = z[m]``: the estimation
   error ``X - X̂``;
-- ``x[m] = (A - BK) x[m-1] + BK e[m-1] + W[m-1]``: the plant under ``U = -K X̂ = -K (X - e)``.
+- ``Δ[m] = Δ[m-1] + 1``, except at a departure, where ``Δ[m] = Y`` of the departing packet;
+- ``x[m] = (A - BK) x[m-1] + BK e[m-1] + W[m-1]``: the plant under ``U = -K X̂ = -K (X - e)``;
+- ``x̂[m] = x[m] - e[m]`` and ``u[m] = -K x̂[m]``.
 
 Compiled once per installation (numba's file cache, ``cache=True``) and loaded in about 0.1 s
 afterwards; numba is imported only when a block is first simulated, so the commands that never
@@ -18,32 +20,56 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
 
-def recursions(
+@dataclass
+class Carry:
+    """The loop's state at the slot before a block: z, e, x (each shape (d,)) and Δ."""
+
+    z: FloatArray
+    e: FloatArray
+    x: FloatArray
+    aoi: int
+
+
+def slot_loop(
     A: FloatArray,
     A_cl: FloatArray,
     BK: FloatArray,
+    K: FloatArray,
     w_prev: FloatArray,
     restart_z: BoolArray,
     departure: BoolArray,
+    departure_age: IntArray,
     z0: FloatArray,
     e0: FloatArray,
     x0: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``z, e, x`` of the block, each of shape (n, d) (the module docstring gives the recursions)."""
+    aoi0: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatArray]:
+    """``x, x̂, u, Δ`` of the block and the last ``z, e`` (the module docstring gives the loop).
+
+    ``departure_age`` holds the transmission time of each departure in the block, in slot order.
+    """
     n, d = w_prev.shape
+    q = K.shape[0]
     # row 0 holds the carry from the previous block, rows 1 .. n the block's slots
     z = np.empty((n + 1, d))
     e = np.empty((n + 1, d))
     x = np.empty((n + 1, d))
     z[0], e[0], x[0] = z0, e0, x0
+    x_hat = np.empty((n, d))
+    u = np.empty((n, q))
+    aoi = np.empty(n, dtype=np.int64)
+    age = aoi0
+    k = 0
     for m in range(1, n + 1):
         for i in range(d):
             s = w_prev[m - 1, i]
@@ -51,56 +77,77 @@ def recursions(
                 for j in range(d):
                     s += A[i, j] * z[m - 1, j]
             z[m, i] = s
-        for i in range(d):
-            if departure[m - 1]:
+        if departure[m - 1]:
+            age = departure_age[k]
+            k += 1
+            for i in range(d):
                 e[m, i] = z[m, i]
-            else:
+        else:
+            age += 1
+            for i in range(d):
                 s = w_prev[m - 1, i]
                 for j in range(d):
                     s += A[i, j] * e[m - 1, j]
                 e[m, i] = s
+        aoi[m - 1] = age
         for i in range(d):
             s = w_prev[m - 1, i]
             for j in range(d):
                 s += A_cl[i, j] * x[m - 1, j] + BK[i, j] * e[m - 1, j]
             x[m, i] = s
-    return z[1:], e[1:], x[1:]
+            x_hat[m - 1, i] = s - e[m, i]
+        for r in range(q):
+            s = 0.0
+            for j in range(d):
+                s -= K[r, j] * x_hat[m - 1, j]
+            u[m - 1, r] = s
+    return x[1:], x_hat, u, aoi, z[n].copy(), e[n].copy()
 
 
 @functools.cache
-def _compiled() -> Callable[..., tuple[FloatArray, FloatArray, FloatArray]]:
+def _compiled() -> Callable[..., tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatArray]]:
     import numba
 
     try:
-        return numba.njit(cache=True, nogil=True, boundscheck=False)(recursions)
+        return numba.njit(cache=True, nogil=True, boundscheck=False)(slot_loop)
     except RuntimeError:  # no writable cache directory: compile in memory, once per process
-        return numba.njit(nogil=True, boundscheck=False)(recursions)
+        return numba.njit(nogil=True, boundscheck=False)(slot_loop)
 
 
-def run_recursions(
+def run_slots(
     A: FloatArray,
     A_cl: FloatArray,
     BK: FloatArray,
+    K: FloatArray,
     w_prev: FloatArray,
     restart_z: BoolArray,
     departure: BoolArray,
-    z0: FloatArray,
-    e0: FloatArray,
-    x0: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:func:`recursions`, compiled. Arguments are made C-contiguous float64 / bool (one signature)."""
+    departure_age: IntArray,
+    carry: Carry,
+) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, Carry]:
+    """:func:`slot_loop`, compiled: ``x, x̂, u, Δ`` of the block and the carry into the next one.
+
+    Arguments are made C-contiguous float64 / int64 / bool, so that one signature is compiled.
+    """
 
     def f(a: NDArray) -> FloatArray:
         return np.ascontiguousarray(a, dtype=np.float64)
 
-    def b(a: NDArray) -> BoolArray:
-        return np.ascontiguousarray(a, dtype=np.bool_)
-
-    args = (f(A), f(A_cl), f(BK), f(w_prev), b(restart_z), b(departure), f(z0), f(e0), f(x0))
+    args = (
+        *(f(a) for a in (A, A_cl, BK, K, w_prev)),
+        np.ascontiguousarray(restart_z, dtype=np.bool_),
+        np.ascontiguousarray(departure, dtype=np.bool_),
+        np.ascontiguousarray(departure_age, dtype=np.int64),
+        f(carry.z),
+        f(carry.e),
+        f(carry.x),
+        int(carry.aoi),
+    )
     kernel = _compiled()
     try:
-        return kernel(*args)
+        x, x_hat, u, aoi, z_end, e_end = kernel(*args)
     except OSError:
         # numba compiled the loop but could not write its cache file (a full disk, a file-size
         # limit): the compiled code is loaded all the same, and the call goes through now
-        return kernel(*args)
+        x, x_hat, u, aoi, z_end, e_end = kernel(*args)
+    return x, x_hat, u, aoi, Carry(z=z_end, e=e_end, x=x[-1].copy(), aoi=int(aoi[-1]))

@@ -29,7 +29,7 @@ from aoi_trace.block import Block, Departures, Samples
 from aoi_trace.channels import Channel
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError, SimulationError
-from aoi_trace.kernel import run_recursions
+from aoi_trace.kernel import Carry, run_slots
 from aoi_trace.model import noise_factor
 
 BLOCK_SLOTS = 1 << 17
@@ -83,11 +83,6 @@ def seeded_draws(cfg: RunConfig, seed: int) -> SeededDraws:
     return SeededDraws(channel=cfg.channel, noise_factor=noise_factor(cfg.system.Sigma), seed=seed)
 
 
-def _times(rows: FloatArray, M: FloatArray) -> FloatArray:
-    """``rows @ Mᵀ``: each row mapped by M (an elementwise product when M is 1×1)."""
-    return rows * M[0, 0] if M.shape == (1, 1) else rows @ M.T
-
-
 @dataclass
 class _Schedule:
     """The packets generated so far that still matter: k, S_k, D_k, Y_k, G_k (packet 0 is the start)."""
@@ -133,7 +128,7 @@ class Simulator:
         zero = np.zeros(1, dtype=np.int64)
         self._sched = _Schedule(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
         # the values at slot s0 - 1 (zeros before slot 0: X[0] = 0 and the estimator knows it)
-        self._x_last, self._z_last, self._e_last = np.zeros(d), np.zeros(d), np.zeros(d)
+        self._carry = Carry(z=np.zeros(d), e=np.zeros(d), x=np.zeros(d), aoi=0)
         self._w_last = np.zeros(d)
         self._prev_was_sample = False
         self._mean_y = cfg.channel.pmf().mean
@@ -186,16 +181,19 @@ class Simulator:
         is_departure = np.zeros(n, dtype=bool)
         is_departure[departed_here - s0] = True
 
-        # AoI: Δ[n] = n - S of the newest departure at or before n (a run of each index)
-        bounds = np.concatenate(([0], departed_here - s0, [n]))
-        newest = np.repeat(np.arange(first - 1, d_hi), np.diff(bounds))
-        aoi = slots - sc.generated[newest]
-
         # W[n-1] drives slot n: the first row is the carry from the previous block
         w = self.draws.noise(n)
         w_prev = np.concatenate((self._w_last[None, :], w[:-1]))
-        z, e, x = run_recursions(
-            self._A, self._A_cl, self._BK, w_prev, is_sample[:n], is_departure, self._z_last, self._e_last, self._x_last
+        x, x_hat, u, aoi, carry = run_slots(
+            self._A,
+            self._A_cl,
+            self._BK,
+            self._K,
+            w_prev,
+            is_sample[:n],
+            is_departure,
+            sc.transmission[first:d_hi],  # Δ at each departure: its transmission time
+            self._carry,
         )
         if not np.all(np.isfinite(x)):
             bad = s0 + int(np.argmin(np.all(np.isfinite(x), axis=1)))
@@ -203,8 +201,6 @@ class Simulator:
                 f"the plant state left the floating-point range at slot {bad}: the closed loop "
                 f"A - BK is unstable (give a stabilising K, or the LQR default)"
             )
-        x_hat = x - e
-        u = -_times(x_hat, self._K)
 
         samples = Samples(
             packet=sc.packet[s_lo:s_hi],
@@ -220,7 +216,7 @@ class Simulator:
         )
 
         # carry to the next block
-        self._x_last, self._z_last, self._e_last, self._w_last = x[-1], z[-1], e[-1], w[-1]
+        self._carry, self._w_last = carry, w[-1]
         self._prev_was_sample = bool(is_sample[n])
         keep = max(0, int(np.searchsorted(sc.departed, s1, side="right")) - 1)
         self._sched = _Schedule(
