@@ -9,6 +9,8 @@ Prints, on this machine:
   encoding included), measured on a slice of ``--baseline-slots`` and scaled, and the ratio;
 - the simulator alone against the per-slot oracle of the tests (on a slice, scaled) and against
   the time to draw the same normal variates with numpy (the floor), as ratios;
+- the one-time cost of the first simulated block in a process (numba and its cached loop load);
+  the timed runs come after it;
 - the peak memory of a ``--memory-slots`` record (10^8 by default) from ``/usr/bin/time -v``.
 Targets: >= 1,000,000 slots/s (d = 1, zstd); >= 10x the per-message path; the simulator within 5x
 of the floor; < 500 MB peak for 10^8 slots.
@@ -96,6 +98,10 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-"))
     try:
         print(f"{args.slots:,} slots per run, zstd, channel geometric:p=0.1, policy meas")
+        t = time.perf_counter()
+        for _ in simulate(RunConfig.build(CASES[1]), slots=1_000, seed=1):
+            pass
+        print(f"first simulated block in this process (numba, compiled-loop load): {time.perf_counter() - t:.2f} s")
         for d, values in CASES.items():
             cfg = RunConfig.build(values)
             dt, size = bench_record(cfg, args.slots, tmp, f"d{d}")
