@@ -3,14 +3,12 @@
 Per block of slots the work is:
 
 1. the packet schedule: ``G_k = g(Y_{k-1})``, ``S_k = D_{k-1} + G_k``, ``D_k = S_k + Y_k``
-   (cumulative sums over a batch of packets, in numpy);
-2. the AoI: ``Δ[n] = n - T[n]``, T the generation slot of the newest departure at or before n
-   (one ``repeat``);
-3. the estimation error ``e[n] = Σ_{i=1..Δ} A^{i-1} W[n-i]``, which does not depend on the
-   control, and the state under certainty-equivalence control, ``X̂ = X - e``, so
-   ``X[n] = (A - BK) X[n-1] + BK e[n-1] + W[n-1]``: three first-order recursions over the slots,
-   run by one compiled loop (:mod:`aoi_trace.kernel`);
-4. ``X̂ = X - e`` and ``U = -K X̂``.
+   (cumulative sums over a batch of packets, in numpy), and the sample and departure slots of
+   the block;
+2. one compiled loop over the slots (:mod:`aoi_trace.kernel`): the AoI, the estimation error
+   ``e[n] = Σ_{i=1..Δ} A^{i-1} W[n-i]`` (which does not depend on the control), the state under
+   certainty-equivalence control, ``X[n] = (A - BK) X[n-1] + BK e[n-1] + W[n-1]`` (as
+   ``X̂ = X - e``), then ``X̂`` and ``U = -K X̂``.
 
 Memory is O(block) whatever the horizon. Draws come from a :class:`Draws` source: seeded by
 default, or given (the oracle tests and replay feed recorded noise and transmission times).
