@@ -248,7 +248,12 @@ class LogMetrics:
                 f"a batch holds about {per_batch:.0f} departures (< {DEPARTURES_PER_BATCH}): the confidence "
                 f"intervals may be too narrow; record more slots"
             )
-        theorem1 = diff.covers(0.0) if math.isfinite(diff.ci95_low) else None
+        # Theorem 1 as the issue states it: the error average and E[f(Δ)] agree within their 95 %
+        # intervals (the intervals overlap). The paired interval of their difference, reported as
+        # sq_error_minus_ef_delta, is the sharper test, but as a 95 % test it fails one correct
+        # run in twenty
+        finite = all(math.isfinite(v) for v in (sq.ci95_low, sq.ci95_high, fa.ci95_low, fa.ci95_high))
+        theorem1 = (sq.ci95_low <= fa.ci95_high and fa.ci95_low <= sq.ci95_high) if finite else None
         return {
             "slots": self.slots,
             "packets": self.packets,

@@ -142,7 +142,6 @@ def format_row(row: dict[str, Any]) -> str:
         f"  95 % intervals from {row['batches']} batch means of {row['batch_slots']:,} slots",
     ]
     if row["theorem1_consistent"] is False:
-        # a 95 % check: it fails by chance in about one run in twenty
-        lines.insert(-1, "  (Theorem 1: the 95 % interval of ||x - x̂||² - f(Δ) excludes 0; by chance in ~1 run in 20)")
+        lines.insert(-1, "  (Theorem 1: the 95 % intervals of ||x - x̂||² and of E[f(Δ)] do not overlap)")
     lines += [f"  warning: {w}" for w in row["warnings"]]
     return "\n".join(lines)

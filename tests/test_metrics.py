@@ -97,16 +97,46 @@ def test_intervals_cover_the_theory_at_the_stated_rate_over_seeds(policy):
     cfg = RunConfig.build({"A": 0.9, "channel": "geometric:p=0.2", "policy": policy})
     ef_theory = ef_delta(cfg.terms, cfg.policy.waits)
     ed_theory = e_delta(cfg.channel.pmf(), cfg.policy.waits)
-    covered = {"sq": 0, "f": 0, "aoi": 0, "theorem1": 0}
+    covered = {"sq": 0, "f": 0, "aoi": 0, "paired": 0, "theorem1": 0}
     seeds = range(40)
     for seed in seeds:
         m = LogMetrics(A=cfg.system.A, Sigma=cfg.system.Sigma)
         for b in simulate(cfg, slots=100_000, seed=seed):
             m.add(b)
-        sq, fa, aoi, _ = m.estimates()
+        sq, fa, aoi, diff = m.estimates()
         covered["sq"] += sq.covers(ef_theory)
         covered["f"] += fa.covers(ef_theory)
         covered["aoi"] += aoi.covers(ed_theory)
-        covered["theorem1"] += bool(m.report()["theorem1_consistent"])
+        covered["paired"] += diff.covers(0.0)  # the paired interval of ||e||² - f(Δ): a 95 % test
+        # analyze's check (the two 95 % intervals overlap): about 2 % false alarms over 300 seeds
+        covered["theorem1"] += m.report()["theorem1_consistent"] is True
     for key, hits in covered.items():
         assert hits >= 0.85 * len(seeds), (key, hits)
+
+
+def test_theorem1_check_catches_an_estimate_logged_one_slot_late():
+    cfg = RunConfig.build({"A": 0.9, "channel": "geometric:p=0.3", "policy": "zero-wait"})
+    block = concat_blocks(list(simulate(cfg, slots=100_000, seed=3)))
+    late = np.concatenate((block.x_hat[:1], block.x_hat[:-1]))  # x̂[n-1] logged at slot n
+    reports = {}
+    for name, x_hat in (("true", block.x_hat), ("late", late)):
+        m = LogMetrics(A=cfg.system.A, Sigma=cfg.system.Sigma)
+        m.add(
+            Block(
+                slot=block.slot,
+                x=block.x,
+                u=block.u,
+                x_hat=x_hat,
+                aoi=block.aoi,
+                w=block.w,
+                samples=block.samples,
+                departures=block.departures,
+            )
+        )
+        reports[name] = m.report()
+    assert reports["true"]["theorem1_consistent"] is True
+    assert reports["late"]["theorem1_consistent"] is False
+    assert reports["late"]["aoi_consistent"] is True  # the AoI and the events are untouched
+    # the error average moved, E[f(Δ)] (from the AoI alone) did not
+    assert reports["late"]["ef_delta_empirical"] == reports["true"]["ef_delta_empirical"]
+    assert reports["late"]["time_avg_sq_error"]["ci95_low"] > reports["true"]["ef_delta_empirical"]["ci95_high"]
