@@ -9,7 +9,7 @@ prints, on this machine:
 - the tasks run one after another in this process, no Dask (the baseline of the tasks' own time);
 - the sweep (``run_sweep``, Parquet included) on a LocalCluster of 1 and of 2 worker processes,
   wall time from the first submit to the last row (the clusters' start, timed on their own, and a
-  warm-up call per worker that imports the package, are outside it);
+  warm-up call per worker that imports the package and loads the compiled loop, are outside it);
 - the speed-up of 2 workers over 1 (target >= 1.7x on 2 cores), and Dask's overhead per task:
   (wall × workers − Σ task time measured inside the worker) / tasks, relative to the mean task time;
 - the tasks' CPU time over their wall time: about 1.0 to 1.2 on an idle machine (a task's reader
@@ -49,8 +49,14 @@ def grid(tmp: Path, slots: int) -> Sweep:
 
 
 def _warm() -> None:
+    """Import the package and load the simulator's compiled loop (numba), as a first task would."""
     import aoi_trace.analysis.report  # noqa: F401
     import aoi_trace.recording  # noqa: F401
+    from aoi_trace.config import RunConfig
+    from aoi_trace.simulator import simulate
+
+    for _ in simulate(RunConfig.build({}), slots=1_000, seed=0):
+        pass
 
 
 def serial(sweep: Sweep) -> tuple[float, float, float]:
