@@ -11,6 +11,7 @@ import numpy as np
 from aoi_trace.analysis.metrics import LogMetrics
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError
+from aoi_trace.progress import bar as progress_bar
 from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.theory import e_delta, ef_delta
 
@@ -43,8 +44,8 @@ def is_orthogonal(A: np.ndarray) -> bool:
     return bool(np.allclose(A.T @ A, np.eye(A.shape[0]), atol=1e-12))
 
 
-def analyze_log(path: str | Path, *, validate_crc: bool = True) -> dict[str, Any]:
-    """Read a log and compute every metric of ``analyze --json`` (one row)."""
+def analyze_log(path: str | Path, *, validate_crc: bool = True, progress: bool = False) -> dict[str, Any]:
+    """Read a log and compute every metric of ``analyze --json`` (one row); ``progress`` shows a bar."""
     with open_log(path, validate_crc=validate_crc) as log:
         config = log.config
         notes: list[str] = []
@@ -54,8 +55,15 @@ def analyze_log(path: str | Path, *, validate_crc: bool = True) -> dict[str, Any
         else:
             A, Sigma = np.array(config["A"], dtype=float), np.array(config["Sigma"], dtype=float)
         metrics = LogMetrics(A=A, Sigma=Sigma)
-        for block in log.blocks():
-            metrics.add(block)
+        bar = progress_bar(log.slots, "slot", desc=Path(path).name) if progress else None
+        try:
+            for block in log.blocks():
+                metrics.add(block)
+                if bar is not None:
+                    bar.update(len(block))
+        finally:
+            if bar is not None:
+                bar.close()
         notes = list(log.warnings) + notes
     row: dict[str, Any] = {"path": str(path)}
     row.update(metrics.report())

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from aoi_trace import __version__
+from aoi_trace import __version__, progress
 from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml
 from aoi_trace.errors import AoiTraceError, ConfigError
 from aoi_trace.model import excited_spectral_radius, spectral_radius
@@ -138,7 +138,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     if args.slot_ns < 1:
         raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {args.slot_ns}")
     cfg = run_config(args)
-    show = sys.stdout.isatty() and not args.quiet
+    show = progress.wanted(args.quiet)
     session = None
     if args.view:
         from aoi_trace.recording import log_config
@@ -211,7 +211,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     rows, failed = [], False
     for path in args.files:
         try:
-            row = analyze_log(path, validate_crc=not args.no_crc)
+            row = analyze_log(path, validate_crc=not args.no_crc, progress=progress.wanted())
         except AoiTraceError as exc:
             where = "" if str(path) in str(exc) else f"{path}: "  # the reader's sentences name the file
             print(f"aoi-trace: error: {where}{exc}", file=sys.stderr)

@@ -10,7 +10,6 @@ on disk at once, so a hard crash (SIGKILL) loses at most the chunk in flight.
 from __future__ import annotations
 
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -23,6 +22,7 @@ from aoi_trace import __version__
 from aoi_trace.block import Block
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, RecordError
+from aoi_trace.progress import bar as progress_bar
 from aoi_trace.recorders.mcap_writer import Compression, McapRecorder
 from aoi_trace.simulator import simulate
 
@@ -136,7 +136,7 @@ def record(
     part = partial_path(out)
     config = {**log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), **(config_extra or {})}
     source = blocks if blocks is not None else simulate(cfg, slots=slots, seed=seed, record_noise=with_noise)
-    bar = _progress(slots) if progress else None
+    bar = progress_bar(slots, "slot") if progress else None
     packets, t0 = 0, time.perf_counter()
     with stop_on_signals() as stop:
         with McapRecorder(
@@ -187,9 +187,3 @@ def record(
         seconds=time.perf_counter() - t0,
         interrupted=stop[0] if stop else None,
     )
-
-
-def _progress(total: int) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="slot", unit_scale=True, file=sys.stderr, dynamic_ncols=True)

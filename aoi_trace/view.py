@@ -32,6 +32,8 @@ from urllib.parse import quote, urlsplit
 
 from aoi_trace.block import Block
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
+from aoi_trace.progress import bar as progress_bar
+from aoi_trace.progress import wanted
 
 TargetKind = Literal["save", "spawn", "serve", "connect"]
 LOCALHOST = "127.0.0.1"
@@ -428,14 +430,6 @@ def _window(start: int | None, end: int | None, first: int, stop: int, path: Pat
     return lo, hi
 
 
-def _progress(total: int) -> Any:
-    if not sys.stdout.isatty():
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit="slot", unit_scale=True, file=sys.stderr, dynamic_ncols=True)
-
-
 def view_log(
     log_path: str | os.PathLike[str],
     target: Target,
@@ -466,7 +460,7 @@ def view_log(
         session = ViewSession(
             target, config=log.config, d=log.d, window=window, max_points=max_points, source=path.name
         )
-        bar = _progress(window[1] - window[0]) if progress else None
+        bar = progress_bar(window[1] - window[0], "slot") if progress else None
         try:
             block: Block | None = first
             while block is not None:
@@ -583,7 +577,7 @@ def _view(args: argparse.Namespace) -> int:
     from aoi_trace.recorders import DEFAULT_MAX_POINTS
 
     max_points = DEFAULT_MAX_POINTS if args.max_points is None else args.max_points
-    result, session = view_log(args.file, target, slots=slots, max_points=max_points, progress=True)
+    result, session = view_log(args.file, target, slots=slots, max_points=max_points, progress=wanted())
     for w in result.warnings:
         print(f"aoi-trace: warning: {args.file}: {w}", file=sys.stderr)
     if result.decimated:

@@ -80,6 +80,7 @@ from .mcap_reader import (
 #: The name of the Metadata record ``recover`` adds: what it kept and dropped, from which file.
 RECOVERY_METADATA_NAME = "aoi_trace.recovery"
 DEFAULT_SLOT_NS = 1_000_000
+Progress = Callable[[int, int], None]  # progress(done_bytes, total_bytes), called as a walk over the chunks goes on
 
 _HEADER = np.dtype(
     [
@@ -98,6 +99,7 @@ _SEQUENCE_MOD = 1 << 32
 
 
 # --------------------------------------------------------------------------- messages of a chunk
+
 @dataclass
 class Messages:
     """The Message records of one chunk's records, in file order.
@@ -394,8 +396,10 @@ class CheckResult:
         return not self.problems
 
 
-def check(path: str | os.PathLike[str]) -> CheckResult:
+def check(path: str | os.PathLike[str], *, progress: Progress | None = None) -> CheckResult:
     """Validate a log like ``mcap doctor``, plus the topic contract (DESIGN §5).
+
+    ``progress(done_bytes, total_bytes)``, if given, is called as the chunks are checked.
 
     Returns
     -------
@@ -411,12 +415,12 @@ def check(path: str | os.PathLike[str]) -> CheckResult:
     path = Path(path)
     f = _File(path)
     try:
-        return _check(f)
+        return _check(f, progress)
     finally:
         f.close()
 
 
-def _check(f: _File) -> CheckResult:
+def _check(f: _File, progress: Progress | None) -> CheckResult:
     scan = _scan(f, strict=False)
     problems: list[str] = []
     notes: list[str] = list(scan.notes)
@@ -512,6 +516,8 @@ def _check(f: _File) -> CheckResult:
             _contract_headers(contract, topic, cols, msgs, mask, slot_ns, where)
 
     for chunk in scan.chunks:
+        if progress is not None:
+            progress(chunk.offset, f.size)
         where = chunk.describe()
         try:
             buf = _load_chunk(f, chunk, validate_crc=False)
@@ -988,7 +994,9 @@ def _record(write: Callable[[RecordBuilder], None]) -> bytes:
     return bytes(builder.end())
 
 
-def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str], *, force: bool = False) -> RecoverResult:
+def recover(
+    src: str | os.PathLike[str], dst: str | os.PathLike[str], *, force: bool = False, progress: Progress | None = None
+) -> RecoverResult:
     """Rewrite a truncated or damaged log into a valid one holding its complete, CRC-valid chunks.
 
     The chunks are taken in file order from the first one, as long as each is complete,
@@ -1002,7 +1010,8 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str], *, force: 
     all of whose messages survived.
 
     The output is written to ``dst`` + ``.partial`` and renamed when it has been read back
-    whole; the input is only read.
+    whole; the input is only read. ``progress(done_bytes, total_bytes)``, if given, is called as
+    the chunks are copied.
 
     Raises
     ------
@@ -1018,7 +1027,7 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str], *, force: 
         scan = _scan(f, strict=False)
         out = _Out(part, force)
         try:
-            kept, dropped = _copy(f, scan, out)
+            kept, dropped = _copy(f, scan, out, progress)
             out.close()
         except BaseException:
             out.fh.close()
@@ -1076,7 +1085,7 @@ def _slot_range(times: tuple[int, int], slot_ns: int | None) -> str:
     return f"slots {times[0] // slot_ns:,}..{times[1] // slot_ns:,}"
 
 
-def _copy(f: _File, scan: _Scan, out: _Out) -> tuple[int, list[str]]:
+def _copy(f: _File, scan: _Scan, out: _Out, progress: Progress | None) -> tuple[int, list[str]]:
     """Write the recoverable part of the input into ``out``; (chunks kept, what was dropped)."""
     slot_ns = _slot_ns(scan.config_raw)
     recorder = scan.library.startswith(RECORDER_LIBRARY_PREFIX)
@@ -1105,6 +1114,8 @@ def _copy(f: _File, scan: _Scan, out: _Out) -> tuple[int, list[str]]:
     prev_end: int | None = None
     stop_at: int | None = None
     for chunk in scan.chunks:
+        if progress is not None:
+            progress(chunk.offset, f.size)
         reason = None
         try:
             buf = _load_chunk(f, chunk, validate_crc=True)

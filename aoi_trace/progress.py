@@ -1,0 +1,48 @@
+"""Progress bars for long work: on stderr, and only when stdout is a terminal.
+
+A script that pipes or redirects a command's output gets no bar (and nothing on stderr but
+warnings and errors); ``--quiet`` turns the bar off on a terminal too.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+
+def wanted(quiet: bool = False) -> bool:
+    """Whether a command should show a bar: stdout is a terminal and the user did not ask for quiet."""
+    return sys.stdout.isatty() and not quiet
+
+
+def bar(total: int, unit: str, *, desc: str | None = None) -> Any:
+    """A tqdm bar of ``total`` units on stderr (close it when done)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, unit_scale=True, desc=desc, file=sys.stderr, dynamic_ncols=True)
+
+
+class ByteProgress:
+    """A ``progress(done_bytes, total_bytes)`` callback that draws a bar, created at the first call.
+
+    For the record walks of :mod:`aoi_trace.recorders.mcap_doctor`, which learn the total only
+    once they have scanned the file. Use it as a context manager, so the bar is closed.
+    """
+
+    def __init__(self, desc: str | None = None) -> None:
+        self.desc = desc
+        self._bar: Any = None
+
+    def __call__(self, done: int, total: int) -> None:
+        if self._bar is None:
+            self._bar = bar(total, "B", desc=self.desc)
+        self._bar.update(max(0, done - self._bar.n))
+
+    def __enter__(self) -> ByteProgress:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if self._bar is not None:
+            if exc_type is None:  # the walk reports where each chunk starts: the end is the total
+                self._bar.update(self._bar.total - self._bar.n)
+            self._bar.close()
