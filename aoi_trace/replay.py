@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
+from aoi_trace.progress import wanted
 
 if TYPE_CHECKING:
     from aoi_trace.block import Block
@@ -561,7 +562,7 @@ def replay_log(
 def cmd_replay(args: argparse.Namespace) -> int:
     from aoi_trace.config import parse_matrix
 
-    show = sys.stdout.isatty() and not args.quiet
+    show = wanted(args.quiet)
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

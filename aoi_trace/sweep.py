@@ -48,6 +48,8 @@ from typing import Any
 
 from aoi_trace.config import DEFAULTS, MATRIX_KEYS, RunConfig, parse_matrix
 from aoi_trace.errors import AoiTraceError, ConfigError
+from aoi_trace.progress import bar as progress_bar
+from aoi_trace.progress import wanted
 
 DEFAULT_SLOTS = 1_000_000
 DEFAULT_TIMEOUT = 10.0  # seconds to reach a scheduler (and to see its first worker)
@@ -518,9 +520,7 @@ def run_sweep(
     interrupted: str | None = None
     bar = None
     if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(todo), unit="point", file=sys.stderr, dynamic_ncols=True)
+        bar = progress_bar(len(todo), "point")
     from aoi_trace.recording import sigterm_as_interrupt
 
     token = uuid.uuid4().hex[:8]
@@ -616,7 +616,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return 0
     log_dir = _log_dir(args, sweep, output)
     scheduler = args.scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
-    show = sys.stdout.isatty() and not args.json
+    show = wanted() and not args.json
     t0 = time.perf_counter()
     client_cm = dask_client(scheduler, workers=args.workers, timeout=args.timeout) if todo else _no_client()
     try:
