@@ -32,7 +32,10 @@ def report(out: str) -> str:
 
 def on_a_terminal(argv: list[str]) -> tuple[int, str, str]:
     """Run with stdout on a pseudo-terminal: exit status, stdout (newlines as written), stderr."""
-    master, slave = pty.openpty()
+    try:
+        master, slave = pty.openpty()
+    except OSError as exc:
+        pytest.skip(f"no pseudo-terminal on this machine: {exc}")
     chunks: list[bytes] = []
 
     def drain() -> None:
