@@ -180,9 +180,10 @@ def cmd_record(args: argparse.Namespace) -> int:
             )
         )
     elif not args.quiet:
+        speed = f"{rate / 1e6:.2f} M" if rate >= 1e5 else f"{rate / 1e3:.1f} k"
         print(
-            f"recorded {res.slots:,} slots, {res.packets:,} packets to {res.path} "
-            f"({res.bytes / 1e6:.1f} MB, {res.seconds:.2f} s, {rate / 1e6:.2f} M slots/s)"
+            f"recorded {res.slots:,} slot{'s' * (res.slots != 1)}, {res.packets:,} packet{'s' * (res.packets != 1)} "
+            f"to {res.path} ({res.bytes / 1e6:.1f} MB, {res.seconds:.2f} s, {speed} slots/s)"
         )
     if session is not None:
         session.finish()

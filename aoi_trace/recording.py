@@ -170,6 +170,9 @@ def record(
                     kept = f"{part} without its summary (aoi-trace recover {part} -o {out} makes it a valid log)"
                 message = str(exc).removesuffix("; the slots written before are kept")
                 done = writer.slots_written
+                if done == 0:  # nothing to keep: no empty log is left behind
+                    part.unlink(missing_ok=True)
+                    raise type(exc)(f"{message}; no slot was recorded") from exc
                 raise type(exc)(f"{message}; the {done:,} slots recorded before are kept in {kept}") from exc
             written = writer.slots_written
         if bar is not None:

@@ -16,6 +16,8 @@ default, or given (the oracle tests and replay feed recorded noise and transmiss
 
 from __future__ import annotations
 
+import math
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Protocol
@@ -28,7 +30,7 @@ from aoi_trace.channels import Channel
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError, SimulationError
 from aoi_trace.kernel import Carry, run_slots
-from aoi_trace.model import noise_factor
+from aoi_trace.model import noise_factor, spectral_radius
 
 BLOCK_SLOTS = 1 << 17
 PACKET_BATCH = 4096
@@ -122,6 +124,15 @@ class Simulator:
         self._A, self._K = sysm.A, sysm.K
         self._BK = sysm.B @ sysm.K
         self._A_cl = sysm.A - self._BK
+        rho = spectral_radius(self._A_cl)
+        if rho > 1 + 1e-9:
+            # |X| grows like ρ^n: past about 709 / ln ρ slots it leaves the double range (e^709)
+            warnings.warn(
+                f"the closed loop A - BK is unstable (spectral radius {rho:.6g}): the state grows without "
+                f"bound and leaves the floating-point range after about {math.log(1.797e308) / math.log(rho):,.0f} "
+                f"slots",
+                stacklevel=2,
+            )
         d = sysm.d
         zero = np.zeros(1, dtype=np.int64)
         self._sched = _Schedule(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)

@@ -27,7 +27,7 @@ BAR_DONE = re.compile(r"100%\|")
 def report(out: str) -> str:
     """A command's report without what differs between two runs: output names, times, rates."""
     out = re.sub(r"\b(r|fixed)[01]\.mcap", "OUT.mcap", out)
-    return re.sub(r"[\d.]+ s, [\d.]+ M slots/s", "TIME", out)
+    return re.sub(r"[\d.]+ s, [\d.]+ [kM] slots/s", "TIME", out)
 
 
 def on_a_terminal(argv: list[str]) -> tuple[int, str, str]:

@@ -218,13 +218,14 @@ def test_signal_finishes_a_valid_log_of_the_slots_done(tmp_path, sig):
     assert f"{slots:,} of 200,000,000" in err
 
 
-def test_simulation_error_keeps_the_partial_log(tmp_path, capsys):
-    # an unstable plant with no control overflows: a clear sentence, and what came before is kept
+def test_overflow_in_the_first_block_leaves_no_empty_log(tmp_path, capsys):
+    # an unstable plant with no control overflows before a block is written: a clear sentence and
+    # no file (tests/test_robustness.py: a later overflow keeps the blocks before it)
     out = tmp_path / "boom.mcap"
-    assert main(["record", "--A", "50", "--K", "0", "--slots", "1000000", "-o", str(out), "--quiet"]) == 2
-    err = capsys.readouterr().err
-    assert "left the floating-point range" in err and "kept in" in err
-    assert not out.exists() and (tmp_path / "boom.mcap.partial").exists()
+    assert main(["record", "--A", "1.2", "--K", "0", "--slots", "200000", "-o", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.splitlines()[-1]
+    assert "left the floating-point range at slot 38" in err and err.endswith("; no slot was recorded")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_bad_flags_exit_2(capsys, tmp_path):

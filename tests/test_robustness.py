@@ -574,7 +574,12 @@ def test_overflowing_simulation_keeps_the_blocks_before(tmp_path: Path, capsys: 
     out = tmp_path / "boom.mcap"
     code = main(["record", "--A", "1.003", "--K", "0", "--slots", "400000", "-o", str(out), "--quiet"])
     assert code == 2
-    err = capsys.readouterr().err
+    warning, err = capsys.readouterr().err.splitlines(keepends=True)
+    # warned before the run: where the state overflows, from ρ(A - BK) alone
+    predicted = int(re.search(r"after about ([\d,]+) slots", warning).group(1).replace(",", ""))
+    overflow = int(re.search(r"range at slot (\d+)", err).group(1))
+    assert warning.startswith("aoi-trace: warning: the closed loop A - BK is unstable (spectral radius 1.003)")
+    assert abs(predicted - overflow) < 0.01 * overflow
     one_sentence(err)
     assert "left the floating-point range" in err
     kept = int(re.search(r"the ([\d,]+) slots recorded before", err).group(1).replace(",", ""))
@@ -583,6 +588,22 @@ def test_overflowing_simulation_keeps_the_blocks_before(tmp_path: Path, capsys: 
     assert check(part).problems == []
     got = read_all(part)
     assert got.slot.size == kept and 0 < kept < 236_000 and np.all(np.isfinite(got.x))
+
+
+@pytest.mark.parametrize(
+    "flags",
+    [
+        ["--A", "1", "--K", "0"],  # a random walk: marginal, not unstable
+        ["--A", "[[0.6, -0.8], [0.8, 0.6]]", "--K", "0"],  # a rotation: |λ| = 1 up to rounding
+        ["--A", "1.2"],  # unstable A under the LQR gain: A - BK is stable
+    ],
+    ids=["walk", "rotation", "lqr"],
+)
+def test_no_instability_warning_for_a_loop_that_does_not_diverge(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], flags: list[str]
+) -> None:
+    assert main(["record", *flags, "--slots", "2000", "-o", str(tmp_path / "ok.mcap"), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
 
 
 # --------------------------------------------------------------------------- the package
