@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from aoi_trace import __version__, progress
-from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml
+from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml, seed_arg
 from aoi_trace.errors import AoiTraceError, ConfigError
 from aoi_trace.model import excited_spectral_radius, spectral_radius
 from aoi_trace.theory import e_delta, ef_delta
@@ -337,7 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_model_flags(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.mcap", help="the log to write")
     p.add_argument("--slots", type=int, default=1_000_000, help="number of slots to simulate (default 1000000)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="random seed (default 0)")
     p.add_argument(
         "--slot-ns", type=int, default=1_000_000, help="slot length in ns: log_time = slot × NS (default 1 ms)"
     )
@@ -381,7 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
         "printed numbers side by side.",
     )
     p.add_argument("--slots", type=int, default=2_000_000, help="slots per simulated run (default 2000000)")
-    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--seed", type=seed_arg, default=1, help="random seed (default 1)")
     p.add_argument("--json", action="store_true", help="a JSON list of rows")
     p.set_defaults(func=cmd_table)
 
@@ -406,7 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     f.add_argument("-o", "--output", required=True, metavar="FILE.png", help="the image to write (.png, .svg, .pdf)")
     f.add_argument("--slots", type=int, default=200_000, help="slots per simulated point (default 200000)")
-    f.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    f.add_argument("--seed", type=seed_arg, default=1, help="random seed (default 1)")
     f.set_defaults(func=cmd_figure)
     sweep.add_figure_parser(figs)
 

@@ -98,3 +98,16 @@ class RunConfig:
             "policy": self.policy.spec,
             "max_wait": self.max_wait,
         }
+
+
+def seed_arg(text: str) -> int:
+    """The ``--seed`` flags' type: an integer >= 0 (numpy's SeedSequence takes no negative seed)."""
+    import argparse
+
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {seed}")
+    return seed

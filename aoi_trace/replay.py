@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from aoi_trace.config import seed_arg
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
 from aoi_trace.progress import wanted
 
@@ -637,7 +638,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="channel for the policy's pmf and for packets past the log (default the log's; "
         "trace:path=FILE.mcap is the empirical distribution of FILE's own transmission times)",
     )
-    p.add_argument("--seed", type=int, help="seed of the draws past the log (default the log's seed)")
+    p.add_argument("--seed", type=seed_arg, help="seed of the draws past the log (default the log's seed)")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

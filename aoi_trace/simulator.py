@@ -64,6 +64,8 @@ class SeededDraws:
     seed: int
 
     def __post_init__(self) -> None:
+        if not isinstance(self.seed, int | np.integer) or self.seed < 0:
+            raise ConfigError(f"the seed must be an integer >= 0, got {self.seed!r}")
         noise_seq, channel_seq = np.random.SeedSequence(self.seed).spawn(2)
         self._noise_rng = np.random.Generator(np.random.PCG64(noise_seq))
         self._channel_rng = np.random.Generator(np.random.PCG64(channel_seq))

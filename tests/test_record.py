@@ -20,6 +20,8 @@ from oracle import oracle
 
 from aoi_trace.cli import main
 from aoi_trace.config import RunConfig
+from aoi_trace.errors import ConfigError
+from aoi_trace.simulator import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI = str(Path(sys.executable).parent / "aoi-trace")
@@ -233,7 +235,17 @@ def test_bad_flags_exit_2(capsys, tmp_path):
     assert "--slots must be >= 1" in capsys.readouterr().err
     assert main(["record", "--channel", "geometric:p=2", "-o", str(tmp_path / "x.mcap")]) == 2
     assert "p must be in" in capsys.readouterr().err
-    assert not (tmp_path / "x.mcap").exists()
+    for seed in ("-5", "1.5", "abc"):  # numpy's SeedSequence takes no negative seed: said by the parser
+        with pytest.raises(SystemExit) as exc:
+            main(["record", "--seed", seed, "-o", str(tmp_path / "x.mcap")])
+        assert exc.value.code == 2
+        assert "argument --seed: must be an integer >= 0" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_negative_seed_is_a_config_error_in_the_library_too():
+    with pytest.raises(ConfigError, match="seed must be an integer >= 0, got -1"):
+        next(simulate(RunConfig.build({}), slots=10, seed=-1))
 
 
 def test_sample_logs_regenerate_byte_for_byte(tmp_path):
