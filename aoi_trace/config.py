@@ -39,8 +39,9 @@ def parse_matrix(text: str | float | int | list[Any], name: str) -> Any:
         return text
     try:
         return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"--{name} must be a number or a JSON matrix such as [[1,0],[0,1]], got {text!r}") from exc
+    except ValueError as exc:  # not JSON, or a number past Python's 4,300-digit limit
+        shown = text if len(text) <= 60 else f"{text[:40]}… ({len(text):,} characters)"
+        raise ConfigError(f"--{name} must be a number or a JSON matrix such as [[1,0],[0,1]], got {shown!r}") from exc
 
 
 def load_toml(path: str) -> dict[str, Any]:

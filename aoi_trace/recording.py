@@ -58,15 +58,21 @@ def partial_path(out: Path) -> Path:
 
 
 def check_output(out: Path, *, force: bool) -> None:
-    """Refuse an output that exists (unless ``force``) or whose directory is missing."""
+    """Refuse an output that exists (unless ``force``), is a directory, or whose directory is missing."""
+    if out.name in ("", ".", ".."):
+        raise RecordError(f"the output {str(out)!r} names no file; give a path such as run.mcap")
     part = partial_path(out)
     try:
+        if out.is_dir():
+            raise RecordError(f"the output {out} is a directory; give a file path such as {out / 'run.mcap'}")
         if not out.parent.is_dir():
             raise RecordError(f"the output directory {str(out.parent)!r} does not exist")
         if out.exists() and not force:
             raise RecordError(f"{out} already exists; use --force to overwrite it")
         if part.exists() and not force:
             raise RecordError(f"{part} exists (left by an interrupted record?); recover or remove it, or use --force")
+    except RecordError:
+        raise
     except OSError as exc:
         raise RecordError(f"cannot write {out}: {exc.strerror or exc}") from exc
 

@@ -359,8 +359,11 @@ def _clean(value: Any) -> Any:
 
 def read_results(path: Path) -> list[dict[str, Any]]:
     """The rows of an existing results file (to resume), as dicts; [] when it does not exist."""
-    if not path.exists():
-        return []
+    try:
+        if not path.exists():
+            return []
+    except OSError as exc:  # a name too long, a component that is a file
+        raise ConfigError(f"cannot use {path} as the results file: {exc.strerror or exc}") from None
     import pandas as pd
 
     try:
@@ -374,7 +377,10 @@ def read_results(path: Path) -> list[dict[str, Any]]:
         row = {k: _clean(v) for k, v in rec.items()}
         for key in MATRIX_KEYS:  # JSON text back to a matrix, so that a rewrite keeps it
             if isinstance(row.get(key), str):
-                row[key] = json.loads(row[key])
+                try:
+                    row[key] = json.loads(row[key])
+                except ValueError:
+                    pass  # not JSON (an edited file): kept as the text it is
         rows.append(row)
     return rows
 
@@ -753,6 +759,7 @@ def figure_sweep(df: Any, out: Path, *, x: str, y: str, hue: str | None = None, 
     from aoi_trace.analysis.figures import check_figure_path
 
     check_figure_path(out)
+    hue = hue or None  # --hue "" is no hue
     for col in (x, y, *([hue] if hue else [])):
         if col not in df.columns:
             raise ConfigError(f"no column {col!r} in the results (columns: {', '.join(map(str, df.columns))})")

@@ -53,13 +53,13 @@ from test_mcap_reader import (
 
 from aoi_trace.cli import build_parser, main
 from aoi_trace.config import RunConfig
-from aoi_trace.errors import ConfigError, LogError
+from aoi_trace.errors import ConfigError, LogError, RecordError
 from aoi_trace.model import excited_spectral_radius
 from aoi_trace.recorders import schema as sc
 from aoi_trace.recorders.mcap_doctor import check, recover
 from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.recorders.mcap_writer import McapRecorder
-from aoi_trace.recording import log_config
+from aoi_trace.recording import log_config, record
 from aoi_trace.simulator import simulate
 from aoi_trace.theory import _correlate_valid, e_delta, ef_delta
 
@@ -557,16 +557,47 @@ def test_file_size_limit_keeps_the_slots_recorded_before(tmp_path: Path) -> None
     assert_blocks_equal(read_all(fixed), reference(tmp_path, slots))
 
 
-def test_failed_rename_keeps_the_finished_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_failed_rename_keeps_the_finished_log(tmp_path: Path) -> None:
+    """The output path becomes a non-empty directory while the run goes on: the rename fails."""
     out = tmp_path / "taken.mcap"
-    out.mkdir()
-    (out / "something").write_text("a directory where the log should go")
-    assert main(["record", *RUN_FLAGS, "--slots", "3000", "-o", str(out), "--force", "--quiet"]) == 2
-    err = capsys.readouterr().err
-    one_sentence(err)
-    assert "cannot rename" in err and "the log is kept as" in err
+
+    def occupy(_block: Any) -> None:
+        if not out.exists():
+            out.mkdir()
+            (out / "something").write_text("a directory where the log should go")
+
+    cfg = RunConfig.build({"A": 0.9, "channel": "geometric:p=0.2", "policy": "optimal"})
+    with pytest.raises(RecordError) as exc:
+        record(cfg, out=out, slots=3000, seed=11, on_block=occupy)
+    assert "cannot rename" in str(exc.value) and "the log is kept as" in str(exc.value)
     part = tmp_path / "taken.mcap.partial"
     assert check(part).problems == [] and read_all(part).slot.size == 3000
+
+
+@pytest.mark.parametrize("command", ["record", "recover"])
+def test_an_output_that_is_a_directory_is_refused_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str
+) -> None:
+    out = tmp_path / "taken"
+    out.mkdir()
+    args = ["record", *RUN_FLAGS, "--slots", "3000"] if command == "record" else ["recover", str(SAMPLE_LOGS[0])]
+    assert main([*args, "-o", str(out), "--force", "--quiet" if command == "record" else "--json"]) == 2
+    err = capsys.readouterr().err
+    one_sentence(err)
+    assert f"the output {out} is a directory" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"] and list(out.iterdir()) == []
+
+
+def test_an_empty_output_path_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["record", "--slots", "10", "-o", ""]) == 2
+    assert "names no file" in capsys.readouterr().err
+
+
+def test_a_matrix_flag_past_the_integer_digit_limit_is_one_sentence(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["theory", "--A", "9" * 5000]) == 2
+    err = capsys.readouterr().err
+    one_sentence(err)
+    assert "(5,000 characters)" in err and len(err) < 300
 
 
 def test_overflowing_simulation_keeps_the_blocks_before(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
