@@ -19,6 +19,7 @@ from aoi_trace.policies import Policy, parse_policy
 from aoi_trace.theory import Renewal, renewal
 
 DEFAULT_MAX_WAIT = 200  # the optimum of the paper's hardest case (p = 0.01) waits 90 slots
+MAX_WAIT = 100_000  # the largest M: the renewal tables and the optimum's search grow with it
 DEFAULTS: dict[str, Any] = {
     "A": 1.0,
     "B": None,
@@ -83,10 +84,10 @@ class RunConfig:
         channel = v["channel"] if isinstance(v["channel"], Channel) else parse_channel(str(v["channel"]))
         try:
             max_wait = int(v["max_wait"])
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ConfigError(f"max_wait must be an integer, got {v['max_wait']!r}") from exc
-        if max_wait < 0 or max_wait != v["max_wait"]:
-            raise ConfigError(f"max_wait must be an integer >= 0, got {v['max_wait']!r}")
+        if isinstance(v["max_wait"], bool) or not 0 <= max_wait <= MAX_WAIT or max_wait != v["max_wait"]:
+            raise ConfigError(f"max_wait must be an integer in 0 .. {MAX_WAIT:,} (slots), got {v['max_wait']!r}")
         terms = renewal(system, channel, max_wait)
         policy = parse_policy(str(v["policy"]), terms, channel.pmf())
         return cls(system=system, channel=channel, policy=policy, max_wait=max_wait, terms=terms)

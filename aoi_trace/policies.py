@@ -83,6 +83,9 @@ def zero_wait(n: int) -> Policy:
     return Policy(spec="zero-wait", waits=np.zeros(n + 1, dtype=np.int64))
 
 
+_ARGMIN_ELEMENTS = 1 << 22  # the (y, G) block of one argmin step: 32 MB of float64
+
+
 def optimal(terms: Renewal, max_iter: int = 200) -> Policy:
     """The exact optimum of P̃ over stationary randomized policies, by Dinkelbach iteration.
 
@@ -95,14 +98,24 @@ def optimal(terms: Renewal, max_iter: int = 200) -> Policy:
     n, m = terms.max_y, terms.max_wait
     if not terms.finite:
         return Policy(spec="optimal", waits=zero_wait(n).waits)
-    # H(y+G) - λG, divided by r^y: r^G H_s[y+G] - λ G r^-y (window[y, G] = H_s[y + G])
-    window = sliding_window_view(terms.H_scaled, m + 1) * terms.growth_powers()
+    # H(y+G) - λG, divided by r^y: r^G H_s[y+G] - λ G r^-y (window[y, G] = H_s[y + G], a view)
+    window = sliding_window_view(terms.H_scaled, m + 1)
+    powers = terms.growth_powers()
     steps = np.arange(m + 1, dtype=np.float64)
     decay = np.exp(-np.arange(n + 1) * np.log(terms.growth))[:, None]
+    rows = max(1, _ARGMIN_ELEMENTS // (m + 1))  # rows of y per step: memory stays bounded for any M
+
+    def best_waits(lam: float) -> IntArray:
+        out = np.empty(n + 1, dtype=np.int64)
+        for lo in range(0, n + 1, rows):
+            hi = min(lo + rows, n + 1)
+            out[lo:hi] = np.argmin(window[lo:hi] * powers - lam * decay[lo:hi] * steps, axis=1)
+        return out
+
     waits = np.zeros(n + 1, dtype=np.int64)
     lam = ef_delta(terms, waits)
     for _ in range(max_iter):
-        new = np.argmin(window - lam * decay * steps, axis=1).astype(np.int64)
+        new = best_waits(lam)
         new_lam = ef_delta(terms, new)
         if np.array_equal(new, waits) or new_lam >= lam:
             break

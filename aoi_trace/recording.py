@@ -21,7 +21,7 @@ from typing import Any
 from aoi_trace import __version__
 from aoi_trace.block import Block
 from aoi_trace.config import RunConfig
-from aoi_trace.errors import AoiTraceError, RecordError
+from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
 from aoi_trace.progress import bar as progress_bar
 from aoi_trace.recorders.mcap_writer import Compression, McapRecorder
 from aoi_trace.simulator import simulate
@@ -138,6 +138,11 @@ def record(
 
     ``on_block`` sees every block after it is written (a live viewer, for example).
     """
+    if slots * slot_ns >= 1 << 64:  # MCAP log times are u64 nanoseconds (the writer checks the same bound)
+        raise ConfigError(
+            f"{slots:,} slots of {slot_ns:,} ns end past the largest MCAP log time (2^64 ns, about 584 years); "
+            f"record fewer slots or give a shorter --slot-ns"
+        )
     check_output(out, force=force)
     part = partial_path(out)
     config = {**log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), **(config_extra or {})}

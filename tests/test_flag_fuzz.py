@@ -75,3 +75,23 @@ def test_hostile_option_values_get_a_sentence(tmp_path: Path, capsys: pytest.Cap
         errors = [line for line in err.splitlines() if ": error: " in line]
         assert len(errors) <= 1 and (code != 2 or errors), (argv[:6], err[-500:])
         assert all(len(line) < 400 + 2 * len(value) for line in errors), (argv[:6], errors)  # a path is echoed
+
+
+TOML_VALUES = [
+    "true", "1979-05-27", "07:32:00", "[]", "[[]]", '[1, "a"]', "{a = 1}", '"x"', '""', "nan", "inf", "-inf",
+    "9223372036854775807", "-9223372036854775808", "1e308", "[[1, 2], [3]]", "[[nan]]", "0", "-1", "0.5",
+]
+
+
+@pytest.mark.parametrize("key", ["A", "B", "sigma", "K", "Q", "R", "channel", "policy", "max_wait"])
+def test_hostile_config_file_values_get_a_sentence(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], key: str
+) -> None:
+    """TOML gives typed values (booleans, dates, tables, inf): each key of --config takes them all."""
+    path = tmp_path / "config.toml"
+    for value in TOML_VALUES:
+        path.write_text(f"{key} = {value}\n")
+        code = main(["theory", "--config", str(path)])
+        err = capsys.readouterr().err
+        assert code in (0, 2) and "Traceback" not in err, (key, value, err[-2000:])
+        assert code == 0 or err.count("\n") == 1 and err.startswith("aoi-trace: error: "), (key, value, err)

@@ -21,6 +21,7 @@ from oracle import oracle
 from aoi_trace.cli import main
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
+from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.simulator import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -241,6 +242,20 @@ def test_bad_flags_exit_2(capsys, tmp_path):
         assert exc.value.code == 2
         assert "argument --seed: must be an integer >= 0" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_past_the_largest_mcap_log_time_is_refused_before_any_work(tmp_path, capsys):
+    # log_time = slot × slot_ns is u64 nanoseconds: 1.8e13 slots of 1 ms is the end
+    out = tmp_path / "long.mcap"
+    assert main(["record", "--slots", str(2 * 10**13), "-o", str(out)]) == 2
+    assert "past the largest MCAP log time" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+    # the bound is the end of the last slot: 3 slots of 2^62 ns end at 3·2^62 (fits), 4 at 2^64
+    assert main(["record", "--slots", "4", "--slot-ns", str(2**62), "-o", str(out), "--quiet"]) == 2
+    assert "past the largest MCAP log time" in capsys.readouterr().err
+    assert main(["record", "--slots", "3", "--slot-ns", str(2**62), "-o", str(out), "--quiet"]) == 0
+    with open_log(out) as log:
+        assert [int(b.slot[-1]) for b in log.blocks()] == [2]
 
 
 def test_a_negative_seed_is_a_config_error_in_the_library_too():

@@ -23,6 +23,7 @@ pytest.importorskip("pyarrow")
 from aoi_trace.analysis.report import analyze_log, flat  # noqa: E402
 from aoi_trace.cli import main  # noqa: E402
 from aoi_trace.config import RunConfig  # noqa: E402
+from aoi_trace.errors import ConfigError  # noqa: E402
 from aoi_trace.sweep import figure_sweep, load_sweep  # noqa: E402
 from aoi_trace.theory import e_delta, ef_delta  # noqa: E402
 
@@ -326,3 +327,10 @@ def test_figure_sweep_plots_each_row_with_its_interval(theory_results, tmp_path,
         assert np.allclose(segs, rows[["time_avg_sq_error_ci95_low", "time_avg_sq_error_ci95_high"]].to_numpy())
     assert main(["figure", "sweep", str(out), "--x", "p", "--y", "nope", "-o", str(png)]) == 2
     assert "no column 'nope'" in capsys.readouterr().err
+
+
+def test_slots_past_the_largest_log_time_are_refused_when_the_file_is_read(tmp_path: Path) -> None:
+    spec = tmp_path / "long.toml"
+    spec.write_text('slots = 9223372036854775807\n[grid]\npolicy = ["zero-wait"]\n')
+    with pytest.raises(ConfigError, match="past the largest MCAP log time"):
+        load_sweep(spec)

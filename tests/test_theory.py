@@ -12,6 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aoi_trace.channels import Explicit, Geometric, NegBin, Poisson, Uniform, parse_channel
+from aoi_trace.config import RunConfig
+from aoi_trace.errors import ConfigError
 from aoi_trace.model import System, f_table
 from aoi_trace.policies import meas_beta, optimal, parse_policy
 from aoi_trace.theory import e_delta, ef_delta, renewal
@@ -240,3 +242,21 @@ def test_optimal_for_p_0p01_is_fast_enough_to_vectorise():
     meas, _, _ = values(1, 1, "geometric:p=0.01", "meas")
     assert pol.waits.size > 3000
     assert ef < meas < 199
+
+
+def test_the_optimum_does_not_depend_on_how_its_argmin_is_split(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The (y, G) search runs in row blocks so that memory is bounded for any M: one row at a time
+    and one block for everything give the same table."""
+    import aoi_trace.policies as policies
+
+    cfg = RunConfig.build({"A": 1.0, "channel": "geometric:p=0.05", "policy": "zero-wait", "max_wait": 300})
+    whole = policies.optimal(cfg.terms).waits
+    monkeypatch.setattr(policies, "_ARGMIN_ELEMENTS", 1)  # one row of y per step
+    np.testing.assert_array_equal(policies.optimal(cfg.terms).waits, whole)
+    assert whole.max() > 0  # the optimum waits somewhere, so the comparison means something
+
+
+@pytest.mark.parametrize("value", [float("inf"), 2**63 - 1, 1e308, True, 0.5, -1, 100_001])
+def test_max_wait_out_of_range_is_a_config_error(value: object) -> None:
+    with pytest.raises(ConfigError, match="max_wait must be an integer"):
+        RunConfig.build({"max_wait": value})
