@@ -23,7 +23,7 @@ from aoi_trace.block import Block
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
 from aoi_trace.progress import bar as progress_bar
-from aoi_trace.recorders.mcap_writer import Compression, McapRecorder
+from aoi_trace.recorders.mcap_writer import Compression, McapRecorder, check_output_path
 from aoi_trace.simulator import simulate
 
 DEFAULT_SLOT_NS = 1_000_000  # 1 ms slots
@@ -59,22 +59,14 @@ def partial_path(out: Path) -> Path:
 
 def check_output(out: Path, *, force: bool) -> None:
     """Refuse an output that exists (unless ``force``), is a directory, or whose directory is missing."""
-    if out.name in ("", ".", ".."):
-        raise RecordError(f"the output {str(out)!r} names no file; give a path such as run.mcap")
+    check_output_path(out, force=force, example="run.mcap")
     part = partial_path(out)
     try:
-        if out.is_dir():
-            raise RecordError(f"the output {out} is a directory; give a file path such as {out / 'run.mcap'}")
-        if not out.parent.is_dir():
-            raise RecordError(f"the output directory {str(out.parent)!r} does not exist")
-        if out.exists() and not force:
-            raise RecordError(f"{out} already exists; use --force to overwrite it")
-        if part.exists() and not force:
-            raise RecordError(f"{part} exists (left by an interrupted record?); recover or remove it, or use --force")
-    except RecordError:
-        raise
-    except OSError as exc:
-        raise RecordError(f"cannot write {out}: {exc.strerror or exc}") from exc
+        taken = part.exists()
+    except OSError as exc:  # the name with .partial is too long
+        raise RecordError(f"cannot write {part}: {exc.strerror or exc}") from exc
+    if taken and not force:
+        raise RecordError(f"{part} exists (left by an interrupted record?); recover or remove it, or use --force")
 
 
 @contextmanager

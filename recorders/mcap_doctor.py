@@ -76,6 +76,7 @@ from .mcap_reader import (
     _walk,
     open_log,
 )
+from .mcap_writer import check_output_path
 
 #: The name of the Metadata record ``recover`` adds: what it kept and dropped, from which file.
 RECOVERY_METADATA_NAME = "aoi_trace.recovery"
@@ -1062,21 +1063,9 @@ def _same_file(a: Path, b: Path) -> bool:
 
 def _output_paths(src: Path, dst: Path, force: bool) -> Path:
     """Check the output and choose the name it is written under (never the input's)."""
-    if dst.name in ("", ".", ".."):
-        raise RecordError(f"the output {str(dst)!r} names no file; give a path such as fixed.mcap")
     if _same_file(src, dst):
         raise RecordError(f"the output {dst} is the input; recover never modifies its input")
-    try:
-        if dst.is_dir():
-            raise RecordError(f"the output {dst} is a directory; give a file path such as {dst / 'fixed.mcap'}")
-        if not dst.parent.is_dir():
-            raise RecordError(f"the output directory {str(dst.parent)!r} does not exist")
-        if dst.exists() and not force:
-            raise RecordError(f"{dst} already exists; use --force to overwrite it")
-    except RecordError:
-        raise
-    except OSError as exc:
-        raise RecordError(f"cannot write {dst}: {exc.strerror or exc}") from None
+    check_output_path(dst, force=force, example="fixed.mcap")
     part = dst.with_name(dst.name + ".partial")
     if _same_file(src, part):  # recover run.mcap.partial -o run.mcap
         part = dst.with_name(dst.name + ".recover.partial")

@@ -184,6 +184,24 @@ class _Segment:
         return _Segment(np.concatenate([a.buf, b.buf]), index, a.first_slot, b.end_slot)
 
 
+def check_output_path(out: Path, *, force: bool, example: str) -> None:
+    """Refuse, in one sentence, an output path that names no file or a directory, lies in a missing
+    directory, or exists (unless ``force``). ``example`` is a file name the sentence can suggest."""
+    if out.name in ("", ".", ".."):
+        raise RecordError(f"the output {str(out)!r} names no file; give a path such as {example}")
+    try:
+        if out.is_dir():
+            raise RecordError(f"the output {out} is a directory; give a file path such as {out / example}")
+        if not out.parent.is_dir():
+            raise RecordError(f"the output directory {str(out.parent)!r} does not exist")
+        if out.exists() and not force:
+            raise RecordError(f"{out} already exists; use --force to overwrite it")
+    except RecordError:
+        raise
+    except OSError as exc:  # a name too long, a component that is a file
+        raise RecordError(f"cannot write {out}: {exc.strerror or exc}") from None
+
+
 def _json_config(config: Mapping[str, object]) -> dict[str, str]:
     def plain(value: object) -> object:
         # Matrices and scalars often arrive as numpy objects; store them as plain JSON.

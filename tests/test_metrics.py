@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from aoi_trace.analysis.metrics import MIN_BATCHES, BatchMeans, LogMetrics
-from aoi_trace.block import Block
 from aoi_trace.config import RunConfig
 from aoi_trace.model import f_table
 from aoi_trace.simulator import concat_blocks, simulate
@@ -76,16 +77,7 @@ def test_aoi_check_catches_a_tampered_slot():
     block = concat_blocks(list(simulate(cfg, slots=5_000, seed=1)))
     aoi = block.aoi.copy()
     aoi[1234] += 1
-    tampered = Block(
-        slot=block.slot,
-        x=block.x,
-        u=block.u,
-        x_hat=block.x_hat,
-        aoi=aoi,
-        w=block.w,
-        samples=block.samples,
-        departures=block.departures,
-    )
+    tampered = dataclasses.replace(block, aoi=aoi)
     m = LogMetrics(A=cfg.system.A, Sigma=cfg.system.Sigma)
     m.add(tampered)
     rep = m.report()
@@ -121,18 +113,7 @@ def test_theorem1_check_catches_an_estimate_logged_one_slot_late():
     reports = {}
     for name, x_hat in (("true", block.x_hat), ("late", late)):
         m = LogMetrics(A=cfg.system.A, Sigma=cfg.system.Sigma)
-        m.add(
-            Block(
-                slot=block.slot,
-                x=block.x,
-                u=block.u,
-                x_hat=x_hat,
-                aoi=block.aoi,
-                w=block.w,
-                samples=block.samples,
-                departures=block.departures,
-            )
-        )
+        m.add(dataclasses.replace(block, x_hat=x_hat))
         reports[name] = m.report()
     assert reports["true"]["theorem1_consistent"] is True
     assert reports["late"]["theorem1_consistent"] is False
