@@ -27,6 +27,7 @@ BAR_DONE = re.compile(r"100%\|")
 def report(out: str) -> str:
     """A command's report without what differs between two runs: output names, times, rates."""
     out = re.sub(r"\b(r|fixed)[01]\.mcap", "OUT.mcap", out)
+    out = re.sub(r"\bv[01]\.rrd", "OUT.rrd", out)
     return re.sub(r"[\d.]+ s, [\d.]+ [kM] slots/s", "TIME", out)
 
 
@@ -75,12 +76,14 @@ def truncated_copy(tmp_path: Path) -> Path:
     return cut
 
 
-@pytest.mark.parametrize("command", ["record", "analyze", "info --check", "recover"])
+@pytest.mark.parametrize("command", ["record", "analyze", "view", "info --check", "recover"])
 def test_a_bar_on_a_terminal_and_none_on_a_pipe(tmp_path: Path, command: str) -> None:
     if command == "record":
         runs = [[CLI, "record", "--slots", "300000", "-o", str(tmp_path / f"r{i}.mcap")] for i in range(2)]
     elif command == "analyze":
         runs = [[CLI, "analyze", str(SAMPLE)]] * 2
+    elif command == "view":
+        runs = [[CLI, "view", str(SAMPLE), "--save", str(tmp_path / f"v{i}.rrd")] for i in range(2)]
     elif command == "info --check":
         runs = [[CLI, "info", "--check", str(SAMPLE)]] * 2
     else:
