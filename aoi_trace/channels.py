@@ -117,6 +117,15 @@ def _tail_cut(log_w: Callable[[int], float], ratio_bound: Callable[[int], float]
             return n
 
 
+def _check_longest(longest: int, what: str, hint: str = "") -> None:
+    """A bounded support must fit the tables the theory and the policies build (MAX_SUPPORT slots)."""
+    if longest > MAX_SUPPORT:
+        raise ConfigError(
+            f"{what}: a transmission time of {longest:,} slots is longer than the longest this toolkit "
+            f"evaluates exactly ({MAX_SUPPORT:,} slots){hint}"
+        )
+
+
 def _check_cut(n: int, name: str) -> int:
     if n > MAX_SUPPORT:
         raise ConfigError(
@@ -165,6 +174,7 @@ class Deterministic(Channel):
     def __post_init__(self) -> None:
         if self.y < 1:
             raise ConfigError(f"deterministic: y must be an integer >= 1 (slots), got {self.y}")
+        _check_longest(self.y, "deterministic")
         object.__setattr__(self, "spec", f"deterministic:y={self.y}")
 
     def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
@@ -186,6 +196,7 @@ class Uniform(Channel):
             raise ConfigError(f"uniform: low must be >= 1 (a transmission takes at least one slot), got {self.low}")
         if self.high < self.low:
             raise ConfigError(f"uniform: high must be >= low, got low={self.low}, high={self.high}")
+        _check_longest(self.high, "uniform")
         object.__setattr__(self, "spec", f"uniform:low={self.low},high={self.high}")
 
     def pmf(self, growth: float = 1.0, tol: float = TAIL_TOL) -> Pmf:
@@ -295,6 +306,7 @@ class Explicit(Channel):
                 raise ConfigError(f"{self.label}: weights must be non-negative numbers, got {w}")
         if len(set(self.values)) != len(self.values):
             raise ConfigError(f"{self.label}: a transmission time is listed twice")
+        _check_longest(max(self.values), self.label)
         total = math.fsum(self.weights)
         if self.label == "pmf" and abs(total - 1.0) > 1e-9:
             raise ConfigError(f"pmf: the weights must sum to 1, they sum to {total:.12g}")
@@ -335,9 +347,17 @@ def read_delays(path: Path, slot_ns: int | None) -> IntArray:
             unit = "a number of seconds" if slot_ns is not None else "an integer number of slots"
             raise ConfigError(f"{path}: line {lineno} is not {unit}: {line[:40]!r}") from exc
         if not math.isfinite(value) or value < 0:
-            raise ConfigError(f"{path}: line {lineno}: a delay must be a non-negative number, got {line!r}")
+            raise ConfigError(f"{path}: line {lineno}: a delay must be a non-negative number, got {line[:40]!r}")
+        slots = value * 1e9 / slot_ns if slot_ns is not None else value
+        if slots > MAX_SUPPORT:
+            unit = f"{value:g} s at {slot_ns:,} ns per slot" if slot_ns is not None else "slots"
+            _check_longest(
+                math.ceil(slots) if math.isfinite(slots) else 10**400,
+                f"{path}: line {lineno} ({unit})",
+                "; a file in seconds needs its slot length, slot_ns=…" if slot_ns is None else "",
+            )
         if slot_ns is not None:
-            delays.append(max(1, math.ceil(value * 1e9 / slot_ns - 1e-9)))
+            delays.append(max(1, math.ceil(slots - 1e-9)))
         elif value == 0:
             raise ConfigError(f"{path}: line {lineno}: a delay of 0 slots is impossible (Y >= 1)")
         else:
@@ -436,6 +456,7 @@ class Trace(Channel):
             raise ConfigError(
                 f"trace: delay {i + 1} of {self.path} is {int(delays[i])} slots; transmission times must be >= 1"
             )
+        _check_longest(int(delays.max()), f"trace: {self.path}")
         delays.setflags(write=False)
         object.__setattr__(self, "delays", delays)
         values, counts = np.unique(delays, return_counts=True)

@@ -592,6 +592,9 @@ def test_replay_refuses_to_overwrite_its_source(capsys: pytest.CaptureFixture[st
         ("# ms\n3\nlost\n", "line 3 is not an integer number of slots: 'lost'"),
         ("2.5\n", "line 1 is not an integer number of slots"),
         ("# nothing\n\n", "holds no delays"),
+        # a delay past the longest evaluated time: before, a 10^9-point table or an int64 overflow
+        ("3\n1000000000\n", "line 2 (slots): a transmission time of 1,000,000,000 slots is longer"),
+        ("9223372036854775808\n", "line 1 (slots): a transmission time of 9,223,372,036,854,775,808 slots"),
     ],
 )
 def test_bad_delay_files_fail_in_one_sentence(

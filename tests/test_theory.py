@@ -260,3 +260,29 @@ def test_the_optimum_does_not_depend_on_how_its_argmin_is_split(monkeypatch: pyt
 def test_max_wait_out_of_range_is_a_config_error(value: object) -> None:
     with pytest.raises(ConfigError, match="max_wait must be an integer"):
         RunConfig.build({"max_wait": value})
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "deterministic:y=200001",
+        "uniform:low=1,high=1000000000",
+        "pmf:1=0.5,300000=0.5",
+        "deterministic:y=9223372036854775807",
+    ],
+)
+def test_a_bounded_support_past_the_longest_evaluated_time_is_one_sentence(spec: str) -> None:
+    """Without the bound these built tables of 10^9 points (a MemoryError) or ran for ever."""
+    with pytest.raises(ConfigError, match="is longer than the longest this toolkit evaluates exactly"):
+        RunConfig.build({"channel": spec})
+
+
+def test_the_longest_evaluated_time_itself_is_evaluated() -> None:
+    from aoi_trace.channels import MAX_SUPPORT
+
+    cfg = RunConfig.build({"A": 0.9, "channel": f"deterministic:y={MAX_SUPPORT}", "policy": "zero-wait"})
+    # zero-wait on Y = y: Δ runs y .. 2y-1 in every cycle, so E[f(Δ)] is the mean of f over them
+    f = f_table(cfg.system.A, cfg.system.Sigma, 2 * MAX_SUPPORT)
+    assert ef_delta(cfg.terms, cfg.policy.waits) == pytest.approx(
+        float(np.mean(f[MAX_SUPPORT : 2 * MAX_SUPPORT])), rel=1e-9
+    )
