@@ -218,13 +218,13 @@ def f_table(A: Matrix, Sigma: Matrix, max_aoi: int, scale: float = 1.0) -> NDArr
     inv = 1.0 / scale
     if d == 1:
         # scalar case: the same recursion, p ← (a² p + s) / r, without matrix overhead
-        a2, s = float(A[0, 0]) ** 2, float(Sigma[0, 0])
+        a, s = float(A[0, 0]), float(Sigma[0, 0])
+        a2 = a * a  # inf past 1e154, not an OverflowError as a ** 2 would be
         p = 0.0
-        with np.errstate(over="ignore"):
-            for i in range(1, max_aoi + 1):
-                p = (a2 * p + s) * inv
-                s *= inv
-                out[i] = p
+        for i in range(1, max_aoi + 1):
+            p = ((a2 * p if p else 0.0) + s) * inv  # p = 0: no inf · 0
+            s *= inv
+            out[i] = p
         return out
     P = np.zeros((d, d))
     S = Sigma.copy()

@@ -291,7 +291,7 @@ def _slot_ns(config: dict[str, str] | None) -> int | None:
         value = json.loads(config["slot_ns"])
     except ValueError:
         return None
-    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 1 else None
+    return value if isinstance(value, int) and not isinstance(value, bool) and 1 <= value < 1 << 63 else None
 
 
 def _file_crc(f: _File, start: int, end: int) -> int:

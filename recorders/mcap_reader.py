@@ -950,6 +950,57 @@ def _decode_config(raw: dict[str, str] | None, notes: list[str]) -> dict[str, An
     return out
 
 
+_CONFIG_INTEGERS = {"slot_ns": 1, "seed": 0, "slots": 0, "max_wait": 0}  # key: the smallest valid value
+
+
+def _checked_config(config: dict[str, Any] | None, d: int, q: int, notes: list[str]) -> dict[str, Any] | None:
+    """The configuration without the values a consumer would misread, each dropped with a note.
+
+    A log is input like any other: A, B, Σ and K must be finite matrices of the shapes the
+    messages give (Σ symmetric positive semi-definite), slot_ns, seed, slots and max_wait
+    integers in range, channel and policy strings. What is dropped counts as absent, which every
+    consumer already handles (f(Δ) taken as Δ, theory null, replay refusing with a reason).
+    """
+    if config is None:
+        return None
+    out = dict(config)
+
+    def drop(key: str, why: str) -> None:
+        del out[key]
+        notes.append(f"the configuration value {key!r} {why}; it is ignored")
+
+    for key, shape in (("A", (d, d)), ("B", (d, q)), ("Sigma", (d, d)), ("K", (q, d))):
+        if key not in out:
+            continue
+        try:
+            m = np.atleast_2d(np.asarray(out[key], dtype=float))
+        except (TypeError, ValueError, OverflowError):
+            drop(key, "is not a matrix of numbers")
+            continue
+        if m.shape != shape:
+            drop(key, f"is {'x'.join(map(str, m.shape))}, not {shape[0]}x{shape[1]} as the messages have it")
+        elif not np.all(np.isfinite(m)):
+            drop(key, "holds a value that is not a finite number")
+        elif key == "Sigma" and not _is_covariance(m):
+            drop(key, "is not a symmetric positive semi-definite matrix")
+        else:
+            out[key] = m.tolist()  # a scalar becomes [[a]]: consumers see a d x d (or d x q) matrix
+    for key, low in _CONFIG_INTEGERS.items():
+        v = out.get(key)
+        if key in out and (isinstance(v, bool) or not isinstance(v, int) or not low <= v < 1 << 63):
+            drop(key, f"is not an integer >= {low}")
+    for key in ("channel", "policy"):
+        if key in out and not isinstance(out[key], str):
+            drop(key, "is not a string")
+    return out
+
+
+def _is_covariance(m: NDArray[np.float64]) -> bool:
+    scale = max(1.0, float(np.abs(m).max()))
+    symmetric = bool(np.allclose(m, m.T, rtol=0, atol=1e-9 * scale))
+    return symmetric and float(np.linalg.eigvalsh((m + m.T) / 2).min()) >= -1e-9 * scale
+
+
 def _config_dimensions(config: dict[str, Any] | None) -> tuple[int | None, int | None]:
     """(d, q) from the configuration's A and B, where they say."""
     if not config:
@@ -1024,9 +1075,7 @@ class LogReader:
         self.fast_path = fast and self._recorder_format(scan) and self._open_fast(scan)
         if not self.fast_path:
             self._open_general(scan)
-        cd, _ = _config_dimensions(self.config)
-        if cd is not None and cd != self.d:
-            self.warnings.append(f"the configuration's A is {cd}x{cd}, but the messages have d = {self.d}")
+        self.config = _checked_config(self.config, self.d, self.q, self.warnings)
 
     def _recorder_format(self, scan: _Scan) -> bool:
         """Whether the log is laid out as the recorder writes it (the fast path applies)."""

@@ -423,6 +423,63 @@ def test_config_values_that_are_not_json_are_kept_with_a_warning(tmp_path: Path)
         assert any("'channel' is not JSON" in w for w in log.warnings)
 
 
+HOSTILE_CONFIG = {  # JSON text, as the Metadata record holds it; every value wrong in its own way
+    "A": "[[1, 2]]",
+    "B": '"x"',
+    "Sigma": "[[-1]]",
+    "K": '{"a": 1}',
+    "slot_ns": "1e308",
+    "seed": "-1",
+    "slots": "true",
+    "max_wait": "[]",
+    "channel": "5",
+    "policy": "null",
+}
+
+
+def test_config_values_a_consumer_would_misread_are_dropped_with_a_note(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Before, analyze and view fed a logged Σ of [[-1]] or {"a": 1} to numpy (a traceback), view an
+    slot_ns of 1e308 to int(), replay a seed of -1 to numpy's SeedSequence."""
+    from aoi_trace.cli import main
+
+    want = concat_blocks(list(sim_blocks(1, False, 500, 500)))
+    path = write_other(tmp_path / "hostile.mcap", want, config=HOSTILE_CONFIG)
+    with open_log(path) as log:
+        assert log.config == {}
+        for key in HOSTILE_CONFIG:
+            assert sum(f"value {key!r}" in w and "it is ignored" in w for w in log.warnings) == 1, key
+        assert_blocks_equal(concat_blocks(list(log.blocks())), want)  # the data are read all the same
+    capsys.readouterr()
+    for argv in (
+        ["analyze", str(path)],
+        ["view", str(path), "--save", str(tmp_path / "v.rrd")],
+        ["replay", str(path), "--policy", "zero-wait", "-o", str(tmp_path / "r.mcap")],
+        ["compare", str(path), str(path)],
+        ["info", "--check", str(path)],
+    ):
+        code = main(argv)
+        err = capsys.readouterr().err
+        errors = [line for line in err.splitlines() if ": error: " in line]
+        assert code in (0, 1, 2) and "Traceback" not in err and len(errors) <= 1, (argv[0], err)
+        assert code != 2 or errors, (argv[0], err)
+
+
+def test_scalar_config_matrices_read_as_1x1(tmp_path: Path) -> None:
+    """A writer that logs A = 0.9 (a number, not [[0.9]]): consumers get the matrix, and f(Δ) uses it."""
+    from aoi_trace.analysis.report import analyze_log
+
+    want = concat_blocks(list(sim_blocks(1, False, 500, 500)))
+    path = write_other(tmp_path / "scalar.mcap", want, config={"A": "0.9", "Sigma": "1"})
+    with open_log(path) as log:
+        assert log.config == {"A": [[0.9]], "Sigma": [[1.0]]}
+    row = analyze_log(path)
+    f = 10 * (1 - 0.81 ** want.aoi) / 1.9  # f(Δ) = Σ_{i<Δ} 0.81^i
+    assert row["ef_delta_empirical"]["mean"] == pytest.approx(float(np.mean(f)), rel=1e-12)
+    assert not any("taken as Δ" in w for w in row["warnings"])
+
+
 # --------------------------------------------------------------------------- (c) bad input
 def test_not_mcap_empty_and_missing_files(tmp_path: Path) -> None:
     bad = tmp_path / "notes.txt"

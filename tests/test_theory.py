@@ -286,3 +286,10 @@ def test_the_longest_evaluated_time_itself_is_evaluated() -> None:
     assert ef_delta(cfg.terms, cfg.policy.waits) == pytest.approx(
         float(np.mean(f[MAX_SUPPORT : 2 * MAX_SUPPORT])), rel=1e-9
     )
+
+
+def test_f_table_overflows_to_inf_never_raises() -> None:
+    """A logged A of 1e308 (a hostile log) squared is past the double range: inf, not OverflowError or nan."""
+    for A in (np.array([[1e308]]), np.diag([1e308, 0.5])):
+        f = f_table(A, np.eye(A.shape[0]), 5)
+        assert f[0] == 0 and f[1] == A.shape[0] and np.all(np.isposinf(f[2:]))
