@@ -51,7 +51,10 @@ def options(command: str) -> list[tuple[str, str]]:
 
 
 @pytest.mark.parametrize("command", sorted(bases(Path("."))))
-def test_hostile_option_values_get_a_sentence(tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str) -> None:
+def test_hostile_option_values_get_a_sentence(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, command: str
+) -> None:
+    monkeypatch.chdir(tmp_path)  # a fuzzed output path such as "abc" lands here, not in the repository
     shutil.copy(SAMPLE, tmp_path / "log.mcap")
     base = bases(tmp_path)[command]
     cases = [
@@ -78,16 +81,35 @@ def test_hostile_option_values_get_a_sentence(tmp_path: Path, capsys: pytest.Cap
 
 
 TOML_VALUES = [
-    "true", "1979-05-27", "07:32:00", "[]", "[[]]", '[1, "a"]', "{a = 1}", '"x"', '""', "nan", "inf", "-inf",
-    "9223372036854775807", "-9223372036854775808", "1e308", "[[1, 2], [3]]", "[[nan]]", "0", "-1", "0.5",
+    "true",
+    "1979-05-27",
+    "07:32:00",
+    "[]",
+    "[[]]",
+    '[1, "a"]',
+    "{a = 1}",
+    '"x"',
+    '""',
+    "nan",
+    "inf",
+    "-inf",
+    "9223372036854775807",
+    "-9223372036854775808",
+    "1e308",
+    "[[1, 2], [3]]",
+    "[[nan]]",
+    "0",
+    "-1",
+    "0.5",
 ]
 
 
 @pytest.mark.parametrize("key", ["A", "B", "sigma", "K", "Q", "R", "channel", "policy", "max_wait"])
 def test_hostile_config_file_values_get_a_sentence(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], key: str
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, key: str
 ) -> None:
     """TOML gives typed values (booleans, dates, tables, inf): each key of --config takes them all."""
+    monkeypatch.chdir(tmp_path)
     path = tmp_path / "config.toml"
     for value in TOML_VALUES:
         path.write_text(f"{key} = {value}\n")
