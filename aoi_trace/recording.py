@@ -21,12 +21,11 @@ from typing import Any
 from aoi_trace import __version__
 from aoi_trace.block import Block
 from aoi_trace.config import RunConfig
-from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
+from aoi_trace.errors import AoiTraceError, RecordError
 from aoi_trace.progress import bar as progress_bar
-from aoi_trace.recorders.mcap_writer import Compression, McapRecorder, check_output_path
+from aoi_trace.recorders.mcap_writer import Compression, McapRecorder, check_log_time, check_output_path
+from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 from aoi_trace.simulator import simulate
-
-DEFAULT_SLOT_NS = 1_000_000  # 1 ms slots
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -130,11 +129,7 @@ def record(
 
     ``on_block`` sees every block after it is written (a live viewer, for example).
     """
-    if slots * slot_ns >= 1 << 64:  # MCAP log times are u64 nanoseconds (the writer checks the same bound)
-        raise ConfigError(
-            f"{slots:,} slots of {slot_ns:,} ns end past the largest MCAP log time (2^64 ns, about 584 years); "
-            f"record fewer slots or give a shorter --slot-ns"
-        )
+    check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")  # before any work
     check_output(out, force=force)
     part = partial_path(out)
     config = {**log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), **(config_extra or {})}

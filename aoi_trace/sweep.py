@@ -173,10 +173,10 @@ def load_sweep(path: str | Path) -> Sweep:
             "model keys go in [base] or [grid])"
         )
     slots = _int(data.get("slots", DEFAULT_SLOTS), f"slots in {where}", 1)
-    from aoi_trace.recording import DEFAULT_SLOT_NS
+    from aoi_trace.recorders.mcap_writer import check_log_time
+    from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 
-    if slots * DEFAULT_SLOT_NS >= 1 << 64:  # MCAP log times are u64 nanoseconds
-        raise ConfigError(f"slots in {where} is {slots:,}: past the largest MCAP log time at 1 ms per slot (584 years)")
+    check_log_time(slots, DEFAULT_SLOT_NS, context=f"slots in {where}: ")
     seeds_raw = data.get("seeds", [0])
     if not isinstance(seeds_raw, list) or not seeds_raw:
         raise ConfigError(f"seeds in {where} must be a non-empty list of integers, got {seeds_raw!r}")

@@ -77,10 +77,10 @@ from .mcap_reader import (
     open_log,
 )
 from .mcap_writer import check_output_path
+from .schema import DEFAULT_SLOT_NS
 
 #: The name of the Metadata record ``recover`` adds: what it kept and dropped, from which file.
 RECOVERY_METADATA_NAME = "aoi_trace.recovery"
-DEFAULT_SLOT_NS = 1_000_000
 Progress = Callable[[int, int], None]  # progress(done_bytes, total_bytes), called as a walk over the chunks goes on
 
 _HEADER = np.dtype(

@@ -184,6 +184,15 @@ class _Segment:
         return _Segment(np.concatenate([a.buf, b.buf]), index, a.first_slot, b.end_slot)
 
 
+def check_log_time(slots: int, slot_ns: int, *, context: str = "", hint: str = "") -> None:
+    """Refuse slots 0 .. slots - 1 of ``slot_ns`` ns whose end is past the largest MCAP log time (u64 ns)."""
+    if slots * slot_ns >= _UINT64_LIMIT:
+        raise ConfigError(
+            f"{context}{slots:,} slots of {slot_ns:,} ns end past the largest MCAP log time "
+            f"(2^64 ns, about 584 years){hint}"
+        )
+
+
 def check_output_path(out: Path, *, force: bool, example: str) -> None:
     """Refuse, in one sentence, an output path that names no file or a directory, lies in a missing
     directory, or exists (unless ``force``). ``example`` is a file name the sentence can suggest."""
@@ -297,7 +306,7 @@ class McapRecorder:
         d: int,
         q: int,
         with_noise: bool,
-        slot_ns: int = 1_000_000,
+        slot_ns: int = sc.DEFAULT_SLOT_NS,
         compression: Compression = "zstd",
         chunk_size_bytes: int = 1 << 20,
         overwrite: bool = False,
@@ -530,8 +539,7 @@ class McapRecorder:
             raise ConfigError(f"slots must be >= 0, got {first}")
         if last - first != n - 1 or (n > 1 and not bool(np.all(np.diff(block.slot) == 1))):
             raise ConfigError(f"block slots {first}..{last} are not contiguous and increasing")
-        if (last + 1) * self._slot_ns >= _UINT64_LIMIT:
-            raise ConfigError(f"slot {last} x slot_ns {self._slot_ns} ns overflows MCAP time")
+        check_log_time(last + 1, self._slot_ns, context=f"a block ending at slot {last}: ")
         if int(block.aoi.min()) < 0:
             raise ConfigError("block.aoi has a negative value")
         for name, col in (("samples", block.samples.slot), ("departures", block.departures.slot)):

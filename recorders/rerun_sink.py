@@ -47,9 +47,9 @@ from aoi_trace.analysis.report import theory_of
 from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError
 from aoi_trace.recorders import DEFAULT_MAX_POINTS  # rows per series above which a window is decimated
+from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 
 APPLICATION_ID = "aoi-trace"
-DEFAULT_SLOT_NS = 1_000_000  # DESIGN §5: 1 ms slots unless the log says otherwise
 
 TIMELINE_SLOT = "slot"
 TIMELINE_TIME = "time"

@@ -40,6 +40,7 @@ EVENT_TOPICS: tuple[str, ...] = (TOPIC_SAMPLE, TOPIC_DEPARTURE)
 
 #: The name of the one MCAP Metadata record holding the configuration (values are JSON texts).
 CONFIG_METADATA_NAME = "aoi_trace.config"
+DEFAULT_SLOT_NS = 1_000_000  # 1 ms slots, unless the configuration says otherwise
 
 
 @dataclass(frozen=True)
