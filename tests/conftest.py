@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+
 import numpy as np
+
+
+def wait_for_size(path: Path, size: int, timeout: float) -> None:
+    """Wait until ``path`` (a running record's .partial) holds ``size`` bytes, or ``timeout`` seconds pass."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and (not path.exists() or path.stat().st_size < size):
+        time.sleep(0.02)
 
 
 def f_by_powers(A: np.ndarray, Sigma: np.ndarray, j: int) -> float:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import wait_for_size
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from oracle import oracle
@@ -204,9 +205,7 @@ def test_signal_finishes_a_valid_log_of_the_slots_done(tmp_path, sig):
         text=True,
     )
     part = tmp_path / "long.mcap.partial"
-    deadline = time.time() + 30
-    while time.time() < deadline and (not part.exists() or part.stat().st_size < 3_000_000):
-        time.sleep(0.05)
+    wait_for_size(part, 3_000_000, timeout=30)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130

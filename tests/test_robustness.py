@@ -27,14 +27,13 @@ import signal
 import struct
 import subprocess
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from conftest import ef_delta_brute
+from conftest import ef_delta_brute, wait_for_size
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
@@ -481,9 +480,7 @@ def test_sigkill_leaves_a_partial_that_recovers_to_a_prefix(tmp_path: Path) -> N
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
-    deadline = time.time() + 60
-    while time.time() < deadline and (not part.exists() or part.stat().st_size < 4_000_000):
-        time.sleep(0.02)
+    wait_for_size(part, 4_000_000, timeout=60)
     proc.kill()
     proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL
@@ -510,9 +507,7 @@ def test_sigterm_log_passes_the_check_and_is_a_prefix(tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.time() + 60
-    while time.time() < deadline and (not part.exists() or part.stat().st_size < 3_000_000):
-        time.sleep(0.02)
+    wait_for_size(part, 3_000_000, timeout=60)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err

@@ -20,7 +20,7 @@ import pyarrow as pa
 import pytest
 from conftest import f_by_powers
 from rerun.chunk import RrdReader
-from test_mcap_reader import json_config, write_other
+from test_mcap_reader import CASES, json_config, write_other
 
 from aoi_trace.cli import main
 from aoi_trace.config import RunConfig
@@ -35,14 +35,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_D2 = ROOT / "sample_logs" / "d2_optimal.mcap"
 SAMPLE_D1 = ROOT / "sample_logs" / "d1_meas.mcap"
 # The flags scripts/make_sample_logs.py recorded them with: the theory is recomputed from these, not from the log.
-D2_CONFIG = {
-    "A": "[[1.0, 0.1], [0.0, 0.95]]",
-    "B": "[[0], [1]]",
-    "sigma": "[[1, 0.3], [0.3, 0.5]]",
-    "channel": "poisson:mean=4",
-    "policy": "optimal",
-    "max_wait": 40,
-}
+D2_CONFIG = CASES[2]
 PER_SLOT = [rs.ENTITY_AOI, rs.ENTITY_SQ_ERROR, rs.ENTITY_SQ_ERROR_AVG, rs.ENTITY_F_AOI_AVG]
 
 
