@@ -214,24 +214,19 @@ class _Side:
 def _side(path: Path, log: LogReader) -> _Side:
     from aoi_trace.analysis.metrics import FTable
 
-    config = log.config or {}
+    config = log.config or {}  # checked by the reader: A, Sigma and B, where present, have the messages' shapes
     notes = list(log.warnings)
-    try:
-        A = np.atleast_2d(np.asarray(config["A"], dtype=float))
-        Sigma = np.atleast_2d(np.asarray(config["Sigma"], dtype=float))
-        if A.shape != (log.d, log.d) or Sigma.shape != (log.d, log.d):
-            raise ValueError
-        f = FTable(A, Sigma)
-    except (KeyError, TypeError, ValueError):
+    if "A" in config and "Sigma" in config:
+        A = np.asarray(config["A"], dtype=float)
+        f = FTable(A, np.asarray(config["Sigma"], dtype=float))
+    else:
         notes.append("the log has no usable A and Sigma in its configuration: f(Δ) is taken as Δ (A = 1, Σ = 1)")
         A, f = None, FTable(np.eye(log.d), np.eye(log.d) / log.d)
     B = None
     if A is not None and not log.has_noise:
-        try:
-            B = np.atleast_2d(np.asarray(config["B"], dtype=float))
-            if B.shape != (log.d, log.q):
-                raise ValueError
-        except (KeyError, TypeError, ValueError):
+        if "B" in config:
+            B = np.asarray(config["B"], dtype=float)
+        else:
             notes.append("the log has no noise topic and no usable B: its noise cannot be recovered")
     return _Side(path=path, log=log, f=f, A=A, B=B, notes=notes)
 

@@ -382,12 +382,6 @@ def replay_config(
             f"the configuration of {where} has no {', '.join(missing)}: replay cannot rebuild the loop"
             + (" (give the gain with --K)" if missing == ["K"] else "")
         )
-    try:
-        A = np.atleast_2d(np.asarray(config["A"], dtype=float))
-    except (TypeError, ValueError) as exc:
-        raise LogError(f"the configuration of {where} has an A that is not a matrix: {config['A']!r}") from exc
-    if A.shape != (log.d, log.d):
-        raise LogError(f"the configuration of {where} has a {A.shape} A, but its messages have d = {log.d}")
     policy_text = policy if policy is not None else config.get("policy")
     if not isinstance(policy_text, str) or not policy_text:
         raise LogError(f"the configuration of {where} names no policy; give one with --policy")
