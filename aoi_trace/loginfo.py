@@ -6,12 +6,11 @@ The work is done by :mod:`aoi_trace.recorders.mcap_doctor`; this module prints i
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 from pathlib import Path
 from typing import Any
 
-from aoi_trace.progress import ByteProgress, wanted
+from aoi_trace.progress import byte_progress
 from aoi_trace.recorders.mcap_doctor import check, describe
 
 EXIT_OK, EXIT_PROBLEMS = 0, 1
@@ -105,7 +104,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     for path in args.files:
         info = describe(path)
         if args.check:
-            with ByteProgress(f"check {Path(path).name}") if wanted() else contextlib.nullcontext() as progress:
+            with byte_progress(f"check {Path(path).name}") as progress:
                 result = check(path, progress=progress)
             info["problems"], info["notes"] = result.problems, result.notes
             if result.problems:

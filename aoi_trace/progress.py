@@ -6,6 +6,7 @@ warnings and errors); ``--quiet`` turns the bar off on a terminal too.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from typing import Any
 
@@ -46,3 +47,8 @@ class ByteProgress:
             if exc_type is None:  # the walk reports where each chunk starts: the end is the total
                 self._bar.update(self._bar.total - self._bar.n)
             self._bar.close()
+
+
+def byte_progress(desc: str) -> ByteProgress | contextlib.nullcontext[None]:
+    """A :class:`ByteProgress` when a bar is wanted, else a context that gives None (no callback)."""
+    return ByteProgress(desc) if wanted() else contextlib.nullcontext()

@@ -4,16 +4,15 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 from pathlib import Path
 
-from aoi_trace.progress import ByteProgress, wanted
+from aoi_trace.progress import byte_progress
 from aoi_trace.recorders.mcap_doctor import recover
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    with ByteProgress(f"recover {Path(args.input).name}") if wanted() else contextlib.nullcontext() as progress:
+    with byte_progress(f"recover {Path(args.input).name}") as progress:
         res = recover(Path(args.input), Path(args.output), force=args.force, progress=progress)
     if args.json:
         print(
