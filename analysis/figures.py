@@ -1,4 +1,4 @@
-"""The paper's figures: Fig. 2 (the waits g(y)) and Fig. 3 (J against p), as PNG or SVG."""
+"""Analyze → figures: the paper's Fig. 2 (the waits g(y)) and Fig. 3 (J against p), and a sweep's columns."""
 
 from __future__ import annotations
 
@@ -105,3 +105,88 @@ def figure_error_vs_p(
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+# ---------------------------------------------------------------------------- figure sweep
+
+LABELS = {
+    "p": "p (success probability per slot; E[Y] = 1/p)",
+    "A": "A",
+    "sigma": "Σ",
+    "max_wait": "max wait M (slots)",
+    "seed": "seed",
+    "slots": "slots",
+    "time_avg_sq_error": "time-average squared error J = (1/n) Σ ||x − x̂||²",
+    "ef_delta_empirical": "E[f(Δ)], empirical",
+    "e_delta_empirical": "E[Δ], empirical (slots)",
+    "ef_delta_renewal": "E[f(Δ)], renewal estimate",
+    "ef_delta_theory": "E[f(Δ)], theory",
+    "e_delta_theory": "E[Δ], theory (slots)",
+    "seconds": "task time (s)",
+    "cpu_seconds": "task CPU time (s)",
+}
+THEORY_OF = {
+    "time_avg_sq_error": "ef_delta_theory",
+    "ef_delta_empirical": "ef_delta_theory",
+    "e_delta_empirical": "e_delta_theory",
+}
+
+
+def _label(col: str) -> str:
+    return LABELS.get(col, col)
+
+
+def figure_sweep(df: Any, out: Path, *, x: str, y: str, hue: str | None = None, theory: bool = True) -> Any:
+    """Plot column ``y`` against ``x``, one series per value of ``hue``; returns the Figure.
+
+    Each row is a marker, with the 95 % interval of ``y`` as an error bar when the
+    ``y_ci95_low``/``_high`` columns exist; a line joins the mean over rows (seeds) at each x.
+    For a measured E[f(Δ)], E[Δ] or error column the matching theory is drawn dashed.
+    Failed rows (with an error) are left out.
+    """
+    check_figure_path(out)
+    plt = _pyplot()
+    hue = hue or None  # --hue "" is no hue
+    for col in (x, y, *([hue] if hue else [])):
+        if col not in df.columns:
+            raise ConfigError(f"no column {col!r} in the results (columns: {', '.join(map(str, df.columns))})")
+    if "error" in df.columns:
+        df = df[df["error"].isna()]
+    df = df[df[y].notna() & df[x].notna()]
+    if df.empty:
+        raise ConfigError(f"no row has both {x!r} and {y!r} (every point failed, or the columns are empty)")
+    low, high = f"{y}_ci95_low", f"{y}_ci95_high"
+    has_ci = low in df.columns and high in df.columns
+    th = THEORY_OF.get(y) if theory else None
+    th = th if th in df.columns and df[th].notna().any() else None
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    groups = [(None, df)] if hue is None else list(df.groupby(hue, sort=True, dropna=False))
+    colors = plt.cm.tab10(np.arange(len(groups)) % 10)
+    for (name, g), color in zip(groups, colors, strict=True):
+        g = g.sort_values(x)
+        label = None if hue is None else (f"{hue} = {name:g}" if isinstance(name, float) else f"{hue} = {name}")
+        yv = g[y].to_numpy(dtype=float)
+        yerr = None
+        if has_ci:
+            lo, hi = g[low].to_numpy(dtype=float), g[high].to_numpy(dtype=float)
+            yerr = np.vstack((np.nan_to_num(yv - lo), np.nan_to_num(hi - yv)))
+        ax.errorbar(g[x], yv, yerr=yerr, fmt="o", color=color, capsize=3, markersize=5, label=label)
+        mean = g.groupby(x, sort=True)[y].mean()
+        ax.plot(mean.index, mean.to_numpy(), "-", color=color, alpha=0.6, linewidth=1.2)
+        if th is not None:
+            t = g.groupby(x, sort=True)[th].first()
+            ax.plot(t.index, t.to_numpy(), "--", color=color, linewidth=1.0)
+    if th is not None:
+        ax.plot([], [], "--", color="0.3", label=f"theory ({th})")
+    if has_ci:
+        ax.plot([], [], " ", label="bars: 95 % batch-means intervals")
+    ax.set_xlabel(_label(x))
+    ax.set_ylabel(_label(y))
+    ax.set_title(f"{_label(y)} against {x}" + (f", by {hue}" if hue else ""), fontsize=10)
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=150)
+    plt.close(fig)
+    return fig

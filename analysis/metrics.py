@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.block import Block
-from aoi_trace.model import f_table
+from aoi_trace.model import FTable
 
 MIN_BATCHES = 32
 MIN_FINAL_BATCHES = 8
@@ -125,28 +125,6 @@ class BatchMeans:
             Estimate(mean=float(m), ci95_low=float(m - h), ci95_high=float(m + h), batches=k, batch_slots=batch)
             for m, h in zip(mean, half, strict=True)
         ]
-
-
-class FTable:
-    """f(Δ) from A and Σ, extended on demand as larger AoI values appear."""
-
-    def __init__(self, A: FloatArray, Sigma: FloatArray) -> None:
-        self.A, self.Sigma = A, Sigma
-        self.values = f_table(A, Sigma, 256)
-
-    def __call__(self, aoi: NDArray[np.int64]) -> FloatArray:
-        top = int(aoi.max()) if aoi.size else 0
-        if top >= self.values.size:
-            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size))
-        return self.values[aoi]
-
-    def F(self, m: NDArray[np.int64]) -> FloatArray:
-        """F(m) = Σ_{j<m} f(j)."""
-        top = int(m.max()) if m.size else 0
-        if top >= self.values.size:
-            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size))
-        cum = np.concatenate(([0.0], np.cumsum(self.values)))
-        return cum[m]
 
 
 @dataclass

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
 from aoi_trace.channels import Geometric
@@ -57,26 +55,20 @@ def table1_theory(max_wait: int = DEFAULT_MAX_WAIT) -> list[Table1Row]:
     return rows
 
 
-def table1(
-    *, slots: int = TABLE1_SLOTS, seed: int = 1, progress: Callable[[str], None] | None = None
-) -> list[Table1Row]:
-    """Table 1 from theory and from simulated, recorded and analyzed runs (their time-average ||e||²)."""
-    from aoi_trace.analysis.report import analyze_log
-    from aoi_trace.recording import record
+ErrorOf = Callable[[RunConfig, str], dict[str, float | None]]
+"""Simulate one cell (its configuration and a label) and return its time-average ||e||² estimate."""
 
+
+def table1(error_of: ErrorOf) -> list[Table1Row]:
+    """Table 1 from theory and from simulated runs: ``error_of(cfg, label)`` gives each cell's
+    time-average ||e||² (the command records each run to MCAP and analyzes the file)."""
     rows = []
-    with tempfile.TemporaryDirectory(prefix="aoi-table1-") as tmp:
-        for row in table1_theory():
-            sims = {}
-            for policy in ("zero-wait", "meas"):
-                cfg = RunConfig.build({"A": 1.0, "sigma": 1.0, "channel": Geometric(p=row.p), "policy": policy})
-                out = Path(tmp) / f"p{row.p}-{policy}.mcap"
-                if progress:
-                    progress(f"p = {row.p}, {policy}: recording {slots:,} slots")
-                record(cfg, out=out, slots=slots, seed=seed, with_noise=False)
-                sims[policy] = analyze_log(out)["time_avg_sq_error"]
-                out.unlink()
-            rows.append(Table1Row(**{**asdict(row), "zero_wait_sim": sims["zero-wait"], "meas_sim": sims["meas"]}))
+    for row in table1_theory():
+        sims = {}
+        for policy in ("zero-wait", "meas"):
+            cfg = RunConfig.build({"A": 1.0, "sigma": 1.0, "channel": Geometric(p=row.p), "policy": policy})
+            sims[policy] = error_of(cfg, f"p = {row.p}, {policy}")
+        rows.append(Table1Row(**{**asdict(row), "zero_wait_sim": sims["zero-wait"], "meas_sim": sims["meas"]}))
     return rows
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +12,7 @@ import numpy as np
 from aoi_trace.analysis.metrics import LogMetrics
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError
-from aoi_trace.progress import bar as progress_bar
+from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.theory import e_delta, ef_delta
 
@@ -32,7 +33,8 @@ def theory_of(config: dict[str, Any] | None) -> tuple[float | None, float | None
                 "channel": config["channel"],
                 "policy": config["policy"],
                 "max_wait": config.get("max_wait"),
-            }
+            },
+            log_delays=logged_transmissions,
         )
     except (AoiTraceError, KeyError, TypeError) as exc:
         return None, None, f"the theory of the logged configuration cannot be computed: {exc}"
@@ -44,8 +46,13 @@ def is_orthogonal(A: np.ndarray) -> bool:
     return bool(np.allclose(A.T @ A, np.eye(A.shape[0]), atol=1e-12))
 
 
-def analyze_log(path: str | Path, *, validate_crc: bool = True, progress: bool = False) -> dict[str, Any]:
-    """Read a log and compute every metric of ``analyze --json`` (one row); ``progress`` shows a bar."""
+def analyze_log(
+    path: str | Path, *, validate_crc: bool = True, progress: Callable[[int, int], None] | None = None
+) -> dict[str, Any]:
+    """Read a log and compute every metric of ``analyze --json`` (one row).
+
+    ``progress(slots_done, slots_total)``, if given, is called after each block.
+    """
     with open_log(path, validate_crc=validate_crc) as log:
         config = log.config
         notes: list[str] = []
@@ -55,15 +62,12 @@ def analyze_log(path: str | Path, *, validate_crc: bool = True, progress: bool =
         else:
             A, Sigma = np.array(config["A"], dtype=float), np.array(config["Sigma"], dtype=float)
         metrics = LogMetrics(A=A, Sigma=Sigma)
-        bar = progress_bar(log.slots, "slot", desc=Path(path).name) if progress else None
-        try:
-            for block in log.blocks():
-                metrics.add(block)
-                if bar is not None:
-                    bar.update(len(block))
-        finally:
-            if bar is not None:
-                bar.close()
+        done = 0
+        for block in log.blocks():
+            metrics.add(block)
+            done += len(block)
+            if progress is not None:
+                progress(done, log.slots)
         notes = list(log.warnings) + notes
     row: dict[str, Any] = {"path": str(path)}
     row.update(metrics.report())

@@ -500,34 +500,23 @@ def _is_mcap(path: Path) -> bool:
         return False  # read_delays says why
 
 
-def logged_transmissions(path: Path) -> IntArray:
-    """The transmission times Y_k of an MCAP log's ``/channel/departure`` topic, in packet order."""
-    # The one import against the layering (channels are mathematics): a trace that names a log
-    # needs the reader, imported here and only then.
-    from aoi_trace.recorders.mcap_reader import open_log
-
-    with open_log(path) as log:
-        parts = [(b.departures.packet, b.departures.transmission) for b in log.blocks()]
-    if not parts or sum(p.size for p, _ in parts) == 0:
-        raise ConfigError(f"trace: the log {path} has no departures on /channel/departure: no delays to replay")
-    packet = np.concatenate([p for p, _ in parts])
-    delays = np.concatenate([y for _, y in parts])
-    bad = np.flatnonzero(delays < 1)
-    if bad.size:
-        raise ConfigError(
-            f"trace: packet {int(packet[bad[0]])} of {path} has a transmission time of {int(delays[bad[0]])} "
-            f"slots; transmission times must be >= 1"
-        )
-    return delays
+LogDelays = Callable[[Path], IntArray]
+"""Reads the delays Y_k of an MCAP log (the log-reading layer's job, handed in by the commands)."""
 
 
-def trace(path: str, slot_ns: int | None = None) -> Trace:
-    """``trace:path=FILE[,slot_ns=…]``: the delays of a delay file or of an MCAP log, replayed in order."""
+def trace(path: str, slot_ns: int | None = None, *, log_delays: LogDelays | None = None) -> Trace:
+    """``trace:path=FILE[,slot_ns=…]``: the delays of a delay file or of an MCAP log, replayed in order.
+
+    An MCAP log's delays are read by ``log_delays`` (channels are mathematics and read no logs:
+    the commands pass :func:`aoi_trace.recorders.log_delays.logged_transmissions`).
+    """
     file = Path(path)
     if _is_mcap(file):
         if slot_ns is not None:
             raise ConfigError("trace: slot_ns applies to a delay file; an MCAP log's transmission times are in slots")
-        delays = logged_transmissions(file)
+        if log_delays is None:
+            raise ConfigError(f"trace: {path} is an MCAP log, and reading its delays needs the log reader")
+        delays = log_delays(file)
     else:
         delays = read_delays(file, slot_ns)
     return Trace(path=path, slot_ns=slot_ns, delays=delays)
@@ -572,8 +561,11 @@ _KEYS = {
 }
 
 
-def parse_channel(text: str) -> Channel:
-    """Parse a CLI channel string such as ``geometric:p=0.1`` or ``pmf:1=0.2,3=0.8``."""
+def parse_channel(text: str, *, log_delays: LogDelays | None = None) -> Channel:
+    """Parse a CLI channel string such as ``geometric:p=0.1`` or ``pmf:1=0.2,3=0.8``.
+
+    ``log_delays`` reads the delays of a ``trace:`` over an MCAP log (see :func:`trace`).
+    """
     name, _, body = text.strip().partition(":")
     name = name.strip().lower()
     if name == "pmf":
@@ -609,5 +601,5 @@ def parse_channel(text: str) -> Channel:
     if slot_ns is not None and slot_ns <= 0:
         raise ConfigError(f"{name}: slot_ns must be > 0, got {slot_ns}")
     if name == "trace":
-        return trace(kv["path"], slot_ns)
+        return trace(kv["path"], slot_ns, log_delays=log_delays)
     return empirical(kv["path"], slot_ns)

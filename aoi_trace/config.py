@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from aoi_trace.channels import Channel, parse_channel
+from aoi_trace.channels import Channel, LogDelays, parse_channel
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System
 from aoi_trace.policies import Policy, parse_policy
@@ -73,15 +73,20 @@ class RunConfig:
     terms: Renewal
 
     @classmethod
-    def build(cls, values: dict[str, Any]) -> RunConfig:
-        """Build from a dict of the keys in ``DEFAULTS`` (missing keys take their defaults)."""
+    def build(cls, values: dict[str, Any], *, log_delays: LogDelays | None = None) -> RunConfig:
+        """Build from a dict of the keys in ``DEFAULTS`` (missing keys take their defaults).
+
+        ``log_delays`` reads a ``trace:`` channel's MCAP log (see :func:`aoi_trace.channels.trace`).
+        """
         v = {**DEFAULTS, **{k: val for k, val in values.items() if val is not None}}
         unknown = set(v) - set(DEFAULTS)
         if unknown:
             raise ConfigError(f"unknown configuration key {sorted(unknown)[0]!r}")
         m = {k: (None if v[k] is None else parse_matrix(v[k], k)) for k in MATRIX_KEYS}
         system = System.build(A=m["A"], B=m["B"], sigma=m["sigma"], K=m["K"], Q=m["Q"], R=m["R"])
-        channel = v["channel"] if isinstance(v["channel"], Channel) else parse_channel(str(v["channel"]))
+        channel = v["channel"]
+        if not isinstance(channel, Channel):
+            channel = parse_channel(str(channel), log_delays=log_delays)
         try:
             max_wait = int(v["max_wait"])
         except (TypeError, ValueError, OverflowError) as exc:

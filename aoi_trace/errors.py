@@ -28,3 +28,11 @@ class LogError(AoiTraceError, ValueError):
 
 class SimulationError(AoiTraceError, ArithmeticError):
     """A simulation cannot go on (the state left the range of floating point)."""
+
+
+class ViewerError(AoiTraceError, OSError):
+    """A Rerun viewer or server cannot be started or reached."""
+
+
+class ClusterError(AoiTraceError, ConnectionError):
+    """The Dask cluster cannot be reached or has no workers."""

@@ -235,3 +235,25 @@ def f_table(A: Matrix, Sigma: Matrix, max_aoi: int, scale: float = 1.0) -> NDArr
             out[i] = np.trace(P)
     out[np.isnan(out)] = np.inf
     return out
+
+
+class FTable:
+    """f(Δ) from A and Σ, extended on demand as larger AoI values appear."""
+
+    def __init__(self, A: Matrix, Sigma: Matrix) -> None:
+        self.A, self.Sigma = A, Sigma
+        self.values = f_table(A, Sigma, 256)
+
+    def __call__(self, aoi: NDArray[np.int64]) -> Matrix:
+        top = int(aoi.max()) if aoi.size else 0
+        if top >= self.values.size:
+            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size))
+        return self.values[aoi]
+
+    def F(self, m: NDArray[np.int64]) -> Matrix:
+        """F(m) = Σ_{j<m} f(j)."""
+        top = int(m.max()) if m.size else 0
+        if top >= self.values.size:
+            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size))
+        cum = np.concatenate(([0.0], np.cumsum(self.values)))
+        return cum[m]

@@ -23,8 +23,8 @@ from pathlib import Path
 from bench_reader import bench_baseline
 
 from aoi_trace.analysis.report import analyze_log
+from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
-from aoi_trace.recording import record
 
 CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
 

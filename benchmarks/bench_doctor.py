@@ -19,10 +19,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.recorders.mcap_doctor import check, describe, recover
 from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recording import record
 
 CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
 

@@ -2,7 +2,7 @@
 
 usage: python benchmarks/bench_reader.py [--slots N] [--general-slots N] [--baseline-slots N] [--repeat N]
 
-Records one zstd log (d = 1, with noise, ``aoi_trace.recording.record``) and prints, on this
+Records one zstd log (d = 1, with noise, ``aoi_trace.commands.record.record``) and prints, on this
 machine:
 - the fast path (``open_log(...).blocks()``, CRC checks on), best of ``--repeat``, in slots/s;
 - the general path on the same file (``open_log(..., fast=False)``: per-message protobuf
@@ -27,9 +27,9 @@ from pathlib import Path
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recording import record
 
 CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
 

@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 from bench_mcap_writer import bench_baseline, encoded_messages
 
+from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
-from aoi_trace.recording import record
 from aoi_trace.simulator import concat_blocks, simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))

@@ -24,11 +24,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from aoi_trace.analysis.compare import compare_logs
 from aoi_trace.analysis.report import analyze_log
-from aoi_trace.compare import compare_logs
+from aoi_trace.commands.record import record
+from aoi_trace.commands.replay import replay_log
 from aoi_trace.config import RunConfig
-from aoi_trace.recording import record
-from aoi_trace.replay import replay_log
 
 CASE = {"A": 0.9, "channel": "geometric:p=0.2", "policy": "zero-wait"}
 

@@ -30,7 +30,7 @@ import time
 from contextlib import ExitStack
 from pathlib import Path
 
-from aoi_trace.sweep import Sweep, dask_client, load_sweep, run_point, run_sweep
+from aoi_trace.commands.sweep import Sweep, dask_client, load_sweep, run_point, run_sweep
 
 PS = (0.15, 0.2, 0.3, 0.4, 0.5, 0.6)
 POLICIES = ("zero-wait", "meas", "optimal", "constant:g=2")
@@ -51,7 +51,7 @@ def grid(tmp: Path, slots: int) -> Sweep:
 def _warm() -> None:
     """Import the package and load the simulator's compiled loop (numba), as a first task would."""
     import aoi_trace.analysis.report  # noqa: F401
-    import aoi_trace.recording  # noqa: F401
+    import aoi_trace.commands.record  # noqa: F401
     from aoi_trace.config import RunConfig
     from aoi_trace.simulator import simulate
 

@@ -3,7 +3,7 @@
 usage: python benchmarks/bench_view.py [--slots N] [--baseline-slots N] [--repeat R]
 
 Records a 10⁶-slot log (d = 1, A = 0.9, geometric:p=0.2, the exact optimum) and times
-``aoi_trace.view.view_log`` writing every slot of it (``max_points=0``: no decimation, so both
+``aoi_trace.commands.view.view_log`` writing every slot of it (``max_points=0``: no decimation, so both
 sides send the same rows) into an ``.rrd``, log reading included. The baseline sends the same
 entities and values with one ``rr.log`` call per entity per slot (``set_time`` on both timelines
 first), on the first ``--baseline-slots`` slots (the values precomputed, reading excluded), scaled
@@ -21,12 +21,12 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from aoi_trace.analysis.metrics import FTable
+from aoi_trace.model import FTable
+from aoi_trace.commands.record import record
+from aoi_trace.commands.view import Target, view_log
 from aoi_trace.config import RunConfig
 from aoi_trace.recorders import rerun_sink as rs
 from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recording import record
-from aoi_trace.view import Target, view_log
 
 CASE = {"A": 0.9, "channel": "geometric:p=0.2", "policy": "optimal"}
 

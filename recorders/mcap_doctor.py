@@ -76,7 +76,7 @@ from .mcap_reader import (
     _walk,
     open_log,
 )
-from .mcap_writer import check_output_path
+from .mcap_writer import McapRecorder, check_output_path
 from .schema import DEFAULT_SLOT_NS
 
 #: The name of the Metadata record ``recover`` adds: what it kept and dropped, from which file.
@@ -1318,7 +1318,6 @@ def _reencode(src: Path, part: Path, dropped: list[str], why: str) -> tuple[int,
     The copied data section alone (no summary) is what the reader recovers from a truncated file:
     it keeps the slots all of whose messages are there, up to the first gap.
     """
-    from .mcap_writer import McapRecorder
 
     f = _File(part)
     try:

@@ -35,19 +35,20 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
-from aoi_trace.analysis.metrics import FTable
-from aoi_trace.analysis.report import theory_of
 from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError
+from aoi_trace.model import FTable
 from aoi_trace.recorders import DEFAULT_MAX_POINTS  # rows per series above which a window is decimated
 from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
+
+if TYPE_CHECKING:
+    import rerun as rr
+    import rerun.blueprint as rrb
 
 APPLICATION_ID = "aoi-trace"
 
@@ -139,12 +140,14 @@ VIEWS: tuple[ViewSpec, ...] = (
 
 def whole_window() -> list[rrb.VisibleTimeRange]:
     """Show every slot sent (the default follows the time cursor), on both timelines."""
+    import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
     unbounded = rrb.TimeRangeBoundary.infinite
     return [rrb.VisibleTimeRange(t, start=unbounded(), end=unbounded()) for t in (TIMELINE_SLOT, TIMELINE_TIME)]
 
 
 def time_series_view(spec: ViewSpec) -> rrb.TimeSeriesView:
     """The Rerun view of one :class:`ViewSpec`, its x axis over every slot sent."""
+    import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
     unbounded = rrb.TimeRangeBoundary.infinite
     return rrb.TimeSeriesView(
         name=spec.name,
@@ -159,11 +162,13 @@ def time_series_view(spec: ViewSpec) -> rrb.TimeSeriesView:
 
 def config_view() -> rrb.TextDocumentView:
     """The configuration document, beside the plots."""
+    import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
     return rrb.TextDocumentView(name="Configuration", origin=ENTITY_CONFIG)
 
 
 def default_blueprint(views: Sequence[ViewSpec] = VIEWS) -> rrb.Blueprint:
     """The default layout: the time-series views stacked on the left, the configuration on the right."""
+    import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(*[time_series_view(v) for v in views]),
@@ -176,6 +181,7 @@ def default_blueprint(views: Sequence[ViewSpec] = VIEWS) -> rrb.Blueprint:
 
 
 def _archetype(style: LineStyle | PointStyle) -> Any:
+    import rerun as rr  # heavy (about 1 s): imported only when a view is made
     if isinstance(style, LineStyle):
         # MinMax: when the viewer itself aggregates (zoomed out), spikes stay drawn too.
         return rr.SeriesLines(
@@ -356,6 +362,10 @@ class RerunSink:
         At most this many rows per series (min/max envelope per bucket); None or 0 keeps every slot.
     source : str
         A name for the recording and the configuration document (the log's file name).
+    ef_theory, ed_theory : float or None
+        The exact E[f(Δ)] and E[Δ] of the configuration (the theory line), None where unknown.
+    theory_note : str or None
+        Why there is no theory line, shown in the configuration document.
     """
 
     def __init__(
@@ -367,6 +377,9 @@ class RerunSink:
         window: tuple[int, int],
         max_points: int | None = DEFAULT_MAX_POINTS,
         source: str = "aoi-trace",
+        ef_theory: float | None = None,
+        ed_theory: float | None = None,
+        theory_note: str | None = None,
     ) -> None:
         start, end = window
         if end <= start:
@@ -378,7 +391,7 @@ class RerunSink:
         else:  # as analyze does: f(Δ) = Δ
             A, Sigma = np.eye(d), np.eye(d) / d
         self.f = FTable(np.atleast_2d(A), np.atleast_2d(Sigma))
-        self.ef_theory, self.ed_theory, why = theory_of(config)
+        self.ef_theory, self.ed_theory, why = ef_theory, ed_theory, theory_note
         self.stats = SinkStats(bucket=bucket_slots(end - start, max_points))
         self._sum_sq = 0.0
         self._sum_f = 0.0
@@ -393,6 +406,7 @@ class RerunSink:
 
     # ----------------------------------------------------------------- static part
     def _log_static(self, config: dict[str, Any] | None, source: str, why: str | None) -> None:
+        import rerun as rr  # heavy (about 1 s): imported only when a view is made
         self.rec.send_recording_name(source)
         for entity, style in styles(self.d).items():
             self.rec.log(entity, _archetype(style), static=True)
@@ -413,6 +427,7 @@ class RerunSink:
 
     # ----------------------------------------------------------------- columns
     def _send(self, entity: str, slots: Int64Array, values: Float64Array) -> None:
+        import rerun as rr  # heavy (about 1 s): imported only when a view is made
         if slots.size == 0:
             return
         self.rec.send_columns(

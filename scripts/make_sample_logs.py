@@ -8,7 +8,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from aoi_trace.cli import main
+from aoi_trace.commands.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from aoi_trace.cli import main
+from aoi_trace.commands.cli import main
 
 CLI = str(Path(sys.executable).parent / "aoi-trace")
 

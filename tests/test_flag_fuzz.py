@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from aoi_trace.cli import build_parser, main
+from aoi_trace.commands.cli import build_parser, main
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_logs" / "d1_meas.mcap"
 HOSTILE = ["-1", "0", "nan", "inf", "1e400", "abc", "9" * 5000, "", "/nonexistent/x", "[[1, 2]]"]

@@ -18,7 +18,7 @@ import pytest
 from test_mcap_reader import assert_blocks_equal, read_all
 
 import aoi_trace.kernel
-from aoi_trace.cli import main
+from aoi_trace.commands.cli import main
 
 CLI = str(Path(sys.executable).parent / "aoi-trace")
 FLAGS = ["--A", "0.9", "--channel", "geometric:p=0.2", "--policy", "optimal", "--slots", "300", "--seed", "4"]

@@ -32,7 +32,7 @@ from test_mcap_reader import (
     write_other,
 )
 
-from aoi_trace.cli import main
+from aoi_trace.commands.cli import main
 from aoi_trace.recorders import schema as sc
 from aoi_trace.recorders.mcap_doctor import RECOVERY_METADATA_NAME, check, describe, recover
 from aoi_trace.recorders.mcap_reader import _File, _scan

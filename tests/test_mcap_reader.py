@@ -26,12 +26,12 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from aoi_trace.block import Block
+from aoi_trace.commands.record import log_config, record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError, LogError
 from aoi_trace.recorders import schema as sc
 from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.recorders.mcap_writer import McapRecorder
-from aoi_trace.recording import log_config, record
 from aoi_trace.simulator import concat_blocks, simulate
 
 SAMPLE_LOGS = sorted((Path(__file__).resolve().parent.parent / "sample_logs").glob("*.mcap"))
@@ -442,7 +442,7 @@ def test_config_values_a_consumer_would_misread_are_dropped_with_a_note(
 ) -> None:
     """Before, analyze and view fed a logged Σ of [[-1]] or {"a": 1} to numpy (a traceback), view an
     slot_ns of 1e308 to int(), replay a seed of -1 to numpy's SeedSequence."""
-    from aoi_trace.cli import main
+    from aoi_trace.commands.cli import main
 
     want = concat_blocks(list(sim_blocks(1, False, 500, 500)))
     path = write_other(tmp_path / "hostile.mcap", want, config=HOSTILE_CONFIG)

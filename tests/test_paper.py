@@ -7,7 +7,7 @@ import json
 import pytest
 
 from aoi_trace.analysis.paper import PAPER_TABLE1
-from aoi_trace.cli import main
+from aoi_trace.commands.cli import main
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

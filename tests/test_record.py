@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from oracle import oracle
 
-from aoi_trace.cli import main
+from aoi_trace.commands.cli import main
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
 from aoi_trace.recorders.mcap_reader import open_log

@@ -24,18 +24,20 @@ import pytest
 from conftest import f_by_powers
 from mcap.writer import Writer
 
+from aoi_trace.analysis.compare import compare_readers, paired_ratio_difference
+from aoi_trace.analysis.draws import slot_noise
 from aoi_trace.analysis.metrics import BatchMeans, t_quantile_975
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.block import Block
 from aoi_trace.channels import ChannelWarning, Trace, parse_channel, read_delays
-from aoi_trace.cli import main
-from aoi_trace.compare import compare_readers, paired_ratio_difference
+from aoi_trace.commands.cli import main
+from aoi_trace.commands.record import log_config, record
+from aoi_trace.commands.replay import LogDraws, replay_log
 from aoi_trace.config import RunConfig
 from aoi_trace.recorders import schema as sc
+from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.recorders.mcap_writer import McapRecorder
-from aoi_trace.recording import log_config, record
-from aoi_trace.replay import LogDraws, replay_log, slot_noise
 from aoi_trace.simulator import concat_blocks, simulate
 from aoi_trace.theory import ef_delta
 
@@ -330,10 +332,12 @@ def test_replay_round_trip_over_a_trace_continues_the_trace(tmp_path: Path) -> N
 
 def test_trace_channel_from_an_mcap_logs_departures() -> None:
     src = SAMPLES / "d1_zero_wait.mcap"
-    ch = parse_channel(f"trace:path={src}")
+    ch = parse_channel(f"trace:path={src}", log_delays=logged_transmissions)
     want, _ = read_all(src)
     np.testing.assert_array_equal(ch.delays, want.departures.transmission)
-    cfg = RunConfig.build({"A": 1.0, "channel": f"trace:path={src}", "policy": "zero-wait"})
+    cfg = RunConfig.build(
+        {"A": 1.0, "channel": f"trace:path={src}", "policy": "zero-wait"}, log_delays=logged_transmissions
+    )
     with pytest.warns(ChannelWarning, match=f"packets from {ch.delays.size + 1} on"):  # the simulator draws ahead
         got = concat_blocks(list(simulate(cfg, slots=len(want), seed=99)))
     # zero-wait on the log's own delays schedules its departures again

@@ -20,11 +20,12 @@ import pytest
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 
+from aoi_trace.analysis.figures import figure_sweep
 from aoi_trace.analysis.report import analyze_log, flat  # noqa: E402
-from aoi_trace.cli import main  # noqa: E402
+from aoi_trace.commands.cli import main  # noqa: E402
+from aoi_trace.commands.sweep import load_sweep  # noqa: E402
 from aoi_trace.config import RunConfig  # noqa: E402
 from aoi_trace.errors import ConfigError  # noqa: E402
-from aoi_trace.sweep import figure_sweep, load_sweep  # noqa: E402
 from aoi_trace.theory import e_delta, ef_delta  # noqa: E402
 
 # The intervals are 95 % batch-means intervals (Student t on 32-64 batches); the theory must lie
@@ -40,7 +41,7 @@ def _env(**extra: str) -> dict[str, str]:
 
 def _cli(*args: str, env: dict[str, str] | None = None, timeout: float = 120) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "aoi_trace.cli", *args],
+        [sys.executable, "-m", "aoi_trace.commands.cli", *args],
         capture_output=True,
         text=True,
         env=env or _env(),
@@ -171,7 +172,7 @@ def test_an_interrupted_sweep_reruns_only_the_missing_points(cluster, tmp_path, 
     spec = _write(tmp_path / "sweep.toml", INTERRUPT_SWEEP)
     out = tmp_path / "results.parquet"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "aoi_trace.cli", "sweep", str(spec), "-o", str(out)],
+        [sys.executable, "-m", "aoi_trace.commands.cli", "sweep", str(spec), "-o", str(out)],
         env=_env(DASK_SCHEDULER_ADDRESS=cluster["address"]),  # the cluster from the environment
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

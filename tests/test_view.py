@@ -22,14 +22,15 @@ from conftest import f_by_powers
 from rerun.chunk import RrdReader
 from test_mcap_reader import CASES, json_config, write_other
 
-from aoi_trace.cli import main
+from aoi_trace.commands.cli import main
+from aoi_trace.commands.record import log_config, record
+from aoi_trace.commands.view import Target, live_view, save_rrd
 from aoi_trace.config import RunConfig
 from aoi_trace.recorders import rerun_sink as rs
 from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recording import log_config, record
+from aoi_trace.recorders.rerun_viewer import rerun_binary
 from aoi_trace.simulator import concat_blocks
 from aoi_trace.theory import e_delta, ef_delta
-from aoi_trace.view import Target, live_view, rerun_binary, save_rrd
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE_D2 = ROOT / "sample_logs" / "d2_optimal.mcap"
@@ -479,7 +480,7 @@ def test_web_viewer_draws_the_aoi_in_a_headless_browser(tmp_path):
         )
     sync_api = pytest.importorskip("playwright.sync_api", reason="the Python playwright package is not installed")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "aoi_trace.cli", "view", str(SAMPLE_D1), "--serve", "--slots", "0:3000"],
+        [sys.executable, "-m", "aoi_trace.commands.cli", "view", str(SAMPLE_D1), "--serve", "--slots", "0:3000"],
         stdout=subprocess.PIPE,
         stderr=(tmp_path / "serve.err").open("w"),
         text=True,
@@ -543,7 +544,7 @@ def test_web_viewer_draws_the_aoi_in_a_headless_browser(tmp_path):
 
 
 def test_connect_streams_to_a_running_viewer(capsys):
-    from aoi_trace.view import ServedViewer
+    from aoi_trace.recorders.rerun_viewer import ServedViewer
 
     viewer = ServedViewer()  # the Rerun binary's gRPC server, on 127.0.0.1
     try:

@@ -43,10 +43,7 @@ null.
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -54,7 +51,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from aoi_trace.analysis.draws import aligned, sha256_of, slot_noise
+from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES, BatchMeans, FTable, t_quantile_975
+from aoi_trace.analysis.report import format_estimate, theory_of
 from aoi_trace.errors import LogError
+from aoi_trace.recorders.mcap_reader import open_log
 
 if TYPE_CHECKING:
     from aoi_trace.analysis.metrics import BatchMeans, FTable
@@ -110,7 +111,6 @@ def _num(x: float) -> float | None:
 # --------------------------------------------------------------------------- interval arithmetic
 def _merges(batch_length: int, batches: int, events_per_unit: float) -> int:
     """How often to merge adjacent batches so each spans DEPARTURES_PER_BATCH events (analyze's rule)."""
-    from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES
 
     merges, per_batch = 0, events_per_unit * batch_length
     while per_batch < DEPARTURES_PER_BATCH and batches // 2 >= MIN_FINAL_BATCHES:
@@ -128,7 +128,6 @@ def _batch_sums(bm: BatchMeans, events_per_unit: float) -> tuple[FloatArray, int
 
 
 def _half(se: float, dof: float) -> float:
-    from aoi_trace.analysis.metrics import t_quantile_975
 
     if not (dof >= 1 and math.isfinite(se)):
         return math.nan
@@ -212,7 +211,6 @@ class _Side:
 
 
 def _side(path: Path, log: LogReader) -> _Side:
-    from aoi_trace.analysis.metrics import FTable
 
     config = log.config or {}  # checked by the reader: A, Sigma and B, where present, have the messages' shapes
     notes = list(log.warnings)
@@ -232,7 +230,6 @@ def _side(path: Path, log: LogReader) -> _Side:
 
 
 def _slot_rows(side: _Side) -> Any:
-    from aoi_trace.replay import slot_noise
 
     for block, w in slot_noise(side.log, side.A, side.B, last=math.nan):
         e = block.x - block.x_hat
@@ -266,7 +263,6 @@ def _noise_agrees(wa: FloatArray, wb: FloatArray, exact: bool) -> tuple[bool, in
 # --------------------------------------------------------------------------- the comparison
 def compare_logs(first: str | Path, second: str | Path, *, validate_crc: bool = True) -> dict[str, Any]:
     """Compare two logs: every key of ``compare --json`` (see the module docstring)."""
-    from aoi_trace.recorders.mcap_reader import open_log
 
     with open_log(first, validate_crc=validate_crc) as log_a, open_log(second, validate_crc=validate_crc) as log_b:
         return compare_readers(log_a, log_b)
@@ -275,9 +271,6 @@ def compare_logs(first: str | Path, second: str | Path, *, validate_crc: bool = 
 def compare_readers(log_a: LogReader, log_b: LogReader) -> dict[str, Any]:
     """:func:`compare_logs` on two open logs (anything with a LogReader's ``path``, ``config``, ``d``,
     ``q``, ``has_noise``, ``slots``, ``warnings`` and ``blocks()``: each log is read twice)."""
-    from aoi_trace.analysis.metrics import BatchMeans
-    from aoi_trace.analysis.report import theory_of
-    from aoi_trace.replay import aligned
 
     pa, pb = Path(log_a.path), Path(log_b.path)
     a, b = _side(pa, log_a), _side(pb, log_b)
@@ -398,7 +391,6 @@ def _estimate(e: _MeanSE) -> dict[str, float | None]:
 
 def _relation(pa: Path, pb: Path, config_a: dict[str, Any], config_b: dict[str, Any]) -> str | None:
     """What the replay_of metadata says about the two logs (hashes read only when there is some)."""
-    from aoi_trace.replay import sha256_of
 
     of_a, of_b = config_a.get("replay_of"), config_b.get("replay_of")
     if isinstance(of_b, dict) and of_b.get("sha256") == sha256_of(pa):
@@ -413,7 +405,6 @@ def _relation(pa: Path, pb: Path, config_a: dict[str, Any], config_b: dict[str, 
 # --------------------------------------------------------------------------- the command
 def format_comparison(rep: dict[str, Any]) -> str:
     """A readable report of :func:`compare_logs`."""
-    from aoi_trace.analysis.report import format_estimate
 
     lines = []
     for key in ("first", "second"):
@@ -481,34 +472,3 @@ def format_comparison(rep: dict[str, Any]) -> str:
 
 def _g(x: float | None) -> str:
     return "—" if x is None else f"{x:+.6g}"
-
-
-def cmd_compare(args: argparse.Namespace) -> int:
-    rep = compare_logs(args.first, args.second, validate_crc=not args.no_crc)
-    for w in rep["warnings"]:
-        print(f"aoi-trace: warning: {w}", file=sys.stderr)
-    if args.json:
-        print(json.dumps(rep))
-    else:
-        print(format_comparison(rep))
-    return 0
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "compare",
-        help="the difference of two logs' squared error and E[f(Δ)], paired when they share their draws",
-        description="Compare two logs (second minus first): the time-average squared estimation error and "
-        "E[f(Δ)], each with a 95 % interval, and which is better. When the logs share their noise (slot by slot) "
-        "and transmission times (packet by packet) — a log and its `aoi-trace replay`, or two records with the "
-        "same seed and channel — the differences are paired: the squared error slot by slot, E[f(Δ)] cycle by "
-        "cycle (both runs' cycle k see the same Y_{k-1} and Y_k), with intervals from paired batch means (a "
-        "delta-method interval for the ratio estimate of E[f(Δ)]); these are far narrower than the unpaired "
-        "intervals, which are shown beside them. Otherwise the command says so and compares unpaired (Welch). "
-        "'better' is decided on E[f(Δ)].",
-    )
-    p.add_argument("first", metavar="A.mcap", help="the first log")
-    p.add_argument("second", metavar="B.mcap", help="the second log (differences are B - A)")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--no-crc", action="store_true", help="skip the chunk CRC checks")
-    p.set_defaults(func=cmd_compare)

@@ -6,19 +6,29 @@ Every :class:`~aoi_trace.errors.AoiTraceError` becomes one sentence on stderr an
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import sys
+import tempfile
 import warnings
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from aoi_trace import __version__, progress
+from aoi_trace import __version__
+from aoi_trace.analysis import figures
+from aoi_trace.analysis.paper import TABLE1_SLOTS, format_table1, table1
+from aoi_trace.analysis.report import CSV_COLUMNS, analyze_log, flat, format_row
+from aoi_trace.commands import compare, info, progress, recover, replay, sweep, view
+from aoi_trace.commands.record import log_config, record
+from aoi_trace.commands.view import live_view, save_rrd
 from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml, seed_arg
 from aoi_trace.errors import AoiTraceError, ConfigError
 from aoi_trace.model import excited_spectral_radius, spectral_radius
+from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.theory import e_delta, ef_delta
 
 EXIT_OK, EXIT_USAGE = 0, 2
@@ -58,7 +68,7 @@ def run_config(args: argparse.Namespace) -> RunConfig:
         flag = getattr(args, key)
         if flag is not None:
             values[key] = flag
-    return RunConfig.build(values)
+    return RunConfig.build(values, log_delays=logged_transmissions)
 
 
 def _number(x: float) -> float | None:
@@ -129,10 +139,6 @@ def cmd_policy(args: argparse.Namespace) -> int:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from aoi_trace.recording import record
-
     if args.slots < 1:
         raise ConfigError(f"--slots must be >= 1, got {args.slots}")
     if args.slot_ns < 1:
@@ -141,9 +147,6 @@ def cmd_record(args: argparse.Namespace) -> int:
     show = progress.wanted(args.quiet)
     session = None
     if args.view:
-        from aoi_trace.recording import log_config
-        from aoi_trace.view import live_view
-
         config = log_config(cfg, seed=args.seed, slots=args.slots, slot_ns=args.slot_ns)
         session = live_view(config, d=cfg.system.d, slots=args.slots)
         if session.url:
@@ -205,14 +208,11 @@ def _say(message: str) -> None:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    import csv
-
-    from aoi_trace.analysis.report import CSV_COLUMNS, analyze_log, flat, format_row
-
     rows, failed = [], False
     for path in args.files:
         try:
-            row = analyze_log(path, validate_crc=not args.no_crc, progress=progress.wanted())
+            with progress.byte_progress(Path(path).name, unit="slot") as bar:
+                row = analyze_log(path, validate_crc=not args.no_crc, progress=bar)
         except AoiTraceError as exc:
             where = "" if str(path) in str(exc) else f"{path}: "  # the reader's sentences name the file
             print(f"aoi-trace: error: {where}{exc}", file=sys.stderr)
@@ -235,12 +235,33 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return EXIT_USAGE if failed else EXIT_OK
 
 
-def cmd_table(args: argparse.Namespace) -> int:
-    from aoi_trace.analysis.paper import format_table1, table1
+def recorded_error(
+    tmp: Path, *, slots: int = TABLE1_SLOTS, seed: int = 1
+) -> Callable[[RunConfig, str], dict[str, float | None]]:
+    """Table 1's simulated cells: record each run to an MCAP log in ``tmp``, analyze the file, delete it."""
 
+    def error_of(cfg: RunConfig, label: str) -> dict[str, float | None]:
+        _say(f"{label}: recording {slots:,} slots")
+        out = tmp / "cell.mcap"
+        record(cfg, out=out, slots=slots, seed=seed, with_noise=False, force=True)
+        try:
+            estimate: dict[str, float | None] = analyze_log(out)["time_avg_sq_error"]
+        finally:
+            out.unlink()
+        return estimate
+
+    return error_of
+
+
+def _table1(slots: int, seed: int) -> list[Any]:
+    with tempfile.TemporaryDirectory(prefix="aoi-table1-") as tmp:
+        return table1(recorded_error(Path(tmp), slots=slots, seed=seed))
+
+
+def cmd_table(args: argparse.Namespace) -> int:
     if args.slots < 1000:
         raise ConfigError(f"--slots must be >= 1000, got {args.slots}")
-    rows = table1(slots=args.slots, seed=args.seed, progress=_say)
+    rows = _table1(args.slots, args.seed)
     if args.json:
         print(json.dumps([r.to_json() for r in rows]))
     else:
@@ -249,10 +270,6 @@ def cmd_table(args: argparse.Namespace) -> int:
 
 
 def cmd_figure(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from aoi_trace.analysis import figures
-
     out = Path(args.output)
     if args.figure == "waits":
         figures.figure_waits(out)
@@ -263,14 +280,6 @@ def cmd_figure(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from aoi_trace.analysis import figures
-    from aoi_trace.analysis.paper import format_table1, table1
-    from aoi_trace.analysis.report import analyze_log, format_row
-    from aoi_trace.recording import record
-    from aoi_trace.view import save_rrd
-
     runs = Path(args.runs)
     runs.mkdir(parents=True, exist_ok=True)
     print(f"The paper's case A = 1, Σ = 1, geometric:p=0.1, {args.slots:,} slots per policy, logs in {runs}/\n")
@@ -281,7 +290,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(format_row(analyze_log(out)))
         rrd = save_rrd(out, out.with_suffix(".rrd"))
         print(f"  Rerun recording: {rrd} (open it with: rerun {rrd})\n")
-    print(format_table1(table1(slots=args.table_slots, seed=1, progress=_say)) + "\n")
+    print(format_table1(_table1(args.table_slots, 1)) + "\n")
     for name, make in (("waits", figures.figure_waits), ("error-vs-p", figures.figure_error_vs_p)):
         path = runs / f"{name}.png"
         make(path)
@@ -291,7 +300,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     # imported here, not at the top: they import the recorders, which the theory commands do not need
-    from aoi_trace import compare, loginfo, recover, replay, sweep, view
 
     parser = argparse.ArgumentParser(
         prog="aoi-trace",
@@ -421,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--table-slots", type=int, default=500_000, help="slots per Table 1 run (default 500000)")
     p.set_defaults(func=cmd_demo)
 
-    for module in (view, replay, compare, sweep, loginfo, recover):  # commands in modules of their own
+    for module in (view, replay, compare, sweep, info, recover):  # commands in modules of their own
         module.add_parser(sub)
     return parser
 

@@ -7,7 +7,7 @@ import argparse
 import json
 from pathlib import Path
 
-from aoi_trace.progress import byte_progress
+from aoi_trace.commands.progress import byte_progress
 from aoi_trace.recorders.mcap_doctor import recover
 
 

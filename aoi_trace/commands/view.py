@@ -15,34 +15,34 @@ Without a target: spawn where a display exists, otherwise save ``FILE.rrd`` next
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
-import shutil
-import signal
-import socket
-import subprocess
 import sys
-import tempfile
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
-from urllib.parse import quote, urlsplit
+from urllib.parse import urlsplit
 
+from aoi_trace.analysis.report import theory_of
 from aoi_trace.block import Block
-from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
-from aoi_trace.progress import bar as progress_bar
-from aoi_trace.progress import wanted
+from aoi_trace.commands.progress import bar as progress_bar
+from aoi_trace.commands.progress import wanted
+from aoi_trace.commands.record import sigterm_as_interrupt
+from aoi_trace.errors import ConfigError, RecordError, ViewerError
+from aoi_trace.recorders import DEFAULT_MAX_POINTS
+from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.rerun_sink import APPLICATION_ID, RerunSink, default_blueprint
+from aoi_trace.recorders.rerun_viewer import (
+    LOCALHOST,
+    ServedViewer,
+    has_display,
+    parse_connect_url,
+    reachable,
+    rerun_binary,
+)
 
 TargetKind = Literal["save", "spawn", "serve", "connect"]
-LOCALHOST = "127.0.0.1"
-_VIEWER_START_TIMEOUT = 30.0  # seconds for the Rerun binary to open its ports
 _FLUSH_TIMEOUT = 120.0
-
-
-class ViewerError(AoiTraceError, OSError):
-    """A Rerun viewer or server cannot be started or reached."""
 
 
 # --------------------------------------------------------------------------- targets
@@ -74,13 +74,6 @@ class Target:
     force: bool = False
 
 
-def has_display() -> bool:
-    """Whether a native viewer window can open here."""
-    if sys.platform in ("darwin", "win32"):
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
 def default_rrd_path(log_path: str | os.PathLike[str]) -> Path:
     """``run.mcap`` -> ``run.rrd``, next to the log."""
     return Path(log_path).with_suffix(".rrd")
@@ -110,148 +103,6 @@ def parse_slots(text: str | None) -> tuple[int | None, int | None]:
     if start is not None and end is not None and end <= start:
         raise ConfigError(f"--slots {text}: the end must be greater than the start")
     return start, end
-
-
-def parse_connect_url(url: str) -> str:
-    """Check a ``--connect`` URL: ``rerun+http://HOST:PORT/proxy`` (or rerun://, rerun+https://)."""
-    parts = urlsplit(url)
-    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname or parts.path != "/proxy":
-        raise ConfigError(f"--connect needs a Rerun gRPC URL such as rerun+http://127.0.0.1:9876/proxy, got {url!r}")
-    return url
-
-
-def _reachable(host: str, port: int, timeout: float = 1.0) -> bool:
-    try:
-        with socket.create_connection((host, port), timeout=timeout):
-            return True
-    except OSError:
-        return False
-
-
-def _free_port(bind: str) -> int:
-    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        s.bind((bind, 0))
-        return int(s.getsockname()[1])
-
-
-def _url_host(bind: str) -> str:
-    if bind in ("0.0.0.0", "::", ""):
-        return LOCALHOST
-    return f"[{bind}]" if ":" in bind else bind
-
-
-def rerun_binary() -> str:
-    """The Rerun viewer binary itself (not the ``rerun`` console script, a Python wrapper around it)."""
-    spec = importlib.util.find_spec("rerun_cli")
-    if spec is not None and spec.origin:
-        exe = Path(spec.origin).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
-        if exe.is_file():
-            return str(exe)
-    found = shutil.which("rerun")
-    if found is None:
-        raise ViewerError("the Rerun viewer is not installed (pip install rerun-sdk)")
-    return found
-
-
-# --------------------------------------------------------------------------- the served viewer
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child
-    """Linux: the viewer gets SIGTERM if aoi-trace dies, so a killed parent leaves no server behind."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        try:
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-        except OSError:
-            pass
-
-
-class ServedViewer:
-    """The Rerun binary hosting the web viewer and a gRPC server (``rerun --serve-web``).
-
-    It runs in its own process group, so Ctrl-C in the terminal reaches aoi-trace only, which
-    then stops the viewer; :meth:`stop` ends the whole group.
-    """
-
-    def __init__(self, *, bind: str = LOCALHOST, grpc_port: int = 0, web_port: int = 0) -> None:
-        self.bind = bind
-        self.grpc_port = grpc_port or _free_port(bind)
-        self.web_port = web_port or _free_port(bind)
-        host = _url_host(bind)
-        self.grpc_url = f"rerun+http://{host}:{self.grpc_port}/proxy"
-        self.url = f"http://{host}:{self.web_port}/?url={quote(self.grpc_url, safe=':/')}"
-        self._log = tempfile.TemporaryFile()
-        cmd = [
-            rerun_binary(),
-            "--serve-web",
-            "--bind",
-            bind,
-            "--port",
-            str(self.grpc_port),
-            "--web-viewer-port",
-            str(self.web_port),
-        ]
-        try:
-            self.process = subprocess.Popen(
-                cmd,
-                stdin=subprocess.DEVNULL,
-                stdout=self._log,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,  # noqa: PLW1509
-            )
-        except OSError as exc:
-            raise ViewerError(f"cannot start the Rerun viewer {cmd[0]}: {exc.strerror or exc}") from exc
-        try:
-            self._wait_ready(host.strip("[]"))
-        except BaseException:
-            self.stop()
-            raise
-
-    def _wait_ready(self, host: str) -> None:
-        deadline = time.monotonic() + _VIEWER_START_TIMEOUT
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise ViewerError(
-                    f"the Rerun viewer exited with status {self.process.returncode} on start: {self._last_line()}"
-                )
-            if _reachable(host, self.grpc_port, 0.2) and _reachable(host, self.web_port, 0.2):
-                return
-            time.sleep(0.1)
-        raise ViewerError(
-            f"the Rerun viewer did not open ports {self.grpc_port} and {self.web_port} "
-            f"within {_VIEWER_START_TIMEOUT:.0f} s"
-        )
-
-    def _last_line(self) -> str:
-        self._log.seek(0)
-        lines = [ln for ln in self._log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
-        return lines[-1].strip() if lines else "no output"
-
-    def wait(self) -> None:
-        """Serve until Ctrl-C or SIGTERM (or until the viewer exits), then stop the viewer."""
-        from aoi_trace.recording import sigterm_as_interrupt
-
-        try:
-            with sigterm_as_interrupt():
-                self.process.wait()
-        except KeyboardInterrupt:
-            pass
-        finally:
-            self.stop()
-
-    def stop(self) -> None:
-        """End the viewer's process group (SIGTERM, then SIGKILL after 5 s)."""
-        if self.process.poll() is None:
-            try:
-                os.killpg(self.process.pid, signal.SIGTERM)
-                self.process.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.process.pid, signal.SIGKILL)
-                self.process.wait()
-            except ProcessLookupError:
-                pass
-        self._log.close()
 
 
 # --------------------------------------------------------------------------- a viewing session
@@ -333,7 +184,6 @@ class ViewSession:
     ) -> None:
         import rerun as rr
 
-        from aoi_trace.recorders.rerun_sink import APPLICATION_ID, RerunSink, default_blueprint
 
         self.target, self.max_points = target, max_points
         self.viewer: ServedViewer | None = None
@@ -355,12 +205,16 @@ class ViewSession:
             url = parse_connect_url(target.url or "")
             parts = urlsplit(url)
             port = parts.port or (443 if parts.scheme in ("rerun", "rerun+https") else 80)
-            if not _reachable(parts.hostname or LOCALHOST, port):
+            if not reachable(parts.hostname or LOCALHOST, port):
                 raise ViewerError(f"no Rerun viewer is listening at {url} (start one with `rerun`, or use --spawn)")
             self.url = url
             self.rec.connect_grpc(url, default_blueprint=blueprint)
         try:
-            self.sink = RerunSink(self.rec, config=config, d=d, window=window, max_points=max_points, source=source)
+            ef_theory, ed_theory, note = theory_of(config)
+            self.sink = RerunSink(
+                self.rec, config=config, d=d, window=window, max_points=max_points, source=source,
+                ef_theory=ef_theory, ed_theory=ed_theory, theory_note=note,
+            )
         except BaseException:
             self.close()
             raise
@@ -401,7 +255,7 @@ class ViewSession:
         self.close()
 
     def on_block(self, block: Block) -> None:
-        """The callback for ``aoi_trace.recording.record(..., on_block=...)``."""
+        """The callback for ``aoi_trace.commands.record.record(..., on_block=...)``."""
         self.add(block)
 
     def close(self) -> None:
@@ -443,8 +297,6 @@ def view_log(
 
     Returns the result and the session; for ``serve``, call ``session.wait()`` to keep serving.
     """
-    from aoi_trace.recorders import DEFAULT_MAX_POINTS
-    from aoi_trace.recorders.mcap_reader import open_log
 
     path = Path(log_path)
     if max_points is None:
@@ -516,7 +368,7 @@ def live_view(
     Parameters
     ----------
     config : dict
-        The run's ``aoi_trace.config`` (``aoi_trace.recording.log_config(cfg, seed=, slots=, slot_ns=)``).
+        The run's ``aoi_trace.config`` (``aoi_trace.commands.record.log_config(cfg, seed=, slots=, slot_ns=)``).
     d : int
         State dimension (``cfg.system.d``).
     slots : int
@@ -530,7 +382,6 @@ def live_view(
     After the run, ``session.finish()`` flushes; for a served viewer ``session.wait()`` then serves
     until Ctrl-C. On an error, ``session.close()``.
     """
-    from aoi_trace.recorders import DEFAULT_MAX_POINTS
 
     if slots < 1:
         raise ConfigError(f"slots must be >= 1, got {slots}")
@@ -551,7 +402,6 @@ def _size(path: Path) -> str:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from aoi_trace.recording import sigterm_as_interrupt
 
     with sigterm_as_interrupt():  # SIGTERM cleans up as Ctrl-C does: no .partial, no viewer left running
         return _view(args)
@@ -574,7 +424,6 @@ def _view(args: argparse.Namespace) -> int:
     if target.kind != "serve" and (args.bind != LOCALHOST or args.grpc_port or args.web_port):
         raise ConfigError("--bind, --grpc-port and --web-port only apply with --serve")
 
-    from aoi_trace.recorders import DEFAULT_MAX_POINTS
 
     max_points = DEFAULT_MAX_POINTS if args.max_points is None else args.max_points
     result, session = view_log(args.file, target, slots=slots, max_points=max_points, progress=wanted())
@@ -629,7 +478,6 @@ def _max_points(text: str) -> int:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Register ``aoi-trace view``."""
-    from aoi_trace.recorders import DEFAULT_MAX_POINTS
 
     p = sub.add_parser(
         "view",

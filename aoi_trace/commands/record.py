@@ -20,9 +20,9 @@ from typing import Any
 
 from aoi_trace import __version__
 from aoi_trace.block import Block
+from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, RecordError
-from aoi_trace.progress import bar as progress_bar
 from aoi_trace.recorders.mcap_writer import Compression, McapRecorder, check_log_time, check_output_path
 from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 from aoi_trace.simulator import simulate

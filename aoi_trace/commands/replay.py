@@ -27,30 +27,29 @@ a log without a usable channel in its configuration then fails before anything i
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import time
 import warnings
-from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from aoi_trace.config import seed_arg
+from aoi_trace.analysis.draws import RowQueue, sha256_of, slot_noise
+from aoi_trace.block import Block
+from aoi_trace.channels import Channel, Trace, parse_channel, trace
+from aoi_trace.commands.progress import wanted
+from aoi_trace.commands.record import DEFAULT_SLOT_NS, check_output, record
+from aoi_trace.config import RunConfig, parse_matrix, seed_arg
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
-from aoi_trace.progress import wanted
-
-if TYPE_CHECKING:
-    from aoi_trace.block import Block
-    from aoi_trace.channels import Channel
-    from aoi_trace.config import RunConfig
-    from aoi_trace.policies import Policy
-    from aoi_trace.recorders.mcap_reader import LogReader
+from aoi_trace.policies import Policy
+from aoi_trace.recorders.log_delays import logged_transmissions
+from aoi_trace.recorders.mcap_reader import LogReader, open_log
+from aoi_trace.simulator import simulate
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -59,105 +58,6 @@ Columns = tuple[NDArray[Any], ...]
 #: Policies whose wait table is computed from the channel's pmf.
 PMF_POLICIES = ("meas", "optimal")
 _FRESH_SEED_TAG = 0x7265706C  # "repl": fresh draws are a stream of their own, apart from the run's seed
-
-
-# --------------------------------------------------------------------------- row queues
-class RowQueue:
-    """A FIFO of row-aligned columns read from an iterator of column tuples.
-
-    ``take(n)`` returns exactly n rows (fewer only when the source is exhausted), whatever the
-    sizes of the parts the source yields: this is what lets the simulator's blocks, the log's
-    chunks and a stream of packets run at their own sizes and rates.
-    """
-
-    def __init__(self, source: Iterator[Columns]) -> None:
-        self._source = source
-        self._parts: deque[Columns] = deque()
-        self.buffered = 0
-        self.exhausted = False
-
-    def ensure(self, n: int) -> int:
-        """Read parts until at least n rows are buffered (or the source ends); the rows buffered."""
-        while self.buffered < n and not self.exhausted:
-            part = next(self._source, None)
-            if part is None:
-                self.exhausted = True
-            elif len(part[0]):
-                self._parts.append(part)
-                self.buffered += len(part[0])
-        return self.buffered
-
-    def take(self, n: int) -> Columns | None:
-        """The next n rows (fewer at the end; None when there are none)."""
-        self.ensure(n)
-        need = min(n, self.buffered)
-        if need == 0:
-            return None
-        out: list[Columns] = []
-        self.buffered -= need
-        while need:
-            part = self._parts.popleft()
-            size = len(part[0])
-            if size <= need:
-                out.append(part)
-                need -= size
-            else:
-                out.append(tuple(c[:need] for c in part))
-                self._parts.appendleft(tuple(c[need:] for c in part))
-                need = 0
-        if len(out) == 1:
-            return tuple(np.array(c) for c in out[0])  # a copy: never a view into a reader's buffer
-        return tuple(np.concatenate([p[i] for p in out]) for i in range(len(out[0])))
-
-
-def aligned(a: Iterator[Columns], b: Iterator[Columns]) -> Iterator[tuple[Columns | None, Columns | None]]:
-    """Pairs of equal-length pieces of two row streams over their common prefix, then the rest of the longer."""
-    qa, qb = RowQueue(a), RowQueue(b)
-    while True:
-        na, nb = qa.ensure(1), qb.ensure(1)
-        if na == 0 or nb == 0:
-            break
-        m = min(na, nb)
-        yield qa.take(m), qb.take(m)
-    for q, first in ((qa, True), (qb, False)):
-        while (rest := q.take(max(q.ensure(1), 1))) is not None:
-            yield (rest, None) if first else (None, rest)
-
-
-# --------------------------------------------------------------------------- the log's noise
-def recovered_noise(block: Block, next_x: FloatArray | None, A: FloatArray, B: FloatArray, last: float) -> FloatArray:
-    """``w[n] = x[n+1] - A x[n] - B u[n]`` for the slots of ``block``.
-
-    ``next_x`` is the state of the slot after the block (None at the log's end, where the last
-    row is ``last``: 0 for a replay, NaN for a comparison).
-    """
-    x, u = block.x, block.u
-    after = np.concatenate((x[1:], next_x[None, :] if next_x is not None else np.full((1, x.shape[1]), np.nan)))
-    w = after - x @ A.T - u @ B.T
-    if next_x is None:
-        w[-1] = last
-    return w
-
-
-def slot_noise(
-    log: LogReader, A: FloatArray | None, B: FloatArray | None, *, last: float
-) -> Iterator[tuple[Block, FloatArray | None]]:
-    """Each block of the log with its noise: recorded, or recovered (None without A and B).
-
-    Recovery needs the first state of the next block, so the stream reads one block ahead.
-    """
-    blocks = log.blocks()
-    block = next(blocks, None)
-    while block is not None:
-        following = next(blocks, None)
-        if block.w is not None:
-            w: FloatArray | None = block.w
-        elif A is None or B is None:
-            w = None
-        else:
-            w = recovered_noise(block, None if following is None else following.x[0], A, B, last)
-        yield block, w
-        block = following
 
 
 # --------------------------------------------------------------------------- the pre-pass
@@ -308,7 +208,6 @@ class LogDraws:
 
     def _past_the_log(self, start: int, n: int) -> IntArray:
         """Transmission times of packets ``start + 1 .. start + n`` (0-based ``start`` >= K)."""
-        from aoi_trace.channels import Trace
 
         if self.fresh is None:
             return np.full(n, self.slots + 1, dtype=np.int64)
@@ -351,11 +250,6 @@ class ReplayResult:
     warnings: list[str]
 
 
-def sha256_of(path: Path) -> str:
-    with path.open("rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
-
-
 def _needs_pmf(policy: str) -> bool:
     return policy.strip().partition(":")[0].strip().lower() in PMF_POLICIES
 
@@ -369,9 +263,6 @@ def replay_config(
     channel: str | None = None,
 ) -> tuple[RunConfig, Channel | None, list[str]]:
     """The RunConfig of a replay, the channel to draw packets past the log from (None: none), and notes."""
-    from aoi_trace.channels import parse_channel, trace
-    from aoi_trace.config import RunConfig
-
     config = log.config
     where = str(log.path)
     if not config:
@@ -389,10 +280,10 @@ def replay_config(
     fresh: Channel | None = None
     why = ""
     if channel is not None:
-        fresh = parse_channel(channel)
+        fresh = parse_channel(channel, log_delays=logged_transmissions)
     elif isinstance(config.get("channel"), str):
         try:
-            fresh = parse_channel(config["channel"])
+            fresh = parse_channel(config["channel"], log_delays=logged_transmissions)
         except AoiTraceError as exc:
             why = f"its channel {config['channel']!r} cannot be rebuilt ({exc})"
     else:
@@ -402,7 +293,7 @@ def replay_config(
         if _needs_pmf(policy_text):
             raise ConfigError(f"policy {policy_text!r} needs the channel's pmf, but {where}: {why}; {hint}")
         notes.append(f"{where}: {why}; the replay runs on the log's own transmission times and can draw no more")
-    table_channel = fresh if fresh is not None else trace(where)
+    table_channel = fresh if fresh is not None else trace(where, log_delays=logged_transmissions)
     max_wait = max_wait if max_wait is not None else config.get("max_wait")
     cfg = RunConfig.build(
         {
@@ -452,10 +343,6 @@ def replay_log(
     force, progress :
         As for ``record``.
     """
-    from aoi_trace.channels import Trace
-    from aoi_trace.recorders.mcap_reader import open_log
-    from aoi_trace.recording import DEFAULT_SLOT_NS, check_output, record
-    from aoi_trace.simulator import simulate
 
     source, out = Path(source), Path(out)
     check_output(out, force=force)
@@ -555,7 +442,6 @@ def replay_log(
 
 # --------------------------------------------------------------------------- the command
 def cmd_replay(args: argparse.Namespace) -> int:
-    from aoi_trace.config import parse_matrix
 
     show = wanted(args.quiet)
     t0 = time.perf_counter()

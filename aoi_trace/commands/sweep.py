@@ -46,10 +46,16 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from aoi_trace.analysis.figures import figure_sweep
+from aoi_trace.analysis.report import analyze_log, flat
+from aoi_trace.commands.progress import bar as progress_bar
+from aoi_trace.commands.progress import wanted
+from aoi_trace.commands.record import record, sigterm_as_interrupt
 from aoi_trace.config import DEFAULTS, MATRIX_KEYS, RunConfig, parse_matrix
-from aoi_trace.errors import AoiTraceError, ConfigError
-from aoi_trace.progress import bar as progress_bar
-from aoi_trace.progress import wanted
+from aoi_trace.errors import AoiTraceError, ClusterError, ConfigError, RecordError
+from aoi_trace.recorders.log_delays import logged_transmissions
+from aoi_trace.recorders.mcap_writer import check_log_time
+from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 
 DEFAULT_SLOTS = 1_000_000
 DEFAULT_TIMEOUT = 10.0  # seconds to reach a scheduler (and to see its first worker)
@@ -67,10 +73,6 @@ METRIC_COLUMNS = (
     "e_delta_theory",
 )
 CHECK_COLUMNS = ("aoi_consistent", "theorem1_consistent", "corollary_consistent")
-
-
-class ClusterError(AoiTraceError, ConnectionError):
-    """The Dask cluster cannot be reached or has no workers."""
 
 
 # ---------------------------------------------------------------------------- the description
@@ -173,8 +175,6 @@ def load_sweep(path: str | Path) -> Sweep:
             "model keys go in [base] or [grid])"
         )
     slots = _int(data.get("slots", DEFAULT_SLOTS), f"slots in {where}", 1)
-    from aoi_trace.recorders.mcap_writer import check_log_time
-    from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 
     check_log_time(slots, DEFAULT_SLOT_NS, context=f"slots in {where}: ")
     seeds_raw = data.get("seeds", [0])
@@ -214,7 +214,7 @@ def load_sweep(path: str | Path) -> Sweep:
     for combo in itertools.product(*(grid[k] for k in axes)):
         values = {**base, **dict(zip(axes, combo, strict=True))}
         try:
-            cfg = RunConfig.build(values)
+            cfg = RunConfig.build(values, log_delays=logged_transmissions)
             params = canonical_params(cfg, values)
         except AoiTraceError as exc:
             raise ConfigError(f"grid point {_describe(values, axes)} in {where} is invalid: {exc}") from exc
@@ -248,15 +248,13 @@ def run_point(point: Point, log_dir: str | None = None) -> dict[str, Any]:
     With ``log_dir`` the log is kept there (a directory every worker can write); otherwise it is
     written to a temporary directory and removed after the analysis.
     """
-    from aoi_trace.analysis.report import analyze_log, flat
-    from aoi_trace.recording import record
 
     t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"point": point.key, **point.params, "seed": point.seed, "slots": point.slots}
     row["error"] = None
     row["log"] = None
     try:
-        cfg = RunConfig.build(point.values)
+        cfg = RunConfig.build(point.values, log_delays=logged_transmissions)
         if log_dir is not None:
             out = Path(log_dir) / point.log_name
             record(cfg, out=out, slots=point.slots, seed=point.seed, force=True)
@@ -396,7 +394,7 @@ def write_results(path: Path, rows: list[dict[str, Any]], order: dict[str, int])
         results_frame(rows, order).to_parquet(part, index=False)
         part.replace(path)
     except OSError as exc:
-        raise ConfigError(f"cannot write {path}: {exc.strerror or exc}") from exc
+        raise RecordError(f"cannot write {path}: {exc.strerror or exc}") from exc
 
 
 # ---------------------------------------------------------------------------- running on Dask
@@ -531,7 +529,6 @@ def run_sweep(
     bar = None
     if progress:
         bar = progress_bar(len(todo), "point")
-    from aoi_trace.recording import sigterm_as_interrupt
 
     token = uuid.uuid4().hex[:8]
     futures: list[Any] = []
@@ -715,98 +712,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dry-run", action="store_true", help="validate and list the points (done or to do); run nothing")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.set_defaults(func=cmd_sweep)
-
-
-# ---------------------------------------------------------------------------- figure sweep
-
-LABELS = {
-    "p": "p (success probability per slot; E[Y] = 1/p)",
-    "A": "A",
-    "sigma": "Σ",
-    "max_wait": "max wait M (slots)",
-    "seed": "seed",
-    "slots": "slots",
-    "time_avg_sq_error": "time-average squared error J = (1/n) Σ ||x − x̂||²",
-    "ef_delta_empirical": "E[f(Δ)], empirical",
-    "e_delta_empirical": "E[Δ], empirical (slots)",
-    "ef_delta_renewal": "E[f(Δ)], renewal estimate",
-    "ef_delta_theory": "E[f(Δ)], theory",
-    "e_delta_theory": "E[Δ], theory (slots)",
-    "seconds": "task time (s)",
-    "cpu_seconds": "task CPU time (s)",
-}
-THEORY_OF = {
-    "time_avg_sq_error": "ef_delta_theory",
-    "ef_delta_empirical": "ef_delta_theory",
-    "e_delta_empirical": "e_delta_theory",
-}
-
-
-def _label(col: str) -> str:
-    return LABELS.get(col, col)
-
-
-def figure_sweep(df: Any, out: Path, *, x: str, y: str, hue: str | None = None, theory: bool = True) -> Any:
-    """Plot column ``y`` against ``x``, one series per value of ``hue``; returns the Figure.
-
-    Each row is a marker, with the 95 % interval of ``y`` as an error bar when the
-    ``y_ci95_low``/``_high`` columns exist; a line joins the mean over rows (seeds) at each x.
-    For a measured E[f(Δ)], E[Δ] or error column the matching theory is drawn dashed.
-    Failed rows (with an error) are left out.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    from aoi_trace.analysis.figures import check_figure_path
-
-    check_figure_path(out)
-    hue = hue or None  # --hue "" is no hue
-    for col in (x, y, *([hue] if hue else [])):
-        if col not in df.columns:
-            raise ConfigError(f"no column {col!r} in the results (columns: {', '.join(map(str, df.columns))})")
-    if "error" in df.columns:
-        df = df[df["error"].isna()]
-    df = df[df[y].notna() & df[x].notna()]
-    if df.empty:
-        raise ConfigError(f"no row has both {x!r} and {y!r} (every point failed, or the columns are empty)")
-    low, high = f"{y}_ci95_low", f"{y}_ci95_high"
-    has_ci = low in df.columns and high in df.columns
-    th = THEORY_OF.get(y) if theory else None
-    th = th if th in df.columns and df[th].notna().any() else None
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    groups = [(None, df)] if hue is None else list(df.groupby(hue, sort=True, dropna=False))
-    colors = plt.cm.tab10(np.arange(len(groups)) % 10)
-    for (name, g), color in zip(groups, colors, strict=True):
-        g = g.sort_values(x)
-        label = None if hue is None else (f"{hue} = {name:g}" if isinstance(name, float) else f"{hue} = {name}")
-        yv = g[y].to_numpy(dtype=float)
-        yerr = None
-        if has_ci:
-            lo, hi = g[low].to_numpy(dtype=float), g[high].to_numpy(dtype=float)
-            yerr = np.vstack((np.nan_to_num(yv - lo), np.nan_to_num(hi - yv)))
-        ax.errorbar(g[x], yv, yerr=yerr, fmt="o", color=color, capsize=3, markersize=5, label=label)
-        mean = g.groupby(x, sort=True)[y].mean()
-        ax.plot(mean.index, mean.to_numpy(), "-", color=color, alpha=0.6, linewidth=1.2)
-        if th is not None:
-            t = g.groupby(x, sort=True)[th].first()
-            ax.plot(t.index, t.to_numpy(), "--", color=color, linewidth=1.0)
-    if th is not None:
-        ax.plot([], [], "--", color="0.3", label=f"theory ({th})")
-    if has_ci:
-        ax.plot([], [], " ", label="bars: 95 % batch-means intervals")
-    ax.set_xlabel(_label(x))
-    ax.set_ylabel(_label(y))
-    ax.set_title(f"{_label(y)} against {x}" + (f", by {hue}" if hue else ""), fontsize=10)
-    ax.grid(alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out, dpi=150)
-    plt.close(fig)
-    return fig
 
 
 def cmd_figure_sweep(args: argparse.Namespace) -> int:

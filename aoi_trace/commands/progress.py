@@ -23,23 +23,24 @@ def bar(total: int, unit: str, *, desc: str | None = None) -> Any:
     return tqdm(total=total, unit=unit, unit_scale=True, desc=desc, file=sys.stderr, dynamic_ncols=True)
 
 
-class ByteProgress:
-    """A ``progress(done_bytes, total_bytes)`` callback that draws a bar, created at the first call.
+class CountProgress:
+    """A ``progress(done, total)`` callback that draws a bar of ``unit``, created at the first call.
 
     For the record walks of :mod:`aoi_trace.recorders.mcap_doctor`, which learn the total only
-    once they have scanned the file. Use it as a context manager, so the bar is closed.
+    once they have scanned the file, and for analyze's slots. Use it as a context manager, so the
+    bar is closed.
     """
 
-    def __init__(self, desc: str | None = None) -> None:
-        self.desc = desc
+    def __init__(self, desc: str | None = None, unit: str = "B") -> None:
+        self.desc, self.unit = desc, unit
         self._bar: Any = None
 
     def __call__(self, done: int, total: int) -> None:
         if self._bar is None:
-            self._bar = bar(total, "B", desc=self.desc)
+            self._bar = bar(total, self.unit, desc=self.desc)
         self._bar.update(max(0, done - self._bar.n))
 
-    def __enter__(self) -> ByteProgress:
+    def __enter__(self) -> CountProgress:
         return self
 
     def __exit__(self, exc_type: object, *exc: object) -> None:
@@ -49,6 +50,6 @@ class ByteProgress:
             self._bar.close()
 
 
-def byte_progress(desc: str) -> ByteProgress | contextlib.nullcontext[None]:
-    """A :class:`ByteProgress` when a bar is wanted, else a context that gives None (no callback)."""
-    return ByteProgress(desc) if wanted() else contextlib.nullcontext()
+def byte_progress(desc: str, unit: str = "B") -> CountProgress | contextlib.nullcontext[None]:
+    """A :class:`CountProgress` when a bar is wanted, else a context that gives None (no callback)."""
+    return CountProgress(desc, unit) if wanted() else contextlib.nullcontext()

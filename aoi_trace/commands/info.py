@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from aoi_trace.progress import byte_progress
+from aoi_trace.commands.progress import byte_progress
 from aoi_trace.recorders.mcap_doctor import check, describe
 
 EXIT_OK, EXIT_PROBLEMS = 0, 1
