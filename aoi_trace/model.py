@@ -40,6 +40,37 @@ def as_matrix(value: ArrayLike, name: str, *, square: bool = False) -> Matrix:
     return arr
 
 
+def riccati(A: Matrix, B: Matrix, Q: Matrix, R: Matrix) -> Matrix:
+    """The stabilising solution P of the discrete algebraic Riccati equation (DARE).
+
+    ``P = Q + AᵀPA - AᵀPB (R + BᵀPB)⁻¹ BᵀPA``, the cost-to-go matrix of the infinite-horizon LQR
+    problem of (A, B, Q, R) (docs/theory.md §The control cost).
+
+    Parameters
+    ----------
+    A : (d, d) array
+    B : (d, q) array
+    Q : (d, d) array, symmetric PSD
+    R : (q, q) array, symmetric PD
+
+    Returns
+    -------
+    P : (d, d) array, symmetric PSD
+    """
+    import scipy.linalg  # type: ignore[import-untyped]  # imported here: a quarter of a second at start-up
+
+    try:
+        P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise ConfigError(f"the LQR problem has no stabilising solution for these A, B, Q, R ({exc})") from exc
+    return np.asarray(P, dtype=np.float64)  # as solved, so that K is the same to the last bit as before
+
+
+def gain_of(A: Matrix, B: Matrix, R: Matrix, P: Matrix) -> Matrix:
+    """The LQR gain ``K = (R + BᵀPB)⁻¹ BᵀPA`` of a Riccati solution P (U = -K X)."""
+    return np.asarray(np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), dtype=np.float64)
+
+
 def lqr_gain(A: Matrix, B: Matrix, Q: Matrix, R: Matrix) -> Matrix:
     """Infinite-horizon discrete LQR gain K (U = -K X) from the discrete algebraic Riccati equation.
 
@@ -54,13 +85,36 @@ def lqr_gain(A: Matrix, B: Matrix, Q: Matrix, R: Matrix) -> Matrix:
     -------
     K : (q, d) array
     """
-    import scipy.linalg  # imported here: it costs a quarter of a second at start-up
+    return gain_of(A, B, R, riccati(A, B, Q, R))
 
-    try:
-        P = scipy.linalg.solve_discrete_are(A, B, Q, R)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise ConfigError(f"the LQR problem has no stabilising solution for these A, B, Q, R ({exc})") from exc
-    return np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+
+def same_gain(K: Matrix, other: Matrix) -> bool:
+    """Whether two gains agree to rounding (a logged K against the LQR gain of the logged Q, R)."""
+    if K.shape != other.shape:
+        return False
+    scale = max(1.0, float(np.max(np.abs(other))) if other.size else 1.0)
+    return bool(np.allclose(K, other, rtol=1e-9, atol=1e-12 * scale))
+
+
+@dataclass(frozen=True, kw_only=True)
+class LqCost:
+    """The terms of the control cost ``E[XᵀQX + UᵀRU] = tr(PΣ) + E[f_W(Δ)]`` (docs/theory.md §The control cost).
+
+    Valid when K is the LQR gain of (A, B, Q, R) and the noise is independent of the sampling.
+
+    Attributes
+    ----------
+    P : (d, d) array
+        The DARE solution.
+    W : (d, d) array
+        ``Kᵀ(R + BᵀPB)K``, the weight of the estimation error in the cost: f_W(Δ) = E[eᵀWe | Δ].
+    offset : float
+        ``tr(PΣ)``, the cost of the same loop with a perfect estimate.
+    """
+
+    P: Matrix
+    W: Matrix
+    offset: float
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,12 +129,19 @@ class System:
     B : (d, q) array
     Sigma : (d, d) array, symmetric positive semi-definite (Σ)
     K : (q, d) array, the control gain
+    Q, R : (d, d) and (q, q) arrays, or None
+        The LQR weights when K is their LQR gain (the default); None when K was given.
+    P : (d, d) array or None
+        The DARE solution of (A, B, Q, R), with Q and R.
     """
 
     A: Matrix
     B: Matrix
     Sigma: Matrix
     K: Matrix
+    Q: Matrix | None = None
+    R: Matrix | None = None
+    P: Matrix | None = None
 
     @property
     def d(self) -> int:
@@ -144,17 +205,47 @@ class System:
                 raise ConfigError(f"R must be {q}×{q} to match B, got {R_m.shape}")
             check_psd(Q_m, "Q")
             check_psd(R_m, "R")
-            K_m = lqr_gain(A_m, B_m, Q_m, R_m)
+            P_m = riccati(A_m, B_m, Q_m, R_m)
+            return cls(A=A_m, B=B_m, Sigma=Sigma_m, K=gain_of(A_m, B_m, R_m, P_m), Q=Q_m, R=R_m, P=P_m)
         return cls(A=A_m, B=B_m, Sigma=Sigma_m, K=K_m)
 
+    @property
+    def is_lqr(self) -> bool:
+        """Whether K is the LQR gain of the system's (Q, R), so that the control cost has its closed form."""
+        return self.P is not None
+
+    def lq_cost(self) -> LqCost:
+        """P, W = Kᵀ(R + BᵀPB)K and tr(PΣ) (docs/theory.md §The control cost).
+
+        Raises
+        ------
+        ConfigError
+            When K was given rather than computed from Q and R: the cost it minimises is unknown.
+        """
+        if self.P is None or self.R is None:
+            raise ConfigError(
+                "the control cost needs the LQR weights: K was given (--K), so no Q and R say which cost it "
+                "minimizes; give --Q and --R instead"
+            )
+        S = self.R + self.B.T @ self.P @ self.B
+        W = self.K.T @ S @ self.K
+        return LqCost(P=self.P, W=(W + W.T) / 2.0, offset=float(np.sum(self.P * self.Sigma)))
+
     def to_json(self) -> dict[str, Any]:
-        """The matrices as nested lists, as the MCAP configuration record stores them."""
-        return {
+        """The matrices as nested lists, as the MCAP configuration record stores them.
+
+        Q and R are there when K is their LQR gain, so that a log says which cost its controller
+        minimizes.
+        """
+        out: dict[str, Any] = {
             "A": self.A.tolist(),
             "B": self.B.tolist(),
             "Sigma": self.Sigma.tolist(),
             "K": self.K.tolist(),
         }
+        if self.Q is not None and self.R is not None:
+            out["Q"], out["R"] = self.Q.tolist(), self.R.tolist()
+        return out
 
 
 def check_psd(M: Matrix, name: str) -> None:
@@ -175,7 +266,7 @@ def spectral_radius(A: Matrix) -> float:
 def noise_factor(Sigma: Matrix) -> Matrix:
     """A (d, d) matrix L with L Lᵀ = Σ, valid for singular Σ (from the symmetric eigendecomposition)."""
     eigval, eigvec = np.linalg.eigh(Sigma)
-    return eigvec * np.sqrt(np.clip(eigval, 0.0, None))
+    return np.asarray(eigvec * np.sqrt(np.clip(eigval, 0.0, None)), dtype=np.float64)
 
 
 def excited_spectral_radius(A: Matrix, Sigma: Matrix) -> float:
@@ -198,13 +289,19 @@ def excited_spectral_radius(A: Matrix, Sigma: Matrix) -> float:
     return spectral_radius(basis.T @ A @ basis)
 
 
-def f_table(A: Matrix, Sigma: Matrix, max_aoi: int, scale: float = 1.0) -> NDArray[np.float64]:
+def f_table(
+    A: Matrix, Sigma: Matrix, max_aoi: int, scale: float = 1.0, weight: Matrix | None = None
+) -> NDArray[np.float64]:
     """f(Δ) = tr(P_Δ) for Δ = 0 .. max_aoi, divided by ``scale**Δ`` (DESIGN §3, Theorem 1).
 
     ``P_0 = 0``, ``P_{Δ+1} = A P_Δ Aᵀ + Σ``: the covariance of the estimation error e given Δ,
     computed by this Lyapunov recursion (never by matrix powers). With ``scale = r > 1`` the
     recursion runs on ``P_Δ / r^Δ`` so that f of an unstable A stays in range: the theory divides
     the growth out and multiplies it back only where it is weighted by a small probability.
+
+    With ``weight = W`` (d×d, symmetric PSD), the table is ``f_W(Δ) = tr(W P_Δ) = E[eᵀWe | Δ]
+    = Σ_{i<Δ} tr(A^iᵀ W A^i Σ)``, the estimation error's share of the control cost (docs/theory.md
+    §The control cost); ``weight = None`` is W = I.
 
     Returns
     -------
@@ -216,15 +313,19 @@ def f_table(A: Matrix, Sigma: Matrix, max_aoi: int, scale: float = 1.0) -> NDArr
     out = np.empty(max_aoi + 1)
     out[0] = 0.0
     inv = 1.0 / scale
+    if weight is not None and not np.any(weight):
+        out[1:] = 0.0  # W = 0 (no control): no term, even where P_Δ leaves double range
+        return out
     if d == 1:
         # scalar case: the same recursion, p ← (a² p + s) / r, without matrix overhead
         a, s = float(A[0, 0]), float(Sigma[0, 0])
+        w = 1.0 if weight is None else float(weight[0, 0])
         a2 = a * a  # inf past 1e154, not an OverflowError as a ** 2 would be
         p = 0.0
         for i in range(1, max_aoi + 1):
             p = ((a2 * p if p else 0.0) + s) * inv  # p = 0: no inf · 0
             s *= inv
-            out[i] = p
+            out[i] = w * p
         return out
     P = np.zeros((d, d))
     S = Sigma.copy()
@@ -232,28 +333,28 @@ def f_table(A: Matrix, Sigma: Matrix, max_aoi: int, scale: float = 1.0) -> NDArr
         for i in range(1, max_aoi + 1):
             P = (A @ P @ A.T + S) * inv
             S *= inv
-            out[i] = np.trace(P)
+            out[i] = np.trace(P) if weight is None else np.sum(weight * P)  # tr(WP), W and P symmetric
     out[np.isnan(out)] = np.inf
     return out
 
 
 class FTable:
-    """f(Δ) from A and Σ, extended on demand as larger AoI values appear."""
+    """f(Δ) from A and Σ (or f_W(Δ) with a ``weight`` W), extended on demand as larger AoI values appear."""
 
-    def __init__(self, A: Matrix, Sigma: Matrix) -> None:
-        self.A, self.Sigma = A, Sigma
-        self.values = f_table(A, Sigma, 256)
+    def __init__(self, A: Matrix, Sigma: Matrix, weight: Matrix | None = None) -> None:
+        self.A, self.Sigma, self.weight = A, Sigma, weight
+        self.values = f_table(A, Sigma, 256, weight=weight)
 
     def __call__(self, aoi: NDArray[np.int64]) -> Matrix:
         top = int(aoi.max()) if aoi.size else 0
         if top >= self.values.size:
-            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size))
+            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size), weight=self.weight)
         return self.values[aoi]
 
     def F(self, m: NDArray[np.int64]) -> Matrix:
         """F(m) = Σ_{j<m} f(j)."""
         top = int(m.max()) if m.size else 0
         if top >= self.values.size:
-            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size))
+            self.values = f_table(self.A, self.Sigma, max(top, 2 * self.values.size), weight=self.weight)
         cum = np.concatenate(([0.0], np.cumsum(self.values)))
         return cum[m]

@@ -66,11 +66,12 @@ class Renewal:
             return self.growth ** np.arange(self.max_wait + 1, dtype=np.float64)
 
 
-def renewal(system: System, channel: Channel, max_wait: int) -> Renewal:
+def renewal(system: System, channel: Channel, max_wait: int, *, weight: FloatArray | None = None) -> Renewal:
     """Prepare F and H for ``system`` over ``channel`` with waits in 0 .. ``max_wait``.
 
     E[f(Δ)] is finite iff ``E[F(Y + M + Y')]`` is, which for a growth rate ``r = ρ² > 1`` of f
-    means ``E[r^Y] < ∞`` (for geometric(p): ``(1-p) ρ² < 1``).
+    means ``E[r^Y] < ∞`` (for geometric(p): ``(1-p) ρ² < 1``). With ``weight = W`` the tables are
+    those of ``f_W(Δ) = tr(W P_Δ)`` (:func:`aoi_trace.model.f_table`), the control cost's term.
     """
     if max_wait < 0:
         raise ConfigError(f"max_wait must be >= 0, got {max_wait}")
@@ -85,7 +86,7 @@ def renewal(system: System, channel: Channel, max_wait: int) -> Renewal:
     # scaled, and only a policy that really waits that long has an E[f(Δ)] beyond it (ef_delta).
     pmf = channel.pmf(growth=r)
     n = int(pmf.support[-1])
-    f_scaled = f_table(system.A, system.Sigma, 2 * n + max_wait, scale=r)
+    f_scaled = f_table(system.A, system.Sigma, 2 * n + max_wait, scale=r, weight=weight)  # f_W with a weight
     # F(m+1) = F(m) + f(m), divided by r^(m+1): F_s[m+1] = (F_s[m] + f_s[m]) / r
     F_scaled = _scaled_cumsum(f_scaled, r)
     with np.errstate(over="ignore"):
