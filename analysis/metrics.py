@@ -2,7 +2,9 @@
 
 Everything is recomputed from the blocks (from a log, never from the simulator's memory):
 the time-average squared error, the empirical E[f(Δ)] and E[Δ], the renewal estimate from the
-departures alone, and the consistency checks. Memory is O(block).
+departures alone, the consistency checks, and, with the LQR weights Q and R, the control cost
+``XᵀQX + UᵀRU`` next to its decomposition ``tr(PΣ) + f_W(Δ)`` (docs/theory.md §The control cost).
+Memory is O(block).
 
 Confidence intervals: batch means. The per-slot series are strongly correlated (Δ is a
 saw-tooth), so their slots are grouped into contiguous batches and the batch averages are
@@ -25,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.block import Block
-from aoi_trace.model import FTable
+from aoi_trace.model import FTable, LqCost
 
 MIN_BATCHES = 32
 MIN_FINAL_BATCHES = 8
@@ -35,7 +37,7 @@ FloatArray = NDArray[np.float64]
 
 def t_quantile_975(dof: int) -> float:
     """The 97.5 % quantile of Student's t with ``dof`` degrees of freedom."""
-    from scipy.special import stdtrit  # imported here: scipy.special costs a fifth of a second
+    from scipy.special import stdtrit  # type: ignore[import-untyped]  # imported here: a fifth of a second
 
     return float(stdtrit(dof, 0.975))
 
@@ -135,12 +137,22 @@ class LogMetrics:
     ----------
     A, Sigma : (d, d) arrays
         From the log's configuration; f(Δ) is built from them.
+    Q, R : (d, d) and (q, q) arrays, optional
+        The LQR weights of the log: with both, the per-slot cost ``XᵀQX + UᵀRU`` is averaged.
+    lq : LqCost, optional
+        P, W and tr(PΣ) when K is the LQR gain of (Q, R): the decomposition ``tr(PΣ) + f_W(Δ)`` is
+        averaged next to the cost (the analogue of E[f(Δ)] next to the error).
     """
 
     A: FloatArray
     Sigma: FloatArray
+    Q: FloatArray | None = None
+    R: FloatArray | None = None
+    lq: LqCost | None = None
     f: FTable = field(init=False)
     series: BatchMeans = field(init=False)
+    f_w: FTable | None = field(init=False, default=None)
+    cost_series: BatchMeans | None = field(init=False, default=None)
     slots: int = 0
     packets: int = 0
     aoi_mismatches: int = 0
@@ -156,6 +168,12 @@ class LogMetrics:
         self.f = FTable(self.A, self.Sigma)
         # columns: ||x - x̂||², f(Δ), Δ, ||x - x̂||² - f(Δ)
         self.series = BatchMeans(4)
+        if self.Q is not None and self.R is not None:
+            # columns: xᵀQx + uᵀRu, tr(PΣ) + f_W(Δ), their difference (the last two NaN without lq);
+            # the same slots as ``series``, so the same batches
+            self.cost_series = BatchMeans(3)
+            if self.lq is not None:
+                self.f_w = FTable(self.A, self.Sigma, weight=self.lq.W)
 
     def add(self, block: Block) -> None:
         n = len(block)
@@ -167,10 +185,22 @@ class LogMetrics:
         sq = np.einsum("ij,ij->i", e, e)
         fa = self.f(block.aoi)
         self.series.add(np.column_stack((sq, fa, block.aoi.astype(np.float64), sq - fa)))
+        if self.cost_series is not None:
+            self._cost(block)
         self._check_aoi(block)
         self._renewal(block)
         self.slots += n
         self.packets += len(block.departures)
+
+    def _cost(self, block: Block) -> None:
+        """The per-slot LQ cost ``x[n]ᵀQx[n] + u[n]ᵀRu[n]`` and, with lq, ``tr(PΣ) + f_W(Δ[n])``."""
+        assert self.cost_series is not None and self.Q is not None and self.R is not None
+        cost = np.einsum("ij,jk,ik->i", block.x, self.Q, block.x) + np.einsum("ij,jk,ik->i", block.u, self.R, block.u)
+        if self.f_w is not None and self.lq is not None:
+            decomposition = self.lq.offset + self.f_w(block.aoi)
+        else:
+            decomposition = np.full(cost.shape, np.nan)
+        self.cost_series.add(np.column_stack((cost, decomposition, cost - decomposition)))
 
     def _check_aoi(self, block: Block) -> None:
         """Δ[n] = n - S of the newest departure at or before n, recomputed from the departures."""
@@ -201,18 +231,51 @@ class LogMetrics:
         self.renewal_slots += int(np.sum(cycle))
         self._last_departure, self._last_transmission = int(dep.slot[-1]), int(dep.transmission[-1])
 
+    def _merges(self) -> int:
+        """How many times the batches are merged: on a short log until each spans about
+        DEPARTURES_PER_BATCH departures (down to MIN_FINAL_BATCHES batches)."""
+        merges, batches = 0, len(self.series.full)
+        per_batch = self.packets / max(self.slots, 1) * self.series.batch
+        while per_batch < DEPARTURES_PER_BATCH and batches // 2 >= MIN_FINAL_BATCHES:
+            merges, batches, per_batch = merges + 1, batches // 2, per_batch * 2
+        return merges
+
     def estimates(self) -> tuple[Estimate, Estimate, Estimate, Estimate]:
         """||x - x̂||², f(Δ), Δ and their difference ||x - x̂||² - f(Δ), each with its interval.
 
         On a short log, batches are merged (down to MIN_FINAL_BATCHES) until each spans about
         DEPARTURES_PER_BATCH departures, so that adjacent batch means are nearly independent.
         """
-        merges, batches = 0, len(self.series.full)
-        per_batch = self.packets / max(self.slots, 1) * self.series.batch
-        while per_batch < DEPARTURES_PER_BATCH and batches // 2 >= MIN_FINAL_BATCHES:
-            merges, batches, per_batch = merges + 1, batches // 2, per_batch * 2
-        sq, fa, aoi, diff = self.series.estimates(merges)
+        sq, fa, aoi, diff = self.series.estimates(self._merges())
         return sq, fa, aoi, diff
+
+    def cost_estimates(self) -> tuple[Estimate, Estimate, Estimate] | None:
+        """The LQ cost ``XᵀQX + UᵀRU``, ``tr(PΣ) + f_W(Δ)`` and their difference, on the batches of
+        :meth:`estimates`; None without Q and R (the second and third are NaN without ``lq``)."""
+        if self.cost_series is None:
+            return None
+        cost, decomposition, diff = self.cost_series.estimates(self._merges())
+        return cost, decomposition, diff
+
+    def cost_report(self) -> dict[str, Any]:
+        """The cost's keys of ``analyze --json``, without the theory: ``lq_cost`` (the time average
+        with its interval), ``lq_cost_from_aoi`` (``tr(PΣ) + E[f_W(Δ)]`` with the logged AoI) and
+        ``lq_cost_consistent``: whether their 95 % intervals overlap, as Theorem 1's check asks of the
+        error and E[f(Δ)] (None where either is unknown)."""
+        estimates = self.cost_estimates()
+        if estimates is None:
+            return {"lq_cost": None, "lq_cost_from_aoi": None, "lq_cost_consistent": None}
+        cost, decomposition, _ = estimates
+        ends = (cost.ci95_low, cost.ci95_high, decomposition.ci95_low, decomposition.ci95_high)
+        finite = all(math.isfinite(v) for v in ends)
+        consistent = (
+            (cost.ci95_low <= decomposition.ci95_high and decomposition.ci95_low <= cost.ci95_high) if finite else None
+        )
+        return {
+            "lq_cost": cost.to_json(),
+            "lq_cost_from_aoi": decomposition.to_json() if self.lq is not None else None,
+            "lq_cost_consistent": consistent,
+        }
 
     def report(self) -> dict[str, Any]:
         """The metrics as ``analyze --json`` prints them (without the theory columns)."""
