@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from aoi_trace.channels import Channel, LogDelays, parse_channel
+from aoi_trace.control import Objective, cost_renewal, parse_objective
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System
 from aoi_trace.policies import Policy, parse_policy
@@ -30,6 +31,7 @@ DEFAULTS: dict[str, Any] = {
     "channel": "geometric:p=0.1",
     "policy": "zero-wait",
     "max_wait": DEFAULT_MAX_WAIT,
+    "objective": "error",
 }
 MATRIX_KEYS = ("A", "B", "sigma", "K", "Q", "R")
 
@@ -64,13 +66,19 @@ def load_toml(path: str) -> dict[str, Any]:
 
 @dataclass(frozen=True, kw_only=True)
 class RunConfig:
-    """A validated system, channel and policy; the policy's wait table is computed on build."""
+    """A validated system, channel and policy; the policy's wait table is computed on build.
+
+    ``objective`` is what ``optimal`` minimizes: ``error`` (E[f(Δ)], with ``terms``) or ``control``
+    (the LQ cost tr(PΣ) + E[f_W(Δ)], with ``cost_terms``, the renewal tables of f_W).
+    """
 
     system: System
     channel: Channel
     policy: Policy
     max_wait: int
     terms: Renewal
+    objective: Objective = "error"
+    cost_terms: Renewal | None = None
 
     @classmethod
     def build(cls, values: dict[str, Any], *, log_delays: LogDelays | None = None) -> RunConfig:
@@ -94,8 +102,18 @@ class RunConfig:
         if isinstance(v["max_wait"], bool) or not 0 <= max_wait <= MAX_WAIT or max_wait != v["max_wait"]:
             raise ConfigError(f"max_wait must be an integer in 0 .. {MAX_WAIT:,} (slots), got {v['max_wait']!r}")
         terms = renewal(system, channel, max_wait)
-        policy = parse_policy(str(v["policy"]), terms, channel.pmf())
-        return cls(system=system, channel=channel, policy=policy, max_wait=max_wait, terms=terms)
+        objective = parse_objective(v["objective"])
+        cost_terms = cost_renewal(system, channel, max_wait) if objective == "control" else None
+        policy = parse_policy(str(v["policy"]), terms if cost_terms is None else cost_terms, channel.pmf())
+        return cls(
+            system=system,
+            channel=channel,
+            policy=policy,
+            max_wait=max_wait,
+            terms=terms,
+            objective=objective,
+            cost_terms=cost_terms,
+        )
 
     def to_json(self) -> dict[str, Any]:
         """The configuration keys of the MCAP ``aoi_trace.config`` record (DESIGN §5)."""
@@ -104,6 +122,7 @@ class RunConfig:
             "channel": self.channel.spec,
             "policy": self.policy.spec,
             "max_wait": self.max_wait,
+            "objective": self.objective,
         }
 
 
