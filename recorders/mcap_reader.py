@@ -956,9 +956,9 @@ _CONFIG_INTEGERS = {"slot_ns": 1, "seed": 0, "slots": 0, "max_wait": 0}  # key: 
 def _checked_config(config: dict[str, Any] | None, d: int, q: int, notes: list[str]) -> dict[str, Any] | None:
     """The configuration without the values a consumer would misread, each dropped with a note.
 
-    A log is input like any other: A, B, Σ and K must be finite matrices of the shapes the
-    messages give (Σ symmetric positive semi-definite), slot_ns, seed, slots and max_wait
-    integers in range, channel and policy strings. What is dropped counts as absent, which every
+    A log is input like any other: A, B, Σ, K and the LQR weights Q, R must be finite matrices of
+    the shapes the messages give (Σ, Q, R symmetric positive semi-definite), slot_ns, seed, slots
+    and max_wait integers in range, channel, policy and objective strings. What is dropped counts as absent, which every
     consumer already handles (f(Δ) taken as Δ, theory null, replay refusing with a reason).
     """
     if config is None:
@@ -969,7 +969,7 @@ def _checked_config(config: dict[str, Any] | None, d: int, q: int, notes: list[s
         del out[key]
         notes.append(f"the configuration value {key!r} {why}; it is ignored")
 
-    for key, shape in (("A", (d, d)), ("B", (d, q)), ("Sigma", (d, d)), ("K", (q, d))):
+    for key, shape in (("A", (d, d)), ("B", (d, q)), ("Sigma", (d, d)), ("K", (q, d)), ("Q", (d, d)), ("R", (q, q))):
         if key not in out:
             continue
         try:
@@ -981,7 +981,7 @@ def _checked_config(config: dict[str, Any] | None, d: int, q: int, notes: list[s
             drop(key, f"is {'x'.join(map(str, m.shape))}, not {shape[0]}x{shape[1]} as the messages have it")
         elif not np.all(np.isfinite(m)):
             drop(key, "holds a value that is not a finite number")
-        elif key == "Sigma" and not _is_covariance(m):
+        elif key in ("Sigma", "Q", "R") and not _is_covariance(m):
             drop(key, "is not a symmetric positive semi-definite matrix")
         else:
             out[key] = m.tolist()  # a scalar becomes [[a]]: consumers see a d x d (or d x q) matrix
@@ -989,7 +989,7 @@ def _checked_config(config: dict[str, Any] | None, d: int, q: int, notes: list[s
         v = out.get(key)
         if key in out and (isinstance(v, bool) or not isinstance(v, int) or not low <= v < 1 << 63):
             drop(key, f"is not an integer >= {low}")
-    for key in ("channel", "policy"):
+    for key in ("channel", "policy", "objective"):
         if key in out and not isinstance(out[key], str):
             drop(key, "is not a string")
     return out
