@@ -15,6 +15,8 @@ Entities (the names the blueprint and the tests refer to):
 ``/estimator/sq_error_avg`` running time average of ||e||² from the first slot of the window
 ``/estimator/f_aoi_avg``    running time average of f(Δ) (DESIGN §3)
 ``/theory/ef_delta``        the exact E[f(Δ)] of the logged configuration, a constant line
+``/control/cost_avg``       running time average of the LQ cost XᵀQX + UᵀRU (logs with Q and R)
+``/theory/lq_cost``         the exact cost tr(PΣ) + E[f_W(Δ)] (docs/theory.md §The control cost)
 ``/sampler/samples``        one point per sample at S_k, value G_k (the wait, slots)
 ``/channel/departures``     one point per departure at D_k, value Y_k (the transmission time)
 ``/config``                 the configuration as a Markdown text document (static)
@@ -35,7 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,6 +64,8 @@ ENTITY_SQ_ERROR = "/estimator/sq_error"
 ENTITY_SQ_ERROR_AVG = "/estimator/sq_error_avg"
 ENTITY_F_AOI_AVG = "/estimator/f_aoi_avg"
 ENTITY_THEORY = "/theory/ef_delta"
+ENTITY_COST_AVG = "/control/cost_avg"
+ENTITY_COST_THEORY = "/theory/lq_cost"
 ENTITY_SAMPLES = "/sampler/samples"
 ENTITY_DEPARTURES = "/channel/departures"
 ENTITY_CONFIG = "/config"
@@ -92,7 +96,7 @@ class PointStyle:
 
     name: str
     color: Rgb
-    marker: str
+    marker: Literal["Circle", "Diamond", "Square", "Cross", "Plus", "Up", "Down", "Left", "Right", "Asterisk"]
     size: float = 4.0
 
 
@@ -101,8 +105,8 @@ def state_entities(d: int) -> tuple[list[str], list[str]]:
     return [f"{ENTITY_STATE}/{i}" for i in range(d)], [f"{ENTITY_ESTIMATE}/{i}" for i in range(d)]
 
 
-def styles(d: int) -> dict[str, LineStyle | PointStyle]:
-    """The static styling of every series entity of a d-dimensional log."""
+def styles(d: int, *, cost: bool = False) -> dict[str, LineStyle | PointStyle]:
+    """The static styling of every series entity of a d-dimensional log (with ``cost``, of the LQ cost's too)."""
     out: dict[str, LineStyle | PointStyle] = {
         ENTITY_AOI: LineStyle(name="AoI Δ (slots)", color=AOI_COLOR, width=2.0),
         ENTITY_SAMPLES: PointStyle(name="sample at S_k: wait G_k", color=(0, 150, 70), marker="Up"),
@@ -112,6 +116,9 @@ def styles(d: int) -> dict[str, LineStyle | PointStyle]:
         ENTITY_F_AOI_AVG: LineStyle(name="running avg f(Δ)", color=(0, 140, 140), width=2.0),
         ENTITY_THEORY: LineStyle(name="theory E[f(Δ)]", color=(40, 40, 40), width=1.5),
     }
+    if cost:
+        out[ENTITY_COST_AVG] = LineStyle(name="running avg cost xᵀQx + uᵀRu", color=(200, 0, 160), width=2.0)
+        out[ENTITY_COST_THEORY] = LineStyle(name="theory cost tr(PΣ) + E[f_W(Δ)]", color=(110, 0, 90), width=1.5)
     xs, xhats = state_entities(d)
     for i, (x, xh) in enumerate(zip(xs, xhats, strict=True)):
         out[x] = LineStyle(name=f"x[{i}]", color=_STATE_COLORS[i % len(_STATE_COLORS)], width=1.5)
@@ -131,8 +138,15 @@ class ViewSpec:
 VIEWS: tuple[ViewSpec, ...] = (
     ViewSpec(name="AoI Δ, samples and departures", contents=(ENTITY_AOI, ENTITY_SAMPLES, ENTITY_DEPARTURES)),
     ViewSpec(
-        name="Squared error, running averages and theory",
-        contents=(ENTITY_SQ_ERROR, ENTITY_SQ_ERROR_AVG, ENTITY_F_AOI_AVG, ENTITY_THEORY),
+        name="Squared error, control cost, running averages and theory",
+        contents=(
+            ENTITY_SQ_ERROR,
+            ENTITY_SQ_ERROR_AVG,
+            ENTITY_F_AOI_AVG,
+            ENTITY_THEORY,
+            ENTITY_COST_AVG,
+            ENTITY_COST_THEORY,
+        ),
     ),
     ViewSpec(name="State x against estimate x̂", contents=(f"{ENTITY_STATE}/**", f"{ENTITY_ESTIMATE}/**")),
 )
@@ -141,6 +155,7 @@ VIEWS: tuple[ViewSpec, ...] = (
 def whole_window() -> list[rrb.VisibleTimeRange]:
     """Show every slot sent (the default follows the time cursor), on both timelines."""
     import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
+
     unbounded = rrb.TimeRangeBoundary.infinite
     return [rrb.VisibleTimeRange(t, start=unbounded(), end=unbounded()) for t in (TIMELINE_SLOT, TIMELINE_TIME)]
 
@@ -148,6 +163,7 @@ def whole_window() -> list[rrb.VisibleTimeRange]:
 def time_series_view(spec: ViewSpec) -> rrb.TimeSeriesView:
     """The Rerun view of one :class:`ViewSpec`, its x axis over every slot sent."""
     import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
+
     unbounded = rrb.TimeRangeBoundary.infinite
     return rrb.TimeSeriesView(
         name=spec.name,
@@ -163,12 +179,14 @@ def time_series_view(spec: ViewSpec) -> rrb.TimeSeriesView:
 def config_view() -> rrb.TextDocumentView:
     """The configuration document, beside the plots."""
     import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
+
     return rrb.TextDocumentView(name="Configuration", origin=ENTITY_CONFIG)
 
 
 def default_blueprint(views: Sequence[ViewSpec] = VIEWS) -> rrb.Blueprint:
     """The default layout: the time-series views stacked on the left, the configuration on the right."""
     import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
+
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(*[time_series_view(v) for v in views]),
@@ -182,6 +200,7 @@ def default_blueprint(views: Sequence[ViewSpec] = VIEWS) -> rrb.Blueprint:
 
 def _archetype(style: LineStyle | PointStyle) -> Any:
     import rerun as rr  # heavy (about 1 s): imported only when a view is made
+
     if isinstance(style, LineStyle):
         # MinMax: when the viewer itself aggregates (zoomed out), spikes stay drawn too.
         return rr.SeriesLines(
@@ -279,6 +298,8 @@ def config_markdown(
     ef_theory: float | None,
     ed_theory: float | None,
     why_no_theory: str | None,
+    lq_theory: float | None = None,
+    why_no_lq: str | None = None,
 ) -> str:
     """The ``/config`` document: the logged configuration, the theory, the window and the decimation."""
     cfg = config or {}
@@ -287,10 +308,10 @@ def config_markdown(
         lines += ["The log has no `aoi_trace.config` metadata.", ""]
     else:
         lines += ["| key | value |", "|---|---|"]
-        for key in ("A", "B", "Sigma", "K"):
+        for key in ("A", "B", "Sigma", "K", "Q", "R"):
             if key in cfg:
                 lines.append(f"| {key} | {_matrix(cfg[key])} |")
-        for key in ("channel", "policy", "max_wait", "seed", "slots", "slot_ns"):
+        for key in ("channel", "policy", "objective", "max_wait", "seed", "slots", "slot_ns"):
             if key in cfg:
                 lines.append(f"| {key} | `{cfg[key]}` |")
         tool = cfg.get("tool")
@@ -305,6 +326,12 @@ def config_markdown(
         lines.append(f"- E[f(Δ)] = {ef} (the time-average squared error J)")
         if ed_theory is not None:
             lines.append(f"- E[Δ] = {ed_theory:.10g} slots")
+    if lq_theory is not None or why_no_lq:
+        lines += ["", "## The control cost"]
+        if lq_theory is not None:
+            lines.append(f"- E[xᵀQx + uᵀRu] = tr(PΣ) + E[f_W(Δ)] = {lq_theory:.10g}")
+        if why_no_lq:
+            lines.append(why_no_lq)
     lines += ["", "## This view", f"- slots {window[0]:,} to {window[1] - 1:,}"]
     if bucket > 1:
         lines.append(f"- decimated: each series keeps the minimum and maximum of every {bucket:,}-slot bucket")
@@ -314,6 +341,13 @@ def config_markdown(
 
 
 # --------------------------------------------------------------------------- the sink
+def _weights(config: dict[str, Any] | None) -> tuple[Float64Array, Float64Array] | None:
+    """The LQR weights (Q, R) of a configuration, None unless both are there (the reader checked their shapes)."""
+    if not config or "Q" not in config or "R" not in config:
+        return None
+    return np.atleast_2d(np.array(config["Q"], dtype=float)), np.atleast_2d(np.array(config["R"], dtype=float))
+
+
 @dataclass
 class SinkStats:
     """What a :class:`RerunSink` sent."""
@@ -366,6 +400,11 @@ class RerunSink:
         The exact E[f(Δ)] and E[Δ] of the configuration (the theory line), None where unknown.
     theory_note : str or None
         Why there is no theory line, shown in the configuration document.
+    lq_theory : float or None
+        The exact control cost tr(PΣ) + E[f_W(Δ)] (its theory line), None where unknown. The cost's
+        running average is drawn when the configuration holds the LQR weights Q and R.
+    lq_note : str or None
+        Why there is no cost or no cost theory, shown in the configuration document.
     """
 
     def __init__(
@@ -380,6 +419,8 @@ class RerunSink:
         ef_theory: float | None = None,
         ed_theory: float | None = None,
         theory_note: str | None = None,
+        lq_theory: float | None = None,
+        lq_note: str | None = None,
     ) -> None:
         start, end = window
         if end <= start:
@@ -392,23 +433,30 @@ class RerunSink:
             A, Sigma = np.eye(d), np.eye(d) / d
         self.f = FTable(np.atleast_2d(A), np.atleast_2d(Sigma))
         self.ef_theory, self.ed_theory, why = ef_theory, ed_theory, theory_note
+        self.lq_theory, self.lq_note = lq_theory, lq_note
+        self.weights = _weights(config)  # (Q, R) when logged: the cost's running average
         self.stats = SinkStats(bucket=bucket_slots(end - start, max_points))
         self._sum_sq = 0.0
         self._sum_f = 0.0
+        self._sum_cost = 0.0
         self._count = 0
         self._xs, self._xhats = state_entities(d)
         per_slot = [*self._xs, *self._xhats, ENTITY_AOI, ENTITY_SQ_ERROR, ENTITY_SQ_ERROR_AVG, ENTITY_F_AOI_AVG]
+        if self.weights is not None:
+            per_slot.append(ENTITY_COST_AVG)
         self._envelopes = {
             e: Envelope(origin=start, bucket=self.stats.bucket) for e in [*per_slot, ENTITY_SAMPLES, ENTITY_DEPARTURES]
         }
-        self.stats.rows = {e: 0 for e in [*self._envelopes, ENTITY_THEORY]}
+        lines = [ENTITY_THEORY] + ([ENTITY_COST_THEORY] if self.weights is not None else [])
+        self.stats.rows = {e: 0 for e in [*self._envelopes, *lines]}
         self._log_static(config, source, why)
 
     # ----------------------------------------------------------------- static part
     def _log_static(self, config: dict[str, Any] | None, source: str, why: str | None) -> None:
         import rerun as rr  # heavy (about 1 s): imported only when a view is made
+
         self.rec.send_recording_name(source)
-        for entity, style in styles(self.d).items():
+        for entity, style in styles(self.d, cost=self.weights is not None).items():
             self.rec.log(entity, _archetype(style), static=True)
         doc = config_markdown(
             config,
@@ -418,16 +466,22 @@ class RerunSink:
             ef_theory=self.ef_theory,
             ed_theory=self.ed_theory,
             why_no_theory=why,
+            lq_theory=self.lq_theory,
+            why_no_lq=self.lq_note,
         )
         self.rec.log(ENTITY_CONFIG, rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN), static=True)
         if self.ef_theory is not None:
             # a constant line over the whole window: its two end points
             ends = np.array([self.start, self.end - 1], dtype=np.int64)
             self._send(ENTITY_THEORY, ends, np.full(2, self.ef_theory))
+        if self.lq_theory is not None and self.weights is not None:
+            ends = np.array([self.start, self.end - 1], dtype=np.int64)
+            self._send(ENTITY_COST_THEORY, ends, np.full(2, self.lq_theory))
 
     # ----------------------------------------------------------------- columns
     def _send(self, entity: str, slots: Int64Array, values: Float64Array) -> None:
         import rerun as rr  # heavy (about 1 s): imported only when a view is made
+
         if slots.size == 0:
             return
         self.rec.send_columns(
@@ -440,7 +494,7 @@ class RerunSink:
         )
         self.stats.rows[entity] += int(slots.size)
 
-    def _series(self, entity: str, slots: Int64Array, values: Float64Array) -> None:
+    def _series(self, entity: str, slots: Int64Array, values: Float64Array | Int64Array) -> None:
         s, v = self._envelopes[entity].add(slots, np.ascontiguousarray(values, dtype=np.float64))
         self._send(entity, s, v)
 
@@ -461,6 +515,12 @@ class RerunSink:
         sq_sum, f_sum = self._sum_sq + np.cumsum(sq), self._sum_f + np.cumsum(fa)
         sq_avg, f_avg = sq_sum / count, f_sum / count
         self._sum_sq, self._sum_f, self._count = float(sq_sum[-1]), float(f_sum[-1]), int(count[-1])
+        if self.weights is not None:
+            Q, R = self.weights
+            cost = np.einsum("ij,jk,ik->i", part.x, Q, part.x) + np.einsum("ij,jk,ik->i", part.u, R, part.u)
+            cost_sum = self._sum_cost + np.cumsum(cost)
+            self._sum_cost = float(cost_sum[-1])
+            self._series(ENTITY_COST_AVG, slots, cost_sum / count)
         for i in range(self.d):
             self._series(self._xs[i], slots, part.x[:, i])
             self._series(self._xhats[i], slots, part.x_hat[:, i])
@@ -486,6 +546,8 @@ __all__ = [
     "DEFAULT_SLOT_NS",
     "ENTITY_AOI",
     "ENTITY_CONFIG",
+    "ENTITY_COST_AVG",
+    "ENTITY_COST_THEORY",
     "ENTITY_DEPARTURES",
     "ENTITY_ESTIMATE",
     "ENTITY_F_AOI_AVG",
