@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from geometric_closed_forms import meas_beta, meas_e_delta
 
 from aoi_trace.commands.cli import main
 
@@ -29,7 +30,7 @@ def test_theory_json_has_the_documented_keys(capsys):
     assert rep["mean_y"] == pytest.approx(10.0, abs=1e-9)
     assert rep["waits"][:3] == [[0, 8], [1, 7], [2, 6]]
     assert len(rep["waits"]) == 50
-    assert rep["ef_delta"] == pytest.approx(18.2228, abs=1e-4)
+    assert rep["ef_delta"] == pytest.approx(meas_e_delta(0.1, "floor"), abs=1e-9)  # A = 1: J = E[Δ]
 
 
 def test_theory_reports_infinite_as_null(capsys):
@@ -48,7 +49,7 @@ def test_policy_json(capsys):
     code, out, _ = run(capsys, "policy", "--policy", "meas", "--channel", "geometric:p=0.1", "--json")
     rep = json.loads(out)
     assert code == 0 and rep["policy"] == "meas"
-    assert rep["beta"] == pytest.approx(8.711, abs=5e-4)
+    assert rep["beta"] == pytest.approx(meas_beta(0.1), rel=1e-10)  # the root of o in closed form
     assert rep["waits"][1] == [1, 7]
 
 
@@ -154,4 +155,5 @@ def test_optimal_on_p_0p01_answers(capsys):
     code, out, _ = run(capsys, "theory", "--policy", "optimal", "--channel", "geometric:p=0.01", "--json")
     rep = json.loads(out)
     assert code == 0 and rep["waits"][0] == [0, 90]
-    assert rep["ef_delta"] < 189.33
+    # between the continuous-wait infimum β + E[Y] - 1/2 and the better rounding of MEAS (the ceiling here)
+    assert meas_e_delta(0.01, "continuous") - 1e-9 <= rep["ef_delta"] <= meas_e_delta(0.01, "ceil") + 1e-9

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from geometric_closed_forms import meas_e_delta, zero_wait_e_delta
 
 from aoi_trace.analysis.paper import PAPER_TABLE1
 from aoi_trace.commands.cli import main
@@ -28,21 +29,31 @@ def test_table_json_rows_from_theory_and_recorded_runs(capsys):
     }
     for r in rows:
         assert keys <= r.keys()
-        assert r["zero_wait_theory"] == pytest.approx((4 - r["p"]) / (2 * r["p"]) - 0.5, abs=1e-9)
-        assert r["meas_theory"] == pytest.approx(r["paper_meas"], rel=2e-3)
-        assert r["optimal_theory"] <= r["meas_theory"] + 1e-12
+        p = r["p"]
+        assert r["zero_wait_theory"] == pytest.approx(zero_wait_e_delta(p), abs=1e-9)
+        # A = 1: J = E[Δ]; floored MEAS with β from o(β) = 0 in closed form (tests/geometric_closed_forms.py)
+        assert r["meas_theory"] == pytest.approx(meas_e_delta(p, "floor"), abs=1e-9)
+        # the optimum lies between the continuous-wait infimum and the better rounding of MEAS
+        bound = min(meas_e_delta(p, "floor"), meas_e_delta(p, "ceil"))
+        assert meas_e_delta(p, "continuous") - 1e-9 <= r["optimal_theory"] <= bound + 1e-9
         for sim in (r["zero_wait_sim"], r["meas_sim"]):
-            assert sim["ci95_low"] < sim["mean"] < sim["ci95_high"]
-    # the short runs are still near the theory where cycles are short
+            half = sim["ci95_high"] - sim["mean"]
+            assert half > 0 and sim["mean"] - sim["ci95_low"] == pytest.approx(half, rel=1e-9)
+    # the short runs are near the theory where cycles are short: within 4 half-widths (8 standard errors)
     fast = [r for r in rows if r["p"] >= 0.2]
     for r in fast:
-        assert r["zero_wait_sim"]["mean"] == pytest.approx(r["zero_wait_theory"], rel=0.05)
+        for sim, theory in ((r["zero_wait_sim"], r["zero_wait_theory"]), (r["meas_sim"], r["meas_theory"])):
+            assert abs(sim["mean"] - theory) < 4 * (sim["ci95_high"] - sim["mean"])
 
 
 def test_table_readable_output_has_the_paper_columns(capsys):
     assert main(["table", "--slots", "20000"]) == 0
     out = capsys.readouterr().out
-    assert "189.15" in out and "zero-wait" in out and "simulated" in out
+    assert "zero-wait" in out and "simulated" in out
+    for p in PAPER_TABLE1:
+        (row,) = [line for line in out.splitlines() if line.split("|")[0].strip() == f"{p:g}"]
+        zero_wait, meas = row.split("|")[1].split(), row.split("|")[2].split()
+        assert zero_wait[0] == f"{zero_wait_e_delta(p):.4f}" and meas[0] == f"{meas_e_delta(p):.4f}"
 
 
 @pytest.mark.parametrize("suffix", [".png", ".svg"])

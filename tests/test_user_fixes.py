@@ -1,0 +1,168 @@
+"""Issue 14, what a new user tripped over: each fix with a test that checks it against an independent
+derivation (closed forms, tables, a second method), never against what the code printed before."""
+
+from __future__ import annotations
+
+import math
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometric_closed_forms import meas_beta, meas_e_delta, zero_wait_e_delta
+
+from aoi_trace.analysis.metrics import BatchMeans, t_quantile_975
+from aoi_trace.analysis.paper import PAPER_TABLE1
+from aoi_trace.commands.record import record
+from aoi_trace.config import RunConfig
+from aoi_trace.errors import LogError
+from aoi_trace.model import System
+from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.mcap_writer import Compression
+from aoi_trace.theory import ef_delta
+
+CHUNK_OPCODE = 0x06
+FOOTER_OPCODE = 0x02
+
+
+# --------------------------------------------------------------------------- 9. tests that pin what they protect
+def _chunk_offsets(data: bytes) -> list[int]:
+    """File offsets of the Chunk records' opcodes, by a plain walk over the records (MCAP spec)."""
+    pos, out = 8, []
+    while pos + 9 <= len(data):
+        opcode, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
+        if opcode == CHUNK_OPCODE:
+            out.append(pos)
+        if opcode == FOOTER_OPCODE:
+            break
+        pos += 9 + length
+    return out
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+@pytest.mark.parametrize("fast", [True, False])
+def test_chunk_that_decompresses_to_fewer_bytes_than_declared_names_the_mismatch(
+    tmp_path: Path, compression: Compression, fast: bool
+) -> None:
+    """A chunk whose header declares 64 bytes more than its records hold: the reader must say so (not
+    accept the shorter chunk, nor fail on something else first), whatever the compression and path."""
+    log = tmp_path / "run.mcap"
+    cfg = RunConfig.build({"A": 0.9, "channel": "geometric:p=0.3", "policy": "zero-wait"})
+    record(cfg, out=log, slots=20_000, seed=3, compression=compression)
+    data = bytearray(log.read_bytes())
+    chunk = _chunk_offsets(bytes(data))[0]
+    # Chunk body: start_time u64, end_time u64, uncompressed_size u64, crc u32, ...
+    size_at = chunk + 9 + 16
+    (declared,) = struct.unpack_from("<Q", data, size_at)
+    struct.pack_into("<Q", data, size_at, declared + 64)
+    bad = tmp_path / "short-chunk.mcap"
+    bad.write_bytes(bytes(data))
+    for validate_crc in (True, False):
+        with pytest.raises(LogError) as info, open_log(bad, fast=fast, validate_crc=validate_crc) as reader:
+            for _ in reader.blocks():
+                pass
+        text = str(info.value)
+        assert f"decompresses to {declared} bytes" in text and f"header says {declared + 64}" in text, text
+
+
+def _scalar_riccati(a: float, b: float, q: float, r: float) -> float:
+    """The positive root of b²P² + (r(1-a²) - q b²) P - q r = 0 (the scalar DARE, solved by hand)."""
+    c1 = r * (1.0 - a * a) - q * b * b
+    return (-c1 + math.sqrt(c1 * c1 + 4.0 * b * b * q * r)) / (2.0 * b * b)
+
+
+@pytest.mark.parametrize(("a", "b", "q", "r"), [(1.2, 0.5, 2.0, 3.0), (0.9, 1.0, 1.0, 1.0), (1.0, 2.0, 0.5, 7.0)])
+def test_scalar_lqr_gain_is_the_closed_form(a: float, b: float, q: float, r: float) -> None:
+    """K = a b P / (r + b² P) with P the positive root of the scalar Riccati equation."""
+    system = System.build(A=a, B=b, Q=q, R=r)
+    P = _scalar_riccati(a, b, q, r)
+    assert system.P is not None and system.P[0, 0] == pytest.approx(P, rel=1e-10)
+    assert system.K[0, 0] == pytest.approx(a * b * P / (r + b * b * P), rel=1e-10)
+    assert abs(a - b * system.K[0, 0]) < 1.0  # the closed loop is stable
+
+
+def test_matrix_lqr_gain_solves_the_riccati_equation_and_matches_value_iteration() -> None:
+    """d = 2, q = 1 with R ≠ I: P satisfies the DARE to rounding, and K equals the limit of the finite-horizon
+    Riccati recursion (a second method: value iteration from P = Q)."""
+    A = np.array([[1.1, 0.3], [0.0, 0.95]])
+    B = np.array([[0.0], [1.0]])
+    Q = np.array([[2.0, 0.5], [0.5, 1.0]])
+    R = np.array([[4.0]])
+    system = System.build(A=A, B=B, Q=Q, R=R)
+    P, K = system.P, system.K
+    assert P is not None
+    residual = Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.inv(R + B.T @ P @ B) @ B.T @ P @ A - P
+    assert np.max(np.abs(residual)) < 1e-9 * np.max(np.abs(P))
+    Pk = Q.copy()
+    for _ in range(2000):
+        Pk = Q + A.T @ Pk @ A - A.T @ Pk @ B @ np.linalg.solve(R + B.T @ Pk @ B, B.T @ Pk @ A)
+    Kk = np.linalg.solve(R + B.T @ Pk @ B, B.T @ Pk @ A)
+    np.testing.assert_allclose(K, Kk, rtol=1e-9)
+    assert max(abs(np.linalg.eigvals(A - B @ K))) < 1.0
+
+
+# Student's t, 97.5 % quantiles, from a printed table (4 decimals).
+T_975_TABLE = {1: 12.7062, 2: 4.3027, 7: 2.3646, 9: 2.2622, 10: 2.2281, 15: 2.1314, 30: 2.0423, 31: 2.0395, 63: 1.9983}
+
+
+@pytest.mark.parametrize(("dof", "value"), sorted(T_975_TABLE.items()))
+def test_t_quantile_is_the_tabulated_97_5_percent_point(dof: int, value: float) -> None:
+    assert t_quantile_975(dof) == pytest.approx(value, abs=6e-5)
+
+
+def test_batch_means_half_width_uses_t_0975_of_k_minus_1() -> None:
+    """32 values, 32 batches of one slot: half-width = t₀.₉₇₅(31) · sd / √32 with the tabulated 2.0395
+    (0.95 in place of 0.975 would give 1.6955)."""
+    values = np.random.default_rng(5).normal(size=32)
+    bm = BatchMeans(1)
+    bm.add(values[:, None])
+    (est,) = bm.estimates()
+    assert est.batches == 32
+    half = 2.0395 * values.std(ddof=1) / math.sqrt(32)
+    assert est.mean == pytest.approx(values.mean(), rel=1e-12)
+    assert (est.ci95_high - est.ci95_low) / 2 == pytest.approx(half, rel=1e-4)
+
+
+# --------------------------------------------------------------------------- 4. MEAS's rounding and the paper's Table 1
+def test_meas_floors_and_threshold_ceils_the_same_beta() -> None:
+    """`meas` floors β - y (the paper's rounding); `threshold:beta=β` takes the ceiling of the same β."""
+    p = 0.1
+    beta = meas_beta(p)
+    meas = RunConfig.build({"A": 1.0, "channel": f"geometric:p={p}", "policy": "meas"})
+    ceil = RunConfig.build({"A": 1.0, "channel": f"geometric:p={p}", "policy": f"threshold:beta={beta!r}"})
+    ys = np.arange(0, 12)
+    np.testing.assert_array_equal(meas.policy(ys), np.floor(np.maximum(beta - ys, 0)))
+    np.testing.assert_array_equal(ceil.policy(ys), np.ceil(np.maximum(beta - ys, 0)))
+    assert ef_delta(meas.terms, meas.policy.waits) == pytest.approx(meas_e_delta(p, "floor"), abs=1e-9)
+    assert ef_delta(ceil.terms, ceil.policy.waits) == pytest.approx(meas_e_delta(p, "ceil"), abs=1e-9)
+
+
+def test_paper_meas_column_is_floored_meas_up_to_simulation_noise() -> None:
+    """What the paper's MEAS column is (README, Table 1): floored MEAS, estimated by simulation.
+
+    - p >= 0.2 reproduce the floored waits exactly (to the printed digits), and neither the ceiling nor
+      continuous waits do (p = 0.4: 3.931 against the paper's 4; p = 0.2: the ceiling gives 8.728);
+    - p = 0.01 and 0.05 are below the infimum over every policy, continuous waits included, which is
+      β + E[Y] - 1/2 at the root of o: no exact evaluation of the model gives them;
+    - p <= 0.1 lie less than 0.1 % below floored MEAS, within a simulation's noise.
+    """
+    for p, (paper_zw, paper_meas) in PAPER_TABLE1.items():
+        assert zero_wait_e_delta(p) == pytest.approx(paper_zw, abs=1e-12)
+        floor, ceil, cont = (meas_e_delta(p, r) for r in ("floor", "ceil", "continuous"))
+        assert cont == pytest.approx(meas_beta(p) + 1 / p - 0.5, rel=1e-12)  # o(β) = 0 gives this
+        if p >= 0.2:
+            assert round(floor, 2) == pytest.approx(paper_meas, abs=1e-9)
+        else:
+            assert 0 < floor - paper_meas < 1e-3 * floor
+    assert round(meas_e_delta(0.4, "continuous"), 2) != 4 and round(meas_e_delta(0.4, "ceil"), 2) != 4
+    assert round(meas_e_delta(0.2, "ceil"), 2) != 8.70
+    for p in (0.01, 0.05):
+        assert PAPER_TABLE1[p][1] < meas_e_delta(p, "continuous")
+
+
+def test_readme_table1_paragraph_quotes_the_derived_values() -> None:
+    """The README's explanation of Table 1 quotes the closed-form values, not numbers copied from output."""
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    for p in (0.01, 0.4):
+        assert f"{meas_e_delta(p, 'continuous'):.4f}" in readme
+    assert f"{meas_e_delta(0.2, 'ceil'):.4f}" in readme
