@@ -1,13 +1,18 @@
-"""Analyze throughput (read + every metric), against the ``mcap`` package's decoded-message path.
+"""Analyze throughput (read + every metric), against its floor and the ``mcap`` package's decoded-message path.
 
-usage: python benchmarks/bench_analyze.py [--slots N] [--baseline-slots N] [--memory-slots N]
+usage: python benchmarks/bench_analyze.py [--slots N] [--repeat R] [--baseline-slots N] [--memory-slots N]
 
-Records the record benchmark's 2·10⁶-slot log (d = 1, zstd, A = 1, geometric:p=0.1, MEAS) and
-prints, on this machine, the time of ``analyze_log`` (CRC checks on) in slots/s, next to
-``iter_decoded_messages`` of mcap-protobuf-support over the same file (on its first
-``--baseline-slots`` slots, scaled), and the ratio. With ``--memory-slots N`` (10⁸ in the notes)
-it also records an N-slot log without noise and reports the peak memory of ``aoi-trace analyze``
-on it (``/usr/bin/time -v``). Targets: >= 2,000,000 slots/s, >= 20x, memory bounded.
+Records a 4·10⁶-slot log (d = 1, zstd at record's default level, A = 1, geometric:p=0.1, MEAS)
+and prints, on this machine:
+- the time of ``analyze_log`` (CRC checks on) in slots/s, next to its floor measured in the same
+  run on the same file: the decompression of the log's chunks by zstd alone, on one core
+  (``floors.py``), and the ratio floor time / analyze time (target >= 0.6). Analyze and floor are
+  interleaved ``--repeat`` times; each run's ratio is printed, then the best of each;
+- ``iter_decoded_messages`` of mcap-protobuf-support over the same file (on its first
+  ``--baseline-slots`` slots, scaled), and the ratio;
+- with ``--memory-slots N`` (10⁸ in the notes), the peak memory of ``aoi-trace analyze`` on an
+  N-slot log recorded without noise (``/usr/bin/time -v``); the log is deleted afterwards.
+Targets: >= 0.6x the one-core decompression floor, >= 20x the per-message path, memory flat.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import time
 from pathlib import Path
 
 from bench_reader import bench_baseline
+from floors import describe, measure_floors
 
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.commands.record import record
@@ -38,7 +44,7 @@ def peak_memory(path: Path) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--slots", type=int, default=2_000_000)
+    ap.add_argument("--slots", type=int, default=4_000_000)
     ap.add_argument("--baseline-slots", type=int, default=200_000)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--memory-slots", type=int, default=0, help="also measure peak memory on a log this long")
@@ -49,16 +55,29 @@ def main() -> None:
         path = tmp / "bench.mcap"
         record(cfg, out=path, slots=args.slots, seed=1)
         size = path.stat().st_size
-        best = float("inf")
-        for _ in range(args.repeat):
+        print(f"{args.slots:,}-slot log, {size / 1e6:.0f} MB, zstd, d = 1")
+        best = best_floor = float("inf")
+        floors = None
+        for i in range(args.repeat):
             t = time.perf_counter()
             row = analyze_log(path)
-            best = min(best, time.perf_counter() - t)
-        assert row["slots"] == args.slots
+            dt = time.perf_counter() - t
+            assert row.slots == args.slots
+            floors = measure_floors(path, repeat=1, compress=False)
+            best, best_floor = min(best, dt), min(best_floor, floors.decompress_s)
+            print(
+                f"run {i + 1}: analyze {dt:6.2f} s ({args.slots / dt / 1e6:5.2f} M slots/s), decompression floor "
+                f"{floors.decompress_s:6.2f} s: ratio {floors.decompress_s / dt:4.2f}x"
+            )
+        assert floors is not None
+        print(describe(floors))
+        print(
+            f"analyze (read + all metrics, CRCs on): {best:6.2f} s = {args.slots / best / 1e6:5.2f} M slots/s, best of "
+            f"{args.repeat}; {best_floor / best:4.2f}x the one-core decompression floor ({best_floor:5.2f} s; "
+            f"target >= 0.6)"
+        )
         t_base, base_slots = bench_baseline(path, args.baseline_slots)
         t_base_scaled = t_base * args.slots / base_slots
-        print(f"{args.slots:,}-slot log, {size / 1e6:.0f} MB, zstd, d = 1")
-        print(f"analyze (read + all metrics, CRCs on): {best:6.2f} s = {args.slots / best / 1e6:5.2f} M slots/s")
         print(
             f"mcap iter_decoded_messages:            {t_base_scaled:6.2f} s (scaled from {base_slots:,} slots) = "
             f"{args.slots / t_base_scaled / 1e6:5.3f} M slots/s"
@@ -71,6 +90,7 @@ def main() -> None:
                 f"peak memory of analyze on {args.memory_slots:,} slots ({big.stat().st_size / 1e9:.1f} GB): "
                 f"{peak_memory(big)}"
             )
+            big.unlink()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

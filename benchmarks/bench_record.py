@@ -1,10 +1,14 @@
-"""Record throughput, end to end, against the baselines measured in the same run.
+"""Record throughput, end to end, against its floor and the baselines measured in the same run.
 
-usage: python benchmarks/bench_record.py [--slots N] [--memory-slots N] [--baseline-slots N]
+usage: python benchmarks/bench_record.py [--slots N] [--repeat R] [--memory-slots N] [--baseline-slots N]
 
 Prints, on this machine:
 - ``aoi-trace record`` throughput (simulate + encode + compress + write, zstd) for d = 1 and
-  d = 4, in slots/s;
+  d = 4, in slots/s, next to its floor measured in the same run on the same bytes: zstd level 3
+  alone, on one core, over the records the log's chunks hold (``floors.py``; message indexes and
+  the summary are not compressed), and the ratio floor time / record time (the target is >= 1.5:
+  record faster than one core could compress its chunks at level 3). Record and floor are
+  interleaved ``--repeat`` times; each run's ratio is printed, then the best of each;
 - the same messages through the ``mcap`` package's per-message ``Writer.add_message`` (protobuf
   encoding included), measured on a slice of ``--baseline-slots`` and scaled, and the ratio;
 - the simulator alone against the per-slot oracle of the tests (on a slice, scaled) and against
@@ -12,7 +16,7 @@ Prints, on this machine:
 - the one-time cost of the first simulated block in a process (numba and its cached loop load);
   the timed runs come after it;
 - the peak memory of a ``--memory-slots`` record (10^8 by default) from ``/usr/bin/time -v``.
-Targets: >= 1,000,000 slots/s (d = 1, zstd); >= 10x the per-message path; the simulator within 5x
+Targets: >= 1.5x the one-core zstd-3 floor; >= 10x the per-message path; the simulator within 5x
 of the floor; < 500 MB peak for 10^8 slots.
 """
 
@@ -25,9 +29,11 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from bench_mcap_writer import bench_baseline, encoded_messages
+from floors import describe, measure_floors
 
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
@@ -36,19 +42,40 @@ from aoi_trace.simulator import concat_blocks, simulate
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from oracle import oracle  # noqa: E402
 
-CASES = {
+CASES: dict[int, dict[str, Any]] = {
     1: {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"},
     4: {"A": str(np.diag([1.0, 0.9, 0.8, 1.02]).tolist()), "channel": "geometric:p=0.1", "policy": "meas"},
 }
 
 
-def bench_record(cfg: RunConfig, slots: int, tmp: Path, tag: str) -> tuple[float, int]:
+def bench_record(cfg: RunConfig, slots: int, tmp: Path, tag: str, repeat: int) -> tuple[float, int]:
+    """Best record time of ``repeat`` runs, each beside a floor pass over its own log's chunks."""
     out = tmp / f"record-{tag}.mcap"
-    t = time.perf_counter()
-    res = record(cfg, out=out, slots=slots, seed=1)
-    dt = time.perf_counter() - t
-    out.unlink()
-    return dt, res.bytes
+    best_rec = best_floor = float("inf")
+    size = 0
+    floors = None
+    for i in range(repeat):
+        t = time.perf_counter()
+        res = record(cfg, out=out, slots=slots, seed=1, force=True)
+        dt = time.perf_counter() - t
+        floors = measure_floors(out, level=3, repeat=1)
+        out.unlink()
+        size = res.bytes
+        best_rec, best_floor = min(best_rec, dt), min(best_floor, floors.compress_s)
+        print(
+            f"      run {i + 1}: record {dt:6.2f} s ({slots / dt / 1e6:5.2f} M slots/s), zstd 3 floor "
+            f"{floors.compress_s:6.2f} s ({slots / floors.compress_s / 1e6:5.2f} M slots/s): "
+            f"ratio {floors.compress_s / dt:4.2f}x"
+        )
+    assert floors is not None
+    print("      " + describe(floors).replace("\n", "\n      "))
+    print(
+        f"      best of {repeat}: record {best_rec:6.2f} s, floor {best_floor:6.2f} s: "
+        f"record is {best_floor / best_rec:4.2f}x the one-core zstd-3 floor (target >= 1.5); "
+        f"log {size / 1e6:,.0f} MB; its chunks {floors.stored_bytes / floors.level_bytes - 1:+.2%} in size "
+        f"against zstd 3"
+    )
+    return best_rec, size
 
 
 def bench_simulator(cfg: RunConfig, slots: int) -> float:
@@ -90,23 +117,25 @@ def peak_memory(slots: int, tmp: Path) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--slots", type=int, default=2_000_000)
+    ap.add_argument("--slots", type=int, default=4_000_000)
+    ap.add_argument("--repeat", type=int, default=3, help="record runs per case, each beside a floor pass")
     ap.add_argument("--baseline-slots", type=int, default=200_000)
     ap.add_argument("--oracle-slots", type=int, default=20_000)
     ap.add_argument("--memory-slots", type=int, default=100_000_000, help="0 to skip the memory run")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-"))
     try:
-        print(f"{args.slots:,} slots per run, zstd, channel geometric:p=0.1, policy meas")
+        print(f"{args.slots:,} slots per run, zstd (record's default level), channel geometric:p=0.1, policy meas")
         t = time.perf_counter()
         for _ in simulate(RunConfig.build(CASES[1]), slots=1_000, seed=1):
             pass
         print(f"first simulated block in this process (numba, compiled-loop load): {time.perf_counter() - t:.2f} s")
         for d, values in CASES.items():
             cfg = RunConfig.build(values)
-            dt, size = bench_record(cfg, args.slots, tmp, f"d{d}")
+            print(f"d={d}:")
+            dt, size = bench_record(cfg, args.slots, tmp, f"d{d}", args.repeat)
             rate = args.slots / dt
-            print(f"d={d}: record {dt:6.2f} s = {rate / 1e6:5.2f} M slots/s, {size / args.slots:5.1f} bytes/slot")
+            print(f"      record {dt:6.2f} s = {rate / 1e6:5.2f} M slots/s, {size / args.slots:5.1f} bytes/slot")
             if d == 1:
                 # the per-message path on a slice of the same run, scaled to the full slot count
                 block = concat_blocks(list(simulate(cfg, slots=args.baseline_slots, seed=1)))
