@@ -7,7 +7,7 @@ done once when the string is parsed.
 Truncation of unbounded supports (geometric, poisson, negbin): the support is cut at the first N
 whose *weighted* tail ``Σ_{y>N} p_y r^y`` is at most ``tol · E[r^Y]`` (``tol`` = 1e-15 by default),
 where ``r ≥ 1`` is the growth rate of F in the quantity being computed (``r = max(1, ρ²)`` for
-E[f(Δ)], DESIGN §3). The neglected part of every expectation the theory takes is then at most that
+E[f(Δ)], docs/theory.md §Finiteness). The neglected part of every expectation the theory takes is then at most that
 fraction of its value, so ``E[Δ]`` and ``E[f(Δ)]`` carry a relative truncation error below about
 ``1e-15 × (M + 2)``, far under what a simulation resolves. The pmf is renormalised on the cut support.
 """

@@ -116,7 +116,7 @@ class RunConfig:
         )
 
     def to_json(self) -> dict[str, Any]:
-        """The configuration keys of the MCAP ``aoi_trace.config`` record (DESIGN §5)."""
+        """The configuration keys of the MCAP ``aoi_trace.config`` record (docs/log-format.md §Configuration)."""
         return {
             **self.system.to_json(),
             "channel": self.channel.spec,

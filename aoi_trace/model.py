@@ -1,6 +1,6 @@
 """The plant and its controller: a validated system description and the function f(Δ).
 
-DESIGN §2 (the model) and §3 (f, finiteness). Pure functions, no I/O.
+docs/theory.md §Slot conventions (the model), §The function f and §Finiteness. Pure functions, no I/O.
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ class LqCost:
 
 @dataclass(frozen=True, kw_only=True)
 class System:
-    """A validated LTI plant with certainty-equivalence control (DESIGN §2).
+    """A validated LTI plant with certainty-equivalence control (docs/theory.md §Slot conventions).
 
     ``X[n] = A X[n-1] + B U[n-1] + W[n-1]``, ``W ~ N(0, Σ)``, ``U[n] = -K X̂[n]``.
 
@@ -292,7 +292,7 @@ def excited_spectral_radius(A: Matrix, Sigma: Matrix) -> float:
 def f_table(
     A: Matrix, Sigma: Matrix, max_aoi: int, scale: float = 1.0, weight: Matrix | None = None
 ) -> NDArray[np.float64]:
-    """f(Δ) = tr(P_Δ) for Δ = 0 .. max_aoi, divided by ``scale**Δ`` (DESIGN §3, Theorem 1).
+    """f(Δ) = tr(P_Δ) for Δ = 0 .. max_aoi, divided by ``scale**Δ`` (docs/theory.md §The function f).
 
     ``P_0 = 0``, ``P_{Δ+1} = A P_Δ Aᵀ + Σ``: the covariance of the estimation error e given Δ,
     computed by this Lyapunov recursion (never by matrix powers). With ``scale = r > 1`` the

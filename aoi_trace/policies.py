@@ -1,4 +1,4 @@
-"""Sampling policies as wait tables g(y), y = 0, 1, ... (DESIGN §2 and §3).
+"""Sampling policies as wait tables g(y), y = 0, 1, ... (docs/theory.md §MEAS, §The exact optimum).
 
 The wait G_k = g(Y_{k-1}) is chosen when packet k-1 departs; ``g(0)`` is the first wait G_1.
 A policy is a table ``waits[y]`` for y = 0 .. max(support), with 0 <= g <= M; for a y beyond the
@@ -57,7 +57,7 @@ def meas_beta(pmf: Pmf, tol: float = 1e-12) -> float:
     ``o`` is decreasing with ``o(0) = E[Y²] > 0`` and ``o(max Y) = -(max Y)² < 0``, so the
     bisection keeps the root bracketed by raising the *lower* end while ``o > 0``. The paper's
     printed update ("if o >= 0, u := β") moves the other end and walks away from the root; this is
-    the corrected direction (DESIGN §3).
+    the corrected direction (docs/theory.md §MEAS).
     """
     y = pmf.support.astype(np.float64)
     lo, hi = 0.0, float(y[-1])

@@ -1,4 +1,4 @@
-"""The closed loop of DESIGN §2, simulated block by block.
+"""The closed loop of docs/theory.md §Slot conventions, simulated block by block.
 
 Per block of slots the work is:
 

@@ -1,4 +1,4 @@
-"""Exact E[f(Δ)] and E[Δ] of a wait policy by the renewal formula (Theorem 1, DESIGN §3).
+"""Exact E[f(Δ)] and E[Δ] of a wait policy by the renewal formula (Theorem 1: docs/theory.md §The renewal formula).
 
 ``E[f(Δ)] = E[F(Y + G + Y') - F(Y)] / E[G + Y']`` with ``F(m) = Σ_{j<m} f(j)``, ``G = g(Y)`` and
 ``Y, Y'`` independent transmission times. Everything here works on whole tables; there is no loop
@@ -45,7 +45,7 @@ class Renewal:
     weighted : (len(support),) float64
         ``p_y r^y`` on the support.
     finite : bool
-        Whether E[f(Δ)] is finite (DESIGN §3, "Finiteness"); the tables are empty when it is not.
+        Whether E[f(Δ)] is finite (docs/theory.md §Finiteness); the tables are empty when it is not.
     """
 
     pmf: Pmf
