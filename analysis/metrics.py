@@ -27,7 +27,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.block import Block
-from aoi_trace.model import FTable, LqCost
+from aoi_trace.errors import AoiTraceError
+from aoi_trace.model import FTable, LqCost, System, same_gain
 
 MIN_BATCHES = 32
 MIN_FINAL_BATCHES = 8
@@ -127,6 +128,57 @@ class BatchMeans:
             Estimate(mean=float(m), ci95_low=float(m - h), ci95_high=float(m + h), batches=k, batch_slots=batch)
             for m, h in zip(mean, half, strict=True)
         ]
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoggedWeights:
+    """The control cost's inputs from a logged configuration (docs/theory.md §The control cost).
+
+    Attributes
+    ----------
+    Q, R : (d, d) and (q, q) arrays or None
+        The logged LQR weights; None when the log has none (no cost is averaged).
+    lq : LqCost or None
+        P, W and tr(PΣ), when the logged K is the LQR gain of the logged (Q, R); None otherwise
+        (the cost has no closed form through the AoI).
+    system : System or None
+        The logged system rebuilt from (Q, R), with ``lq``.
+    note : str or None
+        Why there is no cost, or no cost theory.
+    """
+
+    Q: FloatArray | None = None
+    R: FloatArray | None = None
+    lq: LqCost | None = None
+    system: System | None = None
+    note: str | None = None
+
+
+def logged_weights(config: dict[str, Any] | None) -> LoggedWeights:
+    """Q, R and, when the logged K is their LQR gain, P and W, from a log's (checked) configuration."""
+    cfg = config or {}
+    if "Q" not in cfg or "R" not in cfg:
+        return LoggedWeights(
+            note="the log's configuration holds no LQR weights Q and R (K was given, or another tool wrote the "
+            "log): no control cost"
+        )
+    Q, R = np.atleast_2d(np.asarray(cfg["Q"], dtype=float)), np.atleast_2d(np.asarray(cfg["R"], dtype=float))
+    if any(key not in cfg for key in ("A", "B", "Sigma", "K")):
+        return LoggedWeights(
+            Q=Q, R=R, note="the log's configuration lacks A, B, Sigma or K: no theory of the control cost"
+        )
+    try:
+        system = System.build(A=cfg["A"], B=cfg["B"], sigma=cfg["Sigma"], Q=Q, R=R)
+    except AoiTraceError as exc:
+        return LoggedWeights(Q=Q, R=R, note=f"the LQR gain of the logged Q and R cannot be computed: {exc}")
+    if not same_gain(np.atleast_2d(np.asarray(cfg["K"], dtype=float)), system.K):
+        return LoggedWeights(
+            Q=Q,
+            R=R,
+            note="the logged K is not the LQR gain of the logged Q and R: the cost is averaged from the log but has "
+            "no closed form through the AoI (docs/theory.md §The control cost)",
+        )
+    return LoggedWeights(Q=Q, R=R, lq=system.lq_cost(), system=system)
 
 
 @dataclass
