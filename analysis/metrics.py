@@ -183,7 +183,7 @@ def logged_weights(config: dict[str, Any] | None) -> LoggedWeights:
 
 @dataclass
 class LogMetrics:
-    """Accumulate the metrics of one log block by block (DESIGN §3, Theorem 1).
+    """Accumulate the metrics of one log block by block (docs/theory.md §The renewal formula, §Confidence intervals).
 
     Parameters
     ----------

@@ -10,7 +10,7 @@ summary and write the repaired file.
 inconsistency it finds, in one sentence each, in file order (a damaged file may have several):
 the record structure, the CRCs of the chunks, of the data section and of the summary, the
 summary offsets, the chunk and metadata indexes, the statistics and the message indexes against
-the messages, the order of the messages of each channel, and the topic contract (DESIGN §5):
+the messages, the order of the messages of each channel, and the topic contract (docs/log-format.md):
 the required topics and schemas, one message per slot per per-slot topic, contiguous slots,
 ``log_time = slot × slot_ns``, the publish time and the sequence number.
 
@@ -398,7 +398,7 @@ class CheckResult:
 
 
 def check(path: str | os.PathLike[str], *, progress: Progress | None = None) -> CheckResult:
-    """Validate a log like ``mcap doctor``, plus the topic contract (DESIGN §5).
+    """Validate a log like ``mcap doctor``, plus the topic contract (docs/log-format.md).
 
     ``progress(done_bytes, total_bytes)``, if given, is called as the chunks are checked.
 
@@ -598,7 +598,7 @@ def _infer_slot_ns(slot: NDArray[np.int64], log_time: NDArray[np.uint64], notes:
 def _contract_headers(
     tally: _Tally, topic: str, cols: Columns, msgs: Messages, mask: NDArray[np.bool_], slot_ns: int, where: str
 ) -> None:
-    """log_time = slot × slot_ns, publish_time and sequence as DESIGN §5 says, for one channel."""
+    """log_time = slot × slot_ns, publish_time and sequence as docs/log-format.md §Time says, for one channel."""
     slot = cols["slot"].astype(np.int64)
     log_time = msgs.log_time[mask]
     want = slot.astype(np.uint64) * np.uint64(slot_ns)

@@ -1,4 +1,4 @@
-"""The MCAP reader: one log in, blocks of slots out (DESIGN §4, §5).
+"""The MCAP reader: one log in, blocks of slots out (docs/log-format.md).
 
 :func:`open_log` scans the file's records once (reading only record headers, not chunk data)
 and then takes one of two paths:
@@ -1378,7 +1378,7 @@ class LogReader:
 
         A per-slot topic is complete up to its first missing slot. An event topic is complete up
         to (and including) the slot of its last message in file order, if the writer wrote each
-        topic in slot order, as the contract asks (DESIGN §5); for a writer that did not, the
+        topic in slot order, as the contract asks (docs/log-format.md §Time); for a writer that did not, the
         recovered events near the cut may be incomplete.
         """
         start, end = 0, 0
@@ -1523,7 +1523,7 @@ def _concat_columns(parts: list[Columns]) -> Columns:
 
 
 def open_log(path: str | os.PathLike[str], *, validate_crc: bool = True, fast: bool = True) -> LogReader:
-    """Open an MCAP log that follows the topic contract (DESIGN §5).
+    """Open an MCAP log that follows the topic contract (docs/log-format.md).
 
     Parameters
     ----------

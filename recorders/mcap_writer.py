@@ -1,4 +1,4 @@
-"""The MCAP recorder: blocks of slots in, one MCAP file out (DESIGN §5).
+"""The MCAP recorder: blocks of slots in, one MCAP file out (docs/log-format.md).
 
 The bulk path works on whole arrays. Every message of a channel has the same length for given
 ``d`` and ``q`` (see :func:`aoi_trace.recorders.schema.payload_layout`), so the messages of a
@@ -232,7 +232,7 @@ def _json_config(config: Mapping[str, object]) -> dict[str, str]:
 
 
 class McapRecorder:
-    """Write blocks of slots to one MCAP file following the topic contract (DESIGN §5).
+    """Write blocks of slots to one MCAP file following the topic contract (docs/log-format.md).
 
     Parameters
     ----------

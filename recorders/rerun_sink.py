@@ -1,9 +1,9 @@
-"""The Rerun sink: blocks of slots in, a Rerun recording out (DESIGN §1 use 3, §4).
+"""The Rerun sink: blocks of slots in, a Rerun recording out (docs/log-format.md §Blocks).
 
 Blocks come from a log (:func:`aoi_trace.recorders.mcap_reader.open_log`) or live from the
 simulator; each block becomes a few ``send_columns`` calls, one per entity, never one ``rr.log``
 per slot. Every row is indexed on two timelines: ``slot`` (a sequence) and ``time`` (a duration,
-``log_time = slot × slot_ns`` as in the MCAP contract, DESIGN §5).
+``log_time = slot × slot_ns`` as in the MCAP contract, docs/log-format.md §Time).
 
 Entities (the names the blueprint and the tests refer to):
 
@@ -13,7 +13,7 @@ Entities (the names the blueprint and the tests refer to):
 ``/estimator/aoi``          AoI Δ[n] (slots), the saw-tooth
 ``/estimator/sq_error``     ||X[n] - X̂[n]||²
 ``/estimator/sq_error_avg`` running time average of ||e||² from the first slot of the window
-``/estimator/f_aoi_avg``    running time average of f(Δ) (DESIGN §3)
+``/estimator/f_aoi_avg``    running time average of f(Δ) (docs/theory.md §The function f)
 ``/theory/ef_delta``        the exact E[f(Δ)] of the logged configuration, a constant line
 ``/control/cost_avg``       running time average of the LQ cost XᵀQX + UᵀRU (logs with Q and R)
 ``/theory/lq_cost``         the exact cost tr(PΣ) + E[f_W(Δ)] (docs/theory.md §The control cost)
@@ -385,7 +385,7 @@ class RerunSink:
     recording : rerun.RecordingStream
         Where to send (its sink — file, viewer, gRPC — is set by the caller).
     config : dict or None
-        The log's ``aoi_trace.config`` (DESIGN §5): A and Σ give f(Δ), channel and policy the
+        The log's ``aoi_trace.config`` (docs/log-format.md §Configuration): A and Σ give f(Δ), channel and policy the
         theory line, ``slot_ns`` the ``time`` timeline (1 ms when absent).
     d : int
         State dimension.

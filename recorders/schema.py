@@ -1,4 +1,4 @@
-"""The MCAP topic contract (DESIGN §5): topic names, protobuf schemas and their wire layout.
+"""The MCAP topic contract (docs/log-format.md): topic names, protobuf schemas and their wire layout.
 
 Each schema is built in code with :mod:`google.protobuf.descriptor_pb2` and serialized as one
 ``FileDescriptorSet`` per message (proto3, package ``aoi_trace``), the schema form that

@@ -326,7 +326,7 @@ def replay_log(
     Parameters
     ----------
     source : path
-        The recorded log (an MCAP file that follows the topic contract, DESIGN §5).
+        The recorded log (an MCAP file that follows the topic contract, docs/log-format.md).
     out : path
         The new log; its ``aoi_trace.config`` has a ``replay_of`` entry naming the source (path,
         SHA-256, its policy and gain, where the noise came from, fresh draws).

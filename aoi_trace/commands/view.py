@@ -161,7 +161,7 @@ class ViewSession:
     ----------
     target : Target
     config : dict or None
-        The ``aoi_trace.config`` of the log (DESIGN §5).
+        The ``aoi_trace.config`` of the log (docs/log-format.md §Configuration).
     d : int
         State dimension.
     window : (int, int)
