@@ -1,4 +1,4 @@
-"""The plain per-slot oracle: DESIGN §2 written straight from the paper's equations, one slot at a time.
+"""The plain per-slot oracle: docs/theory.md §Slot conventions straight from the paper's equations, slot by slot.
 
 No vectorisation and nothing shared with the fast simulator but the policy's wait table: the state
 recursion (1), the estimator (eq:estimator) with its explicit control sum and matrix powers, and

@@ -1,4 +1,4 @@
-"""The MCAP recorder against the topic contract (DESIGN §5), checked with independent readers.
+"""The MCAP recorder against the topic contract (docs/log-format.md), checked with independent readers.
 
 Blocks are synthetic (random values, a plausible sample/departure sequence); the expected
 messages come from a plain per-slot loop over them, the oracle the vectorised writer must match.
@@ -66,7 +66,7 @@ class Run:
 def make_run(sizes: Sequence[int], d: int, q: int, *, with_noise: bool, seed: int = 0, first: int = 0) -> Run:
     """Blocks of the given sizes with random columns and a sample/departure sequence.
 
-    Events follow the slot conventions of DESIGN §2 (waits 0..3, transmissions 1..4), so a
+    Events follow docs/theory.md §Slot conventions (waits 0..3, transmissions 1..4), so a
     departure and the next sample often share a slot.
     """
     rng = np.random.default_rng(seed)

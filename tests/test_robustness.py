@@ -13,7 +13,7 @@
 - absurd length fields anywhere give a sentence, never a MemoryError;
 - no eval or pickle in the package; the viewer's server binds 127.0.0.1 by default;
 - hypothesis over random systems, channels and policies: the theory is finite exactly when
-  DESIGN §3 says, never raises, matches the paper's double sum on small supports, and agrees with
+  docs/theory.md §Finiteness says, never raises, matches the paper's double sum on small supports, and agrees with
   long simulations where finite.
 """
 
@@ -393,7 +393,7 @@ def test_not_a_log_is_one_sentence(
 
 # --------------------------------------------------------------------------- length fields
 def _field_positions(path: Path) -> dict[str, int]:
-    """Byte positions of length fields in a recorder log (its layout: DESIGN §5, mcap spec)."""
+    """Byte positions of length fields in a recorder log (its layout: docs/log-format.md §Chunks, mcap spec)."""
     data = path.read_bytes()
     pos, out = 8, {}
     while pos < len(data) - 8:
@@ -621,7 +621,7 @@ def test_overflowing_simulation_keeps_the_blocks_before(tmp_path: Path, capsys: 
     [
         ["--A", "1", "--K", "0"],  # a random walk: marginal, not unstable
         ["--A", "[[0.6, -0.8], [0.8, 0.6]]", "--K", "0"],  # a rotation: |λ| = 1 up to rounding
-        ["--A", "1.2"],  # unstable A under the LQR gain: A - BK is stable
+        ["--A", "1.2", "--channel", "geometric:p=0.8"],  # unstable A, A - BK stable, J finite: (1-p)ρ² < 1
     ],
     ids=["walk", "rotation", "lqr"],
 )
@@ -721,7 +721,7 @@ def test_theory_is_finite_exactly_when_design_says(
     A, Sigma, kind = system
     spec, p = channel
     rho = excited_spectral_radius(A, Sigma)
-    finite = p is None or (1.0 - p) * max(1.0, rho * rho) < 1.0  # DESIGN §3: bounded, Poisson always
+    finite = p is None or (1.0 - p) * max(1.0, rho * rho) < 1.0  # docs/theory.md §Finiteness: bounded, Poisson always
     if p is not None:
         assume(abs((1.0 - p) * rho * rho - 1.0) > 1e-3)  # the near-boundary cases: their own tests below
     max_wait = data.draw(st.integers(0, 40))
@@ -736,7 +736,7 @@ def test_theory_is_finite_exactly_when_design_says(
     if finite:
         assert ef >= -1e-12 * max(1.0, abs(ef))
         zero = ef_delta(cfg.terms, np.zeros_like(cfg.policy.waits))
-        if policy == "optimal":  # the exact optimum never loses to zero-wait (DESIGN §3)
+        if policy == "optimal":  # the exact optimum never loses to zero-wait (docs/theory.md §The exact optimum)
             assert ef <= zero * (1 + 1e-9) + 1e-12
         pmf = cfg.channel.pmf()
         if spec.startswith(("uniform", "pmf")):  # small supports: the paper's double sum, by matrix powers

@@ -137,7 +137,7 @@ def test_sweep_on_a_two_worker_cluster_matches_the_theory(cluster, theory_result
         ef, ed = ef_delta(cfg.terms, cfg.policy.waits), e_delta(cfg.channel.pmf(), cfg.policy.waits)
         assert row["ef_delta_theory"] == pytest.approx(ef, rel=1e-12)
         assert row["e_delta_theory"] == pytest.approx(ed, rel=1e-12)
-        if row["policy"] == "zero-wait":  # the closed form of DESIGN §3
+        if row["policy"] == "zero-wait":  # the closed form of docs/theory.md §The renewal formula
             assert ed == pytest.approx((4 - row["p"]) / (2 * row["p"]) - 0.5, rel=1e-9)
         for name, theory in (("time_avg_sq_error", ef), ("ef_delta_empirical", ef), ("e_delta_empirical", ed)):
             mean, low, high = row[name], row[f"{name}_ci95_low"], row[f"{name}_ci95_high"]

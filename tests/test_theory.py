@@ -1,4 +1,4 @@
-"""The exact theory: Table 1, MEAS, the optimum, the corollary and finiteness (DESIGN §3)."""
+"""The exact theory: Table 1, MEAS, the optimum, the corollary and finiteness (docs/theory.md)."""
 
 from __future__ import annotations
 
@@ -106,7 +106,7 @@ def test_optimal_never_worse_than_meas_or_zero_wait(A, channel):
 
 
 def test_meas_loses_to_zero_wait_for_some_stable_A_but_optimal_never_does():
-    # DESIGN §3: MEAS targets E[Δ]; with A < 1 waiting costs less than it gains, and MEAS can lose
+    # docs/theory.md §MEAS: MEAS targets E[Δ]; with A < 1 waiting costs less than it gains, and MEAS can lose
     found = False
     for a, p in itertools.product((0.3, 0.5, 0.7), (0.05, 0.1, 0.3, 0.5)):
         meas, _, _ = values(a, 1, f"geometric:p={p}", "meas")

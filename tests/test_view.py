@@ -141,7 +141,7 @@ def test_values_match_the_log_at_a_few_slots(d2_read):
     for k in (0, 5, len(deps) - 1):
         assert series[rs.ENTITY_DEPARTURES]["value"][k] == deps["transmission"][k]
         assert series[rs.ENTITY_SAMPLES]["value"][k] == samples["wait"][k]
-    # the departures sit on the saw-tooth's troughs: Δ[D_k] = Y_k (DESIGN §2)
+    # the departures sit on the saw-tooth's troughs: Δ[D_k] = Y_k (docs/theory.md §Slot conventions)
     d_slots = series[rs.ENTITY_DEPARTURES]["slot"]
     np.testing.assert_array_equal(series[rs.ENTITY_DEPARTURES]["value"], aoi[d_slots])
 
