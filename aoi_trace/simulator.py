@@ -30,7 +30,7 @@ from aoi_trace.channels import Channel
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError, SimulationError
 from aoi_trace.kernel import Carry, run_slots
-from aoi_trace.model import noise_factor, spectral_radius
+from aoi_trace.model import excited_spectral_radius, noise_factor, spectral_radius
 
 BLOCK_SLOTS = 1 << 17
 PACKET_BATCH = 4096
@@ -133,6 +133,13 @@ class Simulator:
                 f"the closed loop A - BK is unstable (spectral radius {rho:.6g}): the state grows without "
                 f"bound and leaves the floating-point range after about {math.log(1.797e308) / math.log(rho):,.0f} "
                 f"slots",
+                stacklevel=2,
+            )
+        if not cfg.terms.finite:
+            warnings.warn(
+                f"J = E[f(Δ)] is infinite for this system on {cfg.channel.spec} (E[ρ^(2Y)] diverges for "
+                f"ρ = {excited_spectral_radius(sysm.A, sysm.Sigma):.6g}; docs/theory.md §Finiteness): the "
+                "time-average squared error does not converge and grows with the run's length",
                 stacklevel=2,
             )
         d = sysm.d

@@ -13,6 +13,7 @@ from geometric_closed_forms import meas_beta, meas_e_delta, zero_wait_e_delta
 
 from aoi_trace.analysis.metrics import BatchMeans, t_quantile_975
 from aoi_trace.analysis.paper import PAPER_TABLE1
+from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import LogError
@@ -166,3 +167,24 @@ def test_readme_table1_paragraph_quotes_the_derived_values() -> None:
     for p in (0.01, 0.4):
         assert f"{meas_e_delta(p, 'continuous'):.4f}" in readme
     assert f"{meas_e_delta(0.2, 'ceil'):.4f}" in readme
+
+
+# --------------------------------------------------------------------------- 2. a run whose error diverges
+def _finite_by_closed_form(a: float, p: float) -> bool:
+    """Geometric(p) delays, scalar A = a: J < ∞ iff E[a^(2Y)] < ∞ iff (1-p) a² < 1 (docs/theory.md §Finiteness)."""
+    return (1.0 - p) * a * a < 1.0
+
+
+@pytest.mark.parametrize(("a", "p"), [(1.2, 0.2), (1.2, 0.8), (1.05, 0.05), (1.05, 0.1), (0.9, 0.2)])
+def test_record_warns_before_the_run_exactly_when_the_theory_is_infinite(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], a: float, p: float
+) -> None:
+    out = tmp_path / "run.mcap"
+    flags = ["--A", str(a), "--channel", f"geometric:p={p}", "--slots", "3000", "-o", str(out), "--quiet"]
+    assert main(["record", *flags]) == 0
+    err = capsys.readouterr().err
+    if _finite_by_closed_form(a, p):
+        assert err == ""
+    else:
+        assert err.count("\n") == 1 and err.startswith("aoi-trace: warning: J = E[f(Δ)] is infinite"), err
+        assert "does not converge" in err and "docs/theory.md §Finiteness" in err
