@@ -11,16 +11,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
-from aoi_trace.channels import Pmf
+from aoi_trace.channels import MAX_SUPPORT, Pmf
 from aoi_trace.errors import ConfigError
 from aoi_trace.theory import Renewal, check_waits, ef_delta
 
 IntArray = NDArray[np.int64]
 
-POLICY_FORMS = ("zero-wait", "constant:g=…", "threshold:beta=…", "meas", "optimal")
+POLICY_FORMS = ("zero-wait", "constant:g=…", "threshold:beta=…", "meas", "optimal", "table:0=g,y=g,…")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -54,6 +53,9 @@ class Policy:
 def meas_beta(pmf: Pmf, tol: float = 1e-12) -> float:
     """β of MEAS (the paper's Algorithm 1): the root of ``o(β) = E[max(Y,β)²] - 2β E[max(Y,β)]``.
 
+    MEAS is defined on the marginal law of one transmission time, ``pmf``: for a channel with
+    memory (a trace, a Markov channel) it ignores the pair law, as the paper's i.i.d. model does.
+
     ``o`` is decreasing with ``o(0) = E[Y²] > 0`` and ``o(max Y) = -(max Y)² < 0``, so the
     bisection keeps the root bracketed by raising the *lower* end while ``o > 0``. The paper's
     printed update ("if o >= 0, u := β") moves the other end and walks away from the root; this is
@@ -86,30 +88,47 @@ def zero_wait(n: int) -> Policy:
 _ARGMIN_ELEMENTS = 1 << 22  # the (y, G) block of one argmin step: 32 MB of float64
 
 
-def optimal(terms: Renewal, max_iter: int = 200) -> Policy:
-    """The exact optimum of P̃ over stationary randomized policies, by Dinkelbach iteration.
+def _row_blocks(counts: IntArray, width: int) -> list[tuple[int, int]]:
+    """Blocks ``[lo, hi)`` of previous times y whose entries times ``width`` stay near ``_ARGMIN_ELEMENTS``."""
+    per = max(1, _ARGMIN_ELEMENTS // width)  # entries of the law (rows of one H window each) per block
+    ends = np.cumsum(counts)
+    blocks, lo = [], 0
+    while lo < counts.size:
+        done = int(ends[lo - 1]) if lo else 0
+        hi = max(lo + 1, int(np.searchsorted(ends, done + per, side="right")))
+        blocks.append((lo, min(hi, counts.size)))
+        lo = hi
+    return blocks
 
-    For a ratio λ, the best wait for each y minimises ``H(y + G) - λ G`` over G ∈ 0..M (a sliding
-    window over H, ``H(m) = E[F(m + Y')]``); λ is then set to the ratio of that policy. λ decreases strictly until the
-    policy repeats, which is the global optimum (the problem is linear-fractional, so a
-    deterministic table attains it). When E[f(Δ)] is infinite for every policy, the zero-wait
-    table is returned.
+
+def optimal(terms: Renewal, max_iter: int = 200) -> Policy:
+    """The exact optimum of P̃ over stationary randomized policies g(y), by Dinkelbach iteration.
+
+    For a ratio λ, the best wait for each y minimises ``H(y, y + G) - λ G`` over G ∈ 0..M, with
+    ``H(y, m) = E[F(m + Y_k) | Y_{k-1} = y]`` under the pair law (for i.i.d. delays H does not
+    depend on y: a sliding window over one table); λ is then set to the ratio of that policy. λ
+    decreases strictly until the policy repeats, which is the global optimum (the problem is
+    linear-fractional and separable in y, so a deterministic table attains it; docs/theory.md §The
+    exact optimum and §Delays with memory). For a first-order Markov delay sequence y is a
+    sufficient state and the table is optimal among all causal policies; for a hidden-state
+    channel it is the best g(y). When E[f(Δ)] is infinite for every policy, the zero-wait table
+    is returned.
     """
     n, m = terms.max_y, terms.max_wait
     if not terms.finite:
         return Policy(spec="optimal", waits=zero_wait(n).waits)
-    # H(y+G) - λG, divided by r^y: r^G H_s[y+G] - λ G r^-y (window[y, G] = H_s[y + G], a view)
-    window = sliding_window_view(terms.H_scaled, m + 1)
+    # H(y, y+G) - λG, divided by r^y: r^G H_s(y, y+G) - λ G r^-y (window[y, G] = H_s(y, y + G))
     powers = terms.growth_powers()
     steps = np.arange(m + 1, dtype=np.float64)
     decay = np.exp(-np.arange(n + 1) * np.log(terms.growth))[:, None]
-    rows = max(1, _ARGMIN_ELEMENTS // (m + 1))  # rows of y per step: memory stays bounded for any M
+    blocks = _row_blocks(terms.entry_counts(), m + 1)  # memory stays bounded for any M
+    kept = [terms.conditional_window(lo, hi) for lo, hi in blocks] if len(blocks) == 1 else None
 
     def best_waits(lam: float) -> IntArray:
         out = np.empty(n + 1, dtype=np.int64)
-        for lo in range(0, n + 1, rows):
-            hi = min(lo + rows, n + 1)
-            out[lo:hi] = np.argmin(window[lo:hi] * powers - lam * decay[lo:hi] * steps, axis=1)
+        for i, (lo, hi) in enumerate(blocks):
+            window = kept[i] if kept is not None else terms.conditional_window(lo, hi)
+            out[lo:hi] = np.argmin(window * powers - lam * decay[lo:hi] * steps, axis=1)
         return out
 
     waits = np.zeros(n + 1, dtype=np.int64)
@@ -123,17 +142,30 @@ def optimal(terms: Renewal, max_iter: int = 200) -> Policy:
     return Policy(spec="optimal", waits=waits)
 
 
+def table_spec(waits: IntArray) -> str:
+    """A wait table as the policy string ``table:0=g0,y1=g1,…``: the y where g changes, and its new value.
+
+    ``parse_policy`` reads it back to the same table (g of the largest listed y at or below y),
+    so a table fitted on one channel can be run on another.
+    """
+    waits = np.asarray(waits, dtype=np.int64)
+    change = np.flatnonzero(np.concatenate(([True], waits[1:] != waits[:-1])))
+    return "table:" + ",".join(f"{int(y)}={int(waits[y])}" for y in change)
+
+
 def parse_policy(text: str, terms: Renewal, pmf: Pmf) -> Policy:
     """Build the policy named by a CLI string for one channel.
 
     Parameters
     ----------
     text : str
-        ``zero-wait``, ``constant:g=…``, ``threshold:beta=…``, ``meas`` or ``optimal``.
+        ``zero-wait``, ``constant:g=…``, ``threshold:beta=…``, ``meas``, ``optimal`` or
+        ``table:0=g0,y1=g1,…`` (g of the largest listed y at or below y; :func:`table_spec`).
     terms : Renewal
-        The renewal tables of the system and channel (``optimal`` minimises E[f(Δ)] with them).
+        The renewal tables of the system and channel (``optimal`` minimises E[f(Δ)] under their
+        pair law).
     pmf : Pmf
-        The channel's pmf for E[Δ] (untruncated by the growth of f), which ``meas`` uses.
+        The channel's marginal pmf (untruncated by the growth of f), which ``meas`` uses.
     """
     name, _, body = text.strip().partition(":")
     name = name.strip().lower()
@@ -159,6 +191,8 @@ def parse_policy(text: str, terms: Renewal, pmf: Pmf) -> Policy:
     if name == "meas":
         beta = meas_beta(pmf)
         return Policy(spec="meas", waits=_clip(np.floor(np.maximum(beta - y, 0.0)), m), beta=beta)
+    if name == "table":
+        return _table(body, text, n, m)
     if name == "optimal":
         policy = optimal(terms)
         if policy.waits.size < n + 1:  # extend to the E[Δ] support with zero waits
@@ -166,6 +200,31 @@ def parse_policy(text: str, terms: Renewal, pmf: Pmf) -> Policy:
             policy = Policy(spec="optimal", waits=waits)
         return policy
     raise ConfigError(f"unknown policy {text!r} (known: {', '.join(POLICY_FORMS)})")
+
+
+def _table(body: str, text: str, n: int, max_wait: int) -> Policy:
+    """``table:0=g0,y1=g1,…``: g(y) is the g of the largest listed y at or below y (of the first below it)."""
+    points: dict[int, int] = {}
+    for part in body.split(","):
+        key, sep, value = part.partition("=")
+        try:
+            y, g = int(key), int(value)
+        except ValueError:
+            raise ConfigError(
+                f"policy {text[:60]!r}: a table is y=g pairs of integers, such as table:0=3,2=1,4=0; got {part[:30]!r}"
+            ) from None
+        if not sep or y < 0 or y in points:
+            raise ConfigError(f"policy {text[:60]!r}: each y >= 0 of a table is listed once, as y=g")
+        if not 0 <= g <= max_wait:
+            raise ConfigError(f"policy {text[:60]!r}: the wait {g} at y = {y} is not in 0 .. max_wait = {max_wait}")
+        points[y] = g
+    ys = np.array(sorted(points), dtype=np.int64)
+    if ys[-1] > MAX_SUPPORT:
+        raise ConfigError(f"policy {text[:60]!r}: y = {int(ys[-1]):,} is past the longest transmission time")
+    gs = np.array([points[int(y)] for y in ys], dtype=np.int64)
+    grid = np.arange(max(n, int(ys[-1])) + 1)
+    waits = gs[np.maximum(np.searchsorted(ys, grid, side="right") - 1, 0)]
+    return Policy(spec=table_spec(waits), waits=waits)
 
 
 def _number(key: str, value: str, expected: str, text: str) -> float:
