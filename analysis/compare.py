@@ -1,4 +1,4 @@
-"""``aoi-trace compare``: the difference of two logs' errors, paired when they share their draws.
+"""Compare: the difference of two logs' errors, paired when they share their draws.
 
 Everything is the second log minus the first, from the logs alone.
 
@@ -44,22 +44,18 @@ null.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.analysis.draws import aligned, sha256_of, slot_noise
 from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES, BatchMeans, FTable, t_quantile_975
-from aoi_trace.analysis.report import format_estimate, theory_of
+from aoi_trace.analysis.report import Interval, format_estimate, theory_of
 from aoi_trace.errors import LogError
-from aoi_trace.recorders.mcap_reader import open_log
-
-if TYPE_CHECKING:
-    from aoi_trace.analysis.metrics import BatchMeans, FTable
-    from aoi_trace.recorders.mcap_reader import LogReader
+from aoi_trace.recorders.mcap_reader import LogReader, open_log
 
 FloatArray = NDArray[np.float64]
 NOISE_RTOL = 1e-9  # a recovered noise value agrees with the other log's to this, relative
@@ -106,6 +102,69 @@ class Difference:
 
 def _num(x: float) -> float | None:
     return float(x) if math.isfinite(x) else None
+
+
+@dataclass(frozen=True, kw_only=True)
+class LogSummary:
+    """One side of a comparison."""
+
+    path: str
+    policy: str | None
+    channel: str | None
+    slots: int
+    packets: int
+    noise: str  # "recorded", "recovered" or "unknown"
+    time_avg_sq_error: Interval
+    ef_delta: Interval  # the renewal estimate Σζ/ΣL over cycles
+    ef_delta_theory: float | None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "path": self.path,
+            "policy": self.policy,
+            "channel": self.channel,
+            "slots": self.slots,
+            "packets": self.packets,
+            "noise": self.noise,
+            "time_avg_sq_error": self.time_avg_sq_error.to_json(),
+            "ef_delta": self.ef_delta.to_json(),
+            "ef_delta_theory": self.ef_delta_theory,
+        }
+
+
+@dataclass(frozen=True, kw_only=True)
+class CompareResult:
+    """What ``aoi-trace compare`` finds: the second log minus the first (see the module docstring)."""
+
+    first: LogSummary
+    second: LogSummary
+    paired: bool
+    noise_shared: bool
+    channel_shared: bool
+    relation: str | None
+    paired_slots: int
+    paired_cycles: int
+    sq_error_difference: Difference
+    ef_delta_difference: Difference
+    sq_error_difference_unpaired: Difference
+    ef_delta_difference_unpaired: Difference
+    sq_error_width_ratio: float | None
+    ef_delta_width_ratio: float | None
+    ef_delta_theory_difference: float | None
+    better: str | None  # "first", "second" or None, on E[f(Δ)]
+    better_by_sq_error: str | None
+    warnings: list[str]
+
+    def to_json(self) -> dict[str, Any]:
+        """``compare --json``."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = value.to_json() if isinstance(value, LogSummary | Difference) else value
+        return out
+
+    def text(self) -> str:
+        return format_comparison(self)
 
 
 # --------------------------------------------------------------------------- interval arithmetic
@@ -261,14 +320,14 @@ def _noise_agrees(wa: FloatArray, wb: FloatArray, exact: bool) -> tuple[bool, in
 
 
 # --------------------------------------------------------------------------- the comparison
-def compare_logs(first: str | Path, second: str | Path, *, validate_crc: bool = True) -> dict[str, Any]:
-    """Compare two logs: every key of ``compare --json`` (see the module docstring)."""
+def compare_logs(first: str | Path, second: str | Path, *, validate_crc: bool = True) -> CompareResult:
+    """Compare two logs (see the module docstring)."""
 
     with open_log(first, validate_crc=validate_crc) as log_a, open_log(second, validate_crc=validate_crc) as log_b:
         return compare_readers(log_a, log_b)
 
 
-def compare_readers(log_a: LogReader, log_b: LogReader) -> dict[str, Any]:
+def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
     """:func:`compare_logs` on two open logs (anything with a LogReader's ``path``, ``config``, ``d``,
     ``q``, ``has_noise``, ``slots``, ``warnings`` and ``blocks()``: each log is read twice)."""
 
@@ -345,48 +404,47 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> dict[str, Any]:
 
     def summary(
         side: _Side, config: dict[str, Any], packets: int, e: _MeanSE, r: _MeanSE, noise: str, ef_t: float | None
-    ) -> dict[str, Any]:
-        return {
-            "path": str(side.path),
-            "policy": config.get("policy"),
-            "channel": config.get("channel"),
-            "slots": side.log.slots,
-            "packets": packets,
-            "noise": noise,
-            "time_avg_sq_error": _estimate(e),
-            "ef_delta": _estimate(r),
-            "ef_delta_theory": ef_t,
-        }
+    ) -> LogSummary:
+        return LogSummary(
+            path=str(side.path),
+            policy=config.get("policy"),
+            channel=config.get("channel"),
+            slots=side.log.slots,
+            packets=packets,
+            noise=noise,
+            time_avg_sq_error=_estimate(e),
+            ef_delta=_estimate(r),
+            ef_delta_theory=ef_t,
+        )
 
     relation = _relation(pa, pb, config_a, config_b)
     if relation and not (noise_shared and channel_shared):
         notes.append(f"{relation} by its replay_of metadata, but the draws differ")
-    report = {
-        "first": summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a),
-        "second": summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b),
-        "paired": noise_shared and channel_shared,
-        "noise_shared": noise_shared,
-        "channel_shared": channel_shared,
-        "relation": relation,
-        "paired_slots": sq_d.n if noise_shared else 0,
-        "paired_cycles": packets_compared if channel_shared else 0,
-        "sq_error_difference": sq_diff.to_json(),
-        "ef_delta_difference": ef_diff.to_json(),
-        "sq_error_difference_unpaired": sq_unpaired.to_json(),
-        "ef_delta_difference_unpaired": ef_unpaired.to_json(),
-        "sq_error_width_ratio": _num(sq_unpaired.width / sq_diff.width) if sq_diff.width > 0 else None,
-        "ef_delta_width_ratio": _num(ef_unpaired.width / ef_diff.width) if ef_diff.width > 0 else None,
-        "ef_delta_theory_difference": None if theory_a is None or theory_b is None else theory_b - theory_a,
-        "better": ef_diff.better(),
-        "better_by_sq_error": sq_diff.better(),
-        "warnings": notes,
-    }
-    return report
+    return CompareResult(
+        first=summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a),
+        second=summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b),
+        paired=noise_shared and channel_shared,
+        noise_shared=noise_shared,
+        channel_shared=channel_shared,
+        relation=relation,
+        paired_slots=sq_d.n if noise_shared else 0,
+        paired_cycles=packets_compared if channel_shared else 0,
+        sq_error_difference=sq_diff,
+        ef_delta_difference=ef_diff,
+        sq_error_difference_unpaired=sq_unpaired,
+        ef_delta_difference_unpaired=ef_unpaired,
+        sq_error_width_ratio=_num(sq_unpaired.width / sq_diff.width) if sq_diff.width > 0 else None,
+        ef_delta_width_ratio=_num(ef_unpaired.width / ef_diff.width) if ef_diff.width > 0 else None,
+        ef_delta_theory_difference=None if theory_a is None or theory_b is None else theory_b - theory_a,
+        better=ef_diff.better(),
+        better_by_sq_error=sq_diff.better(),
+        warnings=notes,
+    )
 
 
-def _estimate(e: _MeanSE) -> dict[str, float | None]:
+def _estimate(e: _MeanSE) -> Interval:
     h = _half(e.se, e.dof)
-    return {"mean": _num(e.mean), "ci95_low": _num(e.mean - h), "ci95_high": _num(e.mean + h)}
+    return Interval(mean=_num(e.mean), ci95_low=_num(e.mean - h), ci95_high=_num(e.mean + h))
 
 
 def _relation(pa: Path, pb: Path, config_a: dict[str, Any], config_b: dict[str, Any]) -> str | None:
@@ -402,66 +460,70 @@ def _relation(pa: Path, pb: Path, config_a: dict[str, Any], config_b: dict[str, 
     return None
 
 
-# --------------------------------------------------------------------------- the command
-def format_comparison(rep: dict[str, Any]) -> str:
+# --------------------------------------------------------------------------- the text
+def format_comparison(rep: CompareResult) -> str:
     """A readable report of :func:`compare_logs`."""
 
     lines = []
-    for key in ("first", "second"):
-        s = rep[key]
+    for key, side in (("first", rep.first), ("second", rep.second)):
         lines.append(
-            f"{key:<7} {s['path']}   {s['policy'] or '—'} on {s['channel'] or '—'}, {s['slots']:,} slots, "
-            f"{s['packets']:,} packets, noise {s['noise']}"
+            f"{key:<7} {side.path}   {side.policy or '—'} on {side.channel or '—'}, {side.slots:,} slots, "
+            f"{side.packets:,} packets, noise {side.noise}"
         )
-    if rep["relation"]:
-        lines.append(f"        ({rep['relation']})")
-    if rep["paired"]:
+    if rep.relation:
+        lines.append(f"        ({rep.relation})")
+    if rep.paired:
         lines.append(
-            f"paired: the same noise in {rep['paired_slots']:,} slots and the same transmission times for the "
-            f"{rep['paired_cycles']:,} packets both logs hold"
+            f"paired: the same noise in {rep.paired_slots:,} slots and the same transmission times for the "
+            f"{rep.paired_cycles:,} packets both logs hold"
         )
     else:
-        shared = [w for w, s in (("noise", rep["noise_shared"]), ("transmission times", rep["channel_shared"])) if s]
+        shared = [w for w, s in (("noise", rep.noise_shared), ("transmission times", rep.channel_shared)) if s]
         lines.append(
             "unpaired: the logs do not share their noise and transmission times"
             + (f" (only their {shared[0]})" if shared else "")
         )
 
-    def block(title: str, key: str, est: str, how: str, ratio: float | None, theory: bool) -> None:
-        diff, unpaired = rep[f"{key}_difference"], rep[f"{key}_difference_unpaired"]
+    def block(
+        title: str, diff: Difference, unpaired: Difference, first: Interval, second: Interval, how: str,
+        ratio: float | None, theory: bool,
+    ) -> None:  # fmt: skip
         lines.append(title)
-        lines.append(f"  first            {format_estimate(rep['first'][est])}")
-        lines.append(f"  second           {format_estimate(rep['second'][est])}")
+        lines.append(f"  first            {format_estimate(first)}")
+        lines.append(f"  second           {format_estimate(second)}")
         tail = ""
-        if diff["paired"]:
-            tail = f"   {how}; unpaired [{_g(unpaired['ci95_low'])}, {_g(unpaired['ci95_high'])}]"
+        if diff.paired:
+            tail = f"   {how}; unpaired [{_g(_num(unpaired.ci95_low))}, {_g(_num(unpaired.ci95_high))}]"
             if ratio is not None:
                 tail += f", {ratio:.3g}× wider"
-        lines.append(f"  second − first   {format_estimate(diff, signed=True)}{tail}")
-        if theory and rep["ef_delta_theory_difference"] is not None:
-            lines.append(
-                f"  theory           {rep['first']['ef_delta_theory']:.6g}, {rep['second']['ef_delta_theory']:.6g}; "
-                f"difference {rep['ef_delta_theory_difference']:+.6g}"
-            )
+        shown = Interval(mean=_num(diff.mean), ci95_low=_num(diff.ci95_low), ci95_high=_num(diff.ci95_high))
+        lines.append(f"  second − first   {format_estimate(shown, signed=True)}{tail}")
+        t_a, t_b, t_d = rep.first.ef_delta_theory, rep.second.ef_delta_theory, rep.ef_delta_theory_difference
+        if theory and t_a is not None and t_b is not None and t_d is not None:
+            lines.append(f"  theory           {t_a:.6g}, {t_b:.6g}; difference {t_d:+.6g}")
 
     block(
         "time-average squared error ||x - x̂||²",
-        "sq_error",
-        "time_avg_sq_error",
+        rep.sq_error_difference,
+        rep.sq_error_difference_unpaired,
+        rep.first.time_avg_sq_error,
+        rep.second.time_avg_sq_error,
         "paired by slot",
-        rep["sq_error_width_ratio"],
+        rep.sq_error_width_ratio,
         False,
     )
     block(
         "E[f(Δ)], the renewal estimate Σζ/ΣL over cycles",
-        "ef_delta",
-        "ef_delta",
+        rep.ef_delta_difference,
+        rep.ef_delta_difference_unpaired,
+        rep.first.ef_delta,
+        rep.second.ef_delta,
         "paired by packet",
-        rep["ef_delta_width_ratio"],
+        rep.ef_delta_width_ratio,
         True,
     )
-    names = {"first": rep["first"]["policy"], "second": rep["second"]["policy"]}
-    better = rep["better"]
+    names = {"first": rep.first.policy, "second": rep.second.policy}
+    better = rep.better
     lines.append(
         f"better at 95 % (on E[f(Δ)]): the {better} ({names[better] or 'its policy'})"
         if better

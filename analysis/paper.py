@@ -1,11 +1,12 @@
-"""The paper's reproductions: Table 1 (A = 1, Σ = 1, geometric delays), from theory and from logs."""
+"""Analyze → the paper: Table 1 (A = 1, Σ = 1, geometric delays), from theory and from logs."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+from aoi_trace.analysis.report import Interval
 from aoi_trace.channels import Geometric
 from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig
 from aoi_trace.policies import parse_policy
@@ -31,8 +32,8 @@ class Table1Row:
     optimal_theory: float
     paper_zero_wait: float
     paper_meas: float
-    zero_wait_sim: dict[str, float | None] | None = None  # {"mean", "ci95_low", "ci95_high"}
-    meas_sim: dict[str, float | None] | None = None
+    zero_wait_sim: Interval | None = None  # the simulated time-average ||e||², from a recorded log
+    meas_sim: Interval | None = None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -55,7 +56,7 @@ def table1_theory(max_wait: int = DEFAULT_MAX_WAIT) -> list[Table1Row]:
     return rows
 
 
-ErrorOf = Callable[[RunConfig, str], dict[str, float | None]]
+ErrorOf = Callable[[RunConfig, str], Interval]
 """Simulate one cell (its configuration and a label) and return its time-average ||e||² estimate."""
 
 
@@ -68,16 +69,16 @@ def table1(error_of: ErrorOf) -> list[Table1Row]:
         for policy in ("zero-wait", "meas"):
             cfg = RunConfig.build({"A": 1.0, "sigma": 1.0, "channel": Geometric(p=row.p), "policy": policy})
             sims[policy] = error_of(cfg, f"p = {row.p}, {policy}")
-        rows.append(Table1Row(**{**asdict(row), "zero_wait_sim": sims["zero-wait"], "meas_sim": sims["meas"]}))
+        rows.append(replace(row, zero_wait_sim=sims["zero-wait"], meas_sim=sims["meas"]))
     return rows
 
 
-def _sim(est: dict[str, float | None] | None) -> str:
-    if est is None or est["mean"] is None:
+def _sim(est: Interval | None) -> str:
+    if est is None or est.mean is None:
         return ""
-    if est["ci95_low"] is None or est["ci95_high"] is None:
-        return f"{est['mean']:.3f}"
-    return f"{est['mean']:.3f} ± {(est['ci95_high'] - est['ci95_low']) / 2:.3f}"
+    if est.ci95_low is None or est.ci95_high is None:
+        return f"{est.mean:.3f}"
+    return f"{est.mean:.3f} ± {(est.ci95_high - est.ci95_low) / 2:.3f}"
 
 
 def format_table1(rows: list[Table1Row]) -> str:

@@ -1,15 +1,25 @@
-"""``aoi-trace analyze``: the metrics of a log next to the exact theory of its configuration."""
+"""Analyze: the metrics of a log next to the exact theory of its configuration (``aoi-trace analyze``).
+
+:func:`analyze_log` returns an :class:`AnalyzeResult`, whose :meth:`~AnalyzeResult.to_json` is one
+object of ``analyze --json``: its fields in order, an :class:`Interval` as ``{"mean", "ci95_low",
+"ci95_high"}``. A new metric is one more field (with a default, so that nothing else changes
+shape), filled in by :func:`analyze_log`; ``to_json`` follows, and ``CSV_COLUMNS`` and
+:func:`format_row` say where it shows in the CSV and the text.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from aoi_trace.analysis.metrics import LogMetrics
+from aoi_trace.analysis.metrics import Estimate, LogMetrics
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError
 from aoi_trace.recorders.log_delays import logged_transmissions
@@ -17,6 +27,64 @@ from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.theory import e_delta, ef_delta
 
 ESTIMATE_KEYS = ("time_avg_sq_error", "ef_delta_empirical", "e_delta_empirical")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Interval:
+    """A mean and its 95 % interval, None where not finite (too few batches, an empty log)."""
+
+    mean: float | None
+    ci95_low: float | None
+    ci95_high: float | None
+
+    @classmethod
+    def of(cls, e: Estimate) -> Interval:
+        j = e.to_json()
+        return cls(mean=j["mean"], ci95_low=j["ci95_low"], ci95_high=j["ci95_high"])
+
+    def to_json(self) -> dict[str, float | None]:
+        return {"mean": self.mean, "ci95_low": self.ci95_low, "ci95_high": self.ci95_high}
+
+
+def _json(value: Any) -> Any:
+    if isinstance(value, Interval):
+        return value.to_json()
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+@dataclass(frozen=True, kw_only=True)
+class AnalyzeResult:
+    """One log's row of ``aoi-trace analyze`` (the fields in the order of ``--json``)."""
+
+    path: str
+    slots: int
+    packets: int
+    time_avg_sq_error: Interval
+    ef_delta_empirical: Interval
+    e_delta_empirical: Interval
+    ef_delta_renewal: float | None
+    aoi_consistent: bool
+    aoi_mismatches: int
+    theorem1_consistent: bool | None
+    sq_error_minus_ef_delta: Interval
+    batches: int
+    batch_slots: int
+    warnings: tuple[str, ...]
+    ef_delta_theory: float | None
+    e_delta_theory: float | None
+    channel: str | None
+    policy: str | None
+    seed: int | None
+    corollary_consistent: bool | None
+
+    def to_json(self) -> dict[str, Any]:
+        """One object of ``analyze --json``: every field, in order."""
+        return {f.name: _json(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    def text(self) -> str:
+        return format_row(self)
 
 
 def theory_of(config: dict[str, Any] | None) -> tuple[float | None, float | None, str | None]:
@@ -42,13 +110,13 @@ def theory_of(config: dict[str, Any] | None) -> tuple[float | None, float | None
     return (ef if math.isfinite(ef) else None), e_delta(cfg.channel.pmf(), cfg.policy.waits), None
 
 
-def is_orthogonal(A: np.ndarray) -> bool:
+def is_orthogonal(A: NDArray[np.float64]) -> bool:
     return bool(np.allclose(A.T @ A, np.eye(A.shape[0]), atol=1e-12))
 
 
 def analyze_log(
     path: str | Path, *, validate_crc: bool = True, progress: Callable[[int, int], None] | None = None
-) -> dict[str, Any]:
+) -> AnalyzeResult:
     """Read a log and compute every metric of ``analyze --json`` (one row).
 
     ``progress(slots_done, slots_total)``, if given, is called after each block.
@@ -69,26 +137,42 @@ def analyze_log(
             if progress is not None:
                 progress(done, log.slots)
         notes = list(log.warnings) + notes
-    row: dict[str, Any] = {"path": str(path)}
-    row.update(metrics.report())
-    row["warnings"] = notes + row["warnings"]
+    report = metrics.report()
+    sq, fa, aoi, diff = (Interval.of(e) for e in metrics.estimates())
+    notes += report["warnings"]
     ef_theory, ed_theory, why = theory_of(config)
     if why:
-        row["warnings"].append(why)
-    row["ef_delta_theory"] = ef_theory
-    row["e_delta_theory"] = ed_theory
-    row["channel"] = (config or {}).get("channel")
-    row["policy"] = (config or {}).get("policy")
-    row["seed"] = (config or {}).get("seed")
+        notes.append(why)
+    corollary = None
     if is_orthogonal(A):
         # Corollary 1: f(j) = tr(Σ) j, so E[f(Δ)] = tr(Σ) E[Δ] and J = tr(Σ) E[Δ]
-        ef, ed = row["ef_delta_empirical"]["mean"], row["e_delta_empirical"]["mean"]
-        row["corollary_consistent"] = bool(
+        ef, ed = fa.mean, aoi.mean
+        corollary = bool(
             ef is not None and ed is not None and math.isclose(ef, float(np.trace(Sigma)) * ed, rel_tol=1e-9)
         )
-    else:
-        row["corollary_consistent"] = None
-    return row
+    given = config or {}
+    return AnalyzeResult(
+        path=str(path),
+        slots=report["slots"],
+        packets=report["packets"],
+        time_avg_sq_error=sq,
+        ef_delta_empirical=fa,
+        e_delta_empirical=aoi,
+        ef_delta_renewal=report["ef_delta_renewal"],
+        aoi_consistent=report["aoi_consistent"],
+        aoi_mismatches=report["aoi_mismatches"],
+        theorem1_consistent=report["theorem1_consistent"],
+        sq_error_minus_ef_delta=diff,
+        batches=report["batches"],
+        batch_slots=report["batch_slots"],
+        warnings=tuple(notes),
+        ef_delta_theory=ef_theory,
+        e_delta_theory=ed_theory,
+        channel=given.get("channel"),
+        policy=given.get("policy"),
+        seed=given.get("seed"),
+        corollary_consistent=corollary,
+    )
 
 
 CSV_COLUMNS = (
@@ -101,11 +185,11 @@ CSV_COLUMNS = (
 )  # fmt: skip
 
 
-def flat(row: dict[str, Any]) -> dict[str, Any]:
-    """One flat dict: each estimate as ``name``, ``name_ci95_low``, ``name_ci95_high``."""
-    out = dict(row)
+def flat(row: AnalyzeResult) -> dict[str, Any]:
+    """One flat dict of ``CSV_COLUMNS``: each estimate as ``name``, ``name_ci95_low``, ``name_ci95_high``."""
+    out = row.to_json()
     for key in ESTIMATE_KEYS:
-        est = row[key]
+        est = out[key]
         out[key], out[f"{key}_ci95_low"], out[f"{key}_ci95_high"] = est["mean"], est["ci95_low"], est["ci95_high"]
     return {k: out.get(k) for k in CSV_COLUMNS}
 
@@ -122,38 +206,34 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
-def format_estimate(e: dict[str, Any], *, signed: bool = False) -> str:
-    """``mean  [low, high]`` of a ``{"mean", "ci95_low", "ci95_high"}`` object (— when there is no mean)."""
-    if e["mean"] is None:
+def format_estimate(e: Interval, *, signed: bool = False) -> str:
+    """``mean  [low, high]`` of an interval (— when there is no mean)."""
+    if e.mean is None:
         return "—"
     fmt = "+.6g" if signed else ".6g"
-    if e["ci95_low"] is None:
-        return f"{e['mean']:{fmt}}"
-    return f"{e['mean']:{fmt}}  [{e['ci95_low']:{fmt}}, {e['ci95_high']:{fmt}}]"
+    if e.ci95_low is None or e.ci95_high is None:
+        return f"{e.mean:{fmt}}"
+    return f"{e.mean:{fmt}}  [{e.ci95_low:{fmt}}, {e.ci95_high:{fmt}}]"
 
 
-def format_row(row: dict[str, Any]) -> str:
+def format_row(row: AnalyzeResult) -> str:
     """A readable report of one log."""
-
-    def est(key: str) -> str:
-        return format_estimate(row[key])
-
     lines = [
-        f"{row['path']}",
-        f"  slots {_fmt(row['slots'])}, packets {_fmt(row['packets'])}, channel {_fmt(row['channel'])}, "
-        f"policy {_fmt(row['policy'])}",
-        f"  time-average ||x - x̂||²   {est('time_avg_sq_error')}",
-        f"  E[f(Δ)] empirical         {est('ef_delta_empirical')}",
-        f"  E[f(Δ)] renewal estimate  {_fmt(row['ef_delta_renewal'])}",
-        f"  E[f(Δ)] theory            {_fmt(row['ef_delta_theory'])}",
-        f"  E[Δ] empirical            {est('e_delta_empirical')}",
-        f"  E[Δ] theory               {_fmt(row['e_delta_theory'])}",
-        f"  AoI consistent with departures: {_fmt(row['aoi_consistent'])}; Theorem 1 (error = E[f(Δ)]): "
-        f"{_fmt(row['theorem1_consistent'])}"
-        + ("" if row["corollary_consistent"] is None else f"; corollary: {_fmt(row['corollary_consistent'])}"),
-        f"  95 % intervals from {row['batches']} batch means of {row['batch_slots']:,} slots",
+        f"{row.path}",
+        f"  slots {_fmt(row.slots)}, packets {_fmt(row.packets)}, channel {_fmt(row.channel)}, "
+        f"policy {_fmt(row.policy)}",
+        f"  time-average ||x - x̂||²   {format_estimate(row.time_avg_sq_error)}",
+        f"  E[f(Δ)] empirical         {format_estimate(row.ef_delta_empirical)}",
+        f"  E[f(Δ)] renewal estimate  {_fmt(row.ef_delta_renewal)}",
+        f"  E[f(Δ)] theory            {_fmt(row.ef_delta_theory)}",
+        f"  E[Δ] empirical            {format_estimate(row.e_delta_empirical)}",
+        f"  E[Δ] theory               {_fmt(row.e_delta_theory)}",
+        f"  AoI consistent with departures: {_fmt(row.aoi_consistent)}; Theorem 1 (error = E[f(Δ)]): "
+        f"{_fmt(row.theorem1_consistent)}"
+        + ("" if row.corollary_consistent is None else f"; corollary: {_fmt(row.corollary_consistent)}"),
+        f"  95 % intervals from {row.batches} batch means of {row.batch_slots:,} slots",
     ]
-    if row["theorem1_consistent"] is False:
+    if row.theorem1_consistent is False:
         lines.insert(-1, "  (Theorem 1: the 95 % intervals of ||x - x̂||² and of E[f(Δ)] do not overlap)")
-    lines += [f"  warning: {w}" for w in row["warnings"]]
+    lines += [f"  warning: {w}" for w in row.warnings]
     return "\n".join(lines)

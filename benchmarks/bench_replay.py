@@ -66,7 +66,7 @@ def main() -> None:
         t_bare = best_of(args.repeat, lambda: replay_log(bare, out=tmp / "b.mcap", policy="optimal", force=True))
         t_analyze = best_of(args.repeat, lambda: (analyze_log(src), analyze_log(out)))
         rep: dict = {}
-        t_compare = best_of(args.repeat, lambda: rep.update(compare_logs(src, out)))
+        t_compare = best_of(args.repeat, lambda: rep.update(compare_logs(src, out).to_json()))
         n = args.slots / 1e6
         print(f"{args.slots:,} slots of A = 0.9, geometric:p=0.2, zero-wait replayed under optimal, d = 1")
         print(f"record (baseline)            {t_record:6.2f} s  {n / t_record:5.2f} M slots/s")

@@ -64,8 +64,8 @@ def serial(sweep: Sweep) -> tuple[float, float, float]:
     t = time.perf_counter()
     rows = [run_point(p) for p in sweep.points]
     wall = time.perf_counter() - t
-    assert all(r["error"] is None for r in rows), [r["error"] for r in rows if r["error"]]
-    return wall, sum(r["seconds"] for r in rows), sum(r["cpu_seconds"] for r in rows)
+    assert all(r.error is None for r in rows), [r.error for r in rows if r.error]
+    return wall, sum(r.seconds or 0.0 for r in rows), sum(r.cpu_seconds or 0.0 for r in rows)
 
 
 def on_dask(client: object, sweep: Sweep, tmp: Path, tag: str) -> tuple[float, float, float]:

@@ -28,7 +28,7 @@ def run_cli(capsys, *argv):
 
 @pytest.mark.parametrize("path", SAMPLES, ids=lambda p: p.name)
 def test_sample_logs_are_consistent(path):
-    row = analyze_log(path)
+    row = analyze_log(path).to_json()
     assert row["aoi_consistent"] is True
     assert row["theorem1_consistent"] is True
     assert row["ef_delta_theory"] is not None and row["e_delta_theory"] is not None
@@ -39,7 +39,7 @@ def test_fresh_long_run_is_consistent_and_covers_the_theory(tmp_path):
     cfg = RunConfig.build({"A": 0.9, "channel": "geometric:p=0.2", "policy": "optimal"})
     out = tmp_path / "long.mcap"
     record(cfg, out=out, slots=400_000, seed=21)
-    row = analyze_log(out)
+    row = analyze_log(out).to_json()
     assert row["aoi_consistent"] and row["theorem1_consistent"] and row["corollary_consistent"] is None
     for key in ("time_avg_sq_error", "ef_delta_empirical"):
         assert row[key]["ci95_low"] <= row["ef_delta_theory"] <= row[key]["ci95_high"], key
@@ -53,7 +53,7 @@ def test_orthogonal_A_passes_the_corollary_check(tmp_path):
     out = tmp_path / "rot.mcap"
     cfg = RunConfig.build({"A": "[[0, -1], [1, 0]]", "sigma": "[[1, 0], [0, 2]]", "channel": "geometric:p=0.3"})
     record(cfg, out=out, slots=100_000, seed=2)
-    row = analyze_log(out)
+    row = analyze_log(out).to_json()
     assert row["corollary_consistent"] is True
     assert row["ef_delta_empirical"]["mean"] == pytest.approx(3.0 * row["e_delta_empirical"]["mean"], rel=1e-12)
 
@@ -73,7 +73,7 @@ def test_general_path_gives_the_fast_path_numbers(tmp_path, kw):
         block = concat_blocks(list(log.blocks()))
         config = {k: json.dumps(v) for k, v in log.config.items()}
     other = write_other(tmp_path / "other.mcap", block, config=config, **kw)
-    fast, general = analyze_log(src), analyze_log(other)
+    fast, general = analyze_log(src).to_json(), analyze_log(other).to_json()
     for key in ("time_avg_sq_error", "ef_delta_empirical", "e_delta_empirical"):
         for part in ("mean", "ci95_low", "ci95_high"):
             assert general[key][part] == pytest.approx(fast[key][part], rel=1e-12), (key, part)
@@ -117,7 +117,8 @@ def test_log_without_configuration_still_analyzes_with_null_theory(tmp_path, cap
     row = json.loads(out)
     assert code == 0
     assert row["ef_delta_theory"] is None and row["e_delta_theory"] is None
-    assert row["e_delta_empirical"]["mean"] == pytest.approx(analyze_log(SAMPLES[0])["e_delta_empirical"]["mean"])
+    want = analyze_log(SAMPLES[0]).e_delta_empirical.mean
+    assert row["e_delta_empirical"]["mean"] == pytest.approx(want)
     assert "no aoi_trace.config" in err
 
 
@@ -127,7 +128,7 @@ def test_log_without_channel_and_policy_has_null_theory(tmp_path):
         block = concat_blocks(list(log.blocks()))
     values = log_config(cfg, seed=1, slots=len(block), slot_ns=1_000_000)
     config = {k: json.dumps(v) for k, v in values.items() if k not in ("channel", "policy", "seed")}
-    row = analyze_log(write_other(tmp_path / "partial.mcap", block, config=config))
+    row = analyze_log(write_other(tmp_path / "partial.mcap", block, config=config)).to_json()
     assert row["ef_delta_theory"] is None and row["ef_delta_empirical"]["mean"] is not None
     assert any("no channel and policy" in w for w in row["warnings"])
 
@@ -187,6 +188,6 @@ def test_theory_of_an_infinite_configuration_is_null(tmp_path):
     cfg = RunConfig.build({"A": 1.2, "channel": "geometric:p=0.1"})
     out = tmp_path / "inf.mcap"
     record(cfg, out=out, slots=20_000, seed=1)
-    row = analyze_log(out)
+    row = analyze_log(out).to_json()
     assert row["ef_delta_theory"] is None and row["e_delta_theory"] is not None
     assert math.isfinite(row["ef_delta_empirical"]["mean"])

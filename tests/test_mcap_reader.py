@@ -474,7 +474,7 @@ def test_scalar_config_matrices_read_as_1x1(tmp_path: Path) -> None:
     path = write_other(tmp_path / "scalar.mcap", want, config={"A": "0.9", "Sigma": "1"})
     with open_log(path) as log:
         assert log.config == {"A": [[0.9]], "Sigma": [[1.0]]}
-    row = analyze_log(path)
+    row = analyze_log(path).to_json()
     f = 10 * (1 - 0.81 ** want.aoi) / 1.9  # f(Δ) = Σ_{i<Δ} 0.81^i
     assert row["ef_delta_empirical"]["mean"] == pytest.approx(float(np.mean(f)), rel=1e-12)
     assert not any("taken as Δ" in w for w in row["warnings"])

@@ -408,10 +408,10 @@ def test_compare_optimal_against_zero_wait_on_the_papers_case(
 
 def test_per_log_ef_delta_is_analyzes_renewal_estimate(paper_logs: dict[str, Path]) -> None:
     with open_log(paper_logs["zero-wait"]) as a, open_log(paper_logs["optimal"]) as b:
-        rep = compare_readers(a, b)
+        rep = compare_readers(a, b).to_json()
     for key, name in (("first", "zero-wait"), ("second", "optimal")):
         assert math.isclose(
-            rep[key]["ef_delta"]["mean"], analyze_log(paper_logs[name])["ef_delta_renewal"], rel_tol=1e-12
+            rep[key]["ef_delta"]["mean"], analyze_log(paper_logs[name]).to_json()["ef_delta_renewal"], rel_tol=1e-12
         )
     # two records with the same seed and channel share their draws: paired without a replay
     assert rep["paired"] and rep["relation"] is None
@@ -434,18 +434,18 @@ def test_logs_sharing_only_their_noise_are_paired_only_on_the_squared_error() ->
     # the sample logs are all seed 2019: d1_zero_wait (p = 0.1) and d1_optimal (p = 0.2) draw the same
     # noise but other transmission times; d1_zero_wait and d1_meas (both p = 0.1) share both
     with open_log(SAMPLES / "d1_zero_wait.mcap") as a, open_log(SAMPLES / "d1_optimal.mcap") as b:
-        rep = compare_readers(a, b)
+        rep = compare_readers(a, b).to_json()
     assert rep["noise_shared"] and not rep["channel_shared"] and not rep["paired"]
     assert rep["sq_error_difference"]["paired"] and not rep["ef_delta_difference"]["paired"]
     with open_log(SAMPLES / "d1_zero_wait.mcap") as a, open_log(SAMPLES / "d1_meas.mcap") as b:
-        assert compare_readers(a, b)["paired"]
+        assert compare_readers(a, b).to_json()["paired"]
 
 
 def test_compare_pairs_logs_without_noise_topics_by_the_recovered_noise(tmp_path: Path) -> None:
     src = record_log(tmp_path / "s.mcap", {**D2, "policy": "zero-wait"}, slots=20_000, seed=6, noise=False)
     res = replay_log(src, out=tmp_path / "r.mcap", policy="optimal")
     with open_log(src) as a, open_log(res.path) as b:
-        rep = compare_readers(a, b)
+        rep = compare_readers(a, b).to_json()
     assert rep["paired"] and rep["first"]["noise"] == rep["second"]["noise"] == "recovered"
 
 
@@ -462,7 +462,7 @@ def test_intervals_are_calibrated_over_seeds() -> None:
     for seed in range(40):
         a = memory_log({**PAPER, "policy": "zero-wait"}, slots=30_000, seed=seed)
         b = memory_log({**PAPER, "policy": "optimal"}, slots=30_000, seed=seed)
-        rep = compare_readers(a, b)
+        rep = compare_readers(a, b).to_json()
         ef, sq = rep["ef_delta_difference"], rep["sq_error_difference"]
         assert ef["paired"] and sq["paired"]
         note("paired E[f(Δ)]", ef, ef["batches"] - 1)

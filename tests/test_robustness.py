@@ -312,7 +312,7 @@ def test_analyze_a_log_with_a_chunk_without_departures(tmp_path: Path) -> None:
     assert main(["analyze", str(path)]) == 0
     from aoi_trace.analysis.report import analyze_log
 
-    row = analyze_log(path)
+    row = analyze_log(path).to_json()
     assert row["aoi_consistent"] is True and row["slots"] == 20_000
 
 

@@ -1,17 +1,19 @@
-"""``aoi-trace info``: what a log holds, and with ``--check`` whether it is sound (like ``mcap doctor``).
+"""Read: ``aoi-trace info``, what a log holds, and with ``--check`` whether it is sound (like ``mcap doctor``).
 
-The work is done by :mod:`aoi_trace.recorders.mcap_doctor`; this module prints it.
+The work is done by :mod:`aoi_trace.recorders.mcap_doctor`; this module puts it in words.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from aoi_trace.commands.progress import byte_progress
-from aoi_trace.recorders.mcap_doctor import check, describe
+from aoi_trace.recorders.mcap_doctor import check as check_log
+from aoi_trace.recorders.mcap_doctor import describe
 
 EXIT_OK, EXIT_PROBLEMS = 0, 1
 
@@ -98,48 +100,44 @@ def format_info(info: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def cmd_info(args: argparse.Namespace) -> int:
-    code = EXIT_OK
+@dataclass(frozen=True, kw_only=True)
+class InfoResult:
+    """``aoi-trace info``: one description per log (with ``--check``, its problems and notes)."""
+
+    rows: list[dict[str, Any]]
+    checked: bool
+
+    @property
+    def exit_code(self) -> int:
+        """1 when ``--check`` found a problem in some log, else 0."""
+        return EXIT_PROBLEMS if any(row.get("problems") for row in self.rows) else EXIT_OK
+
+    def to_json(self) -> Any:
+        """``info --json``: one object, a list for several logs."""
+        return self.rows[0] if len(self.rows) == 1 else self.rows
+
+    def text(self) -> str:
+        out = []
+        for info in self.rows:
+            text = format_info(info)
+            if self.checked:
+                problems = info["problems"]
+                verdict = "sound: no problems found" if not problems else f"{len(problems)} problem(s):"
+                text += f"\n  {'check':<12} {verdict}"
+                text += "".join(f"\n    - {p}" for p in problems)
+                text += "".join(f"\n  {'note':<12} {n}" for n in info["notes"])
+            out.append(text)
+        return "\n\n".join(out)
+
+
+def run(files: Sequence[str | Path], *, check: bool = False) -> InfoResult:
+    """Describe each log; with ``check``, validate it too (:func:`aoi_trace.recorders.mcap_doctor.check`)."""
     rows = []
-    for path in args.files:
+    for path in files:
         info = describe(path)
-        if args.check:
+        if check:
             with byte_progress(f"check {Path(path).name}") as progress:
-                result = check(path, progress=progress)
+                result = check_log(path, progress=progress)
             info["problems"], info["notes"] = result.problems, result.notes
-            if result.problems:
-                code = EXIT_PROBLEMS
         rows.append(info)
-    if args.json:
-        print(json.dumps(rows[0] if len(rows) == 1 else rows))
-        return code
-    out = []
-    for info in rows:
-        text = format_info(info)
-        if args.check:
-            problems = info["problems"]
-            verdict = "sound: no problems found" if not problems else f"{len(problems)} problem(s):"
-            text += f"\n  {'check':<12} {verdict}"
-            text += "".join(f"\n    - {p}" for p in problems)
-            text += "".join(f"\n  {'note':<12} {n}" for n in info["notes"])
-        out.append(text)
-    print("\n\n".join(out))
-    return code
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "info",
-        help="what an MCAP log holds (slots, topics, chunks, configuration); --check validates it",
-        description="Describe MCAP logs, in the spirit of `mcap info`: slots and duration, packets, topics with "
-        "their message counts and encodings, compression and chunks, and the configuration the log was recorded "
-        "with. With --check, validate each one like `mcap doctor`: the record structure, the CRCs of the chunks, "
-        "of the data section and of the summary, the indexes and statistics against the data, the order of the "
-        "messages on each channel, and the topic contract (one message per slot per per-slot topic, contiguous "
-        "slots, log_time = slot x slot_ns, publish times, sequence numbers). Exit status 1 when a problem is "
-        "found, 0 when every log is sound, 2 when a file is not an MCAP log at all.",
-    )
-    p.add_argument("files", nargs="+", metavar="FILE.mcap", help="one or more logs")
-    p.add_argument("--json", action="store_true", help="one JSON object (a list for several files)")
-    p.add_argument("--check", action="store_true", help="validate the log; list every problem, exit 1 if any")
-    p.set_defaults(func=cmd_info)
+    return InfoResult(rows=rows, checked=check)

@@ -1,4 +1,4 @@
-"""Progress bars for long work: on stderr, and only when stdout is a terminal.
+"""Record / analyze / sweep progress: bars on stderr, and only when stdout is a terminal.
 
 A script that pipes or redirects a command's output gets no bar (and nothing on stderr but
 warnings and errors); ``--quiet`` turns the bar off on a terminal too.
@@ -53,3 +53,9 @@ class CountProgress:
 def byte_progress(desc: str, unit: str = "B") -> CountProgress | contextlib.nullcontext[None]:
     """A :class:`CountProgress` when a bar is wanted, else a context that gives None (no callback)."""
     return CountProgress(desc, unit) if wanted() else contextlib.nullcontext()
+
+
+def say(message: str) -> None:
+    """A progress line on stderr, on a terminal only (table's and figure's simulated cells)."""
+    if sys.stderr.isatty():
+        print(f"  {message}", file=sys.stderr)

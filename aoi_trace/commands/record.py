@@ -1,4 +1,4 @@
-"""Simulate and record: the ``record`` job, with its file lifecycle and signal handling.
+"""Simulate → record: the ``record`` command and its job, the file lifecycle and signal handling.
 
 The log is written to ``FILE.mcap.partial`` and renamed to ``FILE.mcap`` when it is finished. On
 SIGINT or SIGTERM the run stops at the next block boundary and the file is finished properly with
@@ -9,20 +9,20 @@ on disk at once, so a hard crash (SIGKILL) loses at most the chunk in flight.
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from aoi_trace import __version__
 from aoi_trace.block import Block
 from aoi_trace.commands.progress import bar as progress_bar
+from aoi_trace.commands.progress import wanted
+from aoi_trace.commands.signals import stop_on_signals
+from aoi_trace.commands.view import ViewSession, live_view
 from aoi_trace.config import RunConfig
-from aoi_trace.errors import AoiTraceError, RecordError
+from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
 from aoi_trace.recorders.mcap_writer import Compression, McapRecorder, check_log_time, check_output_path
 from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 from aoi_trace.simulator import simulate
@@ -39,10 +39,32 @@ class RecordResult:
     bytes: int
     seconds: float
     interrupted: str | None  # the signal's name when stopped early
+    session: ViewSession | None = field(default=None, compare=False, repr=False)  # record --view's viewer
+
+    def to_json(self) -> dict[str, Any]:
+        """``record --json``."""
+        return {
+            "path": str(self.path),
+            "slots": self.slots,
+            "packets": self.packets,
+            "bytes": self.bytes,
+            "seconds": self.seconds,
+            "interrupted": self.interrupted,
+        }
+
+    def text(self) -> str:
+        """The summary line of ``record``."""
+        rate = self.slots / self.seconds if self.seconds > 0 else float("inf")
+        speed = f"{rate / 1e6:.2f} M" if rate >= 1e5 else f"{rate / 1e3:.1f} k"
+        return (
+            f"recorded {self.slots:,} slot{'s' * (self.slots != 1)}, {self.packets:,} "
+            f"packet{'s' * (self.packets != 1)} to {self.path} ({self.bytes / 1e6:.1f} MB, {self.seconds:.2f} s, "
+            f"{speed} slots/s)"
+        )
 
 
 def log_config(cfg: RunConfig, *, seed: int, slots: int, slot_ns: int) -> dict[str, Any]:
-    """The ``aoi_trace.config`` Metadata of a simulated log (DESIGN §5)."""
+    """The ``aoi_trace.config`` Metadata of a simulated log (docs/log-format.md)."""
     return {
         **cfg.to_json(),
         "seed": seed,
@@ -66,48 +88,6 @@ def check_output(out: Path, *, force: bool) -> None:
         raise RecordError(f"cannot write {part}: {exc.strerror or exc}") from exc
     if taken and not force:
         raise RecordError(f"{part} exists (left by an interrupted record?); recover or remove it, or use --force")
-
-
-@contextmanager
-def stop_on_signals() -> Iterator[list[str]]:
-    """Turn SIGINT and SIGTERM into a request to stop at the next block (the list gets its name).
-
-    Signal handlers can only be installed in a process's main thread; elsewhere this does nothing.
-    """
-    requested: list[str] = []
-    if threading.current_thread() is not threading.main_thread():  # a worker thread (Dask): no handlers
-        yield requested
-        return
-
-    def handler(signum: int, _frame: object) -> None:
-        requested.append(signal.Signals(signum).name)
-
-    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield requested
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-
-
-@contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM raises KeyboardInterrupt, so that a long command cleans up as it does on Ctrl-C.
-
-    Only in a process's main thread (signal handlers cannot be installed elsewhere).
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(_signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def record(
@@ -188,3 +168,70 @@ def record(
         seconds=time.perf_counter() - t0,
         interrupted=stop[0] if stop else None,
     )
+
+
+def run(
+    cfg: RunConfig,
+    *,
+    output: str | Path,
+    slots: int = 1_000_000,
+    seed: int = 0,
+    slot_ns: int = DEFAULT_SLOT_NS,
+    compression: Compression = "zstd",
+    no_noise: bool = False,
+    force: bool = False,
+    quiet: bool = False,
+    view: bool = False,
+    on_url: Callable[[str], None] | None = None,
+) -> RecordResult:
+    """``aoi-trace record``: :func:`record` with the command's checks, its progress bar and ``--view``.
+
+    With ``view`` the run streams to a live Rerun viewer (``on_url`` gets the address of a served
+    one before the run starts); the result's ``session`` is then finished, and :func:`serve` keeps a
+    served viewer up until Ctrl-C.
+    """
+    if slots < 1:
+        raise ConfigError(f"--slots must be >= 1, got {slots}")
+    if slot_ns < 1:
+        raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {slot_ns}")
+    session = None
+    if view:
+        session = live_view(log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), d=cfg.system.d, slots=slots)
+        if session.url and on_url is not None:
+            on_url(session.url)
+    try:
+        res = record(
+            cfg,
+            out=Path(output),
+            slots=slots,
+            seed=seed,
+            slot_ns=slot_ns,
+            compression=compression,
+            with_noise=not no_noise,
+            force=force,
+            progress=wanted(quiet),
+            on_block=None if session is None else session.on_block,
+        )
+    except BaseException:
+        if session is not None:
+            session.close()
+        raise
+    if session is None:
+        return res
+    return RecordResult(
+        path=res.path,
+        slots=res.slots,
+        slots_requested=res.slots_requested,
+        packets=res.packets,
+        bytes=res.bytes,
+        seconds=res.seconds,
+        interrupted=res.interrupted,
+        session=session,
+    )
+
+
+def serve(res: RecordResult) -> None:
+    """After the summary is printed: flush the live viewer, and serve a served one until Ctrl-C."""
+    if res.session is not None:
+        res.session.finish()
+        res.session.wait()  # a served viewer serves until Ctrl-C; the other targets return at once

@@ -1,4 +1,4 @@
-"""Counterfactual replay: a recorded run again, under another policy or gain, on the same draws.
+"""Replay: a recorded run again, under another policy or gain, on the same draws.
 
 A log holds the two random inputs of its run, and replay feeds them to the simulator (the
 :class:`~aoi_trace.simulator.Draws` protocol) in the order it consumes them:
@@ -26,13 +26,10 @@ a log without a usable channel in its configuration then fails before anything i
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import time
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,9 +39,8 @@ from numpy.typing import NDArray
 from aoi_trace.analysis.draws import RowQueue, sha256_of, slot_noise
 from aoi_trace.block import Block
 from aoi_trace.channels import Channel, Trace, parse_channel, trace
-from aoi_trace.commands.progress import wanted
 from aoi_trace.commands.record import DEFAULT_SLOT_NS, check_output, record
-from aoi_trace.config import RunConfig, parse_matrix, seed_arg
+from aoi_trace.config import RunConfig, parse_matrix
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
 from aoi_trace.policies import Policy
 from aoi_trace.recorders.log_delays import logged_transmissions
@@ -249,6 +245,32 @@ class ReplayResult:
     interrupted: str | None
     warnings: list[str]
 
+    def to_json(self) -> dict[str, Any]:
+        """``replay --json``."""
+        return {
+            "path": str(self.path),
+            "source": str(self.source),
+            "slots": self.slots,
+            "packets": self.packets,
+            "recorded_packets": self.recorded_packets,
+            "fresh_packets": self.fresh_packets,
+            "noise": self.noise,
+            "policy": self.policy,
+            "channel": self.channel,
+            "seconds": self.seconds,
+            "interrupted": self.interrupted,
+            "warnings": self.warnings,
+        }
+
+    def text(self) -> str:
+        """The summary line of ``replay``."""
+        fresh = f", {self.fresh_packets:,} drawn past the log" if self.fresh_packets else ""
+        return (
+            f"replayed {self.source} under {self.policy}: {self.slots:,} slots, {self.packets:,} packets "
+            f"({self.recorded_packets:,} transmission times from the log{fresh}; noise {self.noise}) to {self.path} "
+            f"({self.seconds:.2f} s)"
+        )
+
 
 def _needs_pmf(policy: str) -> bool:
     return policy.strip().partition(":")[0].strip().lower() in PMF_POLICIES
@@ -441,85 +463,33 @@ def replay_log(
 
 
 # --------------------------------------------------------------------------- the command
-def cmd_replay(args: argparse.Namespace) -> int:
-
-    show = wanted(args.quiet)
+def run(
+    file: str | Path,
+    *,
+    output: str | Path,
+    policy: str | None = None,
+    K: str | None = None,
+    max_wait: int | None = None,
+    channel: str | None = None,
+    seed: int | None = None,
+    force: bool = False,
+    progress: bool = False,
+) -> ReplayResult:
+    """``aoi-trace replay``: :func:`replay_log` with ``--K`` parsed, the Python warnings it raised
+    among the result's warnings, and ``seconds`` the whole command's."""
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = replay_log(
-            args.file,
-            out=args.output,
-            policy=args.policy,
-            K=None if args.K is None else parse_matrix(args.K, "K"),
-            max_wait=args.max_wait,
-            channel=args.channel,
-            seed=args.seed,
-            force=args.force,
-            progress=show,
+            file,
+            out=output,
+            policy=policy,
+            K=None if K is None else parse_matrix(K, "K"),
+            max_wait=max_wait,
+            channel=channel,
+            seed=seed,
+            force=force,
+            progress=progress,
         )
     notes = res.warnings + [str(w.message) for w in caught]
-    for note in notes:
-        print(f"aoi-trace: warning: {note}", file=sys.stderr)
-    if args.json:
-        print(
-            json.dumps(
-                {
-                    "path": str(res.path),
-                    "source": str(res.source),
-                    "slots": res.slots,
-                    "packets": res.packets,
-                    "recorded_packets": res.recorded_packets,
-                    "fresh_packets": res.fresh_packets,
-                    "noise": res.noise,
-                    "policy": res.policy,
-                    "channel": res.channel,
-                    "seconds": time.perf_counter() - t0,
-                    "interrupted": res.interrupted,
-                    "warnings": notes,
-                }
-            )
-        )
-    elif not args.quiet:
-        fresh = f", {res.fresh_packets:,} drawn past the log" if res.fresh_packets else ""
-        print(
-            f"replayed {res.source} under {res.policy}: {res.slots:,} slots, {res.packets:,} packets "
-            f"({res.recorded_packets:,} transmission times from the log{fresh}; noise {res.noise}) to {res.path} "
-            f"({time.perf_counter() - t0:.2f} s)"
-        )
-    if res.interrupted:
-        print(
-            f"aoi-trace: {res.interrupted}: stopped after {res.slots:,} slots; {res.path} holds those", file=sys.stderr
-        )
-        return 130
-    return 0
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "replay",
-        help="re-run a recorded log under another policy or gain, on the same noise and transmission times",
-        description="Counterfactual replay: re-run the loop of a recorded log under another policy (or gain K) "
-        "with the same plant noise slot by slot (/plant/noise, or recovered as w[n-1] = x[n] - A x[n-1] - "
-        "B u[n-1] when the log has none) and the same transmission times packet by packet (/channel/departure), "
-        "and record the result as a new log whose configuration names the source (replay_of: path and SHA-256). "
-        "Under the log's own policy the replay reproduces the log bit for bit. A policy that samples more often "
-        "than the log's needs transmission times past the recorded ones: they are drawn (seeded) from the "
-        "logged channel, and the command says how many. Compare the two logs with `aoi-trace compare`.",
-    )
-    p.add_argument("file", metavar="FILE.mcap", help="the recorded log")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.mcap", help="the replayed log to write")
-    p.add_argument("--policy", metavar="SPEC", help="the policy to replay under (default the log's own)")
-    p.add_argument("--K", metavar="MATRIX", help="control gain, q×d, a number or a JSON matrix (default the log's)")
-    p.add_argument("--max-wait", type=int, metavar="M", help="largest wait in slots (default the log's)")
-    p.add_argument(
-        "--channel",
-        metavar="SPEC",
-        help="channel for the policy's pmf and for packets past the log (default the log's; "
-        "trace:path=FILE.mcap is the empirical distribution of FILE's own transmission times)",
-    )
-    p.add_argument("--seed", type=seed_arg, help="seed of the draws past the log (default the log's seed)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing output")
-    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.set_defaults(func=cmd_replay)
+    return replace(res, warnings=notes, seconds=time.perf_counter() - t0)

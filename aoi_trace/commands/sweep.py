@@ -1,4 +1,4 @@
-"""``aoi-trace sweep``: parameter grids run on Dask (``dask.distributed``), one Parquet row per point.
+"""Sweep: parameter grids run on Dask (``dask.distributed``), one Parquet row per point.
 
 A sweep description is a TOML file::
 
@@ -28,260 +28,36 @@ the GIL, so threads would not run in parallel), one per available core unless ``
 
 from __future__ import annotations
 
-import argparse
-import hashlib
-import itertools
 import json
 import math
 import os
-import sys
-import tempfile
 import time
-import tomllib
 import uuid
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from aoi_trace.analysis.figures import figure_sweep
-from aoi_trace.analysis.report import analyze_log, flat
 from aoi_trace.commands.progress import bar as progress_bar
-from aoi_trace.commands.progress import wanted
-from aoi_trace.commands.record import record, sigterm_as_interrupt
-from aoi_trace.config import DEFAULTS, MATRIX_KEYS, RunConfig, parse_matrix
-from aoi_trace.errors import AoiTraceError, ClusterError, ConfigError, RecordError
-from aoi_trace.recorders.log_delays import logged_transmissions
-from aoi_trace.recorders.mcap_writer import check_log_time
-from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
+from aoi_trace.commands.signals import sigterm_as_interrupt
+from aoi_trace.commands.sweep_grid import (
+    CHECK_COLUMNS,
+    METRIC_COLUMNS,
+    Point,
+    PointRow,
+    Sweep,
+    describe_point,
+    load_sweep,
+    run_point,
+)
+from aoi_trace.config import DEFAULTS, MATRIX_KEYS
+from aoi_trace.errors import ClusterError, ConfigError, RecordError
 
-DEFAULT_SLOTS = 1_000_000
 DEFAULT_TIMEOUT = 10.0  # seconds to reach a scheduler (and to see its first worker)
 FLUSH_SECONDS = 1.0  # rewrite the Parquet file at most this often while results arrive
 FLUSH_ROWS = 50  # ... or after this many new rows, whichever comes first
-TEMP_COMPRESSION = "none"  # for the logs that are not kept
-TOP_KEYS = ("slots", "seeds", "keep_logs", "base", "grid")
 EXTRA_HINT = "install the distributed extra: pip install 'aoi-trace[distributed]'"
-
-ESTIMATES = ("time_avg_sq_error", "ef_delta_empirical", "e_delta_empirical")
-METRIC_COLUMNS = (
-    *(f"{k}{s}" for k in ESTIMATES for s in ("", "_ci95_low", "_ci95_high")),
-    "ef_delta_renewal",
-    "ef_delta_theory",
-    "e_delta_theory",
-)
-CHECK_COLUMNS = ("aoi_consistent", "theorem1_consistent", "corollary_consistent")
-
-
-# ---------------------------------------------------------------------------- the description
-
-
-@dataclass(frozen=True, kw_only=True)
-class Point:
-    """One task: a grid point's model keys and one seed.
-
-    ``values`` are the keys of :data:`aoi_trace.config.DEFAULTS` as given (for RunConfig.build);
-    ``params`` their canonical forms, the row's parameter columns; ``key`` the resume key.
-    """
-
-    index: int
-    values: dict[str, Any]
-    params: dict[str, Any]
-    seed: int
-    slots: int
-    key: str
-
-    @property
-    def log_name(self) -> str:
-        return f"point-{hashlib.sha1(self.key.encode()).hexdigest()[:12]}.mcap"
-
-
-@dataclass(frozen=True, kw_only=True)
-class Sweep:
-    """A parsed and validated sweep description: the points in grid order (seeds innermost)."""
-
-    path: Path
-    slots: int
-    seeds: tuple[int, ...]
-    keep_logs: bool | Path
-    base: dict[str, Any]
-    grid: dict[str, list[Any]]
-    points: tuple[Point, ...]
-
-
-def _canonical_matrix(value: Any) -> Any:
-    """Numbers as floats, recursively, so that ``1`` and ``1.0`` key the same point."""
-    if isinstance(value, list):
-        return [_canonical_matrix(v) for v in value]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"expected a number or a matrix of numbers, got {value!r}")
-    return float(value)
-
-
-def _describe(values: dict[str, Any], keys: Sequence[str]) -> str:
-    return ", ".join(f"{k}={values[k]!r}" for k in keys) or "the base point"
-
-
-def canonical_params(cfg: RunConfig, values: dict[str, Any]) -> dict[str, Any]:
-    """The model keys of a built configuration in canonical form (the spec strings of channel and policy)."""
-    out: dict[str, Any] = {}
-    for key in MATRIX_KEYS:
-        raw = values.get(key, DEFAULTS[key])
-        out[key] = None if raw is None else _canonical_matrix(parse_matrix(raw, key))
-    out["channel"] = cfg.channel.spec
-    out["policy"] = cfg.policy.spec
-    out["max_wait"] = cfg.max_wait
-    p = getattr(cfg.channel, "p", None)
-    out["p"] = None if p is None else float(p)
-    return out
-
-
-def point_key(params: dict[str, Any], seed: int, slots: int) -> str:
-    """The resume key: every model key (defaults filled in), the seed and the slot count, as JSON."""
-    keyed = {k: params[k] for k in DEFAULTS}
-    return json.dumps({**keyed, "seed": seed, "slots": slots}, sort_keys=True, separators=(",", ":"))
-
-
-def _int(value: Any, what: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ConfigError(f"{what} must be an integer >= {low}, got {value!r}")
-    return value
-
-
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and validate a sweep description; every point's configuration is built here.
-
-    Raises
-    ------
-    ConfigError
-        The file cannot be read, has an unknown key, an empty or non-list axis, or a point whose
-        configuration is invalid (the message names the point).
-    """
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except OSError as exc:
-        raise ConfigError(f"cannot read the sweep file {str(path)!r}: {exc.strerror or exc}") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"the sweep file {str(path)!r} is not valid TOML: {exc}") from exc
-    where = f"the sweep file {str(path)!r}"
-    unknown = sorted(set(data) - set(TOP_KEYS))
-    if unknown:
-        raise ConfigError(
-            f"{where} has an unknown key {unknown[0]!r} (known: {', '.join(TOP_KEYS)}; "
-            "model keys go in [base] or [grid])"
-        )
-    slots = _int(data.get("slots", DEFAULT_SLOTS), f"slots in {where}", 1)
-
-    check_log_time(slots, DEFAULT_SLOT_NS, context=f"slots in {where}: ")
-    seeds_raw = data.get("seeds", [0])
-    if not isinstance(seeds_raw, list) or not seeds_raw:
-        raise ConfigError(f"seeds in {where} must be a non-empty list of integers, got {seeds_raw!r}")
-    seeds = tuple(_int(s, f"each seed in {where}", 0) for s in seeds_raw)
-    if len(set(seeds)) != len(seeds):
-        raise ConfigError(f"seeds in {where} repeat a value: {list(seeds)}")
-    keep = data.get("keep_logs", False)
-    if isinstance(keep, str) and keep:
-        keep_logs: bool | Path = Path(keep)  # relative to the current directory, like every path here
-    elif isinstance(keep, bool):
-        keep_logs = keep
-    else:
-        raise ConfigError(f"keep_logs in {where} must be true, false or a directory, got {keep!r}")
-    tables = {}
-    for name in ("base", "grid"):
-        table = data.get(name, {})
-        if not isinstance(table, dict):
-            raise ConfigError(f"{name} in {where} must be a table ([{name}]), got {table!r}")
-        bad = sorted(set(table) - set(DEFAULTS))
-        if bad:
-            raise ConfigError(f"[{name}] in {where} has an unknown key {bad[0]!r} (known: {', '.join(DEFAULTS)})")
-        tables[name] = table
-    base, grid = tables["base"], tables["grid"]
-    both = sorted(set(base) & set(grid))
-    if both:
-        raise ConfigError(f"{both[0]!r} is both in [base] and in [grid] of {where}; keep it in one")
-    for key, axis in grid.items():
-        if not isinstance(axis, list):
-            raise ConfigError(f"the axis {key!r} in [grid] of {where} must be a list of values, got {axis!r}")
-        if not axis:
-            raise ConfigError(f"the axis {key!r} in [grid] of {where} is empty: give it at least one value")
-    points: list[Point] = []
-    seen: set[str] = set()
-    axes = list(grid)
-    for combo in itertools.product(*(grid[k] for k in axes)):
-        values = {**base, **dict(zip(axes, combo, strict=True))}
-        try:
-            cfg = RunConfig.build(values, log_delays=logged_transmissions)
-            params = canonical_params(cfg, values)
-        except AoiTraceError as exc:
-            raise ConfigError(f"grid point {_describe(values, axes)} in {where} is invalid: {exc}") from exc
-        for seed in seeds:
-            key = point_key(params, seed, slots)
-            if key in seen:
-                raise ConfigError(
-                    f"grid point {_describe(values, axes)} in {where} repeats another point "
-                    f"(same configuration once canonical): remove the duplicate axis value"
-                )
-            seen.add(key)
-            points.append(Point(index=len(points), values=values, params=params, seed=seed, slots=slots, key=key))
-    return Sweep(path=path, slots=slots, seeds=seeds, keep_logs=keep_logs, base=base, grid=grid, points=tuple(points))
-
-
-# ---------------------------------------------------------------------------- one task (on a worker)
-
-
-def _worker_address() -> str | None:
-    try:
-        from distributed import get_worker
-
-        return str(get_worker().address)
-    except (ImportError, ValueError):
-        return None
-
-
-def run_point(point: Point, log_dir: str | None = None) -> dict[str, Any]:
-    """The task: build, simulate, record, analyze the log; one flat row. Never raises.
-
-    With ``log_dir`` the log is kept there (a directory every worker can write); otherwise it is
-    written to a temporary directory and removed after the analysis.
-    """
-
-    t0, c0 = time.perf_counter(), time.process_time()
-    row: dict[str, Any] = {"point": point.key, **point.params, "seed": point.seed, "slots": point.slots}
-    row["error"] = None
-    row["log"] = None
-    try:
-        cfg = RunConfig.build(point.values, log_delays=logged_transmissions)
-        if log_dir is not None:
-            out = Path(log_dir) / point.log_name
-            record(cfg, out=out, slots=point.slots, seed=point.seed, force=True)
-            analysis = flat(analyze_log(out))
-            row["log"] = str(out)
-        else:
-            with tempfile.TemporaryDirectory(prefix="aoi-sweep-") as tmp:
-                out = Path(tmp) / point.log_name
-                # a log read once and deleted: no noise topic and no compression, which would cost
-                # CPU twice (and in extra threads, which compete with the other workers' tasks)
-                record(cfg, out=out, slots=point.slots, seed=point.seed, with_noise=False, compression=TEMP_COMPRESSION)
-                analysis = flat(analyze_log(out))
-        row["packets"] = analysis["packets"]
-        for col in (*METRIC_COLUMNS, *CHECK_COLUMNS):
-            row[col] = analysis[col]
-    except Exception as exc:  # a failed point is data, never the end of the sweep
-        row["error"] = _error_text(exc)
-    row["seconds"] = time.perf_counter() - t0
-    row["cpu_seconds"] = time.process_time() - c0  # of the worker process: well below seconds = an oversubscribed host
-    row["worker"] = _worker_address()
-    row["finished"] = datetime.now(UTC)
-    return row
-
-
-def _error_text(exc: BaseException) -> str:
-    text = str(exc).strip() or repr(exc)
-    return f"{type(exc).__name__}: {text}"
 
 
 # ---------------------------------------------------------------------------- the results table
@@ -412,6 +188,20 @@ class SweepResult:
     seconds: float
     interrupted: str | None
     ran_keys: tuple[str, ...]
+    where: str = ""  # the cluster the points ran on
+
+    @property
+    def remaining(self) -> int:
+        return self.points - self.skipped - self.ran
+
+    def text(self) -> str:
+        """The summary line of ``sweep``."""
+        if self.ran == 0 and not self.interrupted:
+            return f"swept {self.points} points: all already in {self.output}, nothing to run"
+        return (
+            f"swept {self.points} points: {self.ran} run on {self.where} ({self.failed} failed), "
+            f"{self.skipped} already in {self.output}; {self.seconds:.1f} s"
+        )
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -420,7 +210,7 @@ class SweepResult:
             "skipped": self.skipped,
             "ran": self.ran,
             "failed": self.failed,
-            "remaining": self.points - self.skipped - self.ran,
+            "remaining": self.remaining,
             "seconds": self.seconds,
             "interrupted": self.interrupted,
         }
@@ -545,20 +335,19 @@ def run_sweep(
                 for fut in distributed.as_completed(futures) if futures else ():
                     p = by_future.pop(fut)
                     try:
-                        row = fut.result()
+                        result: PointRow = fut.result()
                     except Exception as exc:  # the task machinery failed (a worker died, say)
-                        row = {"point": p.key, **p.params, "seed": p.seed, "slots": p.slots}
-                        row |= {"error": _error_text(exc), "finished": datetime.now(UTC)}
+                        result = PointRow.failed(p, exc)
                     fut.release()
-                    rows.append(row)
+                    rows.append(result.to_row())
                     ran.append(p.key)
-                    failed += row.get("error") is not None
+                    failed += result.error is not None
                     pending += 1
                     if bar is not None:
                         bar.update(1)
                     if pending >= FLUSH_ROWS or time.monotonic() - last_write >= FLUSH_SECONDS:
                         write_results(output, rows, order)
-                        last_write, pending = -math.inf, 0  # the first row is written at once
+                        last_write, pending = time.monotonic(), 0
             except KeyboardInterrupt:
                 interrupted = "interrupted"
                 client.cancel(list(by_future))
@@ -579,12 +368,12 @@ def run_sweep(
     )
 
 
-# ---------------------------------------------------------------------------- the CLI
+# ---------------------------------------------------------------------------- the command
 
 
-def _log_dir(args: argparse.Namespace, sweep: Sweep, output: Path) -> Path | None:
-    if args.logs:
-        d: Path | None = Path(args.logs)
+def _log_dir(logs: str | None, sweep: Sweep, output: Path) -> Path | None:
+    if logs:
+        d: Path | None = Path(logs)
     elif sweep.keep_logs is True:
         d = output.with_name(output.stem + "-logs")
     elif isinstance(sweep.keep_logs, Path):
@@ -600,63 +389,107 @@ def _log_dir(args: argparse.Namespace, sweep: Sweep, output: Path) -> Path | Non
     return d.resolve()  # workers may run in another directory
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
-    sweep = load_sweep(args.sweep)
-    output = Path(args.output)
+@dataclass(frozen=True, kw_only=True)
+class PlannedPoint:
+    index: int
+    done: bool
+    seed: int
+    description: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class SweepPlan:
+    """``sweep --dry-run``: every point, done or to do."""
+
+    points: tuple[PlannedPoint, ...]
+
+    def to_json(self) -> list[dict[str, Any]]:
+        return [{"index": p.index, "done": p.done, "seed": p.seed, "point": p.description} for p in self.points]
+
+    def text(self) -> str:
+        lines = [
+            f"{p.index:>5d}  {'done' if p.done else 'to do':<5}  seed={p.seed}  {p.description}" for p in self.points
+        ]
+        todo = sum(not p.done for p in self.points)
+        lines.append(f"{len(self.points)} points, {len(self.points) - todo} done, {todo} to do")
+        return "\n".join(lines)
+
+
+def _prepare(
+    sweep_file: str | Path, output: Path, *, workers: int | None, limit: int | None, timeout: float, force: bool
+) -> tuple[Sweep, set[str]]:
+    sweep = load_sweep(sweep_file)
     if not output.parent.is_dir():
         raise ConfigError(f"the output directory {str(output.parent)!r} does not exist")
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
-    if args.limit is not None and args.limit < 1:
-        raise ConfigError(f"--limit must be >= 1, got {args.limit}")
-    if not args.timeout > 0:
-        raise ConfigError(f"--timeout must be > 0 seconds, got {args.timeout}")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if limit is not None and limit < 1:
+        raise ConfigError(f"--limit must be >= 1, got {limit}")
+    if not timeout > 0:
+        raise ConfigError(f"--timeout must be > 0 seconds, got {timeout}")
     _import_distributed()
-    existing = [] if args.force else read_results(output)
-    done = {r["point"] for r in existing if r.get("error") is None}
+    existing = [] if force else read_results(output)
+    return sweep, {r["point"] for r in existing if r.get("error") is None}
+
+
+def plan(
+    sweep_file: str | Path,
+    *,
+    output: str | Path,
+    workers: int | None = None,
+    limit: int | None = None,
+    timeout: float = DEFAULT_TIMEOUT,
+    force: bool = False,
+) -> SweepPlan:
+    """``aoi-trace sweep --dry-run``: validate the description and the options; run nothing."""
+    sweep, done = _prepare(sweep_file, Path(output), workers=workers, limit=limit, timeout=timeout, force=force)
+    return SweepPlan(
+        points=tuple(
+            PlannedPoint(index=p.index, done=p.key in done, seed=p.seed, description=describe_point(p, sweep))
+            for p in sweep.points
+        )
+    )
+
+
+def run(
+    sweep_file: str | Path,
+    *,
+    output: str | Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    logs: str | None = None,
+    timeout: float = DEFAULT_TIMEOUT,
+    limit: int | None = None,
+    force: bool = False,
+    progress: bool = False,
+) -> SweepResult:
+    """``aoi-trace sweep``: the missing points of a description, on ``scheduler`` (or
+    ``$DASK_SCHEDULER_ADDRESS``, else a local cluster); ``seconds`` is the whole command's.
+
+    A KeyboardInterrupt while the cluster starts or stops is raised; one while points run returns
+    with ``interrupted`` set.
+    """
+    out = Path(output)
+    sweep, done = _prepare(sweep_file, out, workers=workers, limit=limit, timeout=timeout, force=force)
     todo = [p for p in sweep.points if p.key not in done]
-    if args.dry_run:
-        for p in sweep.points:
-            state = "done" if p.key in done else "to do"
-            print(f"{p.index:>5d}  {state:<5}  seed={p.seed}  {_describe(p.params, list(sweep.grid))}")
-        print(f"{len(sweep.points)} points, {len(sweep.points) - len(todo)} done, {len(todo)} to do")
-        return 0
-    log_dir = _log_dir(args, sweep, output)
-    scheduler = args.scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
-    show = wanted() and not args.json
+    log_dir = _log_dir(logs, sweep, out)
+    scheduler = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
     t0 = time.perf_counter()
-    client_cm = dask_client(scheduler, workers=args.workers, timeout=args.timeout) if todo else _no_client()
-    try:
-        with client_cm as client:
-            res = run_sweep(
-                sweep, output, client=client, log_dir=log_dir, force=args.force, limit=args.limit, progress=show
-            )
-    except KeyboardInterrupt:  # while the cluster was starting or shutting down
-        print(f"aoi-trace: interrupted; the rows finished are in {output}", file=sys.stderr)
-        return 130
-    wall = time.perf_counter() - t0
-    if args.json:
-        print(json.dumps({**res.to_json(), "seconds": wall}))
-    elif res.ran == 0 and not res.interrupted:
-        print(f"swept {res.points} points: all already in {output}, nothing to run")
-    else:
-        where = scheduler or f"a local cluster of {args.workers or available_cores()} worker process(es)"
-        print(
-            f"swept {res.points} points: {res.ran} run on {where} ({res.failed} failed), "
-            f"{res.skipped} already in {output}; {wall:.1f} s"
-        )
-    if res.interrupted:
-        left = res.points - res.skipped - res.ran
-        print(
-            f"aoi-trace: interrupted: {res.ran} point(s) written to {output}, {left} left; "
-            "run the same command again to finish them",
-            file=sys.stderr,
-        )
-        return 130
-    if res.failed:
-        print(f"aoi-trace: {res.failed} point(s) failed; their rows in {output} give the error", file=sys.stderr)
-        return 1
-    return 0
+    client_cm = dask_client(scheduler, workers=workers, timeout=timeout) if todo else _no_client()
+    with client_cm as client:
+        res = run_sweep(sweep, out, client=client, log_dir=log_dir, force=force, limit=limit, progress=progress)
+    where = scheduler or f"a local cluster of {workers or available_cores()} worker process(es)"
+    return SweepResult(
+        output=res.output,
+        points=res.points,
+        skipped=res.skipped,
+        ran=res.ran,
+        failed=res.failed,
+        seconds=time.perf_counter() - t0,
+        interrupted=res.interrupted,
+        ran_keys=res.ran_keys,
+        where=where,
+    )
 
 
 @contextmanager
@@ -664,88 +497,18 @@ def _no_client() -> Iterator[None]:
     yield None
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "sweep",
-        help="run a parameter grid on Dask: record and analyze every point, one Parquet row each",
-        description="Run every (grid point, seed) of a TOML sweep description as one Dask task: simulate, "
-        "record to MCAP, analyze the log (as aoi-trace analyze), and write one row per point to a Parquet "
-        "file: the parameters, the analysis with 95 % intervals, the theory, and error (the message of a "
-        "point that failed; a failure never stops the sweep). Rows are written as they complete; running "
-        "the same command again runs only the points missing from the output (and those that failed). "
-        "Without --scheduler (or DASK_SCHEDULER_ADDRESS) a local cluster of worker processes, one per core. "
-        "On a cluster every worker needs aoi-trace installed, and --logs a directory every worker can write. "
-        "A log not kept is written uncompressed to the worker's temporary directory (about 190 bytes per "
-        "slot) and deleted after its analysis. "
-        "Exit status 0, 1 if some point failed, 2 for bad input or an unreachable cluster, 130 if interrupted.",
-        epilog='The description: slots = N; seeds = [..]; keep_logs = true|false|"DIR"; [base] fixed model '
-        "keys; [grid] model keys with a list of values each (the keys of --config files: A, B, sigma, K, Q, R, "
-        "channel, policy, max_wait).",
-    )
-    p.add_argument("sweep", metavar="SWEEP.toml", help="the sweep description")
-    p.add_argument(
-        "-o", "--output", required=True, metavar="RESULTS.parquet", help="the results (resumed if it exists)"
-    )
-    p.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="a running Dask scheduler, e.g. tcp://HOST:8786 (default $DASK_SCHEDULER_ADDRESS, else a local cluster)",
-    )
-    p.add_argument(
-        "--workers",
-        type=int,
-        metavar="N",
-        help="local cluster: N worker processes (default one per core); with --scheduler: wait for N workers",
-    )
-    p.add_argument(
-        "--logs", metavar="DIR", help="keep every run's MCAP log in DIR (overrides keep_logs; default: not kept)"
-    )
-    p.add_argument(
-        "--timeout",
-        type=float,
-        default=DEFAULT_TIMEOUT,
-        metavar="SECONDS",
-        help=f"how long to try to reach the scheduler and its workers (default {DEFAULT_TIMEOUT:g})",
-    )
-    p.add_argument("--limit", type=int, metavar="N", help="run at most N of the missing points this time")
-    p.add_argument("--force", action="store_true", help="discard the rows already in the output and run every point")
-    p.add_argument("--dry-run", action="store_true", help="validate and list the points (done or to do); run nothing")
-    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.set_defaults(func=cmd_sweep)
-
-
-def cmd_figure_sweep(args: argparse.Namespace) -> int:
-    try:
-        import pandas as pd
-        import pyarrow  # noqa: F401
-    except ImportError as exc:
-        raise ConfigError(f"reading Parquet needs pyarrow: {EXTRA_HINT}") from exc
-    path = Path(args.results)
-    try:
-        df = pd.read_parquet(path)
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{path} does not exist") from exc
-    except Exception as exc:  # pyarrow raises many types for a file that is not Parquet
-        raise ConfigError(f"{path} is not a readable Parquet file: {exc}") from exc
-    out = Path(args.output)
-    figure_sweep(df, out, x=args.x, y=args.y, hue=args.hue, theory=not args.no_theory)
-    print(f"wrote {out}")
-    return 0
-
-
-def add_figure_parser(figs: argparse._SubParsersAction) -> None:
-    f = figs.add_parser(
-        "sweep",
-        help="any two columns of a sweep's results, one series per --hue",
-        description="Plot column Y against column X of an aoi-trace sweep's Parquet results, one series per "
-        "value of --hue: each row a marker with its 95 % interval when the Y_ci95_low/_high columns exist, a "
-        "line through the mean over seeds, and the exact theory dashed for the measured error, E[f(Δ)] and "
-        "E[Δ] columns. Failed points are left out.",
-    )
-    f.add_argument("results", metavar="RESULTS.parquet", help="the output of aoi-trace sweep")
-    f.add_argument("--x", required=True, metavar="COLUMN", help="the horizontal axis, e.g. p")
-    f.add_argument("--y", required=True, metavar="COLUMN", help="the vertical axis, e.g. time_avg_sq_error")
-    f.add_argument("--hue", metavar="COLUMN", help="one series per value of this column, e.g. policy")
-    f.add_argument("--no-theory", action="store_true", help="do not draw the theory lines")
-    f.add_argument("-o", "--output", required=True, metavar="FILE.png", help="the image to write (.png, .svg, .pdf)")
-    f.set_defaults(func=cmd_figure_sweep)
+__all__ = [
+    "Point",
+    "PointRow",
+    "Sweep",
+    "SweepPlan",
+    "SweepResult",
+    "dask_client",
+    "load_sweep",
+    "plan",
+    "read_results",
+    "run",
+    "run_point",
+    "run_sweep",
+    "write_results",
+]

@@ -1,4 +1,4 @@
-"""``aoi-trace view``: inspect a log (or a live run) in Rerun.
+"""View: ``aoi-trace view`` streams a log (or a live run) into Rerun.
 
 The blocks of a log go through :class:`~aoi_trace.recorders.rerun_sink.RerunSink` into one of
 four targets:
@@ -14,11 +14,8 @@ Without a target: spawn where a display exists, otherwise save ``FILE.rrd`` next
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 from urllib.parse import urlsplit
@@ -26,8 +23,6 @@ from urllib.parse import urlsplit
 from aoi_trace.analysis.report import theory_of
 from aoi_trace.block import Block
 from aoi_trace.commands.progress import bar as progress_bar
-from aoi_trace.commands.progress import wanted
-from aoi_trace.commands.record import sigterm_as_interrupt
 from aoi_trace.errors import ConfigError, RecordError, ViewerError
 from aoi_trace.recorders import DEFAULT_MAX_POINTS
 from aoi_trace.recorders.mcap_reader import open_log
@@ -106,9 +101,9 @@ def parse_slots(text: str | None) -> tuple[int | None, int | None]:
 
 
 # --------------------------------------------------------------------------- a viewing session
-@dataclass
+@dataclass(frozen=True, kw_only=True)
 class ViewResult:
-    """What a view sent, and where."""
+    """What a view sent, and where (``session``: the viewer, for :func:`serve` after the summary)."""
 
     target: TargetKind
     path: Path | None
@@ -120,6 +115,10 @@ class ViewResult:
     max_points: int | None
     rows: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    source: str = ""  # the log viewed
+    bind: str = LOCALHOST  # where a served viewer listens
+    named: bool = True  # the .rrd was named by the user (not chosen for want of a display)
+    session: ViewSession | None = field(default=None, compare=False, repr=False)
 
     @property
     def decimated(self) -> bool:
@@ -139,6 +138,30 @@ class ViewResult:
             "rows": self.rows,
             "warnings": self.warnings,
         }
+
+    def text(self) -> str:
+        """The line ``aoi-trace view`` prints (a served viewer: three lines)."""
+        points = sum(self.rows.values())
+        what = f"slots {self.first_slot:,} to {self.last_slot:,} of {self.source}, {points:,} points"
+        if self.target == "save":
+            assert self.path is not None
+            reason = "" if self.named else " (no display here)"
+            return f"wrote {self.path}{reason}: {what} ({_size(self.path)}); open it with: rerun {self.path}"
+        if self.target == "serve":
+            return f"serving {what}\nopen {self.url}\n(web viewer and gRPC on {self.bind}; Ctrl-C stops)"
+        if self.target == "spawn":
+            return f"sent {what} to the native viewer"
+        return f"sent {what} to {self.url}"
+
+    @property
+    def note(self) -> str | None:
+        """The note on decimation, when the window had more slots than ``max_points``."""
+        if not self.decimated:
+            return None
+        return (
+            f"{self.slots:,} slots is more than --max-points {self.max_points or 0:,}: each series keeps the "
+            f"minimum and maximum of every {self.bucket:,}-slot bucket (--max-points 0 keeps every slot)"
+        )
 
 
 def _partial(path: Path) -> Path:
@@ -330,7 +353,7 @@ def view_log(
             if bar is not None:
                 bar.close()
             blocks.close()
-        result.warnings = list(log.warnings)
+        result = replace(result, warnings=list(log.warnings), source=str(log_path), session=session)
     return result, session
 
 
@@ -401,128 +424,49 @@ def _size(path: Path) -> str:
     return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.1f} kB"
 
 
-def cmd_view(args: argparse.Namespace) -> int:
+def run(
+    file: str | Path,
+    *,
+    save: str | None = None,
+    spawn: bool = False,
+    serve: bool = False,
+    connect: str | None = None,
+    slots: str | None = None,
+    max_points: int | None = None,
+    bind: str = LOCALHOST,
+    grpc_port: int = 0,
+    web_port: int = 0,
+    force: bool = False,
+    progress: bool = False,
+) -> ViewResult:
+    """``aoi-trace view``: stream ``file`` to one target (none given: see :func:`default_target`).
 
-    with sigterm_as_interrupt():  # SIGTERM cleans up as Ctrl-C does: no .partial, no viewer left running
-        return _view(args)
-
-
-def _view(args: argparse.Namespace) -> int:
-    slots = parse_slots(args.slots)
-    if args.save is not None:
-        target = Target(kind="save", path=Path(args.save), force=args.force)
-    elif args.spawn:
+    Call :func:`serve_until_stopped` with the result after printing it: a served viewer serves until Ctrl-C.
+    """
+    window = parse_slots(slots)
+    if save is not None:
+        target = Target(kind="save", path=Path(save), force=force)
+    elif spawn:
         if not has_display():
             raise ViewerError("--spawn needs a display (DISPLAY or WAYLAND_DISPLAY); use --serve or --save here")
         target = Target(kind="spawn")
-    elif args.serve:
-        target = Target(kind="serve", bind=args.bind, grpc_port=args.grpc_port, web_port=args.web_port)
-    elif args.connect is not None:
-        target = Target(kind="connect", url=parse_connect_url(args.connect))
+    elif serve:
+        target = Target(kind="serve", bind=bind, grpc_port=grpc_port, web_port=web_port)
+    elif connect is not None:
+        target = Target(kind="connect", url=parse_connect_url(connect))
     else:
-        target = default_target(args.file, force=args.force)
-    if target.kind != "serve" and (args.bind != LOCALHOST or args.grpc_port or args.web_port):
+        target = default_target(file, force=force)
+    if target.kind != "serve" and (bind != LOCALHOST or grpc_port or web_port):
         raise ConfigError("--bind, --grpc-port and --web-port only apply with --serve")
+    points = DEFAULT_MAX_POINTS if max_points is None else max_points
+    result, _ = view_log(file, target, slots=window, max_points=points, progress=progress)
+    return replace(result, bind=target.bind, named=save is not None)
 
 
-    max_points = DEFAULT_MAX_POINTS if args.max_points is None else args.max_points
-    result, session = view_log(args.file, target, slots=slots, max_points=max_points, progress=wanted())
-    for w in result.warnings:
-        print(f"aoi-trace: warning: {args.file}: {w}", file=sys.stderr)
-    if result.decimated:
-        print(
-            f"aoi-trace: note: {result.slots:,} slots is more than --max-points {max_points:,}: each series keeps "
-            f"the minimum and maximum of every {result.bucket:,}-slot bucket (--max-points 0 keeps every slot)",
-            file=sys.stderr,
-        )
-    points = sum(result.rows.values())
-    what = f"slots {result.first_slot:,} to {result.last_slot:,} of {args.file}, {points:,} points"
-    if args.json:
-        print(json.dumps(result.to_json()), flush=True)
-    elif result.target == "save":
-        assert result.path is not None
-        reason = "" if args.save is not None else " (no display here)"
-        print(f"wrote {result.path}{reason}: {what} ({_size(result.path)}); open it with: rerun {result.path}")
-    elif result.target == "serve":
-        print(
-            f"serving {what}", f"open {result.url}", f"(web viewer and gRPC on {target.bind}; Ctrl-C stops)", sep="\n"
-        )
-        sys.stdout.flush()  # a script waits for the URL
-    elif result.target == "spawn":
-        print(f"sent {what} to the native viewer")
-    else:
-        print(f"sent {what} to {result.url}")
-    session.wait()
-    return 0
-
-
-def _port(text: str) -> int:
-    try:
-        port = int(text)
-    except ValueError:
-        port = -1
-    if not 0 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"a port number 0..65535 (0 picks a free one), got {text!r}")
-    return port
-
-
-def _max_points(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = -1
-    if n < 0 or n == 1:
-        raise argparse.ArgumentTypeError(f"0 (keep every slot) or an integer >= 2, got {text!r}")
-    return n
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Register ``aoi-trace view``."""
-
-    p = sub.add_parser(
-        "view",
-        help="inspect a log in Rerun: state vs estimate, the AoI saw-tooth, samples and departures",
-        description="Stream a log into Rerun: the state x and the estimate x̂ per dimension, the AoI Δ with the "
-        "samples (value G_k) and departures (value Y_k) as markers, ||x - x̂||² with the running averages of "
-        "||e||² and f(Δ) and the theory E[f(Δ)] as a constant line, and the configuration, laid out by a default "
-        "blueprint, on the timelines `slot` and `time` (slot × slot_ns). Without a target: the native viewer "
-        "where a display exists, otherwise FILE.rrd next to the log.",
-    )
-    p.add_argument("file", metavar="FILE.mcap", help="the log to view")
-    where = p.add_mutually_exclusive_group()
-    where.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording file (open it with `rerun OUT.rrd`)")
-    where.add_argument("--spawn", action="store_true", help="open the native viewer (needs a display)")
-    where.add_argument(
-        "--serve",
-        action="store_true",
-        help="host the web viewer and a gRPC server (on 127.0.0.1 unless --bind), print the URL to open, and serve "
-        "until Ctrl-C",
-    )
-    where.add_argument(
-        "--connect", metavar="URL", help="stream to a running viewer, e.g. rerun+http://127.0.0.1:9876/proxy"
-    )
-    p.add_argument(
-        "--slots", metavar="A:B", help="only slots A <= slot < B (A: or :B for one side); the averages start at A"
-    )
-    p.add_argument(
-        "--max-points",
-        type=_max_points,
-        metavar="N",
-        help=f"at most N rows per series: longer windows keep the min and max of each bucket of slots, so spikes "
-        f"stay visible (default {DEFAULT_MAX_POINTS}; 0 keeps every slot)",
-    )
-    p.add_argument(
-        "--bind",
-        default=LOCALHOST,
-        metavar="ADDR",
-        help=f"with --serve: the address to listen on (default {LOCALHOST}, this machine only; 0.0.0.0 opens it to "
-        "the network)",
-    )
-    p.add_argument("--grpc-port", type=_port, default=0, metavar="PORT", help="with --serve: gRPC port (default: free)")
-    p.add_argument("--web-port", type=_port, default=0, metavar="PORT", help="with --serve: web port (default: free)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing .rrd")
-    p.add_argument("--json", action="store_true", help="print what was sent as one JSON object")
-    p.set_defaults(func=cmd_view)
+def serve_until_stopped(result: ViewResult) -> None:
+    """A served viewer: serve until Ctrl-C or SIGTERM, then stop it. Other targets: close at once."""
+    if result.session is not None:
+        result.session.wait()
 
 
 __all__ = [
@@ -531,12 +475,13 @@ __all__ = [
     "ViewResult",
     "ViewSession",
     "ViewerError",
-    "add_parser",
     "default_target",
     "has_display",
     "live_view",
     "parse_slots",
     "rerun_binary",
+    "run",
     "save_rrd",
+    "serve_until_stopped",
     "view_log",
 ]

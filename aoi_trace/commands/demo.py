@@ -1,0 +1,72 @@
+"""Simulate → record → analyze → view: ``aoi-trace demo``, the paper's case under three policies,
+Table 1 and the figures."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from aoi_trace.analysis import figures
+from aoi_trace.analysis.paper import Table1Row, format_table1
+from aoi_trace.analysis.report import AnalyzeResult, analyze_log
+from aoi_trace.commands.progress import say as progress_line
+from aoi_trace.commands.record import record
+from aoi_trace.commands.table import table_rows
+from aoi_trace.commands.view import save_rrd
+from aoi_trace.config import RunConfig
+
+POLICIES = ("zero-wait", "meas", "optimal")
+
+
+@dataclass(frozen=True, kw_only=True)
+class DemoResult:
+    """What the demo wrote: a log, its analysis and its Rerun recording per policy; Table 1; the figures."""
+
+    runs: Path
+    logs: list[Path]
+    rows: list[AnalyzeResult]
+    rrds: list[Path]
+    table: list[Table1Row]
+    figures: list[Path]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "runs": str(self.runs),
+            "logs": [str(p) for p in self.logs],
+            "analyze": [r.to_json() for r in self.rows],
+            "rrds": [str(p) for p in self.rrds],
+            "table": [r.to_json() for r in self.table],
+            "figures": [str(p) for p in self.figures],
+        }
+
+
+def run(
+    *, runs: str | Path = "runs", slots: int = 1_000_000, table_slots: int = 500_000, say: Callable[[str], None]
+) -> DemoResult:
+    """``aoi-trace demo``: each step's text goes to ``say`` as soon as it is done (the demo takes minutes)."""
+    out_dir = Path(runs)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    say(f"The paper's case A = 1, Σ = 1, geometric:p=0.1, {slots:,} slots per policy, logs in {out_dir}/\n")
+    logs, rows, rrds = [], [], []
+    for policy in POLICIES:
+        cfg = RunConfig.build({"A": 1.0, "channel": "geometric:p=0.1", "policy": policy})
+        out = out_dir / f"{policy}.mcap"
+        record(cfg, out=out, slots=slots, seed=1, force=True)
+        row = analyze_log(out)
+        say(row.text())
+        rrd = save_rrd(out, out.with_suffix(".rrd"))
+        say(f"  Rerun recording: {rrd} (open it with: rerun {rrd})\n")
+        logs.append(out)
+        rows.append(row)
+        rrds.append(rrd)
+    table = table_rows(table_slots, 1, progress_line)
+    say(format_table1(table) + "\n")
+    written = []
+    for name, make in (("waits", figures.figure_waits), ("error-vs-p", figures.figure_error_vs_p)):
+        path = out_dir / f"{name}.png"
+        make(path)
+        say(f"wrote {path}")
+        written.append(path)
+    return DemoResult(runs=out_dir, logs=logs, rows=rows, rrds=rrds, table=table, figures=written)

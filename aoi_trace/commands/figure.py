@@ -1,0 +1,75 @@
+"""Analyze → figures: ``aoi-trace figure waits | error-vs-p | sweep``, written to PNG, SVG or PDF."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from aoi_trace.analysis import figures
+from aoi_trace.errors import ConfigError
+
+FigureKind = Literal["waits", "error-vs-p", "sweep"]
+EXTRA_HINT = "install the distributed extra: pip install 'aoi-trace[distributed]'"
+
+
+def _quiet(_message: str) -> None:
+    pass
+
+
+@dataclass(frozen=True, kw_only=True)
+class FigureResult:
+    """The figure written."""
+
+    kind: FigureKind
+    path: Path
+
+    def to_json(self) -> dict[str, Any]:
+        return {"figure": self.kind, "path": str(self.path)}
+
+    def text(self) -> str:
+        return f"wrote {self.path}"
+
+
+def read_parquet(path: Path) -> Any:
+    """A sweep's results as a DataFrame (a missing or unreadable file is a ConfigError)."""
+    try:
+        import pandas as pd  # imported here: pandas and pyarrow take a second, and only the sweep figure reads Parquet
+        import pyarrow  # noqa: F401
+    except ImportError as exc:
+        raise ConfigError(f"reading Parquet needs pyarrow: {EXTRA_HINT}") from exc
+    try:
+        return pd.read_parquet(path)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{path} does not exist") from exc
+    except Exception as exc:  # pyarrow raises many types for a file that is not Parquet
+        raise ConfigError(f"{path} is not a readable Parquet file: {exc}") from exc
+
+
+def run(
+    kind: FigureKind,
+    *,
+    output: str | Path,
+    slots: int = 200_000,
+    seed: int = 1,
+    results: str | Path | None = None,
+    x: str | None = None,
+    y: str | None = None,
+    hue: str | None = None,
+    theory: bool = True,
+    say: Callable[[str], None] = _quiet,
+) -> FigureResult:
+    """``aoi-trace figure KIND``: ``slots`` and ``seed`` for error-vs-p's simulated points; ``results``,
+    ``x``, ``y``, ``hue`` and ``theory`` for a sweep's; ``say`` gets a line before each simulated point."""
+    out = Path(output)
+    if kind == "waits":
+        figures.figure_waits(out)
+    elif kind == "error-vs-p":
+        figures.figure_error_vs_p(out, slots=slots, seed=seed, progress=say)
+    else:
+        if results is None or x is None or y is None:
+            raise ConfigError("figure sweep needs RESULTS.parquet, --x and --y")
+        df = read_parquet(Path(results))
+        figures.figure_sweep(df, out, x=x, y=y, hue=hue, theory=theory)
+    return FigureResult(kind=kind, path=out)

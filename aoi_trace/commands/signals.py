@@ -1,0 +1,49 @@
+"""Record / replay / sweep / view jobs: SIGINT and SIGTERM as a request to stop, or as Ctrl-C.
+
+The jobs that own files, viewer processes and clusters use these so that a signal leaves no
+``.partial`` file and no process behind. Signal handlers can only be installed in a process's main
+thread; elsewhere (a Dask worker thread) both context managers do nothing.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[list[str]]:
+    """Turn SIGINT and SIGTERM into a request to stop at the next block (the list gets its name)."""
+    requested: list[str] = []
+    if threading.current_thread() is not threading.main_thread():  # a worker thread (Dask): no handlers
+        yield requested
+        return
+
+    def handler(signum: int, _frame: object) -> None:
+        requested.append(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield requested
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises KeyboardInterrupt, so that a long command cleans up as it does on Ctrl-C."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

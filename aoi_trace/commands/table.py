@@ -1,0 +1,63 @@
+"""Analyze → the paper: ``aoi-trace table``, Table 1 from theory and from recorded and analyzed runs."""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from aoi_trace.analysis.paper import TABLE1_SLOTS, ErrorOf, Table1Row, format_table1, table1
+from aoi_trace.analysis.report import Interval, analyze_log
+from aoi_trace.commands.record import record
+from aoi_trace.config import RunConfig
+from aoi_trace.errors import ConfigError
+
+Say = Callable[[str], None]
+
+
+def _quiet(_message: str) -> None:
+    pass
+
+
+def recorded_error(tmp: Path, *, slots: int = TABLE1_SLOTS, seed: int = 1, say: Say = _quiet) -> ErrorOf:
+    """Table 1's simulated cells: record each run to an MCAP log in ``tmp``, analyze the file, delete it."""
+
+    def error_of(cfg: RunConfig, label: str) -> Interval:
+        say(f"{label}: recording {slots:,} slots")
+        out = tmp / "cell.mcap"
+        record(cfg, out=out, slots=slots, seed=seed, with_noise=False, force=True)
+        try:
+            return analyze_log(out).time_avg_sq_error
+        finally:
+            out.unlink()
+
+    return error_of
+
+
+@dataclass(frozen=True, kw_only=True)
+class TableResult:
+    """Table 1's rows."""
+
+    rows: list[Table1Row]
+
+    def to_json(self) -> list[dict[str, Any]]:
+        """``table --json``: a list of rows."""
+        return [r.to_json() for r in self.rows]
+
+    def text(self) -> str:
+        return format_table1(self.rows)
+
+
+def table_rows(slots: int, seed: int, say: Say = _quiet) -> list[Table1Row]:
+    """Table 1 with its simulated cells recorded to (and analyzed from) logs in a temporary directory."""
+    with tempfile.TemporaryDirectory(prefix="aoi-table1-") as tmp:
+        return table1(recorded_error(Path(tmp), slots=slots, seed=seed, say=say))
+
+
+def run(*, slots: int = TABLE1_SLOTS, seed: int = 1, say: Say = _quiet) -> TableResult:
+    """``aoi-trace table``; ``say`` gets a line before each simulated cell."""
+    if slots < 1000:
+        raise ConfigError(f"--slots must be >= 1000, got {slots}")
+    return TableResult(rows=table_rows(slots, seed, say))
