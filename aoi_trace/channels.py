@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import tomllib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -495,15 +495,25 @@ def read_delays(path: Path, slot_ns: int | None) -> IntArray:
     return np.asarray(delays, dtype=np.int64)
 
 
-def empirical(path: str, slot_ns: int | None = None, start: int = 0, end: int | None = None) -> Explicit:
+def empirical(
+    path: str,
+    slot_ns: int | None = None,
+    start: int = 0,
+    end: int | None = None,
+    *,
+    log_delays: LogDelays | None = None,
+    params: Mapping[str, str] | None = None,
+) -> Explicit:
     """``empirical:path=FILE[,slot_ns=…][,start=…][,end=…]``: the empirical distribution of measured delays.
 
     The delays are taken as i.i.d. draws of their distribution (``trace:`` keeps their order);
-    ``start`` and ``end`` keep delays ``start .. end - 1`` of the file, as for ``trace:``.
+    ``start`` and ``end`` keep delays ``start .. end - 1`` of the file, as for ``trace:``. FILE
+    may be an MCAP log, read as for ``trace:`` (``topic=``, ``stamp=``: a foreign topic's delays).
     """
-    delays = _part(read_delays(Path(path), slot_ns), start, end, f"empirical: {path}")
+    delays = _part(_delays_of("empirical", path, slot_ns, log_delays, params), start, end, f"empirical: {path}")
     values, counts = np.unique(delays, return_counts=True)
-    spec = f"empirical:path={path}" + ("" if slot_ns is None else f",slot_ns={slot_ns}") + _part_suffix(start, end)
+    spec = f"empirical:path={path}{_topic_suffix(params)}" + ("" if slot_ns is None else f",slot_ns={slot_ns}")
+    spec += _part_suffix(start, end)
     ch = Explicit(
         values=tuple(int(v) for v in values),
         weights=tuple(float(c) / delays.size for c in counts),
@@ -928,7 +938,7 @@ class Iid(Channel):
 
 
 def _is_mcap(path: Path) -> bool:
-    if path.suffix.lower() == ".mcap":
+    if path.suffix.lower() == ".mcap" or path.is_dir():  # a directory: a rosbag2 bag's .mcap files
         return True
     try:
         with path.open("rb") as fh:
@@ -937,8 +947,38 @@ def _is_mcap(path: Path) -> bool:
         return False  # read_delays says why
 
 
-LogDelays = Callable[[Path], IntArray]
-"""Reads the delays Y_k of an MCAP log (the log-reading layer's job, handed in by the commands)."""
+LogDelays = Callable[[Path, Mapping[str, str]], IntArray]
+"""Reads the delays Y_k of an MCAP log (the log-reading layer's job, handed in by the commands): its
+``/channel/departure`` transmission times, or with ``topic`` (and ``slot_ns``, ``stamp``) in the
+parameters a foreign topic's delays Y_k = max(1, ceil((r_k − g_k)/slot_ns))."""
+
+_LOG_KEYS = ("topic", "stamp")  # the channel keys that only an MCAP log's reader understands
+
+
+def _topic_suffix(params: Mapping[str, str] | None) -> str:
+    return "".join(f",{k}={params[k]}" for k in _LOG_KEYS if params and k in params)
+
+
+def _delays_of(
+    name: str, path: str, slot_ns: int | None, log_delays: LogDelays | None, params: Mapping[str, str] | None
+) -> IntArray:
+    """The delays of a delay file, or of an MCAP log through ``log_delays`` (``params``: topic=, stamp=)."""
+    file, extra = Path(path), dict(params or {})
+    if not _is_mcap(file):
+        if extra:
+            raise ConfigError(f"{name}: {sorted(extra)[0]}= applies to an MCAP log, and {path} is a delay file")
+        return read_delays(file, slot_ns)
+    if slot_ns is not None and "topic" not in extra:
+        raise ConfigError(
+            f"{name}: slot_ns applies to a delay file or a topic=; an MCAP log's transmission times are in slots"
+        )
+    if "stamp" in extra and "topic" not in extra:
+        raise ConfigError(f"{name}: stamp= needs topic=, the topic whose stamps it names")
+    if log_delays is None:
+        raise ConfigError(f"{name}: {path} is an MCAP log, and reading its delays needs the log reader")
+    if slot_ns is not None:
+        extra["slot_ns"] = str(slot_ns)
+    return log_delays(file, extra)
 
 
 def trace(
@@ -948,26 +988,25 @@ def trace(
     start: int = 0,
     end: int | None = None,
     log_delays: LogDelays | None = None,
+    params: Mapping[str, str] | None = None,
 ) -> Trace:
     """``trace:path=FILE[,slot_ns=…][,start=…][,end=…]``: the delays of a delay file or of an MCAP log, in order.
 
     ``start`` and ``end`` keep delays ``start .. end - 1`` (counted from 0). An MCAP log's delays
     are read by ``log_delays`` (channels are mathematics and read no logs: the commands pass
-    :func:`aoi_trace.recorders.log_delays.logged_transmissions`).
+    :func:`aoi_trace.recorders.log_delays.logged_transmissions`); ``params`` (``topic=``,
+    ``stamp=``) name a foreign topic of the log, whose delays are taken in reception order.
     """
-    file = Path(path)
-    if _is_mcap(file):
-        if slot_ns is not None:
-            raise ConfigError("trace: slot_ns applies to a delay file; an MCAP log's transmission times are in slots")
-        if log_delays is None:
-            raise ConfigError(f"trace: {path} is an MCAP log, and reading its delays needs the log reader")
-        delays = log_delays(file)
-    else:
-        delays = read_delays(file, slot_ns)
+    delays = _delays_of("trace", path, slot_ns, log_delays, params)
     if delays.size == 0:
         raise ConfigError(f"trace: {path} holds no delays")
     part = _part(np.asarray(delays, dtype=np.int64), start, end, f"trace: {path}")
-    return Trace(path=path, slot_ns=slot_ns, delays=part, start=start, end=end)
+    ch = Trace(path=path, slot_ns=slot_ns, delays=part, start=start, end=end)
+    if params:
+        object.__setattr__(
+            ch, "spec", ch.spec.replace(f"trace:path={path}", f"trace:path={path}{_topic_suffix(params)}", 1)
+        )
+    return ch
 
 
 def _parse_kv(body: str, name: str) -> dict[str, str]:
@@ -1004,8 +1043,8 @@ _KEYS = {
     "uniform": {"low", "high"},
     "poisson": {"mean"},
     "negbin": {"r", "p"},
-    "empirical": {"path", "slot_ns", "start", "end"},
-    "trace": {"path", "slot_ns", "start", "end"},
+    "empirical": {"path", "slot_ns", "start", "end", *_LOG_KEYS},
+    "trace": {"path", "slot_ns", "start", "end", *_LOG_KEYS},
     "markov": {"path"},
 }
 
@@ -1057,6 +1096,7 @@ def parse_channel(text: str, *, log_delays: LogDelays | None = None) -> Channel:
         raise ConfigError(f"{name}: slot_ns must be > 0, got {slot_ns}")
     start = int(_num(kv, "start", name, int)) if "start" in kv else 0
     end = int(_num(kv, "end", name, int)) if "end" in kv else None
+    params = {k: kv[k] for k in _LOG_KEYS if k in kv}
     if name == "trace":
-        return trace(kv["path"], slot_ns, start=start, end=end, log_delays=log_delays)
-    return empirical(kv["path"], slot_ns, start, end)
+        return trace(kv["path"], slot_ns, start=start, end=end, log_delays=log_delays, params=params)
+    return empirical(kv["path"], slot_ns, start, end, log_delays=log_delays, params=params)
