@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from aoi_trace.analysis.metrics import Estimate, LogMetrics
+from aoi_trace.analysis.metrics import Estimate, LoggedWeights, LogMetrics, logged_weights
 from aoi_trace.config import RunConfig
+from aoi_trace.control import cost_renewal, lq_cost
 from aoi_trace.errors import AoiTraceError
 from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.recorders.mcap_reader import open_log
@@ -78,6 +79,11 @@ class AnalyzeResult:
     policy: str | None
     seed: int | None
     corollary_consistent: bool | None
+    # the control cost (docs/theory.md §The control cost): None without the logged Q and R
+    lq_cost: Interval | None = None
+    lq_cost_from_aoi: Interval | None = None  # tr(PΣ) + f_W(Δ) averaged with the logged AoI
+    lq_cost_theory: float | None = None  # tr(PΣ) + E[f_W(Δ)] of the logged policy
+    lq_cost_consistent: bool | None = None  # the cost's and lq_cost_from_aoi's 95 % intervals overlap
 
     def to_json(self) -> dict[str, Any]:
         """One object of ``analyze --json``: every field, in order."""
@@ -87,27 +93,55 @@ class AnalyzeResult:
         return format_row(self)
 
 
-def theory_of(config: dict[str, Any] | None) -> tuple[float | None, float | None, str | None]:
-    """(E[f(Δ)], E[Δ], why-not) of a logged configuration; None where infinite or not computable."""
+def logged_run(
+    config: dict[str, Any] | None, weights: LoggedWeights | None = None
+) -> tuple[RunConfig | None, str | None]:
+    """The RunConfig of a logged configuration, or why there is none.
+
+    Where the logged K is the LQR gain of the logged Q and R (``weights.lq``), the system is rebuilt
+    from Q and R, so that a policy optimal for the control cost is rebuilt as it was recorded.
+    """
     if not config or "channel" not in config or "policy" not in config:
-        return None, None, "the log's configuration names no channel and policy: no theory columns"
+        return None, "the log's configuration names no channel and policy: no theory columns"
+    weights = logged_weights(config) if weights is None else weights
+    gain = {"Q": config["Q"], "R": config["R"]} if weights.lq is not None else {"K": config.get("K", 0)}
     try:
         cfg = RunConfig.build(
             {
                 "A": config["A"],
                 "B": config.get("B"),
                 "sigma": config["Sigma"],
-                "K": config.get("K", 0),
+                **gain,
                 "channel": config["channel"],
                 "policy": config["policy"],
                 "max_wait": config.get("max_wait"),
+                "objective": config.get("objective"),
             },
             log_delays=logged_transmissions,
         )
     except (AoiTraceError, KeyError, TypeError) as exc:
-        return None, None, f"the theory of the logged configuration cannot be computed: {exc}"
+        return None, f"the theory of the logged configuration cannot be computed: {exc}"
+    return cfg, None
+
+
+def theory_of(config: dict[str, Any] | None) -> tuple[float | None, float | None, str | None]:
+    """(E[f(Δ)], E[Δ], why-not) of a logged configuration; None where infinite or not computable."""
+    cfg, why = logged_run(config)
+    if cfg is None:
+        return None, None, why
     ef = ef_delta(cfg.terms, cfg.policy.waits)
     return (ef if math.isfinite(ef) else None), e_delta(cfg.channel.pmf(), cfg.policy.waits), None
+
+
+def cost_theory_of(cfg: RunConfig | None, weights: LoggedWeights) -> tuple[float | None, str | None]:
+    """(tr(PΣ) + E[f_W(Δ)], why-not) of a logged run; None where there is no closed form or it is infinite."""
+    if weights.lq is None or cfg is None:
+        return None, weights.note
+    terms = cfg.cost_terms if cfg.cost_terms is not None else cost_renewal(cfg.system, cfg.channel, cfg.max_wait)
+    value = lq_cost(cfg.system, terms, cfg.policy.waits)
+    if not math.isfinite(value):
+        return None, "the control cost of the logged configuration is infinite (E[f_W(Δ)] diverges)"
+    return value, None
 
 
 def is_orthogonal(A: NDArray[np.float64]) -> bool:
@@ -129,7 +163,8 @@ def analyze_log(
             A, Sigma = np.eye(log.d), np.eye(log.d) / log.d
         else:
             A, Sigma = np.array(config["A"], dtype=float), np.array(config["Sigma"], dtype=float)
-        metrics = LogMetrics(A=A, Sigma=Sigma)
+        weights = logged_weights(config)
+        metrics = LogMetrics(A=A, Sigma=Sigma, Q=weights.Q, R=weights.R, lq=weights.lq)
         done = 0
         for block in log.blocks():
             metrics.add(block)
@@ -140,9 +175,19 @@ def analyze_log(
     report = metrics.report()
     sq, fa, aoi, diff = (Interval.of(e) for e in metrics.estimates())
     notes += report["warnings"]
-    ef_theory, ed_theory, why = theory_of(config)
-    if why:
-        notes.append(why)
+    cfg, why = logged_run(config, weights)
+    ef_theory: float | None = None
+    ed_theory: float | None = None
+    if cfg is None:
+        notes.append(str(why))
+    else:
+        exact = ef_delta(cfg.terms, cfg.policy.waits)
+        ef_theory, ed_theory = (exact if math.isfinite(exact) else None), e_delta(cfg.channel.pmf(), cfg.policy.waits)
+    cost = metrics.cost_report()
+    lq_theory, why_lq = cost_theory_of(cfg, weights)
+    if why_lq and why_lq != why:
+        notes.append(why_lq)
+    infinite = weights.lq is not None and cfg is not None and lq_theory is None  # no converging average to check
     corollary = None
     if is_orthogonal(A):
         # Corollary 1: f(j) = tr(Σ) j, so E[f(Δ)] = tr(Σ) E[Δ] and J = tr(Σ) E[Δ]
@@ -172,6 +217,10 @@ def analyze_log(
         policy=given.get("policy"),
         seed=given.get("seed"),
         corollary_consistent=corollary,
+        lq_cost=None if cost["lq_cost"] is None else Interval(**cost["lq_cost"]),
+        lq_cost_from_aoi=None if cost["lq_cost_from_aoi"] is None else Interval(**cost["lq_cost_from_aoi"]),
+        lq_cost_theory=lq_theory,
+        lq_cost_consistent=None if infinite else cost["lq_cost_consistent"],
     )
 
 
@@ -182,6 +231,7 @@ CSV_COLUMNS = (
     "e_delta_empirical", "e_delta_empirical_ci95_low", "e_delta_empirical_ci95_high",
     "ef_delta_renewal", "ef_delta_theory", "e_delta_theory",
     "aoi_consistent", "theorem1_consistent", "corollary_consistent", "channel", "policy", "seed",
+    "lq_cost", "lq_cost_ci95_low", "lq_cost_ci95_high", "lq_cost_theory", "lq_cost_consistent",
 )  # fmt: skip
 
 
@@ -191,6 +241,10 @@ def flat(row: AnalyzeResult) -> dict[str, Any]:
     for key in ESTIMATE_KEYS:
         est = out[key]
         out[key], out[f"{key}_ci95_low"], out[f"{key}_ci95_high"] = est["mean"], est["ci95_low"], est["ci95_high"]
+    cost = out["lq_cost"] or {}  # None without Q and R
+    out["lq_cost"], out["lq_cost_ci95_low"], out["lq_cost_ci95_high"] = (
+        cost.get(k) for k in ("mean", "ci95_low", "ci95_high")
+    )
     return {k: out.get(k) for k in CSV_COLUMNS}
 
 
@@ -235,5 +289,13 @@ def format_row(row: AnalyzeResult) -> str:
     ]
     if row.theorem1_consistent is False:
         lines.insert(-1, "  (Theorem 1: the 95 % intervals of ||x - x̂||² and of E[f(Δ)] do not overlap)")
+    if row.lq_cost is not None:
+        aoi_part = "—" if row.lq_cost_from_aoi is None else format_estimate(row.lq_cost_from_aoi)
+        lines[-1:-1] = [
+            f"  cost x'Qx + u'Ru          {format_estimate(row.lq_cost)}",
+            f"  tr(PΣ) + E[f_W(Δ)] from Δ {aoi_part}",
+            f"  cost theory               {_fmt(row.lq_cost_theory)}",
+            f"  control cost (cost = tr(PΣ) + E[f_W(Δ)]): {_fmt(row.lq_cost_consistent)}",
+        ]
     lines += [f"  warning: {w}" for w in row.warnings]
     return "\n".join(lines)
