@@ -8,17 +8,18 @@ frozen dataclass with ``to_json()``, and one runner in :data:`aoi_trace.commands
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import Any, TypeAlias
 
 from aoi_trace import __version__
 from aoi_trace.commands.sweep import DEFAULT_TIMEOUT
 from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml, seed_arg
+from aoi_trace.control import OBJECTIVES
 from aoi_trace.recorders import DEFAULT_MAX_POINTS
 from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.recorders.rerun_viewer import LOCALHOST
 
-MODEL_KEYS = ("A", "B", "sigma", "K", "Q", "R", "channel", "policy", "max_wait")
-Subparsers = argparse._SubParsersAction  # type: ignore[type-arg]
+MODEL_KEYS = ("A", "B", "sigma", "K", "Q", "R", "channel", "policy", "max_wait", "objective")
+Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
 
 CHANNEL_HELP = (
     "transmission-time distribution, in slots >= 1: geometric:p=P | deterministic:y=Y | "
@@ -29,6 +30,10 @@ CHANNEL_HELP = (
 POLICY_HELP = (
     "sampling policy g(y): zero-wait | constant:g=G | threshold:beta=B (g = max(ceil(B-y), 0)) | "
     "meas (the paper's Algorithm 1) | optimal (exact optimum, Dinkelbach) (default zero-wait)"
+)
+OBJECTIVE_HELP = (
+    "what optimal minimizes and theory reports: error (the squared estimation error E[f(Δ)]) | control (the LQ "
+    "cost E[x'Qx + u'Ru] = tr(PΣ) + E[f_W(Δ)], which needs the LQR weights Q, R, not --K) (default error)"
 )
 
 
@@ -46,6 +51,7 @@ def add_model_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--channel", metavar="SPEC", help=CHANNEL_HELP)
     g.add_argument("--policy", metavar="SPEC", help=POLICY_HELP)
     g.add_argument("--max-wait", type=int, metavar="M", help=f"largest wait in slots (default {DEFAULT_MAX_WAIT})")
+    g.add_argument("--objective", choices=OBJECTIVES, help=OBJECTIVE_HELP)
 
 
 def model_config(args: argparse.Namespace) -> RunConfig:

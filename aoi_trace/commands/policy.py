@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 from aoi_trace.config import RunConfig
+from aoi_trace.control import lq_cost
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -17,24 +19,38 @@ class PolicyResult:
     waits: list[list[int]]
     channel: str
     max_wait: int
+    objective: str = "error"
+    lq_cost: float | None = None  # --objective control: the policy's tr(PΣ) + E[f_W(Δ)] (None: infinite)
 
     def to_json(self) -> dict[str, Any]:
-        """``policy --json``."""
-        return {"policy": self.policy, "beta": self.beta, "waits": self.waits}
+        """``policy --json`` (with ``--objective control``, its objective and ``lq_cost`` too)."""
+        cost = {} if self.objective == "error" else {"objective": self.objective, "lq_cost": self.lq_cost}
+        return {"policy": self.policy, "beta": self.beta, "waits": self.waits, **cost}
 
     def text(self) -> str:
         beta = "" if self.beta is None else f"   β = {self.beta:.6g}"
-        lines = [f"policy {self.policy} on {self.channel}, max wait {self.max_wait}{beta}", f"{'y':>6}  {'g(y)':>6}"]
+        cost = ""
+        if self.objective == "control":
+            cost = "   cost " + ("infinite" if self.lq_cost is None else f"{self.lq_cost:.10g}")
+            cost += " (optimal for the control cost)" if self.policy == "optimal" else ""
+        head = f"policy {self.policy} on {self.channel}, max wait {self.max_wait}{beta}{cost}"
+        lines = [head, f"{'y':>6}  {'g(y)':>6}"]
         lines += [f"{y:>6d}  {g:>6d}" for y, g in self.waits]
         return "\n".join(lines)
 
 
 def run(cfg: RunConfig, *, count: int = 50) -> PolicyResult:
     """``aoi-trace policy``: ``count`` rows of the wait table."""
+    cost = None
+    if cfg.cost_terms is not None:  # --objective control
+        value = lq_cost(cfg.system, cfg.cost_terms, cfg.policy.waits)
+        cost = value if math.isfinite(value) else None
     return PolicyResult(
         policy=cfg.policy.spec,
         beta=cfg.policy.beta,
         waits=[list(pair) for pair in cfg.policy.table(cfg.channel.pmf(), count=count)],
         channel=cfg.channel.spec,
         max_wait=cfg.max_wait,
+        objective=cfg.objective,
+        lq_cost=cost,
     )

@@ -1,4 +1,7 @@
-"""Model/theory: ``aoi-trace theory``, the exact E[f(Δ)] (= J) and E[Δ] of a configuration (Theorem 1)."""
+"""Model/theory: ``aoi-trace theory``, the exact E[f(Δ)] (= J) and E[Δ] of a configuration (Theorem 1).
+
+With ``--objective control``, also the LQ cost tr(PΣ) + E[f_W(Δ)] (docs/theory.md §The control cost).
+"""
 
 from __future__ import annotations
 
@@ -9,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from aoi_trace.config import RunConfig
+from aoi_trace.control import lq_cost
 from aoi_trace.model import excited_spectral_radius, spectral_radius
 from aoi_trace.theory import e_delta, ef_delta
 
@@ -25,6 +29,11 @@ def waits_lines(waits: list[list[int]], per_row: int = 10) -> list[str]:
         lines.append("  y " + " ".join(f"{y:>4d}" for y, _ in row))
         lines.append("  g " + " ".join(f"{g:>4d}" for _, g in row))
     return lines
+
+
+def _objective_note(objective: str, policy: str) -> str:
+    """What an ``optimal`` policy minimizes, when it is not the error."""
+    return "   (minimizes the control cost)" if objective == "control" and policy == "optimal" else ""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -45,11 +54,16 @@ class TheoryResult:
     waits: list[list[int]]
     d: int
     q: int
+    objective: str = "error"
+    lq_cost: float | None = None  # --objective control: tr(PΣ) + E[f_W(Δ)] (None: infinite)
+    trace_p_sigma: float | None = None  # --objective control: tr(PΣ)
 
     def to_json(self) -> dict[str, Any]:
-        """``theory --json``."""
+        """``theory --json`` (with ``--objective control``, ``lq_cost`` beside ``ef_delta``)."""
+        cost = {} if self.objective == "error" else {"lq_cost": self.lq_cost, "trace_p_sigma": self.trace_p_sigma}
         return {
             "ef_delta": self.ef_delta,
+            **cost,
             "e_delta": self.e_delta,
             "finite": self.finite,
             "mean_y": self.mean_y,
@@ -61,6 +75,7 @@ class TheoryResult:
             "rho_excited": self.rho_excited,
             "trace_sigma": self.trace_sigma,
             "waits": self.waits,
+            **({} if self.objective == "error" else {"objective": self.objective}),
         }
 
     def text(self) -> str:
@@ -69,14 +84,20 @@ class TheoryResult:
         lines = [
             f"system    d = {self.d}, q = {self.q}, ρ(A) = {self.rho:.6g}, tr Σ = {self.trace_sigma:.6g}",
             f"channel   {self.channel}   E[Y] = {self.mean_y:.10g}",
-            f"policy    {self.policy}{beta}   max wait {self.max_wait}",
+            f"policy    {self.policy}{beta}   max wait {self.max_wait}{_objective_note(self.objective, self.policy)}",
+        ]
+        if self.objective == "control":
+            cost = "infinite" if self.lq_cost is None else f"{self.lq_cost:.10g}"
+            lines.append(
+                f"cost      {cost}   (the time-average LQ cost E[x'Qx + u'Ru] = tr(PΣ) + E[f_W(Δ)], "
+                f"tr(PΣ) = {self.trace_p_sigma:.10g})"
+            )
+        lines += [
             f"E[f(Δ)]   {ef}   (the time-average squared estimation error J)",
             f"E[Δ]      {self.e_delta:.10g}",
         ]
         if not self.finite:
-            lines.append(
-                f"          J is infinite: E[ρ^(2Y)] diverges for ρ = {self.rho_excited:.6g} on this channel"
-            )
+            lines.append(f"          J is infinite: E[ρ^(2Y)] diverges for ρ = {self.rho_excited:.6g} on this channel")
         lines.append("waits g(y), y = 0 and the first points of the support:")
         lines += waits_lines(self.waits[:30])
         return "\n".join(lines)
@@ -85,6 +106,10 @@ class TheoryResult:
 def run(cfg: RunConfig) -> TheoryResult:
     """``aoi-trace theory``: E[f(Δ)] by the renewal formula, with the finiteness test (docs/theory.md)."""
     pmf = cfg.channel.pmf()
+    cost = trace_p_sigma = None
+    if cfg.cost_terms is not None:  # --objective control
+        cost = _number(lq_cost(cfg.system, cfg.cost_terms, cfg.policy.waits))
+        trace_p_sigma = cfg.system.lq_cost().offset
     return TheoryResult(
         ef_delta=_number(ef_delta(cfg.terms, cfg.policy.waits)),
         e_delta=e_delta(pmf, cfg.policy.waits),
@@ -100,4 +125,7 @@ def run(cfg: RunConfig) -> TheoryResult:
         waits=[list(pair) for pair in cfg.policy.table(pmf)],
         d=cfg.system.d,
         q=cfg.system.q,
+        objective=cfg.objective,
+        lq_cost=cost,
+        trace_p_sigma=trace_p_sigma,
     )
