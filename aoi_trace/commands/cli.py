@@ -16,6 +16,7 @@ import warnings
 from collections.abc import Callable, Sequence
 
 from aoi_trace.commands import (
+    age,
     analyze,
     compare,
     demo,
@@ -239,6 +240,22 @@ def run_recover(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def run_age(args: argparse.Namespace) -> int:
+    res = age.run(
+        args.files, topics=args.topic, stamp=args.stamp, A=args.A, sigma=args.sigma, slot_ns=args.slot_ns,
+        validate_crc=not args.no_crc,
+    )  # fmt: skip
+    for w in res.warnings:
+        _warn(w)
+    if args.json:
+        _json(res.to_json())
+    elif args.csv:
+        print(res.csv(), end="")
+    else:
+        print(res.text())
+    return EXIT_OK
+
+
 RUNNERS: dict[str, Runner] = {
     "theory": run_theory,
     "policy": run_policy,
@@ -253,6 +270,7 @@ RUNNERS: dict[str, Runner] = {
     "sweep": run_sweep,
     "info": run_info,
     "recover": run_recover,
+    "age": run_age,
 }
 
 

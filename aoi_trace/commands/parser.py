@@ -230,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--table-slots", type=int, default=500_000, help="slots per Table 1 run (default 500000)")
     p.set_defaults(command="demo")
 
-    for add in (add_view, add_replay, add_compare, add_sweep, add_info, add_recover):
+    for add in (add_view, add_replay, add_compare, add_sweep, add_info, add_recover, add_age):
         add(sub)
     return parser
 
@@ -417,3 +417,36 @@ def add_recover(sub: Subparsers) -> None:
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(command="recover")
+
+
+def add_age(sub: Subparsers) -> None:
+    p = sub.add_parser(
+        "age",
+        help="the delays, the AoI and E[f(Δ)] of any MCAP topic (ROS 2 bags included)",
+        description="For each topic of a recording (several files are one split recording; a rosbag2 directory "
+        "its .mcap files): the generation time g of each message from its stamp and the reception time r, its "
+        "log_time; the delays r - g (count, mean, min, max, quantiles); the time-average AoI, the exact integral "
+        "of Δ(t) = t - max{g : r <= t} over [r_first, r_last); the mean peak AoI (the age just before each "
+        "reception that lowers it); the inter-reception times; and with a plant (--A, --sigma, --slot-ns) E[f(Δ)] "
+        "of the slotted age, the squared estimation error an estimator of that plant would have if the topic "
+        "carried its samples. The stamp: --stamp FIELD (a builtin_interfaces/Time, an integer of ns or a float of "
+        "seconds, by path) or publish_time; by default header.stamp when the message has a std_msgs/Header, else "
+        "a top-level Time field named stamp. Decoded by the log's own schemas: ROS 2 (cdr), ROS 1, protobuf, "
+        "json. Use the delays as a channel with --channel trace:path=BAG,topic=T,slot_ns=NS.",
+    )
+    p.add_argument(
+        "files", nargs="+", metavar="LOG.mcap", help="the MCAP files (or rosbag2 directories) of one recording"
+    )
+    p.add_argument("--topic", action="append", metavar="T", help="a topic to analyze (repeat for several; default all)")
+    p.add_argument(
+        "--stamp", metavar="FIELD", help="the stamp field, e.g. header.stamp, info.stamp, t_ns, or publish_time"
+    )
+    g = p.add_argument_group("plant, for E[f(Δ)]")
+    g.add_argument("--A", metavar="MATRIX", help="system matrix A: a number or a JSON matrix")
+    g.add_argument("--sigma", metavar="MATRIX", help="noise covariance Σ: a variance or a JSON matrix (default 1)")
+    g.add_argument("--slot-ns", type=int, metavar="NS", help="slot length in ns that the age is counted in")
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--json", action="store_true", help="a JSON list, one object per topic")
+    fmt.add_argument("--csv", action="store_true", help="CSV, a header and one row per topic")
+    p.add_argument("--no-crc", action="store_true", help="skip the chunk CRC checks")
+    p.set_defaults(command="age")

@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.analysis.draws import RowQueue, sha256_of, slot_noise
+from aoi_trace.analysis.metrics import logged_weights
 from aoi_trace.block import Block
 from aoi_trace.channels import Channel, Trace, parse_channel, trace
 from aoi_trace.commands.record import DEFAULT_SLOT_NS, check_output, record
@@ -283,8 +284,13 @@ def replay_config(
     K: Any = None,
     max_wait: int | None = None,
     channel: str | None = None,
+    objective: str | None = None,
 ) -> tuple[RunConfig, Channel | None, list[str]]:
-    """The RunConfig of a replay, the channel to draw packets past the log from (None: none), and notes."""
+    """The RunConfig of a replay, the channel to draw packets past the log from (None: none), and notes.
+
+    Without ``K``, where the logged K is the LQR gain of the logged Q and R, the loop is rebuilt from Q
+    and R (the same K), so that the replay's log holds them and ``objective="control"`` works.
+    """
     config = log.config
     where = str(log.path)
     if not config:
@@ -317,15 +323,18 @@ def replay_config(
         notes.append(f"{where}: {why}; the replay runs on the log's own transmission times and can draw no more")
     table_channel = fresh if fresh is not None else trace(where, log_delays=logged_transmissions)
     max_wait = max_wait if max_wait is not None else config.get("max_wait")
+    lqr = K is None and logged_weights(config).lq is not None
+    gain = {"Q": config["Q"], "R": config["R"]} if lqr else {"K": K if K is not None else config["K"]}
     cfg = RunConfig.build(
         {
             "A": config["A"],
             "B": config["B"],
             "sigma": config["Sigma"],
-            "K": K if K is not None else config["K"],
+            **gain,
             "channel": table_channel,
             "policy": policy_text,
             "max_wait": max_wait,
+            "objective": objective if objective is not None else config.get("objective"),
         }
     )
     return cfg, fresh, notes
@@ -342,6 +351,7 @@ def replay_log(
     seed: int | None = None,
     force: bool = False,
     progress: bool = False,
+    objective: str | None = None,
 ) -> ReplayResult:
     """Replay a recorded log under another policy and/or gain, and record the result.
 
@@ -362,6 +372,9 @@ def replay_log(
         The channel for the policy's pmf and for packets past the log; default the log's.
     seed : int, optional
         Seed of the fresh draws; default the log's seed (0 if it has none).
+    objective : str, optional
+        What ``optimal`` minimizes, ``error`` or ``control`` (docs/theory.md §The control cost); default
+        the log's (``error`` if it names none).
     force, progress :
         As for ``record``.
     """
@@ -375,7 +388,9 @@ def replay_log(
         pass
     with open_log(source) as log:
         notes = list(log.warnings)
-        cfg, fresh, more = replay_config(log, policy=policy, K=K, max_wait=max_wait, channel=channel)
+        cfg, fresh, more = replay_config(
+            log, policy=policy, K=K, max_wait=max_wait, channel=channel, objective=objective
+        )
         notes += more
         config = log.config or {}
         info = survey(log, cfg.policy)
@@ -474,6 +489,7 @@ def run(
     seed: int | None = None,
     force: bool = False,
     progress: bool = False,
+    objective: str | None = None,
 ) -> ReplayResult:
     """``aoi-trace replay``: :func:`replay_log` with ``--K`` parsed, the Python warnings it raised
     among the result's warnings, and ``seconds`` the whole command's."""
@@ -490,6 +506,7 @@ def run(
             seed=seed,
             force=force,
             progress=progress,
+            objective=objective,
         )
     notes = res.warnings + [str(w.message) for w in caught]
     return replace(res, warnings=notes, seconds=time.perf_counter() - t0)

@@ -1,0 +1,257 @@
+"""Age: ``aoi-trace age``, the delays, the AoI and E[f(Δ)] of any MCAP topic (ROS 2 bags included).
+
+The stamps are read by :func:`aoi_trace.recorders.stamps.read_stamps`, the figures computed by
+:mod:`aoi_trace.analysis.age` (docs/theory.md §The age of foreign logs); this module puts them
+together and in words.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aoi_trace.analysis.age import Age, age, ef_delta, slotted_events
+from aoi_trace.config import parse_matrix
+from aoi_trace.errors import ConfigError
+from aoi_trace.model import FTable, System
+from aoi_trace.recorders.stamps import Recording, TopicStamps, read_stamps
+
+CSV_COLUMNS = (
+    "topic", "messages", "stamp", "mean_delay_s", "min_delay_s", "max_delay_s", "p50_delay_s", "p90_delay_s",
+    "p99_delay_s", "negative_delays", "mean_aoi_s", "mean_peak_aoi_s", "mean_inter_reception_s", "ef_delta",
+)  # fmt: skip
+
+
+@dataclass(frozen=True, kw_only=True)
+class Plant:
+    """The plant whose estimation error E[f(Δ)] is asked for: A, Σ and the slot length that counts Δ in slots."""
+
+    A: NDArray[np.float64]
+    Sigma: NDArray[np.float64]
+    slot_ns: int
+
+    @classmethod
+    def build(cls, A: str | float | None, sigma: str | float | None, slot_ns: int | None) -> Plant | None:
+        """From the flags ``--A``, ``--sigma``, ``--slot-ns`` (None when none is given)."""
+        if A is None and sigma is None and slot_ns is None:
+            return None
+        if A is None or slot_ns is None:
+            raise ConfigError("E[f(Δ)] needs the plant and the slot length: give --A and --slot-ns (--sigma: 1)")
+        if slot_ns < 1:
+            raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {slot_ns}")
+        system = System.build(A=parse_matrix(A, "A"), sigma=parse_matrix(1.0 if sigma is None else sigma, "sigma"), K=0)
+        return cls(A=system.A, Sigma=system.Sigma, slot_ns=slot_ns)
+
+    def describe(self) -> str:
+        def m(x: NDArray[np.float64]) -> str:
+            return f"{x[0, 0]:g}" if x.shape == (1, 1) else str(np.round(x, 6).tolist())
+
+        return f"A = {m(self.A)}, Σ = {m(self.Sigma)}, {_dur(self.slot_ns / 1e9)} slots"
+
+
+@dataclass(frozen=True, kw_only=True)
+class TopicAge:
+    """One topic's figures (``age`` None when it has no stamp or no message)."""
+
+    topic: str
+    schema: str
+    encoding: str
+    messages: int
+    stamp: str | None
+    reason: str
+    age: Age | None
+    ef_delta: float | None = None
+    slots: int = 0  # slots of the slotted age, n = u_first .. u_last
+    decoded: int = 0
+
+    @property
+    def warnings(self) -> tuple[str, ...]:
+        return () if self.age is None else tuple(f"{self.topic}: {w}" for w in self.age.warnings)
+
+    def to_json(self) -> dict[str, Any]:
+        a = self.age
+        out: dict[str, Any] = {
+            "topic": self.topic,
+            "messages": self.messages,
+            "stamp": self.stamp,
+            "mean_delay_s": None if a is None else _num(a.delays.mean_s),
+            "min_delay_s": None if a is None else _num(a.delays.min_s),
+            "max_delay_s": None if a is None else _num(a.delays.max_s),
+            "mean_aoi_s": None if a is None else a.mean_aoi_s,
+            "mean_peak_aoi_s": None if a is None else a.mean_peak_aoi_s,
+            "schema": self.schema,
+            "encoding": self.encoding,
+        }
+        if self.stamp is None:
+            out["reason"] = self.reason
+        if a is not None:
+            out.update(
+                delay_quantiles_s=a.delays.quantiles_s,
+                negative_delays=a.delays.negative,
+                peaks=a.peaks,
+                stale=a.stale,
+                out_of_order=a.out_of_order,
+                span_s=a.span_s,
+                inter_reception=a.inter_reception.to_json(),
+                constant_stamps=a.constant_stamps,
+                decoded=self.decoded,
+                warnings=list(a.warnings),
+            )
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class AgeResult:
+    """What ``aoi-trace age`` found: one :class:`TopicAge` per topic of the recording."""
+
+    paths: tuple[Path, ...]
+    topics: tuple[TopicAge, ...]
+    warnings: tuple[str, ...]
+    plant: Plant | None = None
+    chunks: int = 0
+    recording: Recording | None = field(default=None, repr=False, compare=False)
+
+    def to_json(self) -> list[dict[str, Any]]:
+        rows = []
+        for t in self.topics:
+            row = t.to_json()
+            if self.plant is not None:
+                row["ef_delta"] = t.ef_delta if t.ef_delta is None or math.isfinite(t.ef_delta) else None
+                row["ef_delta_finite"] = t.ef_delta is None or math.isfinite(t.ef_delta)
+            rows.append(row)
+        return rows
+
+    def csv(self) -> str:
+        out = io.StringIO()
+        writer = csv.DictWriter(out, fieldnames=CSV_COLUMNS, lineterminator="\n", extrasaction="ignore")
+        writer.writeheader()
+        for t, row in zip(self.topics, self.to_json(), strict=True):
+            q = t.age.delays.quantiles_s if t.age is not None else {}
+            row.update(
+                {f"{k}_delay_s": v for k, v in q.items()},
+                mean_inter_reception_s=None if t.age is None else t.age.inter_reception.mean_s,
+            )
+            writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in CSV_COLUMNS})
+        return out.getvalue()
+
+    def text(self) -> str:
+        stamped = sum(t.age is not None for t in self.topics)
+        files = "" if len(self.paths) == 1 else f" and {len(self.paths) - 1} more file(s), one recording"
+        lines = [
+            f"{self.paths[0]}{files}: {len(self.topics)} topic{'s' * (len(self.topics) != 1)}, {stamped} with a stamp"
+        ]
+        width = max((len(t.topic) for t in self.topics), default=0)
+        for t in self.topics:
+            head = f"{t.topic:<{width}}   {t.schema} ({t.encoding})   {t.messages:,} message{'s' * (t.messages != 1)}"
+            a = t.age
+            if a is None:
+                lines.append(f"{head}, no stamp ({t.reason})" if t.stamp is None else f"{head}, stamp {t.stamp}")
+                continue
+            lines.append(f"{head}, stamp {t.stamp}")
+            d = a.delays
+            qs = "   ".join(f"{k} {_dur(v)}" for k, v in d.quantiles_s.items())
+            neg = f"   ({d.negative:,} negative)" if d.negative else ""
+            lines.append(
+                f"  delay             mean {_dur(d.mean_s)}   min {_dur(d.min_s)}   max {_dur(d.max_s)}   {qs}{neg}"
+            )
+            if a.mean_aoi_s is None:
+                lines.append("  AoI               (one reception time: no interval to average over)")
+            else:
+                peak = (
+                    "none lowers it" if a.mean_peak_aoi_s is None else f"{_dur(a.mean_peak_aoi_s)} ({a.peaks:,} peaks)"
+                )
+                stale = f"; {a.stale:,} reception(s) not fresher than one before" if a.stale else ""
+                lines.append(
+                    f"  AoI               mean {_dur(a.mean_aoi_s)}   mean peak {peak}   over {_dur(a.span_s)}{stale}"
+                )
+            g = a.inter_reception
+            if g.mean_s is not None and g.min_s is not None and g.max_s is not None:
+                lines.append(f"  inter-reception   mean {_dur(g.mean_s)}   min {_dur(g.min_s)}   max {_dur(g.max_s)}")
+            if self.plant is not None and t.ef_delta is not None:
+                ef = f"{t.ef_delta:.10g}" if math.isfinite(t.ef_delta) else "infinite"
+                lines.append(f"  E[f(Δ)]           {ef}   ({self.plant.describe()}; {t.slots:,} slots)")
+        return "\n".join(lines)
+
+
+def _num(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _dur(seconds: float) -> str:
+    """A duration in s, ms, µs or ns, with 4 significant digits."""
+    if not math.isfinite(seconds):
+        return str(seconds)
+    a = abs(seconds)
+    if a >= 1000:
+        return f"{seconds:,.0f} s"
+    for unit, scale in (("s", 1.0), ("ms", 1e-3), ("µs", 1e-6)):
+        if a >= scale:
+            return f"{seconds / scale:.4g} {unit}"
+    return f"{seconds * 1e9:.4g} ns"
+
+
+def topic_age(t: TopicStamps, plant: Plant | None, f: FTable | None) -> TopicAge:
+    """The figures of one topic's stamps."""
+    if t.stamp is None or t.generation_ns.size == 0:
+        return TopicAge(
+            topic=t.topic, schema=t.schema, encoding=t.encoding, messages=t.messages, stamp=t.stamp,
+            reason=t.reason if t.stamp is None else "no messages", age=None, decoded=t.decoded,
+        )  # fmt: skip
+    a = age(t.generation_ns, t.reception_ns)
+    ef, slots = None, 0
+    if plant is not None and f is not None:
+        ef = ef_delta(t.generation_ns, t.reception_ns, f, plant.slot_ns)
+        u, _ = slotted_events(t.generation_ns, t.reception_ns, plant.slot_ns)
+        slots = int(u[-1] - u[0]) + 1
+    return TopicAge(
+        topic=t.topic, schema=t.schema, encoding=t.encoding, messages=t.messages, stamp=t.stamp, reason="",
+        age=a, ef_delta=ef, slots=slots, decoded=t.decoded,
+    )  # fmt: skip
+
+
+def run(
+    files: Sequence[str | os.PathLike[str]],
+    *,
+    topics: Sequence[str] | None = None,
+    stamp: str | None = None,
+    A: str | float | None = None,
+    sigma: str | float | None = None,
+    slot_ns: int | None = None,
+    validate_crc: bool = True,
+) -> AgeResult:
+    """``aoi-trace age LOG.mcap [LOG2.mcap …]``: every topic's delays and age (one recording).
+
+    Parameters
+    ----------
+    files : sequence of paths
+        The MCAP files of one recording (a split bag), or rosbag2 directories.
+    topics : sequence of str, optional
+        Topics to analyze (default: every topic; those without a stamp are listed as such).
+    stamp : str, optional
+        The stamp field (``header.stamp``, any path) or ``publish_time``.
+    A, sigma, slot_ns : optional
+        A plant, for E[f(Δ)] of the slotted age (``--A``, ``--sigma``, ``--slot-ns``).
+    """
+    plant = Plant.build(A, sigma, slot_ns)
+    f = None if plant is None else FTable(plant.A, plant.Sigma)
+    rec = read_stamps(files, topics=topics, stamp=stamp, validate_crc=validate_crc)
+    selected = [t for t in rec.topics if topics is None or t.topic in topics]
+    if topics is not None:
+        selected.sort(key=lambda t: list(topics).index(t.topic))
+    rows = tuple(topic_age(t, plant, f) for t in selected)
+    warnings = [*rec.warnings, *(w for r in rows for w in r.warnings)]
+    return AgeResult(
+        paths=rec.paths, topics=rows, warnings=tuple(warnings), plant=plant, chunks=rec.chunks, recording=rec
+    )
+
+
+__all__ = ["AgeResult", "Plant", "TopicAge", "run", "topic_age"]
