@@ -174,6 +174,7 @@ def run_replay(args: argparse.Namespace) -> int:
         seed=args.seed,
         force=args.force,
         progress=progress.wanted(args.quiet),
+        objective=args.objective,
     )
     for note in res.warnings:
         _warn(note)

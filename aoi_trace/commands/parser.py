@@ -300,6 +300,9 @@ def add_replay(sub: Subparsers) -> None:
     p.add_argument("--K", metavar="MATRIX", help="control gain, q×d, a number or a JSON matrix (default the log's)")
     p.add_argument("--max-wait", type=int, metavar="M", help="largest wait in slots (default the log's)")
     p.add_argument(
+        "--objective", choices=OBJECTIVES, help="what --policy optimal minimizes: error | control (default the log's)"
+    )
+    p.add_argument(
         "--channel",
         metavar="SPEC",
         help="channel for the policy's pmf and for packets past the log (default the log's; "
