@@ -14,17 +14,21 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(BIN)/ruff check aoi_trace recorders analysis tests benchmarks scripts
+	$(BIN)/python scripts/typecheck.py
 	$(BIN)/pytest -q
 
 demo: $(STAMP)
 	$(BIN)/aoi-trace demo
 
+# mypy --strict over the package as installed (aoi_trace, aoi_trace.recorders, aoi_trace.analysis):
+# scripts/typecheck.py maps recorders/ and analysis/ to their package names, which mypy cannot do alone
 lint: $(STAMP)
 	$(BIN)/ruff check aoi_trace recorders analysis tests benchmarks scripts
+	$(BIN)/python scripts/typecheck.py
 
 bench: $(STAMP)
 	for b in theory record mcap_writer reader analyze view replay sweep doctor; do \
 		echo "== benchmarks/bench_$$b.py"; $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs .pytest_cache .mypy_cache .mypy_tree

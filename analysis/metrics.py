@@ -38,7 +38,7 @@ FloatArray = NDArray[np.float64]
 
 def t_quantile_975(dof: int) -> float:
     """The 97.5 % quantile of Student's t with ``dof`` degrees of freedom."""
-    from scipy.special import stdtrit  # type: ignore[import-untyped]  # imported here: a fifth of a second
+    from scipy.special import stdtrit  # imported here: a fifth of a second
 
     return float(stdtrit(dof, 0.975))
 

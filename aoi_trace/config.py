@@ -90,7 +90,7 @@ class RunConfig:
         unknown = set(v) - set(DEFAULTS)
         if unknown:
             raise ConfigError(f"unknown configuration key {sorted(unknown)[0]!r}")
-        m = {k: (None if v[k] is None else parse_matrix(v[k], k)) for k in MATRIX_KEYS}
+        m: dict[str, Any] = {k: (None if v[k] is None else parse_matrix(v[k], k)) for k in MATRIX_KEYS}
         system = System.build(A=m["A"], B=m["B"], sigma=m["sigma"], K=m["K"], Q=m["Q"], R=m["R"])
         channel = v["channel"]
         if not isinstance(channel, Channel):

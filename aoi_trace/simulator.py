@@ -20,7 +20,7 @@ import math
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -271,8 +271,8 @@ def concat_blocks(blocks: list[Block]) -> Block:
     if not blocks:
         raise ConfigError("no blocks to concatenate")
 
-    def cat(items: list[NDArray] | list[None]) -> NDArray | None:
-        return None if items[0] is None else np.concatenate(items)
+    def cat(items: list[FloatArray | None]) -> FloatArray | None:
+        return None if items[0] is None else np.concatenate(cast(list[FloatArray], items))
 
     return Block(
         slot=np.concatenate([b.slot for b in blocks]),

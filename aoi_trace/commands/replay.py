@@ -40,12 +40,13 @@ from aoi_trace.analysis.draws import RowQueue, sha256_of, slot_noise
 from aoi_trace.analysis.metrics import logged_weights
 from aoi_trace.block import Block
 from aoi_trace.channels import Channel, Trace, parse_channel, trace
-from aoi_trace.commands.record import DEFAULT_SLOT_NS, check_output, record
+from aoi_trace.commands.record import check_output, record
 from aoi_trace.config import RunConfig, parse_matrix
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
 from aoi_trace.policies import Policy
 from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.recorders.mcap_reader import LogReader, open_log
+from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 from aoi_trace.simulator import simulate
 
 FloatArray = NDArray[np.float64]

@@ -24,11 +24,11 @@ from aoi_trace.commands.record import record
 from aoi_trace.config import DEFAULTS, MATRIX_KEYS, RunConfig, parse_matrix
 from aoi_trace.errors import AoiTraceError, ConfigError
 from aoi_trace.recorders.log_delays import logged_transmissions
-from aoi_trace.recorders.mcap_writer import check_log_time
+from aoi_trace.recorders.mcap_writer import Compression, check_log_time
 from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 
 DEFAULT_SLOTS = 1_000_000
-TEMP_COMPRESSION = "none"  # for the logs that are not kept
+TEMP_COMPRESSION: Compression = "none"  # for the logs that are not kept
 TOP_KEYS = ("slots", "seeds", "keep_logs", "base", "grid")
 
 ESTIMATES = ("time_avg_sq_error", "ef_delta_empirical", "e_delta_empirical")

@@ -15,6 +15,7 @@ Without a target: spawn where a display exists, otherwise save ``FILE.rrd`` next
 from __future__ import annotations
 
 import os
+from collections.abc import Generator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -352,7 +353,8 @@ def view_log(
         finally:
             if bar is not None:
                 bar.close()
-            blocks.close()
+            if isinstance(blocks, Generator):  # stop the reader's walk
+                blocks.close()
         result = replace(result, warnings=list(log.warnings), source=str(log_path), session=session)
     return result, session
 
