@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from aoi_trace.analysis.metrics import LogMetrics
+from aoi_trace.analysis.metrics import BatchMeans, LogMetrics, t_quantile_975
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
 from aoi_trace.simulator import simulate
@@ -23,10 +25,11 @@ FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
 
 
 def _pyplot() -> Any:
+    # imported here: matplotlib takes about 1 s, and only the figures need it
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after use("Agg"), so that no display is needed
 
     return plt
 
@@ -46,13 +49,22 @@ def figure_waits(out: Path, ps: Sequence[float] = (0.05, 0.1, 0.2, 0.4), y_max: 
     colors = plt.cm.viridis(np.linspace(0.0, 0.85, len(ps)))
     y = np.arange(1, y_max + 1)
     for p, color in zip(ps, colors, strict=True):
-        for policy, style in (("meas", "-"), ("optimal", "--")):
+        # the optimum sits 0.2 slot to the right of MEAS (equal tables stay visible side by side), and each
+        # curve stops at its first zero wait, so that the zero tails do not hide a table that is all zeros
+        for policy, style, shift, marker in (("meas", "-", 0.0, "o"), ("optimal", "--", 0.2, "D")):
             cfg = RunConfig.build({"A": 1.0, "channel": f"geometric:p={p}", "policy": policy})
-            ax.step(y, cfg.policy(y), where="mid", linestyle=style, color=color, linewidth=1.8,
+            g = cfg.policy(y)
+            upto = int(np.argmax(g == 0)) + 1 if np.any(g == 0) else y.size
+            ax.step(y[:upto] + shift, g[:upto], where="mid", linestyle=style, color=color, linewidth=1.6,
+                    marker=marker, markersize=4, markerfacecolor=color if policy == "meas" else "white",
                     label=f"p = {p:g}, {'MEAS' if policy == 'meas' else 'optimal'}")  # fmt: skip
     ax.set_xlabel("transmission time of the previous packet y (slots)")
     ax.set_ylabel("wait before the next sample g(y) (slots)")
-    ax.set_title("Wait g(y): MEAS (solid) and the exact optimum (dashed); A = 1, geometric(p)", fontsize=10)
+    ax.set_title(
+        "Wait g(y): MEAS (solid, ●) and the exact optimum (dashed, ◇, 0.2 to the right); A = 1, geometric(p)\n"
+        "each curve drawn to its first zero wait; g(y) = 0 beyond",
+        fontsize=9,
+    )
     ax.yaxis.set_major_locator(plt.MaxNLocator(integer=True))
     ax.set_xticks(y[:: max(1, y_max // 10)])
     ax.grid(alpha=0.3)
@@ -60,6 +72,57 @@ def figure_waits(out: Path, ps: Sequence[float] = (0.05, 0.1, 0.2, 0.4), y_max: 
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)
+    return out
+
+
+#: Horizontal offsets of the three policies' markers, as a fraction of the p axis's span, so that
+#: equal values stay visible side by side.
+_MARKER_OFFSET = {"zero-wait": -0.012, "meas": 0.0, "optimal": 0.012}
+_LOG_RANGE = 10.0  # a panel whose J spans more than this factor gets a log axis
+
+
+@dataclass(frozen=True)
+class ErrorVsPPoint:
+    """One (A, p) of Fig. 3: each policy's theory and simulated J, and J relative to zero-wait."""
+
+    theory: dict[str, float]
+    mean: dict[str, float]
+    half: dict[str, float]  # half-width of the 95 % batch-means interval
+    ratio: dict[str, float]  # simulated J / simulated J of zero-wait on the same draws
+    ratio_half: dict[str, float]  # its paired 95 % half-width
+
+
+def error_vs_p_point(a: float, p: float, *, slots: int, seed: int) -> ErrorVsPPoint:
+    """The three policies on the same seed, hence the same noise slot by slot and the same transmission
+    times packet by packet (common random numbers), simulated in lockstep.
+
+    The ratio to zero-wait R = m_j / m_0 gets a paired (delta-method) interval from the batch means of
+    ``||e_j||² - R ||e_0||²``: much narrower than the unpaired intervals, as the runs' errors are correlated.
+    """
+    policies = list(POLICY_STYLE)
+    cfgs = [RunConfig.build({"A": a, "channel": f"geometric:p={p}", "policy": name}) for name in policies]
+    metrics = [LogMetrics(A=c.system.A, Sigma=c.system.Sigma) for c in cfgs]
+    paired = BatchMeans(len(policies))
+    runs = [simulate(c, slots=slots, seed=seed, record_noise=False) for c in cfgs]
+    for blocks in zip(*runs, strict=True):
+        columns = []
+        for m, block in zip(metrics, blocks, strict=True):
+            m.add(block)
+            e = block.x - block.x_hat
+            columns.append(np.einsum("ij,ij->i", e, e))
+        paired.add(np.column_stack(columns))
+    sums = np.asarray(paired.full).reshape(-1, len(policies)) / paired.batch  # batch means, (k, policies)
+    k = sums.shape[0]
+    means = paired.total / paired.n
+    out = ErrorVsPPoint(theory={}, mean={}, half={}, ratio={}, ratio_half={})
+    for j, (name, c, m) in enumerate(zip(policies, cfgs, metrics, strict=True)):
+        sq = m.estimates()[0]
+        out.theory[name] = ef_delta(c.terms, c.policy.waits)
+        out.mean[name], out.half[name] = sq.mean, (sq.ci95_high - sq.ci95_low) / 2
+        r = float(means[j] / means[0])
+        out.ratio[name] = r
+        spread = float(np.std(sums[:, j] - r * sums[:, 0], ddof=1)) if k >= 2 else math.nan
+        out.ratio_half[name] = t_quantile_975(k - 1) * spread / math.sqrt(k) / float(means[0]) if k >= 2 else math.nan
     return out
 
 
@@ -72,36 +135,67 @@ def figure_error_vs_p(
     seed: int = 1,
     progress: Callable[[str], None] | None = None,
 ) -> Path:
-    """Fig. 3: J against p for several A, theory as lines and simulations as markers with 95 % intervals."""
+    """Fig. 3, as a comparison: J against p for each A (top row, the paper's panels) and J relative to
+    zero-wait in % (bottom row); theory as lines, simulations as markers with 95 % intervals.
+
+    The three policies run on common random numbers (one seed), so the bottom row's simulated ratios
+    have paired intervals that resolve differences of a fraction of a per cent. Markers are offset
+    sideways so that equal values do not hide one another; a panel whose J spans more than a factor
+    of 10 (A = 1, where p = 0.05 dominates) has a log axis.
+    """
     check_figure_path(out)
     plt = _pyplot()
-    fig, axes = plt.subplots(2, (len(As) + 1) // 2, figsize=(11, 8), squeeze=False)
-    for ax, a in zip(axes.flat, As, strict=False):
+    fig, axes = plt.subplots(2, len(As), figsize=(4.0 * len(As) + 1.0, 8.0), squeeze=False)
+    span = max(ps) - min(ps)
+    pv = np.asarray(ps, dtype=np.float64)
+    for col, a in enumerate(As):
+        top, rel = axes[0, col], axes[1, col]
+        points = []
+        for p in ps:
+            if progress:
+                progress(f"A = {a}, p = {p}: zero-wait, MEAS and the optimum on the same draws")
+            points.append(error_vs_p_point(a, p, slots=slots, seed=seed))
+        base = np.array([pt.theory["zero-wait"] for pt in points])
+        gaps = []
         for policy, style in POLICY_STYLE.items():
-            theory, sim_mean, sim_half = [], [], []
-            for p in ps:
-                cfg = RunConfig.build({"A": a, "channel": f"geometric:p={p}", "policy": policy})
-                theory.append(ef_delta(cfg.terms, cfg.policy.waits))
-                if progress:
-                    progress(f"A = {a}, p = {p}, {policy}")
-                m = LogMetrics(A=cfg.system.A, Sigma=cfg.system.Sigma)
-                for block in simulate(cfg, slots=slots, seed=seed, record_noise=False):
-                    m.add(block)
-                sq = m.estimates()[0]
-                sim_mean.append(sq.mean)
-                sim_half.append((sq.ci95_high - sq.ci95_low) / 2)
-            ax.plot(ps, theory, color=style["color"], linewidth=1.5, label=f"{style['label']} (theory)")
-            ax.errorbar(ps, sim_mean, yerr=sim_half, fmt=style["marker"], color=style["color"], markersize=4,
-                        capsize=2, linestyle="none", label=f"{style['label']} (simulated)")  # fmt: skip
-        ax.set_title(f"A = {a:g}")
-        ax.set_xlabel("success probability p of the geometric channel")
-        ax.set_ylabel("time-average squared error J")
-        ax.grid(alpha=0.3, which="both")
-    for ax in list(axes.flat)[len(As) :]:
-        ax.set_visible(False)
-    axes.flat[0].legend(fontsize=7)
-    fig.suptitle(f"J against p: theory (lines) and {slots:,}-slot simulations (markers, 95 % intervals)")
-    fig.tight_layout()
+            x = pv + _MARKER_OFFSET[policy] * span
+            theory = np.array([pt.theory[policy] for pt in points])
+            top.plot(ps, theory, color=style["color"], linewidth=1.3, label=f"{style['label']} (theory)")
+            top.errorbar(x, [pt.mean[policy] for pt in points], yerr=[pt.half[policy] for pt in points],
+                         fmt=style["marker"], color=style["color"], markersize=4, capsize=2, linestyle="none",
+                         label=f"{style['label']} (simulated)")  # fmt: skip
+            gap = 100.0 * (theory / base - 1.0)
+            gaps.append(gap)
+            rel.plot(ps, gap, color=style["color"], linewidth=1.3, label=f"{style['label']} (theory)")
+            if policy != "zero-wait":  # zero-wait against itself is 0 exactly
+                rel.errorbar(x, [100.0 * (pt.ratio[policy] - 1.0) for pt in points],
+                             yerr=[100.0 * pt.ratio_half[policy] for pt in points], fmt=style["marker"],
+                             color=style["color"], markersize=4, capsize=2, linestyle="none",
+                             label=f"{style['label']} (simulated, paired)")  # fmt: skip
+        values = [pt.theory[name] for pt in points for name in POLICY_STYLE]
+        if max(values) > _LOG_RANGE * min(values):
+            top.set_yscale("log")
+            top.yaxis.set_major_locator(plt.LogLocator(subs=(1.0, 2.0, 5.0)))
+            top.yaxis.set_major_formatter(plt.FuncFormatter(lambda v, _pos: f"{v:g}"))  # 2, 5, 10, not 2×10⁰
+            top.yaxis.set_minor_formatter(plt.NullFormatter())
+        top.set_title(f"A = {a:g}" + ("  (log axis)" if top.get_yscale() == "log" else ""))
+        rel.set_title(f"A = {a:g}: J relative to zero-wait", fontsize=10)
+        rel.axhline(0.0, color="0.5", linewidth=0.8)
+        for ax in (top, rel):
+            ax.set_xlabel("success probability p of the geometric channel")
+            ax.grid(alpha=0.3, which="both")
+        top.set_ylabel("time-average squared error J")
+        rel.set_ylabel("J / J(zero-wait) − 1 (%)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    more = axes[1, 0].get_legend_handles_labels()
+    extra = [(h, lab) for h, lab in zip(*more, strict=True) if "paired" in lab]
+    fig.legend(handles + [h for h, _ in extra], labels + [lab for _, lab in extra], loc="lower center", ncol=4,
+               fontsize=8, frameon=False)  # fmt: skip
+    fig.suptitle(
+        f"J against p: theory (lines) and {slots:,}-slot simulations on common random numbers "
+        "(markers offset sideways, 95 % intervals)"
+    )
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
     fig.savefig(out)
     plt.close(fig)
     return out

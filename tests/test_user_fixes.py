@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from geometric_closed_forms import meas_beta, meas_e_delta, zero_wait_e_delta
 
+from aoi_trace.analysis.figures import error_vs_p_point
 from aoi_trace.analysis.metrics import BatchMeans, t_quantile_975
 from aoi_trace.analysis.paper import PAPER_TABLE1
 from aoi_trace.commands.cli import main
@@ -188,3 +189,18 @@ def test_record_warns_before_the_run_exactly_when_the_theory_is_infinite(
     else:
         assert err.count("\n") == 1 and err.startswith("aoi-trace: warning: J = E[f(Δ)] is infinite"), err
         assert "does not converge" in err and "docs/theory.md §Finiteness" in err
+
+
+# --------------------------------------------------------------------------- 3. figures
+def test_error_vs_p_pairs_the_policies_on_common_random_numbers() -> None:
+    """The relative panels of `figure error-vs-p`: the three policies run on the same draws, so a policy
+    whose table equals zero-wait's in stationarity has a ratio of exactly 1, and MEAS's paired interval is
+    far narrower than the unpaired one (A = 0.5, p = 0.2: the optimum is zero-wait there)."""
+    pt = error_vs_p_point(0.5, 0.2, slots=60_000, seed=4)
+    assert pt.theory["optimal"] == pytest.approx(pt.theory["zero-wait"], rel=1e-12)
+    assert pt.ratio["optimal"] == 1.0 and pt.ratio_half["optimal"] == 0.0
+    assert pt.ratio["zero-wait"] == 1.0
+    unpaired = math.hypot(pt.half["meas"], pt.half["zero-wait"]) / pt.mean["zero-wait"]
+    assert 0 < pt.ratio_half["meas"] < unpaired / 3
+    # the interval is the batch means' t interval of ||e_meas||² - R ||e_zw||², scaled by the zero-wait mean
+    assert abs(pt.ratio["meas"] - pt.theory["meas"] / pt.theory["zero-wait"]) < 3 * pt.ratio_half["meas"]
