@@ -130,7 +130,7 @@ def theory_of(config: dict[str, Any] | None) -> tuple[float | None, float | None
     if cfg is None:
         return None, None, why
     ef = ef_delta(cfg.terms, cfg.policy.waits)
-    return (ef if math.isfinite(ef) else None), e_delta(cfg.channel.pmf(), cfg.policy.waits), None
+    return (ef if math.isfinite(ef) else None), e_delta(cfg.channel.pair_law(), cfg.policy.waits), None
 
 
 def cost_theory_of(cfg: RunConfig | None, weights: LoggedWeights) -> tuple[float | None, str | None]:
@@ -182,7 +182,8 @@ def analyze_log(
         notes.append(str(why))
     else:
         exact = ef_delta(cfg.terms, cfg.policy.waits)
-        ef_theory, ed_theory = (exact if math.isfinite(exact) else None), e_delta(cfg.channel.pmf(), cfg.policy.waits)
+        ef_theory = exact if math.isfinite(exact) else None
+        ed_theory = e_delta(cfg.channel.pair_law(), cfg.policy.waits)
     cost = metrics.cost_report()
     lq_theory, why_lq = cost_theory_of(cfg, weights)
     if why_lq and why_lq != why:
