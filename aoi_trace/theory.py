@@ -238,7 +238,7 @@ def _correlate_valid(a: FloatArray, v: FloatArray) -> FloatArray:
     """``out[m] = Σ_j a[m + j] v[j]`` for m = 0 .. len(a) - len(v) (``np.correlate``'s "valid" mode)."""
     if a.size * v.size <= _DIRECT_CORRELATION_MAX:
         return np.correlate(a, v, mode="valid")
-    from scipy.signal import fftconvolve  # type: ignore[import-untyped]  # imported here: scipy costs time at start-up
+    from scipy.signal import fftconvolve  # imported here: scipy costs time at start-up
 
     return np.asarray(fftconvolve(a, v[::-1], mode="valid"), dtype=np.float64)
 

@@ -8,6 +8,7 @@ from typing import Any
 
 from aoi_trace.config import RunConfig
 from aoi_trace.control import lq_cost
+from aoi_trace.policies import table_spec
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -19,13 +20,16 @@ class PolicyResult:
     waits: list[list[int]]
     channel: str
     max_wait: int
+    law: str = "i.i.d."  # the law of consecutive delays the table was computed for
+    table: str = ""  # the whole table as a policy string, table:0=g,y=g,… (to run it on another channel)
     objective: str = "error"
     lq_cost: float | None = None  # --objective control: the policy's tr(PΣ) + E[f_W(Δ)] (None: infinite)
 
     def to_json(self) -> dict[str, Any]:
         """``policy --json`` (with ``--objective control``, its objective and ``lq_cost`` too)."""
         cost = {} if self.objective == "error" else {"objective": self.objective, "lq_cost": self.lq_cost}
-        return {"policy": self.policy, "beta": self.beta, "waits": self.waits, **cost}
+        head = {"policy": self.policy, "beta": self.beta, "waits": self.waits, "law": self.law, "table": self.table}
+        return {**head, **cost}
 
     def text(self) -> str:
         beta = "" if self.beta is None else f"   β = {self.beta:.6g}"
@@ -33,9 +37,12 @@ class PolicyResult:
         if self.objective == "control":
             cost = "   cost " + ("infinite" if self.lq_cost is None else f"{self.lq_cost:.10g}")
             cost += " (optimal for the control cost)" if self.policy == "optimal" else ""
-        head = f"policy {self.policy} on {self.channel}, max wait {self.max_wait}{beta}{cost}"
+        law = "" if self.law == "i.i.d." else f"   law {self.law}"
+        head = f"policy {self.policy} on {self.channel}, max wait {self.max_wait}{beta}{cost}{law}"
         lines = [head, f"{'y':>6}  {'g(y)':>6}"]
         lines += [f"{y:>6d}  {g:>6d}" for y, g in self.waits]
+        if self.law != "i.i.d.":  # to fit on one part of a trace and run on another: --policy TABLE
+            lines.append(f"as a table: {self.table}")
         return "\n".join(lines)
 
 
@@ -51,6 +58,8 @@ def run(cfg: RunConfig, *, count: int = 50) -> PolicyResult:
         waits=[list(pair) for pair in cfg.policy.table(cfg.channel.pmf(), count=count)],
         channel=cfg.channel.spec,
         max_wait=cfg.max_wait,
+        law=cfg.channel.pair_law().kind,
+        table=table_spec(cfg.policy.waits),
         objective=cfg.objective,
         lq_cost=cost,
     )

@@ -54,6 +54,7 @@ class TheoryResult:
     waits: list[list[int]]
     d: int
     q: int
+    law: str = "i.i.d."  # the law of consecutive delays the theory used (docs/theory.md §Delays with memory)
     objective: str = "error"
     lq_cost: float | None = None  # --objective control: tr(PΣ) + E[f_W(Δ)] (None: infinite)
     trace_p_sigma: float | None = None  # --objective control: tr(PΣ)
@@ -70,6 +71,7 @@ class TheoryResult:
             "policy": self.policy,
             "beta": self.beta,
             "channel": self.channel,
+            "law": self.law,
             "max_wait": self.max_wait,
             "rho": self.rho,
             "rho_excited": self.rho_excited,
@@ -86,6 +88,8 @@ class TheoryResult:
             f"channel   {self.channel}   E[Y] = {self.mean_y:.10g}",
             f"policy    {self.policy}{beta}   max wait {self.max_wait}{_objective_note(self.objective, self.policy)}",
         ]
+        if self.law != "i.i.d.":
+            lines.insert(2, f"law       {self.law}: Theorem 1 under the law of consecutive delays (Y_k-1, Y_k)")
         if self.objective == "control":
             cost = "infinite" if self.lq_cost is None else f"{self.lq_cost:.10g}"
             lines.append(
@@ -105,14 +109,14 @@ class TheoryResult:
 
 def run(cfg: RunConfig) -> TheoryResult:
     """``aoi-trace theory``: E[f(Δ)] by the renewal formula, with the finiteness test (docs/theory.md)."""
-    pmf = cfg.channel.pmf()
+    pmf, law = cfg.channel.pmf(), cfg.channel.pair_law()
     cost = trace_p_sigma = None
     if cfg.cost_terms is not None:  # --objective control
         cost = _number(lq_cost(cfg.system, cfg.cost_terms, cfg.policy.waits))
         trace_p_sigma = cfg.system.lq_cost().offset
     return TheoryResult(
         ef_delta=_number(ef_delta(cfg.terms, cfg.policy.waits)),
-        e_delta=e_delta(pmf, cfg.policy.waits),
+        e_delta=e_delta(law, cfg.policy.waits),
         finite=bool(cfg.terms.finite),
         mean_y=pmf.mean,
         policy=cfg.policy.spec,
@@ -125,6 +129,7 @@ def run(cfg: RunConfig) -> TheoryResult:
         waits=[list(pair) for pair in cfg.policy.table(pmf)],
         d=cfg.system.d,
         q=cfg.system.q,
+        law=law.kind,
         objective=cfg.objective,
         lq_cost=cost,
         trace_p_sigma=trace_p_sigma,
