@@ -24,12 +24,16 @@ Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
 CHANNEL_HELP = (
     "transmission-time distribution, in slots >= 1: geometric:p=P | deterministic:y=Y | "
     "uniform:low=L,high=H | poisson:mean=M (1 + Poisson(M-1)) | negbin:r=R,p=P (shifted to 1) | "
-    "pmf:1=0.2,3=0.8 | empirical:path=FILE[,slot_ns=NS] (their distribution) | trace:path=FILE[,slot_ns=NS] "
-    "(the delays in order; FILE a delay file or an MCAP log) (default geometric:p=0.1)"
+    "pmf:1=0.2,3=0.8 | empirical:path=FILE[,slot_ns=NS] (their distribution, i.i.d.) | trace:path=FILE[,slot_ns=NS] "
+    "(the delays in order, the theory under their cyclic pair law; FILE a delay file or an MCAP log; both take "
+    "start=I,end=J to keep delays I..J-1) | markov:path=FILE.toml (a hidden Markov chain: transition, states) | "
+    "iid:SPEC (the i.i.d. channel of SPEC's marginal) (default geometric:p=0.1)"
 )
 POLICY_HELP = (
     "sampling policy g(y): zero-wait | constant:g=G | threshold:beta=B (g = max(ceil(B-y), 0)) | "
-    "meas (the paper's Algorithm 1) | optimal (exact optimum, Dinkelbach) (default zero-wait)"
+    "meas (the paper's Algorithm 1, on the marginal law of one delay) | optimal (exact optimum, Dinkelbach, under "
+    "the pair law of consecutive delays) | table:0=G,Y=G,... (g of the largest listed y <= y; policy prints it) "
+    "(default zero-wait)"
 )
 OBJECTIVE_HELP = (
     "what optimal minimizes and theory reports: error (the squared estimation error E[f(Δ)]) | control (the LQ "
