@@ -11,9 +11,13 @@ block) and the drive ``w_prev[m] = W[m-1]``:
 - ``x[m] = (A - BK) x[m-1] + BK e[m-1] + W[m-1]``: the plant under ``U = -K X̂ = -K (X - e)``;
 - ``x̂[m] = x[m] - e[m]`` and ``u[m] = -K x̂[m]``.
 
-Compiled once per installation (numba's file cache, ``cache=True``) and loaded in about 0.1 s
-afterwards; numba is imported only when a block is first simulated, so the commands that never
-simulate do not pay for it.
+Compiled once per installation (numba's file cache, ``cache=True``); numba is imported only when
+a block is first simulated, so the commands that never simulate do not pay for it. Loading it
+and the cached loop still costs a process 0.3-0.6 s (numba's typing and lowering registries), more
+than a short run takes: so the first blocks of a process, up to ``INTERPRET_WORK`` (about 0.1 s
+of interpreted loop), run :func:`slot_loop` uncompiled. The results are the same to the bit: the
+same IEEE operations in the same order (no fast-math, so no reassociation or fused multiply-add),
+which ``tests/test_startup.py`` checks.
 """
 
 from __future__ import annotations
@@ -104,8 +108,27 @@ def slot_loop(
     return x[1:], x_hat, u, aoi, z[n].copy(), e[n].copy()
 
 
+# Work units of one slot of the interpreted loop: about 0.4 µs each here (4 µs a slot at d = 1,
+# 36 µs at d = q = 4). A process interprets blocks until it has done this much, about 0.1 s.
+INTERPRET_WORK = 250_000
+_interpreted_work = 0
+
+
+def slot_work(d: int, q: int) -> int:
+    """Work units of one slot of :func:`slot_loop` at dimensions d and q (see ``INTERPRET_WORK``)."""
+    return 10 + 4 * d * d + q * d
+
+
+def load() -> None:
+    """Import numba and load the compiled loop now (a warm-up before timed or parallel work)."""
+    _compiled()
+
+
+_Result = tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatArray]
+
+
 @functools.cache
-def _compiled() -> Callable[..., tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatArray]]:
+def _compiled() -> Callable[..., _Result]:
     import numba
 
     try:
@@ -130,7 +153,7 @@ def run_slots(
     Arguments are made C-contiguous float64 / int64 / bool, so that one signature is compiled.
     """
 
-    def f(a: NDArray) -> FloatArray:
+    def f(a: NDArray[np.generic]) -> FloatArray:
         return np.ascontiguousarray(a, dtype=np.float64)
 
     args = (
@@ -143,6 +166,14 @@ def run_slots(
         f(carry.x),
         int(carry.aoi),
     )
+    global _interpreted_work
+    work = w_prev.shape[0] * slot_work(w_prev.shape[1], K.shape[0])
+    if _compiled.cache_info().currsize == 0 and _interpreted_work + work <= INTERPRET_WORK:
+        _interpreted_work += work
+        interpreted: Callable[..., _Result] = slot_loop
+        with np.errstate(all="ignore"):  # numpy scalars warn on overflow where the compiled loop does not
+            x, x_hat, u, aoi, z_end, e_end = interpreted(*args)
+        return x, x_hat, u, aoi, Carry(z=z_end, e=e_end, x=x[-1].copy(), aoi=int(aoi[-1]))
     kernel = _compiled()
     try:
         x, x_hat, u, aoi, z_end, e_end = kernel(*args)

@@ -20,7 +20,9 @@ from test_mcap_reader import assert_blocks_equal, read_all
 import aoi_trace.kernel
 from aoi_trace.commands.cli import main
 
-CLI = str(Path(sys.executable).parent / "aoi-trace")
+# aoi-trace in a process that compiles from its first block (short runs are interpreted otherwise)
+COMPILING = "import aoi_trace.kernel as k, aoi_trace.commands.cli as c; k.INTERPRET_WORK = 0; exit(c.main())"
+CLI = [sys.executable, "-c", COMPILING]
 FLAGS = ["--A", "0.9", "--channel", "geometric:p=0.2", "--policy", "optimal", "--slots", "300", "--seed", "4"]
 
 
@@ -46,7 +48,7 @@ def test_a_cache_file_past_the_file_size_limit_does_not_stop_the_run(tmp_path: P
 
     out = tmp_path / "limited.mcap"
     proc = subprocess.run(
-        [CLI, "record", *FLAGS, "-o", str(out), "--quiet"],
+        [*CLI, "record", *FLAGS, "-o", str(out), "--quiet"],
         capture_output=True,
         text=True,
         timeout=120,
@@ -70,7 +72,7 @@ def test_no_writable_cache_location_compiles_in_memory(tmp_path: Path) -> None:
     # so root cannot write there either) and the user-wide cache under a regular file
     script = f'mount -t tmpfs -o ro tmpfs "{pycache}" || exit 99; exec "$@"'
     proc = subprocess.run(
-        ["unshare", "-m", "sh", "-c", script, "sh", CLI, "record", *FLAGS, "-o", str(out), "--quiet"],
+        ["unshare", "-m", "sh", "-c", script, "sh", *CLI, "record", *FLAGS, "-o", str(out), "--quiet"],
         capture_output=True,
         text=True,
         timeout=120,
