@@ -144,6 +144,15 @@ def cost_theory_of(cfg: RunConfig | None, weights: LoggedWeights) -> tuple[float
     return value, None
 
 
+def lq_theory_of(config: dict[str, Any] | None) -> tuple[float | None, str | None]:
+    """(tr(PΣ) + E[f_W(Δ)], why-not) of a logged configuration (the Rerun sink's theory line of the cost)."""
+    weights = logged_weights(config)
+    if weights.lq is None:
+        return None, weights.note
+    cfg, why = logged_run(config, weights)
+    return cost_theory_of(cfg, weights) if cfg is not None else (None, why)
+
+
 def is_orthogonal(A: NDArray[np.float64]) -> bool:
     return bool(np.allclose(A.T @ A, np.eye(A.shape[0]), atol=1e-12))
 

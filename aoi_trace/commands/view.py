@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Literal
 from urllib.parse import urlsplit
 
-from aoi_trace.analysis.report import theory_of
+from aoi_trace.analysis.report import lq_theory_of, theory_of
 from aoi_trace.block import Block
 from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.errors import ConfigError, RecordError, ViewerError
@@ -235,9 +235,10 @@ class ViewSession:
             self.rec.connect_grpc(url, default_blueprint=blueprint)
         try:
             ef_theory, ed_theory, note = theory_of(config)
+            lq_theory, lq_note = lq_theory_of(config)
             self.sink = RerunSink(
                 self.rec, config=config, d=d, window=window, max_points=max_points, source=source,
-                ef_theory=ef_theory, ed_theory=ed_theory, theory_note=note,
+                ef_theory=ef_theory, ed_theory=ed_theory, theory_note=note, lq_theory=lq_theory, lq_note=lq_note,
             )
         except BaseException:
             self.close()
