@@ -124,6 +124,8 @@ def _check(g: IntArray, r: IntArray) -> tuple[IntArray, IntArray]:
 def reception_order(g: IntArray, r: IntArray) -> tuple[IntArray, IntArray]:
     """(g, r) sorted by reception time; receptions at the same time keep their file order."""
     g, r = _check(g, r)
+    if r.size < 2 or bool(np.all(r[1:] >= r[:-1])):
+        return g, r  # already in reception order (as a recorder writes): no sort
     order = np.argsort(r, kind="stable")
     return g[order], r[order]
 
@@ -163,7 +165,10 @@ def mean_aoi(g: IntArray, r: IntArray) -> float | None:
     g, r = reception_order(g, r)
     if r.size == 0:
         return None
-    u, G = _events(g, r)
+    return _mean_aoi(*_events(g, r))
+
+
+def _mean_aoi(u: IntArray, G: IntArray) -> float | None:
     if u.size < 2:
         return None
     width = np.diff(u).astype(np.float64)
@@ -178,7 +183,10 @@ def peak_aoi(g: IntArray, r: IntArray) -> tuple[float | None, int]:
     g, r = reception_order(g, r)
     if r.size == 0:
         return None, 0
-    u, G = _events(g, r)
+    return _peak_aoi(*_events(g, r))
+
+
+def _peak_aoi(u: IntArray, G: IntArray) -> tuple[float | None, int]:
     lowers = np.flatnonzero(G[1:] > G[:-1]) + 1
     if lowers.size == 0:
         return None, 0
@@ -188,7 +196,9 @@ def peak_aoi(g: IntArray, r: IntArray) -> tuple[float | None, int]:
 
 def inter_reception(r: IntArray) -> Gaps:
     """The times between consecutive receptions (sorted), in seconds."""
-    r = np.sort(np.asarray(r, dtype=np.int64).reshape(-1))
+    r = np.asarray(r, dtype=np.int64).reshape(-1)
+    if r.size >= 2 and not bool(np.all(r[1:] >= r[:-1])):
+        r = np.sort(r)
     if r.size < 2:
         return Gaps(count=0, mean_s=None, min_s=None, max_s=None)
     gaps = np.diff(r).astype(np.float64) / 1e9
@@ -258,12 +268,13 @@ def age(g: IntArray, r: IntArray) -> Age:
     freshest = np.maximum.accumulate(g) if n else g
     stale = int(np.count_nonzero(g[1:] <= freshest[:-1])) if n > 1 else 0
     out_of_order = int(np.count_nonzero(g[1:] < freshest[:-1])) if n > 1 else 0
-    peak, peaks = peak_aoi(g, r)
+    u, G = _events(g, r) if n else (g, g)
+    peak, peaks = _peak_aoi(u, G) if n else (None, 0)
     return Age(
         messages=n,
         delays=dl,
         span_s=float(r[-1] - r[0]) / 1e9 if n else 0.0,
-        mean_aoi_s=mean_aoi(g, r),
+        mean_aoi_s=_mean_aoi(u, G),
         mean_peak_aoi_s=peak,
         peaks=peaks,
         stale=stale,

@@ -57,7 +57,9 @@ import os
 import re
 import struct
 import zlib
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NoReturn, cast
@@ -88,6 +90,8 @@ _OP_MESSAGE_INDEX, _OP_DATA_END = 0x07, 0x0F
 _MESSAGE_HEAD = 31  # opcode 1, length 8, channel id 2, sequence 4, log time 8, publish time 8
 _MAX_UNCOMPRESSED_CHUNK = 1 << 32  # a larger claimed size is corruption, not data
 _LOOSE_BATCH = 1 << 16  # messages outside chunks handled per batch
+_WORKERS = max(1, min(4, os.cpu_count() or 1))  # threads that decompress chunks
+_AHEAD = 2 * _WORKERS  # chunks decompressed ahead of the one being read (memory: O(chunk))
 _ROS_ENCODINGS = {"cdr": ("ros2msg", "ros2idl"), "ros1": ("ros1msg",)}
 _ENCAP_CDR_LE = 0x0100  # the encapsulation header 00 01 of plain little-endian CDR (what ROS 2 writes), read as <u2
 _SIZES = {
@@ -446,7 +450,7 @@ def _proto_time_names(desc: Descriptor) -> tuple[str, str] | None:
 
 
 def _proto_repeated(f: FieldDescriptor) -> bool:
-    return bool(f.label == FieldDescriptor.LABEL_REPEATED)
+    return bool(f.is_repeated)
 
 
 class _ProtoTypes:
@@ -727,6 +731,24 @@ def _parse_channel(body: bytes) -> tuple[int, _ChannelRec]:
     return cid, _ChannelRec(topic, sid, encoding)
 
 
+def _decompress(data: bytes, compression: str, size: int, crc: int, where: str) -> bytes:
+    """A chunk's records (on a worker thread: zstandard, lz4 and zlib release the GIL); ``crc`` 0: unchecked."""
+    try:
+        if compression == "zstd":
+            raw: bytes = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        elif compression == "lz4":
+            raw = lz4.frame.decompress(data)
+        else:
+            raw = data
+    except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError) as exc:
+        raise LogError(f"{where} cannot be decompressed ({compression}: {exc})") from None
+    if len(raw) != size:
+        raise LogError(f"{where} decompresses to {len(raw):,} bytes, but its header says {size:,}")
+    if crc != 0 and zlib.crc32(raw) != crc:
+        raise LogError(f"{where} fails its CRC check; the file is damaged")
+    return raw
+
+
 def _looks_like(head: bytes) -> str:
     if head.startswith(b"RRF"):
         return "; it is a Rerun recording (.rrd)"
@@ -742,7 +764,9 @@ def _looks_like(head: bytes) -> str:
 class _Reader:
     """One pass over the files of a recording."""
 
-    def __init__(self, topics: Sequence[str] | None, stamp: str | None, validate_crc: bool) -> None:
+    def __init__(
+        self, topics: Sequence[str] | None, stamp: str | None, validate_crc: bool, pool: ThreadPoolExecutor
+    ) -> None:
         self.wanted = None if topics is None else list(dict.fromkeys(topics))
         self.stamp = stamp
         self.validate_crc = validate_crc
@@ -750,7 +774,8 @@ class _Reader:
         self.types: dict[tuple[str, str, bytes], _RosTypes | _ProtoTypes] = {}
         self.warnings: list[str] = []
         self.chunks = 0
-        self._zstd = zstandard.ZstdDecompressor()
+        self._pool = pool
+        self._queue: deque[tuple[Future[bytes], list[tuple[int, int]], str]] = deque()
 
     # one file
     def read_file(self, path: Path) -> None:
@@ -798,6 +823,8 @@ class _Reader:
             if op == _OP_CHUNK:
                 pending = (pos, body, end)
             elif op == _OP_MESSAGE and in_data:
+                if not loose:
+                    self._drain(state, mm)  # the chunks before it first: file order
                 loose.append(pos)
                 if len(loose) >= _LOOSE_BATCH:
                     self._loose(state, mm, loose)
@@ -815,6 +842,7 @@ class _Reader:
             pos = end
         if pending is not None:
             self._chunk(state, mm, pending, indexes)
+        self._drain(state, mm)
         if loose:
             self._loose(state, mm, loose)
         if not complete:
@@ -838,12 +866,13 @@ class _Reader:
 
     # chunks
     def _chunk(self, state: _State, mm: mmap.mmap, where: tuple[int, int, int], indexes: list[tuple[int, int]]) -> None:
+        """Queue a chunk: decompressed and checked on the pool, handed out in file order a few chunks behind."""
         path = state[0]
         start, body, end = where
         self.chunks += 1
         label = f"the chunk at byte {start:,}"
         try:
-            t0, t1, usize, crc = struct.unpack_from("<QQQI", mm, body)
+            _, _, usize, crc = struct.unpack_from("<QQQI", mm, body)
             compression, p = _string(mm[body + 28 : min(end, body + 28 + 4 + 256)], 0)
             p += body + 28
             (clen,) = struct.unpack_from("<Q", mm, p)
@@ -851,25 +880,24 @@ class _Reader:
             raise LogError(f"{path}: {label} is malformed (its header runs past the record)") from None
         if p + 8 + clen > end or usize > _MAX_UNCOMPRESSED_CHUNK:
             raise LogError(f"{path}: {label} is malformed (its sizes do not fit the record)")
+        if compression not in ("zstd", "lz4", ""):
+            raise LogError(f"{path}: {label} uses the compression {compression!r}; zstd, lz4 and none are read")
         data = mm[p + 8 : p + 8 + clen]
-        try:
-            if compression == "zstd":
-                raw = self._zstd.decompress(data, max_output_size=usize)
-            elif compression == "lz4":
-                raw = lz4.frame.decompress(data)
-            elif compression == "":
-                raw = data
-            else:
-                raise LogError(f"{path}: {label} uses the compression {compression!r}; zstd, lz4 and none are read")
-        except (zstandard.ZstdError, RuntimeError, ValueError, MemoryError) as exc:
-            if isinstance(exc, LogError):
-                raise
-            raise LogError(f"{path}: {label} cannot be decompressed ({compression}: {exc})") from None
-        if len(raw) != usize:
-            raise LogError(f"{path}: {label} decompresses to {len(raw):,} bytes, but its header says {usize:,}")
-        if self.validate_crc and crc != 0 and zlib.crc32(raw) != crc:
-            raise LogError(f"{path}: {label} fails its CRC check; the file is damaged")
+        job = self._pool.submit(
+            _decompress, data, compression, usize, crc if self.validate_crc else 0, f"{path}: {label}"
+        )
+        self._queue.append((job, indexes, label))
+        while len(self._queue) > _AHEAD:
+            self._drain_one(state, mm)
+
+    def _drain_one(self, state: _State, mm: mmap.mmap) -> None:
+        job, indexes, label = self._queue.popleft()
+        raw = job.result()
         self._messages(state, raw, self._chunk_offsets(state, raw, mm, indexes, label), label)
+
+    def _drain(self, state: _State, mm: mmap.mmap) -> None:
+        while self._queue:
+            self._drain_one(state, mm)
 
     def _chunk_offsets(
         self, state: _State, raw: bytes, mm: mmap.mmap, indexes: list[tuple[int, int]], label: str
@@ -1128,9 +1156,10 @@ def read_stamps(
     files = recording_files(paths)
     if stamp is not None and stamp != PUBLISH_TIME:
         _split_path(stamp)
-    reader = _Reader(topics, stamp, validate_crc)
-    for f in files:
-        reader.read_file(f)
+    with ThreadPoolExecutor(max_workers=_WORKERS, thread_name_prefix="aoi-stamps") as pool:
+        reader = _Reader(topics, stamp, validate_crc, pool)
+        for f in files:
+            reader.read_file(f)
     return reader.result(files)
 
 
