@@ -1,1 +1,1 @@
-"""What is computed from a log: metrics, reports, figures, the paper's reproductions."""
+"""Analyze: what is computed from a log, metrics, reports, figures, the paper's reproductions."""

@@ -1,4 +1,4 @@
-"""Streaming metrics over blocks of slots: what ``aoi-trace analyze`` computes from a log.
+"""Analyze: streaming metrics over blocks of slots, what ``aoi-trace analyze`` computes from a log.
 
 Everything is recomputed from the blocks (from a log, never from the simulator's memory):
 the time-average squared error, the empirical E[f(Δ)] and E[Δ], the renewal estimate from the

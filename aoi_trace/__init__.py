@@ -1,4 +1,7 @@
-"""aoi-trace: networked control over random-delay links, and the Age of Information."""
+"""Model/theory → simulate → record → read → analyze → view/compare/replay/sweep: aoi-trace.
+
+Networked control over random-delay links, and the Age of Information.
+"""
 
 from importlib.metadata import PackageNotFoundError, version
 

@@ -1,4 +1,4 @@
-"""``python -m aoi_trace``: the command line (hands on to :mod:`aoi_trace.commands.cli`)."""
+"""View/compare/replay/sweep and every other command: ``python -m aoi_trace`` (hands on to the cli)."""
 
 from aoi_trace.commands.cli import main
 

@@ -1,5 +1,6 @@
-"""The block of slots: the one data type that flows from simulator to recorder to reader to
-analyzers (docs/log-format.md §Blocks).
+"""Simulate → record → read → analyze: the block of slots, the one data type that flows through them all.
+
+From simulator to recorder to reader to analyzers (docs/log-format.md §Blocks).
 
 A block covers the contiguous slot range ``slot[0] .. slot[-1]``. Its event tables hold the
 samples generated (``S_k``) and the departures received (``D_k``) at slots inside that range.

@@ -1,4 +1,4 @@
-"""One run's configuration: the system, the channel, the policy and M, from flags or a TOML file.
+"""Model/theory: one run's configuration, the system, the channel, the policy and M, from flags or TOML.
 
 The keys are the same everywhere: the CLI flags (``--A``, ``--sigma``, ``--max-wait``), the
 ``--config FILE.toml`` file (``A``, ``sigma``, ``max_wait``), and the sweep description.
@@ -6,6 +6,7 @@ The keys are the same everywhere: the CLI flags (``--A``, ``--sigma``, ``--max-w
 
 from __future__ import annotations
 
+import argparse
 import json
 import tomllib
 from dataclasses import dataclass
@@ -128,8 +129,6 @@ class RunConfig:
 
 def seed_arg(text: str) -> int:
     """The ``--seed`` flags' type: an integer >= 0 (numpy's SeedSequence takes no negative seed)."""
-    import argparse
-
     try:
         seed = int(text)
     except ValueError:

@@ -1,4 +1,6 @@
-"""The error hierarchy: one root, each layer's error also a subclass of the matching builtin.
+"""Every step, model/theory to sweep: the error hierarchy, one root and one class per kind of failure.
+
+Each error is also a subclass of the matching builtin.
 
 The CLI turns every :class:`AoiTraceError` into one sentence on stderr and exit status 2.
 """

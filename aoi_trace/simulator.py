@@ -1,4 +1,4 @@
-"""The closed loop of docs/theory.md §Slot conventions, simulated block by block.
+"""Simulate: the closed loop of docs/theory.md §Slot conventions, block by block.
 
 Per block of slots the work is:
 

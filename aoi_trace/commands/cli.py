@@ -1,4 +1,4 @@
-"""View/compare/replay/sweep and every other command: ``aoi-trace``'s entry point, which parses and prints.
+"""View/compare/replay/sweep and every other command: ``aoi-trace``, which parses and prints.
 
 :func:`main` parses the arguments (:mod:`aoi_trace.commands.parser`), calls the command's typed
 ``run(...)`` with keyword arguments, and prints the frozen result it returns: ``to_json()`` with

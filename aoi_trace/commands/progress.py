@@ -1,4 +1,4 @@
-"""Record / analyze / sweep progress: bars on stderr, and only when stdout is a terminal.
+"""Record/analyze/sweep: progress bars on stderr, and only when stdout is a terminal.
 
 A script that pipes or redirects a command's output gets no bar (and nothing on stderr but
 warnings and errors); ``--quiet`` turns the bar off on a terminal too.
@@ -18,7 +18,7 @@ def wanted(quiet: bool = False) -> bool:
 
 def bar(total: int, unit: str, *, desc: str | None = None) -> Any:
     """A tqdm bar of ``total`` units on stderr (close it when done)."""
-    from tqdm import tqdm
+    from tqdm import tqdm  # imported here: tqdm pulls in more than a command without a bar should pay for
 
     return tqdm(total=total, unit=unit, unit_scale=True, desc=desc, file=sys.stderr, dynamic_ncols=True)
 

@@ -1,4 +1,4 @@
-"""Record / replay / sweep / view jobs: SIGINT and SIGTERM as a request to stop, or as Ctrl-C.
+"""Record/replay/sweep/view jobs: SIGINT and SIGTERM as a request to stop, or as Ctrl-C.
 
 The jobs that own files, viewer processes and clusters use these so that a signal leaves no
 ``.partial`` file and no process behind. Signal handlers can only be installed in a process's main

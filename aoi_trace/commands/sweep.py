@@ -29,6 +29,7 @@ the GIL, so threads would not run in parallel), one per available core unless ``
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import time
@@ -38,6 +39,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.commands.signals import sigterm_as_interrupt
@@ -88,7 +91,7 @@ def results_frame(rows: list[dict[str, Any]], order: dict[str, int]) -> Any:
     Matrix keys are float columns when every value is a number, else JSON strings; the columns
     B, K, Q, R appear only when some row sets them.
     """
-    import pandas as pd
+    import pandas as pd  # imported here: pandas takes a second, and only a sweep needs it
 
     model = [k for k in DEFAULTS if k in ("A", "sigma", "channel", "policy", "max_wait")]
     model += [k for k in ("B", "K", "Q", "R") if any(r.get(k) is not None for r in rows)]
@@ -123,8 +126,7 @@ def _matrix_text(value: Any) -> str:
 
 def _clean(value: Any) -> Any:
     """A DataFrame cell back to a plain Python value (NaN and NA to None)."""
-    import numpy as np
-    import pandas as pd
+    import pandas as pd  # imported here: pandas takes a second, and only a sweep needs it
 
     if value is None or value is pd.NA or value is pd.NaT:
         return None
@@ -142,7 +144,7 @@ def read_results(path: Path) -> list[dict[str, Any]]:
             return []
     except OSError as exc:  # a name too long, a component that is a file
         raise ConfigError(f"cannot use {path} as the results file: {exc.strerror or exc}") from None
-    import pandas as pd
+    import pandas as pd  # imported here: pandas takes a second, and only a sweep needs it
 
     try:
         df = pd.read_parquet(path)
@@ -218,6 +220,7 @@ class SweepResult:
 
 def _import_distributed() -> Any:
     try:
+        # imported here: distributed takes about 3 s and pyarrow 1 s, and are the optional extra
         import distributed
         import pyarrow  # noqa: F401  (Parquet)
     except ImportError as exc:
@@ -239,10 +242,8 @@ def dask_client(scheduler: str | None, *, workers: int | None, timeout: float) -
     With a scheduler, ``workers`` is the number of workers to wait for (default 1).
     """
     distributed = _import_distributed()
-    import logging
-
     if scheduler is None:
-        import dask
+        import dask  # imported here with distributed (the optional extra)
 
         n = workers or available_cores()
         # Dask starts worker processes with MALLOC_TRIM_THRESHOLD_ set, which turns off glibc's

@@ -208,7 +208,7 @@ def load_sweep(path: str | Path) -> Sweep:
 
 def _worker_address() -> str | None:
     try:
-        from distributed import get_worker
+        from distributed import get_worker  # imported here: only a Dask worker has one (distributed is heavy)
 
         return str(get_worker().address)
     except (ImportError, ValueError):

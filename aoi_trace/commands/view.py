@@ -206,8 +206,7 @@ class ViewSession:
         max_points: int | None,
         source: str,
     ) -> None:
-        import rerun as rr
-
+        import rerun as rr  # imported here: rerun takes seconds to import, and only a view needs it
 
         self.target, self.max_points = target, max_points
         self.viewer: ServedViewer | None = None
