@@ -89,12 +89,13 @@ def results_frame(rows: list[dict[str, Any]], order: dict[str, int]) -> Any:
     """The rows as a typed DataFrame, in the sweep's order (rows of other sweeps last).
 
     Matrix keys are float columns when every value is a number, else JSON strings; the columns
-    B, K, Q, R appear only when some row sets them.
+    B, K, Q, R appear only when some row sets them, the objective when some row's is not ``error``.
     """
     import pandas as pd  # imported here: pandas takes a second, and only a sweep needs it
 
     model = [k for k in DEFAULTS if k in ("A", "sigma", "channel", "policy", "max_wait")]
     model += [k for k in ("B", "K", "Q", "R") if any(r.get(k) is not None for r in rows)]
+    model += ["objective"] if any(r.get("objective") not in (None, "error") for r in rows) else []
     model.sort(key=list(DEFAULTS).index)
     rows = sorted(rows, key=lambda r: order.get(r["point"], len(order)))
     columns: dict[str, Any] = {}

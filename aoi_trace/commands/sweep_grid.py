@@ -37,8 +37,10 @@ METRIC_COLUMNS = (
     "ef_delta_renewal",
     "ef_delta_theory",
     "e_delta_theory",
+    *(f"lq_cost{s}" for s in ("", "_ci95_low", "_ci95_high")),  # the control cost (NaN without Q and R)
+    "lq_cost_theory",
 )
-CHECK_COLUMNS = ("aoi_consistent", "theorem1_consistent", "corollary_consistent")
+CHECK_COLUMNS = ("aoi_consistent", "theorem1_consistent", "corollary_consistent", "lq_cost_consistent")
 
 
 # ---------------------------------------------------------------------------- the description
