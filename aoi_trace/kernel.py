@@ -120,8 +120,12 @@ def slot_work(d: int, q: int) -> int:
 
 
 def load() -> None:
-    """Import numba and load the compiled loop now (a warm-up before timed or parallel work)."""
-    _compiled()
+    """Import numba and load the compiled loop now (a warm-up before timed or parallel work).
+
+    One call on a one-slot block loads it: the loop's argument types do not depend on d or q.
+    """
+    one, flag = np.zeros((1, 1)), np.zeros(1, dtype=np.bool_)
+    _compiled()(one, one, one, one, one, flag, flag, np.zeros(0, dtype=np.int64), *np.zeros((3, 1)), 0)
 
 
 _Result = tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatArray]

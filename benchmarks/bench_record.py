@@ -13,8 +13,8 @@ Prints, on this machine:
   encoding included), measured on a slice of ``--baseline-slots`` and scaled, and the ratio;
 - the simulator alone against the per-slot oracle of the tests (on a slice, scaled) and against
   the time to draw the same normal variates with numpy (the floor), as ratios;
-- the one-time cost of the first simulated block in a process (numba and its cached loop load);
-  the timed runs come after it;
+- the one-time cost of the first simulated block in a process (a 1,000-slot block, interpreted)
+  and of loading numba and its cached loop (which longer runs pay once); the timed runs come after;
 - the peak memory of a ``--memory-slots`` record (10^8 by default) from ``/usr/bin/time -v``.
 Targets: >= 1.5x the one-core zstd-3 floor; >= 10x the per-message path; the simulator within 5x
 of the floor; < 500 MB peak for 10^8 slots.
@@ -35,6 +35,7 @@ import numpy as np
 from bench_mcap_writer import bench_baseline, encoded_messages
 from floors import describe, measure_floors
 
+from aoi_trace import kernel
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.simulator import concat_blocks, simulate
@@ -129,7 +130,13 @@ def main() -> None:
         t = time.perf_counter()
         for _ in simulate(RunConfig.build(CASES[1]), slots=1_000, seed=1):
             pass
-        print(f"first simulated block in this process (numba, compiled-loop load): {time.perf_counter() - t:.2f} s")
+        t_first = time.perf_counter() - t
+        t = time.perf_counter()
+        kernel.load()
+        print(
+            f"first simulated block in this process (1,000 slots, interpreted): {t_first:.3f} s; numba and its "
+            f"cached loop, which longer runs load: {time.perf_counter() - t:.2f} s"
+        )
         for d, values in CASES.items():
             cfg = RunConfig.build(values)
             print(f"d={d}:")

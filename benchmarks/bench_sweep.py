@@ -52,11 +52,13 @@ def _warm() -> None:
     """Import the package and load the simulator's compiled loop (numba), as a first task would."""
     import aoi_trace.analysis.report  # noqa: F401
     import aoi_trace.commands.record  # noqa: F401
+    from aoi_trace import kernel
     from aoi_trace.config import RunConfig
     from aoi_trace.simulator import simulate
 
     for _ in simulate(RunConfig.build({}), slots=1_000, seed=0):
         pass
+    kernel.load()  # a 1,000-slot block is interpreted: load the compiled loop the timed tasks use
 
 
 def serial(sweep: Sweep) -> tuple[float, float, float]:

@@ -200,6 +200,7 @@ def run_compare(args: argparse.Namespace) -> int:
 
 def run_sweep(args: argparse.Namespace) -> int:
     options = {"output": args.output, "workers": args.workers, "limit": args.limit, "timeout": args.timeout}
+    tls = sweep.TlsFiles.of(args.tls_ca, args.tls_cert, args.tls_key)
     if args.dry_run:
         print(sweep.plan(args.sweep, **options, force=args.force).text())
         return EXIT_OK
@@ -208,6 +209,7 @@ def run_sweep(args: argparse.Namespace) -> int:
             args.sweep,
             **options,
             scheduler=args.scheduler,
+            tls=tls,
             logs=args.logs,
             force=args.force,
             progress=progress.wanted() and not args.json,

@@ -364,8 +364,14 @@ def add_sweep(sub: Subparsers) -> None:
     p.add_argument(
         "--scheduler",
         metavar="ADDRESS",
-        help="a running Dask scheduler, e.g. tcp://HOST:8786 (default $DASK_SCHEDULER_ADDRESS, else a local cluster)",
+        help="a running Dask scheduler, e.g. tcp://HOST:8786 or tls://HOST:8786 (default $DASK_SCHEDULER_ADDRESS, "
+        "else a local cluster). Whoever reaches a scheduler can run code on its workers: plain tcp:// only on a "
+        "private network you trust, else tls:// with the --tls-* files",
     )
+    tls = p.add_argument_group("TLS, for a tls:// scheduler (else Dask's configuration, distributed.comm.tls.*)")
+    tls.add_argument("--tls-ca", metavar="CA.pem", help="the certificate authority of the cluster's certificates")
+    tls.add_argument("--tls-cert", metavar="CERT.pem", help="this client's certificate, signed by that authority")
+    tls.add_argument("--tls-key", metavar="KEY.pem", help="its private key (unless it is in --tls-cert's file)")
     p.add_argument(
         "--workers",
         type=int,

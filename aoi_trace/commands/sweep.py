@@ -236,12 +236,71 @@ def available_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+@dataclass(frozen=True, kw_only=True)
+class TlsFiles:
+    """The PEM files of a TLS connection to a Dask scheduler (``sweep --tls-ca/--tls-cert/--tls-key``).
+
+    Attributes
+    ----------
+    ca : Path
+        The certificate authority that signed the scheduler's and the workers' certificates.
+    cert : Path
+        This client's certificate (it may hold the key too).
+    key : Path or None
+        Its private key, when not in ``cert``.
+    """
+
+    ca: Path
+    cert: Path
+    key: Path | None = None
+
+    @classmethod
+    def of(cls, ca: str | None, cert: str | None, key: str | None) -> TlsFiles | None:
+        """The files of the three flags (None when none is given), each checked to be a readable file."""
+        if ca is None and cert is None and key is None:
+            return None
+        if ca is None or cert is None:
+            raise ConfigError("TLS needs --tls-ca and --tls-cert (and --tls-key unless the key is in the cert file)")
+        for flag, name in (("--tls-ca", ca), ("--tls-cert", cert), ("--tls-key", key)):
+            if name is not None:
+                try:
+                    with Path(name).open("rb"):
+                        pass
+                except OSError as exc:
+                    raise ConfigError(f"cannot read the {flag} file {name!r}: {exc.strerror or exc}") from None
+        return cls(ca=Path(ca), cert=Path(cert), key=None if key is None else Path(key))
+
+
+def _security(distributed: Any, tls: TlsFiles) -> Any:
+    """A ``distributed.security.Security`` that requires encryption, with ``tls``'s files."""
+    return distributed.security.Security(
+        tls_ca_file=str(tls.ca),
+        tls_client_cert=str(tls.cert),
+        tls_client_key=None if tls.key is None else str(tls.key),
+        require_encryption=True,
+    )
+
+
+def _check_tls_address(scheduler: str | None, tls: TlsFiles | None) -> None:
+    if tls is not None and (scheduler is None or not scheduler.startswith("tls://")):
+        where = "no --scheduler" if scheduler is None else f"the scheduler {scheduler}"
+        raise ConfigError(
+            f"--tls-ca/--tls-cert/--tls-key are for a scheduler at a tls:// address, and {where} is not one "
+            "(the local cluster needs no TLS: it listens on 127.0.0.1 only)"
+        )
+
+
 @contextmanager
-def dask_client(scheduler: str | None, *, workers: int | None, timeout: float) -> Iterator[Any]:
+def dask_client(
+    scheduler: str | None, *, workers: int | None, timeout: float, tls: TlsFiles | None = None
+) -> Iterator[Any]:
     """A ``distributed.Client``: to ``scheduler`` (within ``timeout`` s), or to a new LocalCluster.
 
-    With a scheduler, ``workers`` is the number of workers to wait for (default 1).
+    With a scheduler, ``workers`` is the number of workers to wait for (default 1); ``tls`` are the
+    certificate files of a ``tls://`` scheduler (without them, Dask's own configuration,
+    ``distributed.comm.tls.*``, must hold them).
     """
+    _check_tls_address(scheduler, tls)
     distributed = _import_distributed()
     if scheduler is None:
         import dask  # imported here with distributed (the optional extra)
@@ -269,8 +328,20 @@ def dask_client(scheduler: str | None, *, workers: int | None, timeout: float) -
             cluster.close()
         return
     try:
-        client = distributed.Client(scheduler, timeout=timeout)
+        security = None if tls is None else _security(distributed, tls)
+        client = distributed.Client(scheduler, timeout=timeout, security=security)
+    except TypeError as exc:  # a tls:// address without certificates: Dask has no SSL context
+        raise ClusterError(
+            f"the Dask scheduler at {scheduler} speaks TLS and no certificates are given: pass --tls-ca, "
+            "--tls-cert and --tls-key (or set distributed.comm.tls.* in Dask's configuration)"
+        ) from exc
     except (OSError, TimeoutError, ValueError) as exc:
+        reset = "reset by peer" in str(exc) or isinstance(exc, ConnectionResetError)
+        if reset and scheduler.startswith("tcp://"):
+            raise ClusterError(
+                f"the Dask scheduler at {scheduler} closed the plain tcp:// connection: it accepts TLS only "
+                "(connect to its tls:// address with --tls-ca, --tls-cert and --tls-key)"
+            ) from exc
         raise ClusterError(
             f"cannot reach the Dask scheduler at {scheduler} within {timeout:g} s ({exc}); "
             "check the address, or leave out --scheduler to run on this machine"
@@ -464,9 +535,11 @@ def run(
     limit: int | None = None,
     force: bool = False,
     progress: bool = False,
+    tls: TlsFiles | None = None,
 ) -> SweepResult:
     """``aoi-trace sweep``: the missing points of a description, on ``scheduler`` (or
     ``$DASK_SCHEDULER_ADDRESS``, else a local cluster); ``seconds`` is the whole command's.
+    ``tls``: the certificate files of a ``tls://`` scheduler.
 
     A KeyboardInterrupt while the cluster starts or stops is raised; one while points run returns
     with ``interrupted`` set.
@@ -476,8 +549,9 @@ def run(
     todo = [p for p in sweep.points if p.key not in done]
     log_dir = _log_dir(logs, sweep, out)
     scheduler = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
+    _check_tls_address(scheduler, tls)  # before anything runs, even when nothing is left to do
     t0 = time.perf_counter()
-    client_cm = dask_client(scheduler, workers=workers, timeout=timeout) if todo else _no_client()
+    client_cm = dask_client(scheduler, workers=workers, timeout=timeout, tls=tls) if todo else _no_client()
     with client_cm as client:
         res = run_sweep(sweep, out, client=client, log_dir=log_dir, force=force, limit=limit, progress=progress)
     where = scheduler or f"a local cluster of {workers or available_cores()} worker process(es)"
@@ -505,6 +579,7 @@ __all__ = [
     "Sweep",
     "SweepPlan",
     "SweepResult",
+    "TlsFiles",
     "dask_client",
     "load_sweep",
     "plan",
