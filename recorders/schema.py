@@ -1,4 +1,4 @@
-"""The MCAP topic contract (docs/log-format.md): topic names, protobuf schemas and their wire layout.
+"""Record ⇄ read: the MCAP topic contract (docs/log-format.md): topic names, protobuf schemas, wire layout.
 
 Each schema is built in code with :mod:`google.protobuf.descriptor_pb2` and serialized as one
 ``FileDescriptorSet`` per message (proto3, package ``aoi_trace``), the schema form that
@@ -40,6 +40,8 @@ EVENT_TOPICS: tuple[str, ...] = (TOPIC_SAMPLE, TOPIC_DEPARTURE)
 
 #: The name of the one MCAP Metadata record holding the configuration (values are JSON texts).
 CONFIG_METADATA_NAME = "aoi_trace.config"
+#: The name of the Metadata record ``aoi-trace recover`` adds: what it kept and dropped, from which file.
+RECOVERY_METADATA_NAME = "aoi_trace.recovery"
 DEFAULT_SLOT_NS = 1_000_000  # 1 ms slots, unless the configuration says otherwise
 
 
@@ -176,7 +178,8 @@ def schema_data(topic: str) -> bytes:
         Deterministically serialized ``FileDescriptorSet`` holding the one file.
     """
     fds = descriptor_pb2.FileDescriptorSet(file=[file_descriptor_proto(topic)])
-    return fds.SerializeToString(deterministic=True)
+    data: bytes = fds.SerializeToString(deterministic=True)
+    return data
 
 
 def varint(value: int) -> bytes:
@@ -249,10 +252,12 @@ def payload_layout(topic: str, d: int, q: int) -> tuple[np.dtype, NDArray[np.uin
 
 __all__ = [
     "CONFIG_METADATA_NAME",
+    "DEFAULT_SLOT_NS",
     "EVENT_TOPICS",
     "MESSAGE_ENCODING",
     "PACKAGE",
     "PER_SLOT_TOPICS",
+    "RECOVERY_METADATA_NAME",
     "SCHEMA_DEPARTURE",
     "SCHEMA_ENCODING",
     "SCHEMA_ESTIMATE",

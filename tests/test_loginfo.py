@@ -35,7 +35,7 @@ from test_mcap_reader import (
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders import schema as sc
 from aoi_trace.recorders.mcap_doctor import RECOVERY_METADATA_NAME, check, describe, recover
-from aoi_trace.recorders.mcap_reader import _File, _scan
+from aoi_trace.recorders.walk import LogFile, scan_file
 from aoi_trace.simulator import concat_blocks
 
 
@@ -57,9 +57,9 @@ def chunk_table(path: Path) -> list[tuple[int, int, int]]:
 
 def records(path: Path) -> Any:
     """Where the summary records, DataEnd and Footer are (this package's record walk)."""
-    f = _File(path)
+    f = LogFile(path)
     try:
-        return _scan(f)
+        return scan_file(f)
     finally:
         f.close()
 

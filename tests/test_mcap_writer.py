@@ -825,7 +825,7 @@ def test_failed_chunk_job_keeps_the_chunks_before(tmp_path: Path, monkeypatch: p
 
     run = make_run([100, 5000], 1, 1, with_noise=False, seed=18)
     path = tmp_path / "run.mcap"
-    real = mcap_writer._pack
+    real = mcap_writer.compress_chunk
     calls = []
 
     def pack(*args: Any) -> tuple[bytes, int]:
@@ -834,7 +834,7 @@ def test_failed_chunk_job_keeps_the_chunks_before(tmp_path: Path, monkeypatch: p
             raise MemoryError("no room to compress")
         return real(*args)
 
-    monkeypatch.setattr(mcap_writer, "_pack", pack)
+    monkeypatch.setattr(mcap_writer, "compress_chunk", pack)
     with pytest.raises(MemoryError):
         with McapRecorder(path, config={}, d=1, q=1, with_noise=False, chunk_size_bytes=20_000) as rec:
             for b in run.blocks:

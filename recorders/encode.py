@@ -1,0 +1,180 @@
+"""Record → MCAP: one block's messages encoded into chunk records, whole arrays at a time.
+
+Every message of a channel has the same length for given ``d`` and ``q``
+(:class:`.records.MessageLayout`), so the messages of a channel, MCAP Message record header
+included, are one structured numpy array filled column by column. Their byte offsets inside a
+chunk follow from per-slot sizes by a cumulative sum, and one fancy-indexed assignment scatters
+them into the chunk's records buffer, interleaved in (log_time, topic order). Message indexes are
+numpy (log_time, offset) pairs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aoi_trace.block import Block
+
+from . import schema as sc
+from .records import MessageLayout, record_view
+
+
+def _scatter(buf: NDArray[np.uint8], offsets: NDArray[np.int64], recs: NDArray[np.void]) -> None:
+    """Copy records of one length into buf at the given byte offsets, with one numpy call."""
+    if offsets.size == 0:
+        return
+    size = recs.dtype.itemsize
+    record_view(buf, size)[offsets] = recs.view(np.dtype((np.void, size)))
+
+
+@dataclass
+class Segment:
+    """Encoded messages of a contiguous slot range: a chunk, or a part of one.
+
+    ``index`` maps channel id to (log_time, offset-in-buf) pairs, for channels with messages.
+    """
+
+    buf: NDArray[np.uint8]
+    index: dict[int, NDArray[np.uint64]]
+    first_slot: int
+    end_slot: int
+
+    @staticmethod
+    def join(a: Segment, b: Segment) -> Segment:
+        index: dict[int, NDArray[np.uint64]] = {}
+        shift = np.uint64(a.buf.size)
+        for cid in sorted(a.index.keys() | b.index.keys()):
+            parts = []
+            if cid in a.index:
+                parts.append(a.index[cid])
+            if cid in b.index:
+                moved = b.index[cid].copy()
+                moved[:, 1] += shift
+                parts.append(moved)
+            index[cid] = np.concatenate(parts) if len(parts) > 1 else parts[0]
+        return Segment(np.concatenate([a.buf, b.buf]), index, a.first_slot, b.end_slot)
+
+
+
+class BlockPlan:
+    """Byte layout of one block's messages, and their encoding slot range by slot range.
+
+    Messages of slot i start at ``slot_end[i-1]`` (block-relative) in topic order: state,
+    estimate, the slot's samples, its departures, noise.
+    """
+
+    def __init__(self, block: Block, layouts: dict[str, MessageLayout], with_noise: bool) -> None:
+        self.block = block
+        self.layouts = layouts
+        self.with_noise = with_noise
+        n = len(block)
+        first = int(block.slot[0])
+        self.first = first
+        ls = layouts[sc.TOPIC_STATE].size
+        le = layouts[sc.TOPIC_ESTIMATE].size
+        lsa = layouts[sc.TOPIC_SAMPLE].size
+        ldp = layouts[sc.TOPIC_DEPARTURE].size
+        ln = layouts[sc.TOPIC_NOISE].size if with_noise else 0
+
+        self.sample_rel = np.asarray(block.samples.slot, dtype=np.int64) - first
+        self.departure_rel = np.asarray(block.departures.slot, dtype=np.int64) - first
+        size = np.full(n, ls + le + ln, dtype=np.int64)
+        n_samples = np.bincount(self.sample_rel, minlength=n) if self.sample_rel.size else None
+        if n_samples is not None:
+            size += n_samples * lsa
+        if self.departure_rel.size:
+            size += np.bincount(self.departure_rel, minlength=n) * ldp
+        self.slot_end = np.cumsum(size)
+        slot_start = self.slot_end - size
+
+        # Events of one slot follow each other; rank = position among the slot's events.
+        def ranks(rel: NDArray[np.int64]) -> NDArray[np.int64]:
+            return np.arange(rel.size, dtype=np.int64) - np.searchsorted(rel, rel, side="left")
+
+        events_start = slot_start + (ls + le)
+        self.sample_off = events_start[self.sample_rel] + ranks(self.sample_rel) * lsa
+        dep_start = events_start[self.departure_rel]
+        if n_samples is not None:
+            dep_start = dep_start + n_samples[self.departure_rel] * lsa
+        self.departure_off = dep_start + ranks(self.departure_rel) * ldp
+        self.slot_start = slot_start
+        self.sizes = (ls, le, ln)
+
+    def encode(self, start: int, stop: int, slot_ns: int) -> Segment:
+        """Encode slots [start, stop) (block-relative) into one records buffer."""
+        b = self.block
+        L = self.layouts
+        ls, le, ln = self.sizes
+        base = int(self.slot_start[start])
+        total = int(self.slot_end[stop - 1]) - base
+        buf = np.empty(total, dtype=np.uint8)
+        n = stop - start
+        slot = np.arange(self.first + start, self.first + stop, dtype=np.uint64)
+        log_time = slot * np.uint64(slot_ns)
+        seq = slot.astype(np.uint32)  # wraps modulo 2**32, as the contract says
+        off = self.slot_start[start:stop] - base
+        index: dict[int, NDArray[np.uint64]] = {}
+
+        def add(
+            layout: MessageLayout,
+            recs: NDArray[np.void],
+            offsets: NDArray[np.int64],
+            times: NDArray[np.uint64],
+        ) -> None:
+            _scatter(buf, offsets, recs)
+            pairs = np.empty((offsets.size, 2), dtype=np.uint64)
+            pairs[:, 0] = times
+            pairs[:, 1] = offsets
+            index[layout.channel_id] = pairs
+
+        def per_slot(layout: MessageLayout) -> NDArray[np.void]:
+            recs = layout.records(n)
+            recs["sequence"] = seq
+            recs["log_time"] = log_time
+            recs["publish_time"] = log_time
+            recs["slot"] = slot
+            return recs
+
+        lay = L[sc.TOPIC_STATE]
+        recs = per_slot(lay)
+        recs["x"] = b.x[start:stop]
+        recs["u"] = b.u[start:stop]
+        add(lay, recs, off, log_time)
+
+        lay = L[sc.TOPIC_ESTIMATE]
+        recs = per_slot(lay)
+        recs["x_hat"] = b.x_hat[start:stop]
+        recs["aoi"] = b.aoi[start:stop]
+        add(lay, recs, off + ls, log_time)
+
+        # Events: the sequence is the packet; a departure's publish_time is its generation time,
+        # so that log minus publish time is the delay.
+        for topic, table, rel, event_off, publish in (
+            (sc.TOPIC_SAMPLE, b.samples, self.sample_rel, self.sample_off, "slot"),
+            (sc.TOPIC_DEPARTURE, b.departures, self.departure_rel, self.departure_off, "generated_slot"),
+        ):
+            lo, hi = np.searchsorted(rel, (start, stop), side="left")
+            if hi > lo:
+                lay = L[topic]
+                recs = lay.records(int(hi - lo))
+                times = table.slot[lo:hi].astype(np.uint64) * np.uint64(slot_ns)
+                recs["sequence"] = table.packet[lo:hi].astype(np.uint64).astype(np.uint32)
+                recs["log_time"] = times
+                recs["publish_time"] = getattr(table, publish)[lo:hi].astype(np.uint64) * np.uint64(slot_ns)
+                for name, _, _ in lay.fields:
+                    recs[name] = getattr(table, name)[lo:hi]
+                add(lay, recs, event_off[lo:hi] - base, times)
+
+        if self.with_noise:
+            assert b.w is not None
+            lay = L[sc.TOPIC_NOISE]
+            recs = per_slot(lay)
+            recs["w"] = b.w[start:stop]
+            add(lay, recs, self.slot_end[start:stop] - base - ln, log_time)
+
+        return Segment(buf, index, self.first + start, self.first + stop)
+
+
+__all__ = ["BlockPlan", "Segment"]

@@ -1,0 +1,366 @@
+"""Record ⇄ read: the MCAP records, each laid out once, and the Message record of the topic contract.
+
+The records are the ``mcap`` package's classes (``mcap.records``: one dataclass per record with
+``write`` and ``read``). Every body is read through :class:`RecordBody`, a ``ReadDataStream`` whose
+reads are bounds-checked: ``mcap``'s own stream returns short reads without a word, and a log is
+input like any other, so a length that runs past its record is a :class:`Malformed` sentence here.
+
+Three records are not parsed by their ``read``, for the fast path's sake (figures for a
+200,000-slot recorder log, d = 1, 35 chunks of 1 MiB):
+
+- Chunk: ``Chunk.read`` reads the compressed records to learn the 40 bytes of header before them
+  (7.2 ms for the 35 chunks, against 0.38 ms for the headers alone, and a whole-file read at
+  open); the walk reads the header only (:func:`read_chunk_header`, ``Chunk.read``'s fields in
+  its order) and a chunk's data is read when, and in the thread where, it is decoded.
+- MessageIndex: ``MessageIndex.read`` builds a list of (log_time, offset) tuples, one Python step
+  per message: 40 ms for one chunk's 18,435 pairs, against 0.009 ms for the numpy view of the
+  same bytes that the reader and :func:`.chunks.read_index` take (the fast path spends about 2 ms
+  on a chunk in all); the walk reads its 6-byte head only (:func:`message_index_head`).
+- Message: a chunk holds thousands; their headers are one numpy dtype, :data:`MESSAGE_HEADER`,
+  gathered for all messages of a chunk at once, and the recorder's whole records are
+  :class:`MessageLayout` (a numpy structured dtype of header and payload).
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import cache
+from typing import Any
+
+import numpy as np
+from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import Channel, McapRecord, Metadata
+from numpy.typing import NDArray
+
+from . import schema as sc
+
+MAGIC = b"\x89MCAP0\r\n"
+RECORD_HEADER_SIZE = 9  # opcode (1 byte) and body length (8)
+FOOTER_RECORD_SIZE = RECORD_HEADER_SIZE + 20
+#: The Message record before its payload: opcode, record length, channel id, sequence, log time,
+#: publish time (MCAP spec, little endian, no padding).
+MESSAGE_HEADER = np.dtype(
+    [
+        ("opcode", "u1"),
+        ("record_length", "<u8"),
+        ("channel_id", "<u2"),
+        ("sequence", "<u4"),
+        ("log_time", "<u8"),
+        ("publish_time", "<u8"),
+    ]
+)
+MESSAGE_HEADER_SIZE = MESSAGE_HEADER.itemsize  # 31
+MESSAGE_MIN_BODY = MESSAGE_HEADER_SIZE - RECORD_HEADER_SIZE  # channel id, sequence, log time, publish time
+
+_U8 = struct.Struct("<B").unpack_from
+_U16 = struct.Struct("<H").unpack_from
+_U32 = struct.Struct("<I").unpack_from
+_U64 = struct.Struct("<Q").unpack_from
+
+
+class Malformed(Exception):
+    """A record's bytes do not parse; the caller turns it into a LogError or a truncation."""
+
+
+class RecordBody(ReadDataStream):
+    """One record body, read by the ``mcap`` package's record classes with every read bounds-checked."""
+
+    def __init__(self, data: bytes | memoryview, pos: int = 0) -> None:
+        super().__init__(io.BytesIO())
+        self._data = data
+        self._count = pos
+
+    @property
+    def size(self) -> int:
+        return len(self._data)
+
+    def read(self, length: int) -> bytes:
+        end = self._count + length
+        if length < 0 or end > len(self._data):
+            raise Malformed(f"a field of {length} bytes runs past the end of the record")
+        out = bytes(self._data[self._count : end])
+        self._count = end
+        return out
+
+    def _fixed(self, unpack: Callable[[Any, int], tuple[int]], size: int) -> int:
+        if self._count + size > len(self._data):
+            raise Malformed("the record ends inside a field")
+        (value,) = unpack(self._data, self._count)
+        self._count += size
+        return int(value)
+
+    def read1(self) -> int:
+        return self._fixed(_U8, 1)
+
+    def read2(self) -> int:
+        return self._fixed(_U16, 2)
+
+    def read4(self) -> int:
+        return self._fixed(_U32, 4)
+
+    def read8(self) -> int:
+        return self._fixed(_U64, 8)
+
+    def read_prefixed_string(self) -> str:
+        raw = self.read(self.read4())
+        try:
+            return raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise Malformed("a string is not UTF-8") from None
+
+
+def parse(read: Callable[[ReadDataStream], Any], data: bytes | memoryview) -> Any:
+    """One record body parsed by an ``mcap`` record class's ``read`` (``Schema.read``, ...).
+
+    Raises
+    ------
+    Malformed
+        A field runs past the end of the body, or a string is not UTF-8.
+    """
+    return read(RecordBody(data))
+
+
+def _with_map(
+    read: Callable[[ReadDataStream], Any], data: bytes | memoryview, skip: Callable[[RecordBody], Any]
+) -> Any:
+    """A record whose last field is a string map, with the map's length checked as well."""
+    head = RecordBody(data)
+    skip(head)  # the fields before the map
+    end = head.read4()
+    end += head.count
+    if end > head.size:
+        raise Malformed("a map runs past the end of the record")
+    body = RecordBody(data)
+    record = read(body)
+    if body.count != end:
+        raise Malformed("a map's entries overrun its length")
+    return record
+
+
+def _channel_head(body: RecordBody) -> None:
+    body.read2()  # id
+    body.read2()  # schema id
+    body.read_prefixed_string()  # topic
+    body.read_prefixed_string()  # message encoding
+
+
+def parse_channel(data: bytes | memoryview) -> Channel:
+    """A Channel record body (``Channel.read``), its metadata map's length checked."""
+    channel: Channel = _with_map(Channel.read, data, _channel_head)
+    return channel
+
+
+def metadata_name(data: bytes | memoryview) -> str:
+    """The name of a Metadata record, which is there even when its map is malformed."""
+    return RecordBody(data).read_prefixed_string()
+
+
+def parse_metadata(data: bytes | memoryview) -> Metadata:
+    """A Metadata record body (``Metadata.read``), its map's length checked."""
+    metadata: Metadata = _with_map(Metadata.read, data, RecordBody.read_prefixed_string)
+    return metadata
+
+
+def record_bytes(*records: McapRecord) -> bytes:
+    """The records, encoded one after the other by their ``write``."""
+    builder = RecordBuilder()
+    for record in records:
+        record.write(builder)
+    return bytes(builder.end())  # type: ignore[no-untyped-call]  # mcap's RecordBuilder.end is unannotated
+
+
+def opcode_name(opcode: int) -> str:
+    """A record's name as the MCAP spec spells it ("ChunkIndex"), or ``opcode-0x..``."""
+    try:
+        return Opcode(opcode).name.title().replace("_", "")
+    except ValueError:
+        return f"opcode-{opcode:#x}"
+
+
+@dataclass(frozen=True)
+class ChunkHeader:
+    """The fields of a Chunk record before its compressed records (``Chunk`` less its data)."""
+
+    message_start_time: int
+    message_end_time: int
+    uncompressed_size: int
+    uncompressed_crc: int
+    compression: str
+    data_start: int  # position of the compressed records in the body
+    data_length: int
+
+
+def read_chunk_header(body: RecordBody, length: int, more: Callable[[int], bytes | memoryview]) -> ChunkHeader:
+    """The header of a Chunk record of ``length`` body bytes, of which ``body`` holds the first few.
+
+    The fields are ``Chunk.read``'s, in its order; ``more(n)`` gives the first n body bytes when the
+    compression name runs past what ``body`` holds.
+    """
+    start_time, end_time = body.read8(), body.read8()
+    uncompressed_size, crc = body.read8(), body.read4()
+    name_length = body.read4()
+    if 32 + name_length + 8 > length:
+        raise Malformed(f"its compression name of {name_length} bytes runs past the record")
+    if body.count + name_length + 8 > body.size:
+        body = RecordBody(more(32 + name_length + 8), body.count)
+    compression = body.read(name_length).decode("utf-8", errors="replace")
+    data_length = body.read8()
+    return ChunkHeader(start_time, end_time, uncompressed_size, crc, compression, body.count, data_length)
+
+
+def message_index_head(body: RecordBody, length: int) -> tuple[int, int]:
+    """(channel id, number of (log_time, offset) pairs) of a MessageIndex record of ``length`` body bytes."""
+    channel_id, nbytes = body.read2(), body.read4()
+    if nbytes % 16 or 6 + nbytes > length:
+        raise Malformed("a MessageIndex holds a partial (log_time, offset) pair")
+    return channel_id, nbytes // 16
+
+
+def message_index_records(index: dict[int, NDArray[np.uint64]], at: int) -> tuple[bytes, dict[int, int]]:
+    """MessageIndex records, by channel id, of (log_time, offset) pairs given as (n, 2) arrays.
+
+    Returns the records and the file offset of each (``at`` is where the first one goes), as a
+    ChunkIndex lists them.
+    """
+    builder = RecordBuilder()
+    offsets: dict[int, int] = {}
+    for cid in sorted(index):
+        pairs = index[cid]
+        offsets[cid] = at + builder.count
+        builder.start_record(Opcode.MESSAGE_INDEX)
+        builder.write2(cid)
+        builder.write4(pairs.nbytes)
+        builder.write(np.ascontiguousarray(pairs, dtype="<u8").tobytes())
+        builder.finish_record()  # type: ignore[no-untyped-call]  # unannotated in mcap
+    return bytes(builder.end()), offsets  # type: ignore[no-untyped-call]
+
+
+# --------------------------------------------------------------------------- the recorder's Message records
+def record_view(buf: NDArray[np.uint8], size: int) -> NDArray[np.void]:
+    """A view of buf whose items are ``size``-byte records starting at every byte (stride 1).
+
+    Indexing it with byte offsets gathers records (one memcpy each), and assigning to it scatters
+    them, with one numpy call and no per-byte index arrays.
+    """
+    void = np.dtype((np.void, size))
+    return np.ndarray(shape=(max(buf.size - size + 1, 0),), dtype=void, buffer=buf, strides=(1,))
+
+
+def field_view(recs: NDArray[np.void], position: int, dtype: np.dtype[Any]) -> NDArray[Any]:
+    """One fixed-position field of contiguous records: a strided view (no copy)."""
+    size = recs.dtype.itemsize
+    inner = (dtype.base.itemsize,) if dtype.shape else ()
+    return np.ndarray(
+        shape=(recs.size, *dtype.shape), dtype=dtype.base, buffer=recs, offset=position, strides=(size, *inner)
+    )
+
+
+@dataclass(frozen=True)
+class MessageLayout:
+    """One channel's Message records as the recorder writes them, for state dimension d, control q.
+
+    Every record of the channel has the same length and the same bytes but its values:
+    ``dtype`` names the :data:`MESSAGE_HEADER` fields and then the payload's
+    (:func:`.schema.payload_layout`), ``template`` is a record with every value zero.
+
+    Attributes
+    ----------
+    topic : str
+    channel_id : int
+    dtype : numpy.dtype
+        Packed structured dtype of the whole record.
+    template : (size,) uint8
+        The constant bytes: opcode, record length, channel id, the payload's tags and lengths.
+    fields : tuple of (name, byte position, dtype)
+        The contract's fields, integers as ``<i8`` (the recorder writes non-negative int64 only).
+    """
+
+    topic: str
+    channel_id: int
+    dtype: np.dtype[np.void]
+    template: NDArray[np.uint8]
+    fields: tuple[tuple[str, int, np.dtype[Any]], ...]
+
+    @property
+    def size(self) -> int:
+        return int(self.dtype.itemsize)
+
+    @property
+    def head8(self) -> int:
+        """Bytes 0..7 as ``<u8``: the opcode and the low 7 bytes of the record length."""
+        return int(Opcode.MESSAGE) | ((self.size - RECORD_HEADER_SIZE) << 8)
+
+    @property
+    def head4(self) -> int:
+        """Bytes 7..10 as ``<u4``: the length's top 2 bytes (0) and the channel id."""
+        return self.channel_id << 16
+
+    def records(self, n: int) -> NDArray[np.void]:
+        """n records holding the constant bytes, ready for their value columns."""
+        out = np.empty(n, dtype=self.dtype)
+        out.view(np.uint8).reshape(n, self.size)[...] = self.template
+        return out
+
+    def holds(self, recs: NDArray[np.void]) -> bool:
+        """Whether every record (viewed as this layout's size) is a Message of this channel and length."""
+        return bool(
+            np.all(field_view(recs, 0, np.dtype("<u8")) == self.head8)
+            and np.all(field_view(recs, 7, np.dtype("<u4")) == self.head4)
+        )
+
+    def columns(self, recs: NDArray[np.void]) -> dict[str, NDArray[Any]]:
+        """The contract's fields of the records, as contiguous copies (they do not pin the records)."""
+        return {name: field_view(recs, pos, dtype).copy() for name, pos, dtype in self.fields}
+
+
+@cache
+def message_layout(topic: str, channel_id: int, d: int, q: int) -> MessageLayout:
+    """The :class:`MessageLayout` of a contract topic on a channel, for dimensions d and q."""
+    payload, payload_template = sc.payload_layout(topic, d, q)
+    payload_fields = payload.fields
+    assert payload_fields is not None
+    names = list(MESSAGE_HEADER.names or ()) + list(payload.names or ())
+    formats = [MESSAGE_HEADER[n] for n in MESSAGE_HEADER.names or ()] + [payload[n] for n in payload.names or ()]
+    dtype = np.dtype({"names": names, "formats": formats})  # packed: no alignment padding
+    assert dtype.itemsize == MESSAGE_HEADER_SIZE + payload.itemsize
+    head = np.zeros(1, dtype=MESSAGE_HEADER)
+    head["opcode"] = Opcode.MESSAGE
+    head["record_length"] = dtype.itemsize - RECORD_HEADER_SIZE  # everything after opcode and length
+    head["channel_id"] = channel_id
+    template = np.concatenate([head.view(np.uint8), payload_template])
+    template.flags.writeable = False  # shared by every recorder and reader of these dimensions
+    fields = []
+    for f in sc.TOPIC_SCHEMAS[topic].fields:
+        field_dtype, position = payload_fields[f.name][:2]
+        fields.append((f.name, MESSAGE_HEADER_SIZE + position, field_dtype if f.repeated else np.dtype("<i8")))
+    return MessageLayout(topic, channel_id, dtype, template, tuple(fields))
+
+
+__all__ = [
+    "FOOTER_RECORD_SIZE",
+    "MAGIC",
+    "MESSAGE_HEADER",
+    "MESSAGE_HEADER_SIZE",
+    "MESSAGE_MIN_BODY",
+    "RECORD_HEADER_SIZE",
+    "ChunkHeader",
+    "Malformed",
+    "MessageLayout",
+    "RecordBody",
+    "field_view",
+    "message_index_head",
+    "message_index_records",
+    "message_layout",
+    "metadata_name",
+    "opcode_name",
+    "parse",
+    "parse_channel",
+    "parse_metadata",
+    "read_chunk_header",
+    "record_bytes",
+    "record_view",
+]
