@@ -263,8 +263,8 @@ def test_renewal_estimate_over_whole_periods_of_a_cyclic_trace_is_the_pair_law_t
 
 
 def test_wifi_trace_theory_is_the_replays_and_its_optimum_beats_the_iid_optimum():
-    """DESIGN's check: zero-wait 3.14582 on the cyclic pair law (2.95832 i.i.d.); the i.i.d.-optimal
-    table loses to the pair-law optimum on the trace."""
+    """docs/theory.md §Delays with memory: zero-wait 3.14582 on the cyclic pair law (2.95832 i.i.d.); the
+    i.i.d.-optimal table loses to the pair-law optimum on the trace."""
     base = {"A": 0.9, "sigma": 1.0, "K": 0}
     pair = RunConfig.build({**base, "channel": f"trace:path={WIFI}", "policy": "zero-wait"})
     iid = RunConfig.build({**base, "channel": f"empirical:path={WIFI}", "policy": "zero-wait"})
