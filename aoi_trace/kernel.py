@@ -133,7 +133,7 @@ _Result = tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatA
 
 @functools.cache
 def _compiled() -> Callable[..., _Result]:
-    import numba
+    import numba  # imported here: 0.3-0.6 s, paid only by a process that simulates past INTERPRET_WORK
 
     try:
         return numba.njit(cache=True, nogil=True, boundscheck=False)(slot_loop)

@@ -57,7 +57,7 @@ def riccati(A: Matrix, B: Matrix, Q: Matrix, R: Matrix) -> Matrix:
     -------
     P : (d, d) array, symmetric PSD
     """
-    import scipy.linalg  # type: ignore[import-untyped]  # imported here: a quarter of a second at start-up
+    import scipy.linalg  # imported here: a quarter of a second at start-up
 
     try:
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)

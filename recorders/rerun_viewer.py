@@ -6,6 +6,7 @@ address only when the caller names one), waits for its ports, and stops the whol
 
 from __future__ import annotations
 
+import ctypes
 import importlib.util
 import os
 import shutil
@@ -77,8 +78,6 @@ def rerun_binary() -> str:
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
     """Linux: the viewer gets SIGTERM if aoi-trace dies, so a killed parent leaves no server behind."""
     if sys.platform.startswith("linux"):
-        import ctypes
-
         try:
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
         except OSError:
