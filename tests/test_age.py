@@ -580,3 +580,44 @@ def test_trace_and_empirical_channels_take_the_topic_delays(tmp_path: Path, caps
     assert code == 0 and json.loads(out)["mean_y"] == pytest.approx(float(expected.mean()), rel=1e-9)
     with pytest.raises(ConfigError, match="needs slot_ns"):
         parse_channel(f"trace:path={path},topic=/reading", log_delays=logged_transmissions)
+
+
+# --------------------------------------------------------------------------- Rerun
+def test_view_age_sends_the_exact_sawtooth_and_the_receptions(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    n = 400
+    g, r = periodic(n, 10 * MS, known_delays(n, seed=8))  # delays of 1..40 ms: out of order receptions
+    String = STORE.types["std_msgs/msg/String"]
+    rows = rows_of(g, r) + [("/chatter", "std_msgs/msg/String", T0, string(String(data="no stamp")))]
+    bag = write_bag(tmp_path / "bag", rows)
+    out_rrd = tmp_path / "age.rrd"
+    code, out, err = cli(capsys, "view", str(bag), "--age", "--save", str(out_rrd), "--max-points", "0")
+    assert code == 0 and out.startswith(f"wrote {out_rrd}: the AoI of 1 topic") and "Traceback" not in err
+    series: dict[str, tuple[list[NDArray[np.int64]], list[NDArray[np.float64]]]] = {}
+    docs: list[str] = []
+    for chunk in RrdReader(out_rrd).stream():
+        rb = chunk.to_record_batch()
+        if chunk.is_static:
+            if "TextDocument:text" in rb.schema.names:
+                docs.extend(str(x[0] if isinstance(x, list) else x) for x in rb.column("TextDocument:text").to_pylist())
+        elif "Scalars:scalars" in rb.schema.names:
+            t, v = series.setdefault(chunk.entity_path, ([], []))
+            t.append(np.asarray(rb.column("log_time").cast(pa.int64())))
+            v.append(np.asarray(rb.column("Scalars:scalars").flatten()))
+    assert set(series) == {"/age/reading/aoi", "/age/reading/receptions"}
+    t = np.concatenate(series["/age/reading/aoi"][0])
+    v = np.concatenate(series["/age/reading/aoi"][1])
+    truth = np.array([int(x) - int(g[r <= x].max()) for x in t]) / 1e9  # Δ(t) = t − max{g : r ≤ t}
+    assert np.max(np.abs(v - truth)) <= 1.01e-9  # the vertex just before a drop sits 1 ns early
+    mt = np.concatenate(series["/age/reading/receptions"][0])
+    mv = np.concatenate(series["/age/reading/receptions"][1])
+    np.testing.assert_array_equal(np.sort(mt), np.sort(r))
+    np.testing.assert_allclose(np.sort(mv), np.sort((r - g) / 1e9), rtol=1e-12)
+    (doc,) = docs
+    assert "/reading" in doc and "mean AoI" in doc and "mean peak AoI" in doc
+    code, _, err = cli(capsys, "view", str(bag), "--age", "--topic", "/chatter", "--save", str(tmp_path / "x.rrd"))
+    assert code == 2 and "no topic of" in err and "has a stamp" in err

@@ -20,9 +20,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.analysis.age import Age, age, ef_delta, slotted_events
+from aoi_trace.commands.view import open_recording, target_of
 from aoi_trace.config import parse_matrix
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import FTable, System
+from aoi_trace.recorders import DEFAULT_MAX_POINTS
+from aoi_trace.recorders.rerun_age import AgeSeries, age_blueprint, send_age
+from aoi_trace.recorders.rerun_viewer import LOCALHOST, ServedViewer
 from aoi_trace.recorders.stamps import Recording, TopicStamps, read_stamps
 
 CSV_COLUMNS = (
@@ -254,4 +258,131 @@ def run(
     )
 
 
-__all__ = ["AgeResult", "Plant", "TopicAge", "run", "topic_age"]
+def figures_markdown(t: TopicAge, plant: Plant | None) -> str:
+    """The figures of one topic, as the Markdown beside its view."""
+    a = t.age
+    lines = [f"### {t.topic}", "", f"`{t.schema}` ({t.encoding}), {t.messages:,} messages, stamp `{t.stamp}`", ""]
+    if a is not None:
+        d = a.delays
+        lines += [
+            "| | |",
+            "|---|---|",
+            f"| mean delay | {_dur(d.mean_s)} |",
+            f"| min / max delay | {_dur(d.min_s)} / {_dur(d.max_s)} |",
+            *(f"| {k} delay | {_dur(v)} |" for k, v in d.quantiles_s.items()),
+            f"| mean AoI | {'–' if a.mean_aoi_s is None else _dur(a.mean_aoi_s)} |",
+            f"| mean peak AoI | {'–' if a.mean_peak_aoi_s is None else _dur(a.mean_peak_aoi_s)} ({a.peaks:,} peaks) |",
+            f"| mean inter-reception | {'–' if a.inter_reception.mean_s is None else _dur(a.inter_reception.mean_s)} |",
+            f"| negative delays | {d.negative:,} |",
+            f"| out of order | {a.out_of_order:,} |",
+        ]
+        if plant is not None and t.ef_delta is not None:
+            lines.append(f"| E[f(Δ)] ({plant.describe()}) | {t.ef_delta:.6g} |")
+        lines += ["", *(f"> {w}" for w in a.warnings)]
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True, kw_only=True)
+class AgeView:
+    """What ``aoi-trace view --age`` sent, and where (``viewer``: the served viewer, until :meth:`wait`)."""
+
+    target: str
+    path: Path | None
+    url: str | None
+    topics: tuple[str, ...]
+    rows: dict[str, int]
+    source: str
+    bind: str = LOCALHOST
+    warnings: tuple[str, ...] = ()
+    viewer: ServedViewer | None = field(default=None, repr=False, compare=False)
+    note: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "target": self.target,
+            "rrd": None if self.path is None else str(self.path),
+            "url": self.url,
+            "topics": list(self.topics),
+            "rows": self.rows,
+            "warnings": list(self.warnings),
+        }
+
+    def text(self) -> str:
+        n = len(self.topics)
+        what = f"the AoI of {n} topic{'s' * (n != 1)} of {self.source} ({', '.join(self.topics)})"
+        what += f", {sum(self.rows.values()):,} points"
+        if self.target == "save":
+            assert self.path is not None
+            return f"wrote {self.path}: {what}; open it with: rerun {self.path}"
+        if self.target == "serve":
+            return f"serving {what}\nopen {self.url}\n(web viewer and gRPC on {self.bind}; Ctrl-C stops)"
+        if self.target == "spawn":
+            return f"sent {what} to the native viewer"
+        return f"sent {what} to {self.url}"
+
+    def wait(self) -> None:
+        """A served viewer: serve until Ctrl-C or SIGTERM, then stop it. Other targets: return at once."""
+        if self.viewer is not None:
+            try:
+                self.viewer.wait()
+            finally:
+                self.viewer.stop()
+
+
+def view(
+    file: str | Path,
+    *,
+    topics: Sequence[str] | None = None,
+    stamp: str | None = None,
+    save: str | None = None,
+    spawn: bool = False,
+    serve: bool = False,
+    connect: str | None = None,
+    max_points: int | None = None,
+    bind: str = LOCALHOST,
+    grpc_port: int = 0,
+    web_port: int = 0,
+    force: bool = False,
+) -> AgeView:
+    """``aoi-trace view LOG.mcap --age``: each stamped topic's AoI saw-tooth in Rerun, the figures beside it."""
+    target = target_of(
+        file, save=save, spawn=spawn, serve=serve, connect=connect, bind=bind, grpc_port=grpc_port,
+        web_port=web_port, force=force,
+    )  # fmt: skip
+    res = run([file], topics=topics, stamp=stamp)
+    shown = [t for t in res.topics if t.age is not None]
+    if not shown:
+        reasons = "; ".join(f"{t.topic}: {t.reason}" for t in res.topics) or "it has no topics"
+        raise ConfigError(f"no topic of {file} has a stamp to view ({reasons}); name the field with --stamp")
+    rec_topics = {t.topic: t for t in (res.recording.topics if res.recording is not None else ())}
+    series = [
+        AgeSeries(
+            topic=t.topic,
+            generation_ns=rec_topics[t.topic].generation_ns,
+            reception_ns=rec_topics[t.topic].reception_ns,
+            figures=figures_markdown(t, res.plant),
+        )
+        for t in shown
+    ]
+    rec, viewer, url = open_recording(target, age_blueprint([s.topic for s in series]))
+    try:
+        rows = send_age(rec, series, max_points=DEFAULT_MAX_POINTS if max_points is None else max_points)
+        rec.flush(timeout_sec=120.0)
+        rec.disconnect()
+        if target.kind == "save" and target.path is not None:
+            target.path.with_name(target.path.name + ".partial").replace(target.path)
+    except BaseException:
+        rec.disconnect()
+        if viewer is not None:
+            viewer.stop()
+        if target.kind == "save" and target.path is not None:
+            target.path.with_name(target.path.name + ".partial").unlink(missing_ok=True)
+        raise
+    return AgeView(
+        target=target.kind, path=target.path if target.kind == "save" else None, url=url,
+        topics=tuple(s.topic for s in series), rows=rows, source=str(file), bind=target.bind,
+        warnings=res.warnings, viewer=viewer,
+    )  # fmt: skip
+
+
+__all__ = ["AgeResult", "AgeView", "Plant", "TopicAge", "figures_markdown", "run", "topic_age", "view"]

@@ -135,7 +135,26 @@ def run_demo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def run_view_age(args: argparse.Namespace) -> int:
+    with sigterm_as_interrupt():  # SIGTERM cleans up as Ctrl-C does: no .partial, no viewer left running
+        res = age.view(
+            args.file, topics=args.topic, stamp=args.stamp, save=args.save, spawn=args.spawn, serve=args.serve,
+            connect=args.connect, max_points=args.max_points, bind=args.bind, grpc_port=args.grpc_port,
+            web_port=args.web_port, force=args.force,
+        )  # fmt: skip
+        for w in res.warnings:
+            _warn(w)
+        if args.json:
+            _json(res.to_json())
+        else:
+            print(res.text(), flush=True)  # a script waits for a served viewer's URL
+        res.wait()
+    return EXIT_OK
+
+
 def run_view(args: argparse.Namespace) -> int:
+    if args.age:
+        return run_view_age(args)
     with sigterm_as_interrupt():  # SIGTERM cleans up as Ctrl-C does: no .partial, no viewer left running
         res = view.run(
             args.file,

@@ -283,6 +283,14 @@ def add_view(sub: Subparsers) -> None:
     p.add_argument("--web-port", type=_port, default=0, metavar="PORT", help="with --serve: web port (default: free)")
     p.add_argument("--force", action="store_true", help="overwrite an existing .rrd")
     p.add_argument("--json", action="store_true", help="print what was sent as one JSON object")
+    p.add_argument(
+        "--age",
+        action="store_true",
+        help="any MCAP log (a ROS 2 bag): each stamped topic's AoI saw-tooth with its receptions as markers, on the "
+        "log_time timeline, one view per topic, the figures of `aoi-trace age` beside it",
+    )
+    p.add_argument("--topic", action="append", metavar="T", help="with --age: a topic to show (repeat; default all)")
+    p.add_argument("--stamp", metavar="FIELD", help="with --age: the stamp field (default header.stamp or stamp)")
     p.set_defaults(command="view")
 
 

@@ -178,6 +178,36 @@ def _check_rrd_output(path: Path, *, force: bool) -> None:
         raise RecordError(f"{path} already exists; use --force to overwrite it")
 
 
+def open_recording(target: Target, blueprint: Any) -> tuple[Any, ServedViewer | None, str | None]:
+    """A Rerun recording stream sent to ``target``: (stream, the served viewer or None, its URL or None).
+
+    ``save`` writes ``PATH.partial`` (rename it when complete); ``blueprint`` is the default layout.
+    """
+    import rerun as rr  # imported here: rerun takes seconds to import, and only a view needs it
+
+    rec = rr.RecordingStream(APPLICATION_ID)
+    viewer: ServedViewer | None = None
+    url: str | None = None
+    if target.kind == "save":
+        assert target.path is not None
+        _check_rrd_output(target.path, force=target.force)
+        rec.save(_partial(target.path), default_blueprint=blueprint)
+    elif target.kind == "spawn":
+        rr.spawn(recording=rec, executable_path=rerun_binary(), default_blueprint=blueprint)
+    elif target.kind == "serve":
+        viewer = ServedViewer(bind=target.bind, grpc_port=target.grpc_port, web_port=target.web_port)
+        url = viewer.url
+        rec.connect_grpc(viewer.grpc_url, default_blueprint=blueprint)
+    else:
+        url = parse_connect_url(target.url or "")
+        parts = urlsplit(url)
+        port = parts.port or (443 if parts.scheme in ("rerun", "rerun+https") else 80)
+        if not reachable(parts.hostname or LOCALHOST, port):
+            raise ViewerError(f"no Rerun viewer is listening at {url} (start one with `rerun`, or use --spawn)")
+        rec.connect_grpc(url, default_blueprint=blueprint)
+    return rec, viewer, url
+
+
 class ViewSession:
     """One recording on its way to a target: feed blocks with :meth:`add`, then :meth:`finish`.
 
@@ -206,32 +236,9 @@ class ViewSession:
         max_points: int | None,
         source: str,
     ) -> None:
-        import rerun as rr  # imported here: rerun takes seconds to import, and only a view needs it
-
         self.target, self.max_points = target, max_points
-        self.viewer: ServedViewer | None = None
-        self.url: str | None = None
         self._closed = False
-        self.rec = rr.RecordingStream(APPLICATION_ID)
-        blueprint = default_blueprint()
-        if target.kind == "save":
-            assert target.path is not None
-            _check_rrd_output(target.path, force=target.force)
-            self.rec.save(_partial(target.path), default_blueprint=blueprint)
-        elif target.kind == "spawn":
-            rr.spawn(recording=self.rec, executable_path=rerun_binary(), default_blueprint=blueprint)
-        elif target.kind == "serve":
-            self.viewer = ServedViewer(bind=target.bind, grpc_port=target.grpc_port, web_port=target.web_port)
-            self.url = self.viewer.url
-            self.rec.connect_grpc(self.viewer.grpc_url, default_blueprint=blueprint)
-        else:
-            url = parse_connect_url(target.url or "")
-            parts = urlsplit(url)
-            port = parts.port or (443 if parts.scheme in ("rerun", "rerun+https") else 80)
-            if not reachable(parts.hostname or LOCALHOST, port):
-                raise ViewerError(f"no Rerun viewer is listening at {url} (start one with `rerun`, or use --spawn)")
-            self.url = url
-            self.rec.connect_grpc(url, default_blueprint=blueprint)
+        self.rec, self.viewer, self.url = open_recording(target, default_blueprint())
         try:
             ef_theory, ed_theory, note = theory_of(config)
             lq_theory, lq_note = lq_theory_of(config)
@@ -426,6 +433,36 @@ def _size(path: Path) -> str:
     return f"{n / 1e6:.1f} MB" if n >= 1e5 else f"{n / 1e3:.1f} kB"
 
 
+def target_of(
+    file: str | Path,
+    *,
+    save: str | None = None,
+    spawn: bool = False,
+    serve: bool = False,
+    connect: str | None = None,
+    bind: str = LOCALHOST,
+    grpc_port: int = 0,
+    web_port: int = 0,
+    force: bool = False,
+) -> Target:
+    """The target the view flags name (none: see :func:`default_target`)."""
+    if save is not None:
+        target = Target(kind="save", path=Path(save), force=force)
+    elif spawn:
+        if not has_display():
+            raise ViewerError("--spawn needs a display (DISPLAY or WAYLAND_DISPLAY); use --serve or --save here")
+        target = Target(kind="spawn")
+    elif serve:
+        target = Target(kind="serve", bind=bind, grpc_port=grpc_port, web_port=web_port)
+    elif connect is not None:
+        target = Target(kind="connect", url=parse_connect_url(connect))
+    else:
+        target = default_target(file, force=force)
+    if target.kind != "serve" and (bind != LOCALHOST or grpc_port or web_port):
+        raise ConfigError("--bind, --grpc-port and --web-port only apply with --serve")
+    return target
+
+
 def run(
     file: str | Path,
     *,
@@ -446,20 +483,10 @@ def run(
     Call :func:`serve_until_stopped` with the result after printing it: a served viewer serves until Ctrl-C.
     """
     window = parse_slots(slots)
-    if save is not None:
-        target = Target(kind="save", path=Path(save), force=force)
-    elif spawn:
-        if not has_display():
-            raise ViewerError("--spawn needs a display (DISPLAY or WAYLAND_DISPLAY); use --serve or --save here")
-        target = Target(kind="spawn")
-    elif serve:
-        target = Target(kind="serve", bind=bind, grpc_port=grpc_port, web_port=web_port)
-    elif connect is not None:
-        target = Target(kind="connect", url=parse_connect_url(connect))
-    else:
-        target = default_target(file, force=force)
-    if target.kind != "serve" and (bind != LOCALHOST or grpc_port or web_port):
-        raise ConfigError("--bind, --grpc-port and --web-port only apply with --serve")
+    target = target_of(
+        file, save=save, spawn=spawn, serve=serve, connect=connect, bind=bind, grpc_port=grpc_port,
+        web_port=web_port, force=force,
+    )  # fmt: skip
     points = DEFAULT_MAX_POINTS if max_points is None else max_points
     result, _ = view_log(file, target, slots=window, max_points=points, progress=progress)
     return replace(result, bind=target.bind, named=save is not None)
@@ -480,10 +507,12 @@ __all__ = [
     "default_target",
     "has_display",
     "live_view",
+    "open_recording",
     "parse_slots",
     "rerun_binary",
     "run",
     "save_rrd",
     "serve_until_stopped",
+    "target_of",
     "view_log",
 ]
