@@ -9,18 +9,30 @@ the cost recomputed from MCAP logs.
 from __future__ import annotations
 
 import itertools
+import json
 import math
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from numpy.typing import NDArray
+from test_mcap_reader import CASES
+from test_view import read_rrd
 
+from aoi_trace.analysis.report import analyze_log
 from aoi_trace.channels import parse_channel
+from aoi_trace.commands.cli import main
+from aoi_trace.commands.record import record
+from aoi_trace.commands.replay import replay_log
+from aoi_trace.commands.view import save_rrd
 from aoi_trace.config import RunConfig
 from aoi_trace.control import cost_renewal, lq_cost, parse_objective
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System, f_table
 from aoi_trace.policies import zero_wait
+from aoi_trace.recorders import rerun_sink as rs
+from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.theory import ef_delta, renewal
 
 Matrix = NDArray[np.float64]
@@ -66,7 +78,12 @@ class PairSum:
         P = riccati_by_iteration(system.A, system.B, np.asarray(system.Q), R)
         W = system.K.T @ (R + system.B.T @ P @ system.B) @ system.K
         self.offset = float(np.trace(P @ system.Sigma))
-        self.f = [f_w_by_powers(system.A, system.Sigma, W, j) for j in range(2 * max(support) + max_wait + 1)]
+        # f_W(j) = Σ_{i<j} tr(A^iᵀ W A^i Σ): the terms by explicit products A^i, then their running sums
+        terms, power = [], np.eye(system.d)
+        for _ in range(2 * max(support) + max_wait):
+            terms.append(float(np.trace(power.T @ W @ power @ system.Sigma)))
+            power = power @ system.A
+        self.f = [0.0, *itertools.accumulate(terms)]
         self.pairs = [
             (y, py, z, pz) for y, py in zip(support, prob, strict=True) for z, pz in zip(support, prob, strict=True)
         ]
@@ -193,3 +210,146 @@ def test_objective_control_without_lqr_weights_is_a_config_error() -> None:
         RunConfig.build({"A": 0.9, "K": 0.5, "policy": "optimal", "objective": "control"})
     with pytest.raises(ConfigError, match="objective must be one of error, control"):
         parse_objective("cost")
+
+
+# --------------------------------------------------------------------------- the logs
+def cost_of_log(path: Path, Q: Matrix, R: Matrix) -> float:
+    """The time average of x'Qx + u'Ru recomputed from the log's slot table (pandas), not from the metrics."""
+    with open_log(path) as log:
+        slots = log.to_pandas()["slots"]
+    x = slots[sorted(c for c in slots.columns if c.startswith("x_") and not c.startswith("x_hat"))].to_numpy()
+    u = slots[sorted(c for c in slots.columns if c.startswith("u_"))].to_numpy()
+    return float(np.mean(np.einsum("ij,jk,ik->i", x, Q, x) + np.einsum("ij,jk,ik->i", u, R, u)))
+
+
+@pytest.mark.parametrize(
+    ("values", "slots", "seed"),
+    [
+        ({"A": 0.9, "channel": "geometric:p=0.2", "policy": "zero-wait"}, 400_000, 3),
+        ({**D2, "channel": "geometric:p=0.2", "policy": "optimal", "objective": "control", "max_wait": 50}, 400_000, 5),
+    ],
+    ids=["d1", "d2-cost-optimal"],
+)
+def test_decomposition_on_logs_cost_interval_covers_the_theory(
+    tmp_path: Path, values: dict[str, Any], slots: int, seed: int
+) -> None:
+    cfg = RunConfig.build(values)
+    out = tmp_path / "run.mcap"
+    record(cfg, out=out, slots=slots, seed=seed, with_noise=False)
+    row = analyze_log(out)
+    # the theory, independently: the pair sum over the (truncated) geometric law, P by iteration
+    support = list(range(1, 160))
+    prob = [0.2 * 0.8 ** (y - 1) for y in support]
+    waits = {y: int(cfg.policy.waits[min(y, cfg.policy.waits.size - 1)]) for y in support}
+    want = PairSum(cfg.system, support, prob, cfg.max_wait).cost(waits)
+    assert row.lq_cost_theory == pytest.approx(want, rel=1e-8)
+    assert row.lq_cost is not None and row.lq_cost_from_aoi is not None
+    assert row.lq_cost.ci95_low is not None and row.lq_cost.ci95_high is not None
+    assert row.lq_cost.ci95_low <= want <= row.lq_cost.ci95_high
+    assert row.lq_cost_from_aoi.ci95_low is not None and row.lq_cost_from_aoi.ci95_high is not None
+    assert row.lq_cost_from_aoi.ci95_low <= want <= row.lq_cost_from_aoi.ci95_high
+    assert row.lq_cost_consistent is True
+    assert row.lq_cost.mean == pytest.approx(cost_of_log(out, np.asarray(cfg.system.Q), np.asarray(cfg.system.R)))
+    with open_log(out) as log:  # the log says which cost its controller minimizes
+        assert log.config is not None
+        np.testing.assert_array_equal(log.config["Q"], np.atleast_2d(cfg.system.Q))
+        assert log.config["objective"] == values.get("objective", "error")
+    keys = row.to_json()
+    assert set(keys["lq_cost"]) == {"mean", "ci95_low", "ci95_high"}
+    assert {"lq_cost_theory", "lq_cost_consistent"} <= set(keys)
+
+
+def test_issue_check_on_a_2e6_slot_log(tmp_path: Path) -> None:
+    """The issue's figure: 2·10⁶ slots (seed 3) give 4.2781 against the exact 4.2749."""
+    cfg = RunConfig.build({"A": 0.9, "channel": "geometric:p=0.2", "policy": "zero-wait"})
+    out = tmp_path / "issue.mcap"
+    record(cfg, out=out, slots=2_000_000, seed=3, with_noise=False)
+    row = analyze_log(out)
+    assert row.lq_cost is not None and row.lq_cost.mean is not None
+    assert round(row.lq_cost.mean, 4) == 4.2781 and row.lq_cost_theory is not None
+    assert round(row.lq_cost_theory, 4) == 4.2749 and row.lq_cost_consistent is True
+
+
+def test_log_without_q_r_has_no_cost_and_says_why(tmp_path: Path) -> None:
+    cfg = RunConfig.build({"A": 0.9, "K": 0.5, "channel": "geometric:p=0.2"})
+    out = tmp_path / "k.mcap"
+    record(cfg, out=out, slots=20_000, seed=1)
+    row = analyze_log(out)
+    assert row.lq_cost is None and row.lq_cost_theory is None and row.lq_cost_consistent is None
+    assert row.ef_delta_theory is not None  # the rest of the theory is there
+    assert any("no LQR weights Q and R" in w for w in row.warnings)
+
+
+def test_log_whose_k_is_not_the_lqr_gain_of_its_q_r_has_a_cost_but_no_theory(tmp_path: Path) -> None:
+    cfg = RunConfig.build({"A": 0.9, "channel": "geometric:p=0.2"})
+    out = tmp_path / "edited.mcap"
+    record(cfg, out=out, slots=20_000, seed=1, config_extra={"Q": [[5.0]]})  # K is the gain of Q = 1, not 5
+    row = analyze_log(out)
+    assert row.lq_cost is not None and row.lq_cost.mean == pytest.approx(cost_of_log(out, np.eye(1) * 5, np.eye(1)))
+    assert row.lq_cost_theory is None and row.lq_cost_from_aoi is None and row.lq_cost_consistent is None
+    assert any("not the LQR gain of the logged Q and R" in w for w in row.warnings)
+
+
+def test_replay_of_a_cost_optimal_log_reproduces_it_and_keeps_q_r(tmp_path: Path) -> None:
+    values = {**D2, "channel": "geometric:p=0.2", "policy": "optimal", "objective": "control", "max_wait": 50}
+    src, out = tmp_path / "src.mcap", tmp_path / "replay.mcap"
+    record(RunConfig.build(values), out=src, slots=30_000, seed=2)
+    replay_log(src, out=out)
+    with open_log(src) as a, open_log(out) as b:
+        assert b.config is not None and a.config is not None
+        assert b.config["objective"] == "control" and b.config["Q"] == a.config["Q"]
+        for x, y in zip(a.blocks(), b.blocks(), strict=True):
+            np.testing.assert_array_equal(x.x, y.x)
+            np.testing.assert_array_equal(x.u, y.u)
+
+
+# --------------------------------------------------------------------------- the commands
+def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_cli_objective_control_with_k_is_one_sentence_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    for command in ("theory", "policy"):
+        code, out, err = run_cli(capsys, command, "--A", "0.9", "--K", "0.5", "--objective", "control")
+        assert code == 2 and out == ""
+        assert err.count("\n") == 1 and "K was given" in err and "Traceback" not in err
+
+
+def test_cli_theory_control_prints_the_cost_and_error_is_unchanged(capsys: pytest.CaptureFixture[str]) -> None:
+    flags = ("--A", "0.9", "--channel", "geometric:p=0.2")
+    code, out, _ = run_cli(capsys, "theory", *flags, "--objective", "control", "--json")
+    rep = json.loads(out)
+    assert code == 0 and round(rep["lq_cost"], 4) == 4.2749 and rep["objective"] == "control"
+    assert rep["ef_delta"] == pytest.approx(3.88688, abs=1e-5)
+    _, plain, _ = run_cli(capsys, "theory", *flags, "--json")
+    _, error, _ = run_cli(capsys, "theory", *flags, "--objective", "error", "--json")
+    assert plain == error and "lq_cost" not in json.loads(plain)
+    _, text, _ = run_cli(capsys, "theory", *flags, "--objective", "control")
+    assert "cost      4.274909259" in text
+
+
+def test_cli_policy_optimal_control_is_the_cost_optimal_table(capsys: pytest.CaptureFixture[str]) -> None:
+    flags = ["--A", D2["A"], "--B", D2["B"], "--sigma", D2["sigma"], "--Q", D2["Q"], "--channel", SMALL_CHANNEL]
+    flags += ["--max-wait", "6", "--policy", "optimal", "--json"]
+    _, error, _ = run_cli(capsys, "policy", *flags)
+    _, control, _ = run_cli(capsys, "policy", *flags, "--objective", "control")
+    g_error = dict(map(tuple, json.loads(error)["waits"]))
+    g_control = dict(map(tuple, json.loads(control)["waits"]))
+    assert (g_error[1], g_error[2], g_error[4]) == (0, 0, 0)
+    assert (g_control[1], g_control[2], g_control[4]) == (1, 0, 0)  # the brute-force optimum above
+
+
+def test_rerun_view_draws_the_cost_average_and_its_theory_line(tmp_path: Path) -> None:
+    sample = Path(__file__).resolve().parent.parent / "sample_logs" / "d2_optimal.mcap"
+    series, static = read_rrd(save_rrd(sample, tmp_path / "d2.rrd", max_points=0))
+    with open_log(sample) as log:
+        slots = log.to_pandas()["slots"]
+    x, u = slots[["x_0", "x_1"]].to_numpy(), slots[["u_0"]].to_numpy()
+    cost = np.einsum("ij,ij->i", x, x) + u[:, 0] ** 2  # Q = I, R = 1: the sample's LQR weights
+    np.testing.assert_allclose(series[rs.ENTITY_COST_AVG]["value"], np.cumsum(cost) / np.arange(1, cost.size + 1))
+    cfg = RunConfig.build(CASES[2])  # the flags the sample was recorded with
+    want = lq_cost(cfg.system, cost_renewal(cfg.system, cfg.channel, cfg.max_wait), cfg.policy.waits)
+    np.testing.assert_allclose(series[rs.ENTITY_COST_THEORY]["value"], [want, want], rtol=1e-12)
+    assert f"{want:.10g}" in static[rs.ENTITY_CONFIG][0]["TextDocument:text"][0]
