@@ -297,11 +297,16 @@ def test_trace_channel_replays_the_file_in_order_and_cycles_with_a_warning() -> 
     np.testing.assert_array_equal(ch.sample(np.random.default_rng(123), 5), delays[:5])  # a new stream starts over
 
 
-def test_trace_channel_theory_is_that_of_the_empirical_distribution() -> None:
-    for policy in ("zero-wait", "meas", "optimal"):
-        a = theory({"A": 0.9, "channel": f"trace:path={WIFI}", "policy": policy})
-        b = theory({"A": 0.9, "channel": f"empirical:path={WIFI}", "policy": policy})
-        assert a == b
+def test_trace_channel_theory_is_its_pair_law_and_meas_its_marginal() -> None:
+    # issue 12: a trace's theory is that of its cyclic pairs (tests/test_pair_law.py), empirical: is i.i.d.;
+    # MEAS is defined on the marginal, the empirical distribution, for both
+    a = RunConfig.build({"A": 0.9, "channel": f"trace:path={WIFI}", "policy": "meas"})
+    b = RunConfig.build({"A": 0.9, "channel": f"empirical:path={WIFI}", "policy": "meas"})
+    assert a.policy.beta == b.policy.beta
+    np.testing.assert_array_equal(a.policy.waits, b.policy.waits)
+    pair = theory({"A": 0.9, "channel": f"trace:path={WIFI}", "policy": "zero-wait"})
+    iid = theory({"A": 0.9, "channel": f"empirical:path={WIFI}", "policy": "zero-wait"})
+    assert pair == pytest.approx(3.14582, abs=5e-6) and iid == pytest.approx(2.95832, abs=5e-6)
 
 
 def test_a_run_over_a_trace_takes_it_packet_by_packet_and_is_reproducible(tmp_path: Path) -> None:
