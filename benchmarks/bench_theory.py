@@ -1,28 +1,83 @@
-"""Theory speed: `optimal` on geometric:p=0.01 (a support of thousands of points).
+"""Theory speed: ``theory`` + the exact optimum, i.i.d. and under the pair law of delays with memory.
 
-Prints the vectorised Dinkelbach optimum's time next to one sweep of a plain Python loop over the
-(y, G) pairs (the baseline, measured in the same run), and the ratio. Run: make bench.
+Cases:
+
+- ``geometric:p=0.01``, A = 1 (a support of thousands of points): the vectorised Dinkelbach optimum
+  next to one sweep of a plain Python loop over the (y, G) pairs (the baseline, measured in the
+  same run), and the ratio;
+- issue 12's targets, each < 0.5 s: the two-state Markov channel of sample_logs/gilbert_elliott.toml
+  (geometric(0.8) and geometric(0.1) states, supports cut as everywhere), M = 200, and the
+  2,000-delay Wi-Fi trace (its cyclic pair law), A = 0.9. Each is timed from the channel string
+  (parse, pair law, renewal tables, optimum, E[f(Δ)] and E[Δ] of the optimum: what ``theory
+  --policy optimal`` computes), next to the same work for the i.i.d. channel of its marginal
+  (``iid:SPEC``, measured in the same run: the floor, what memory costs on top) and to one
+  Dinkelbach step over the pair law as a Python loop over (y, G, y') (the baseline).
+
+Run: make bench (or python benchmarks/bench_theory.py).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-from aoi_trace.channels import Geometric
+from aoi_trace.channels import Geometric, parse_channel
 from aoi_trace.model import System
 from aoi_trace.policies import optimal
-from aoi_trace.theory import ef_delta, renewal
+from aoi_trace.theory import Renewal, e_delta, ef_delta, renewal
+
+ROOT = Path(__file__).resolve().parent.parent
+TARGET_S = 0.5
+PAIR_CASES = (
+    ("Markov geometric(0.8)/geometric(0.1)", 1.0, f"markov:path={ROOT / 'sample_logs' / 'gilbert_elliott.toml'}"),
+    ("Wi-Fi trace, 2,000 delays", 0.9, f"trace:path={ROOT / 'sample_logs' / 'wifi_delays.txt'}"),
+)
 
 
-def best_of(fn, repeat=5):
+def best_of(fn: Callable[[], object], repeat: int = 5) -> float:
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
+
+
+def theory_and_optimum(system: System, spec: str, max_wait: int) -> tuple[Renewal, np.ndarray, float, float]:
+    """What ``theory --policy optimal`` computes, from the channel string (no cache: a new channel each time)."""
+    channel = parse_channel(spec)
+    terms = renewal(system, channel, max_wait)
+    waits = optimal(terms).waits
+    return terms, waits, ef_delta(terms, waits), e_delta(channel.pair_law(), waits)
+
+
+LOOP_ROWS = 24  # the Python baseline runs this many rows of y and is scaled to all of them
+
+
+def loop_step(terms: Renewal, lam: float) -> float:
+    """One Dinkelbach step over the pair law as a Python loop: for each y and G, Σ_y' P(y'|y) F(y+G+y').
+
+    Timed over ``LOOP_ROWS`` rows of y spread evenly over 0 .. N and scaled to all N + 1 (a few
+    seconds saved).
+    """
+    law, F = terms.law, terms.F_scaled.tolist()
+    comps = [(pmf.support.tolist(), pmf.prob.tolist()) for pmf in law.components]
+    ys = np.unique(np.linspace(0, terms.max_y, LOOP_ROWS).astype(np.int64)).tolist()
+    t0 = time.perf_counter()
+    for y in ys:
+        row = int(law.row_of[y])
+        entries = range(int(law.row_start[row]), int(law.row_start[row + 1]))
+        best = float("inf")
+        for g in range(terms.max_wait + 1):
+            h = 0.0
+            for e in entries:
+                support, prob = comps[int(law.comp[e])]
+                h += float(law.weight[e]) * sum(p * F[y + g + v] for v, p in zip(support, prob, strict=True))
+            best = min(best, h - lam * g)
+    return (time.perf_counter() - t0) * (terms.max_y + 1) / len(ys)
 
 
 def main() -> None:
@@ -32,17 +87,38 @@ def main() -> None:
     lam = ef_delta(terms, np.zeros(terms.max_y + 1, dtype=np.int64))
     H = terms.H_scaled.tolist()
 
-    def loop_one_sweep():  # one Dinkelbach step as a Python loop over (y, G)
+    def loop_one_sweep() -> None:  # one Dinkelbach step as a Python loop over (y, G)
         for y in range(terms.max_y + 1):
             best = float("inf")
             for g in range(max_wait + 1):
                 best = min(best, H[y + g] - lam * g)
 
     t_loop = best_of(loop_one_sweep, repeat=1)
-    print(f"support points: {terms.max_y}, max wait: {max_wait}")
-    print(f"optimal (renewal tables + all Dinkelbach steps): {t_full * 1e3:8.1f} ms")
-    print(f"one Dinkelbach step as a Python (y, G) loop:     {t_loop * 1e3:8.1f} ms")
-    print(f"ratio (loop step / whole vectorised optimum):    {t_loop / t_full:8.1f}x")
+    print(f"geometric:p=0.01, A = 1: support points {terms.max_y}, max wait {max_wait}")
+    print(f"  optimal (renewal tables + all Dinkelbach steps): {t_full * 1e3:8.1f} ms")
+    print(f"  one Dinkelbach step as a Python (y, G) loop:     {t_loop * 1e3:8.1f} ms")
+    print(f"  ratio (loop step / whole vectorised optimum):    {t_loop / t_full:8.1f}x")
+
+    for name, a, spec in PAIR_CASES:
+        system = System.build(A=a, sigma=1.0)
+        t_pair = best_of(lambda spec=spec, system=system: theory_and_optimum(system, spec, max_wait))
+        t_iid = best_of(lambda spec=spec, system=system: theory_and_optimum(system, f"iid:{spec}", max_wait))
+        terms, waits, ef, ed = theory_and_optimum(system, spec, max_wait)
+        iid_terms, iid_waits, iid_ef, _ = theory_and_optimum(system, f"iid:{spec}", max_wait)
+        zero = np.zeros(terms.max_y + 1, dtype=np.int64)
+        t_step = loop_step(terms, ef_delta(terms, zero))
+        verdict = "ok" if t_pair < TARGET_S else "SLOWER THAN THE TARGET"
+        print(f"{name}: {spec.split(':', 1)[0]}, A = {a:g}, max wait {max_wait}, support up to {terms.max_y}, "
+              f"{terms.law.comp.size} pair-law entries ({terms.law.kind})")  # fmt: skip
+        print(f"  theory + optimum, pair law:        {t_pair * 1e3:8.1f} ms   (target < {TARGET_S * 1e3:.0f} ms: "
+              f"{verdict})")  # fmt: skip
+        print(f"  the same, i.i.d. marginal (floor): {t_iid * 1e3:8.1f} ms   pair / i.i.d. {t_pair / t_iid:5.1f}x")
+        print(f"  one step as a Python (y, G, y') loop (baseline, scaled from {LOOP_ROWS} rows): "
+              f"{t_step * 1e3:8.1f} ms   "
+              f"{t_step / t_pair:5.0f}x the whole vectorised optimum")  # fmt: skip
+        print(f"  E[f(Δ)]: zero-wait {ef_delta(terms, zero):.6f} (i.i.d. theory {ef_delta(iid_terms, zero):.6f}), "
+              f"optimum {ef:.6f} (E[Δ] {ed:.4f}), the i.i.d.-optimal table {ef_delta(terms, iid_waits):.6f} "
+              f"(i.i.d. theory {iid_ef:.6f})")  # fmt: skip
 
 
 if __name__ == "__main__":
