@@ -1,0 +1,109 @@
+"""Write a realistic ROS 2 bag (rosbag2, MCAP storage, zstd) for the README's "Your own logs".
+
+usage: python scripts/make_ros2_bag.py OUT_DIR [--seconds S] [--seed N]
+
+A small robot, recorded over a Wi-Fi link, by rosbags' rosbag2 writer (the same library that
+``aoi-trace age`` decodes with):
+
+- ``/wheel/speed``: a custom type ``robot_msgs/msg/WheelSpeed`` (``std_msgs/Header header``,
+  ``float64 speed``), 100 Hz, sent over the Wi-Fi link: a packet-level Gilbert–Elliott channel,
+  delays of 2 ms plus an exponential 1 ms in the good state, 15–120 ms in bursts of the bad state;
+- ``/imu/data``: ``sensor_msgs/msg/Imu``, 200 Hz, on the robot's own computer (delays 0.2–1 ms);
+- ``/diagnostics/status``: ``std_msgs/msg/String``, 1 Hz, no stamp.
+
+The sender stamps ``header.stamp`` when it samples; the recorder's log time is the reception. The
+same seed gives the same messages and times (the file also names the rosbags version).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+T0 = 1_767_225_600_000_000_000  # 2026-01-01 00:00:00 UTC, ns
+WHEEL = "robot_msgs/msg/WheelSpeed"
+
+
+def wifi_delays(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Per-packet delays (ns) of a Gilbert–Elliott link: bursts of long delays."""
+    bad = np.zeros(n, dtype=bool)
+    state = False
+    for i in range(n):
+        state = rng.random() < (0.9 if state else 0.01)  # bad: stays with 0.9; good: enters with 0.01
+        bad[i] = state
+    good = 2_000_000 + rng.exponential(1_000_000, size=n)
+    burst = rng.uniform(15_000_000, 120_000_000, size=n)
+    return np.where(bad, burst, good).astype(np.int64)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("out", metavar="OUT_DIR", help="the bag directory to write (replaced if it exists)")
+    ap.add_argument("--seconds", type=int, default=60, help="recording length (default 60)")
+    ap.add_argument("--seed", type=int, default=2026, help="random seed (default 2026)")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    if out.exists():
+        shutil.rmtree(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg("std_msgs/Header header\nfloat64 speed\n", WHEEL))
+    Time, Header = store.types["builtin_interfaces/msg/Time"], store.types["std_msgs/msg/Header"]
+    Wheel, Imu, String = store.types[WHEEL], store.types["sensor_msgs/msg/Imu"], store.types["std_msgs/msg/String"]
+    Quaternion, Vector3 = store.types["geometry_msgs/msg/Quaternion"], store.types["geometry_msgs/msg/Vector3"]
+    rng = np.random.default_rng(args.seed)
+
+    def header(g: int, frame: str) -> object:
+        return Header(stamp=Time(sec=g // 10**9, nanosec=g % 10**9), frame_id=frame)
+
+    rows: list[tuple[int, str, bytes]] = []  # (log time, topic, payload)
+    n = 100 * args.seconds
+    g = T0 + 10_000_000 * np.arange(n, dtype=np.int64) + rng.integers(-50_000, 50_000, size=n)  # jittered 100 Hz
+    for gi, ri, k in zip(g, g + wifi_delays(rng, n), range(n), strict=True):
+        msg = Wheel(header=header(int(gi), "base_link"), speed=1.5 + 0.3 * np.sin(k / 50))
+        rows.append((int(ri), "/wheel/speed", bytes(store.serialize_cdr(msg, WHEEL))))
+    m = 200 * args.seconds
+    gi_imu = T0 + 5_000_000 * np.arange(m, dtype=np.int64)
+    zero = np.zeros(9)
+    for gi, ri in zip(gi_imu, gi_imu + rng.integers(200_000, 1_000_000, size=m), strict=True):
+        imu = Imu(
+            header=header(int(gi), "imu_link"),
+            orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
+            orientation_covariance=zero,
+            angular_velocity=Vector3(x=0.0, y=0.0, z=float(rng.normal(0, 0.01))),
+            angular_velocity_covariance=zero,
+            linear_acceleration=Vector3(x=0.0, y=0.0, z=9.81),
+            linear_acceleration_covariance=zero,
+        )
+        rows.append((int(ri), "/imu/data", bytes(store.serialize_cdr(imu, "sensor_msgs/msg/Imu"))))
+    for s in range(args.seconds):
+        status = String(data=f"ok: battery {100 - s / 10:.1f} %")
+        rows.append(
+            (T0 + s * 10**9 + 300_000, "/diagnostics/status", bytes(store.serialize_cdr(status, "std_msgs/msg/String")))
+        )
+    rows.sort(key=lambda row: row[0])  # a recorder writes in reception order
+
+    writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    types = {"/wheel/speed": WHEEL, "/imu/data": "sensor_msgs/msg/Imu", "/diagnostics/status": "std_msgs/msg/String"}
+    counts = dict.fromkeys(types, 0)
+    with writer:
+        conns = {t: writer.add_connection(t, msgtype, typestore=store) for t, msgtype in types.items()}
+        for log_time, topic, data in rows:
+            writer.write(conns[topic], log_time, data)
+            counts[topic] += 1
+    files = sorted(out.glob("*.mcap"))
+    size = sum(f.stat().st_size for f in files)
+    listing = ", ".join(f"{t} {c:,}" for t, c in counts.items())
+    print(f"wrote {out} (rosbag2, MCAP, zstd; {size / 1e6:.1f} MB): {listing} messages over {args.seconds} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
