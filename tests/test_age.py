@@ -621,3 +621,62 @@ def test_view_age_sends_the_exact_sawtooth_and_the_receptions(
     assert "/reading" in doc and "mean AoI" in doc and "mean peak AoI" in doc
     code, _, err = cli(capsys, "view", str(bag), "--age", "--topic", "/chatter", "--save", str(tmp_path / "x.rrd"))
     assert code == 2 and "no topic of" in err and "has a stamp" in err
+
+
+def test_protobuf_topic_with_a_timestamp(tmp_path: Path) -> None:
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
+
+    F = descriptor_pb2.FieldDescriptorProto
+    fdp = descriptor_pb2.FileDescriptorProto(
+        name="reading.proto", package="demo", dependency=["google/protobuf/timestamp.proto"], syntax="proto3"
+    )
+    m = fdp.message_type.add(name="Reading")
+    m.field.add(name="timestamp", number=1, type=F.TYPE_MESSAGE, type_name=".google.protobuf.Timestamp")
+    m.field.add(name="value", number=2, type=F.TYPE_DOUBLE)
+    stamp_fdp = descriptor_pb2.FileDescriptorProto()
+    timestamp_pb2.DESCRIPTOR.CopyToProto(stamp_fdp)
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(stamp_fdp)
+    pool.Add(fdp)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("demo.Reading"))
+    schema = descriptor_pb2.FileDescriptorSet(file=[fdp, stamp_fdp]).SerializeToString()  # imports listed after
+    g, r = periodic(100, 10 * MS, known_delays(100))
+    with (tmp_path / "p.mcap").open("wb") as fh:
+        w = McapWriter(fh, compression=CompressionType.LZ4)
+        w.start()
+        cid = w.register_channel("/proto", "protobuf", w.register_schema("demo.Reading", "protobuf", schema))
+        for gi, ri in zip(g, r, strict=True):
+            msg = cls(value=1.0)
+            msg.timestamp.seconds, msg.timestamp.nanos = int(gi) // 10**9, int(gi) % 10**9
+            w.add_message(cid, log_time=int(ri), publish_time=int(ri), data=msg.SerializeToString())
+        w.finish()
+    t = read_stamps(tmp_path / "p.mcap").topic("/proto")
+    assert t.stamp == "timestamp" and t.decoded == 100
+    np.testing.assert_array_equal(t.generation_ns, g)
+    with pytest.raises(ConfigError, match="'seconds' is not a message, so it has no fields"):
+        read_stamps(tmp_path / "p.mcap", topics=["/proto"], stamp="timestamp.seconds.x")
+    seconds = read_stamps(tmp_path / "p.mcap", topics=["/proto"], stamp="timestamp.seconds").topic("/proto")
+    np.testing.assert_array_equal(seconds.generation_ns, g // 10**9)  # an integer field: read as ns
+
+
+def test_ros1_topic(tmp_path: Path) -> None:
+    """ROS 1 messages (``ros1`` encoding, ``ros1msg`` schema): Header is seq, stamp, frame_id, with no alignment."""
+    store = get_typestore(Stores.ROS1_NOETIC)
+    store.register(get_types_from_msg("Header header\nfloat64 value\n", READING))
+    T, H, R = (store.types[k] for k in ("builtin_interfaces/msg/Time", "std_msgs/msg/Header", READING))
+    g, r = periodic(300, 10 * MS, known_delays(300))
+    text = store.generate_msgdef(READING, ros_version=1)[0]
+    with (tmp_path / "ros1.mcap").open("wb") as fh:
+        w = McapWriter(fh)
+        w.start(profile="ros1")
+        cid = w.register_channel("/reading", "ros1", w.register_schema("demo_msgs/Reading", "ros1msg", text.encode()))
+        for i, (gi, ri) in enumerate(zip(g, r, strict=True)):
+            msg = R(
+                header=H(seq=i, stamp=T(sec=int(gi) // 10**9, nanosec=int(gi) % 10**9), frame_id="x" * (i % 4)),
+                value=0.5,
+            )
+            w.add_message(cid, log_time=int(ri), publish_time=int(ri), data=bytes(store.serialize_ros1(msg, READING)))
+        w.finish()
+    t = read_stamps(tmp_path / "ros1.mcap").topic("/reading")
+    assert t.stamp == "header.stamp" and t.decoded == 0  # after uint32 seq: bytes 4..12, no encapsulation header
+    np.testing.assert_array_equal(t.generation_ns, g)
