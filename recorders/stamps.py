@@ -38,10 +38,11 @@ Why rosbags (and not Foxglove's mcap-ros2-support)
 Measured on one 2-core machine, 2·10⁵ messages of a custom type (``std_msgs/Header header``,
 ``float64 value``), decoding each payload and reading its ``header.stamp``: rosbags 0.11.9
 (``Typestore.deserialize_cdr``) 284 k messages/s, mcap-ros2-support 0.6.0 (its ``DecoderFactory``)
-174 k messages/s; rosbags is 1.6× faster (``benchmarks/bench_age.py --libraries`` measures both
-again). rosbags also parses ``ros2idl`` schemas (which rosbag2 writes for IDL-defined types;
-mcap-ros2-support reads only ``ros2msg``) and ROS 1 messages, ships its own typed rosbag2 writer
-(which the tests use), and type-checks under mypy --strict.
+174 k messages/s, rosbags 1.6× faster; again in ``benchmarks/bench_age.py --libraries``, on a
+loaded machine, 104 k against 54 k messages/s, 1.9×. rosbags also parses ``ros2idl`` schemas
+(which rosbag2 writes for IDL-defined types; mcap-ros2-support reads only ``ros2msg``) and ROS 1
+messages, ships its own typed rosbag2 writer (which the tests use), and type-checks under mypy
+--strict.
 
 Bad input is a :class:`~aoi_trace.errors.LogError` (or, for a ``stamp`` that does not exist or is
 not a time, a :class:`~aoi_trace.errors.ConfigError`) of one sentence. A truncated file is read to
@@ -599,6 +600,7 @@ class _Handler:
         self.base = 4  # bytes before the first field: CDR's encapsulation header (ROS 1: 0)
         self.encap: int | None = _ENCAP_CDR_LE
         self.pending_json: str | None = None  # a json topic resolves its stamp on its first message
+        self.lenient = False  # a --stamp missing from this topic (not asked for by name) means: no stamp
         self.active = False
 
     def set_stamp(self, stamp: StampField | _NoStamp | None, decode: Callable[[bytes], int] | None) -> None:
@@ -680,7 +682,13 @@ class _Handler:
         if path is None:
             self.set_stamp(_NoStamp("no header.stamp and no stamp field holding a time"), None)
             return
-        stamp = _json_stamp(path, first, self.where)
+        try:
+            stamp = _json_stamp(path, first, self.where)
+        except ConfigError as exc:
+            if not (self.lenient and "has no field" in str(exc)):
+                raise
+            self.set_stamp(_NoStamp(str(exc).removeprefix(f"--stamp {path}: ")), None)
+            return
         self.set_stamp(stamp, _json_decoder(stamp))
 
 
@@ -1020,6 +1028,7 @@ class _Reader:
         enc = channel.encoding
         if enc == "json":
             handler.pending_json = self.stamp or ""
+            handler.lenient = self.stamp is not None and not explicit
             return
         if channel.schema_id != 0 and schema is None:
             raise LogError(
