@@ -26,7 +26,8 @@ CHANNEL_HELP = (
     "uniform:low=L,high=H | poisson:mean=M (1 + Poisson(M-1)) | negbin:r=R,p=P (shifted to 1) | "
     "pmf:1=0.2,3=0.8 | empirical:path=FILE[,slot_ns=NS] (their distribution, i.i.d.) | trace:path=FILE[,slot_ns=NS] "
     "(the delays in order, the theory under their cyclic pair law; FILE a delay file or an MCAP log; both take "
-    "start=I,end=J to keep delays I..J-1) | markov:path=FILE.toml (a hidden Markov chain: transition, states) | "
+    "start=I,end=J to keep delays I..J-1; a foreign MCAP log, a ROS 2 bag, with topic=T[,stamp=FIELD],slot_ns=NS: "
+    "that topic's delays log time - stamp) | markov:path=FILE.toml (a hidden Markov chain: transition, states) | "
     "iid:SPEC (the i.i.d. channel of SPEC's marginal) (default geometric:p=0.1)"
 )
 POLICY_HELP = (
