@@ -11,8 +11,10 @@ from typing import Any
 import numpy as np
 
 from aoi_trace.analysis.metrics import BatchMeans, LogMetrics, t_quantile_975
+from aoi_trace.channels import Iid
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
+from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.simulator import simulate
 from aoi_trace.theory import ef_delta
 
@@ -41,9 +43,24 @@ def check_figure_path(out: Path) -> None:
         raise ConfigError(f"the output directory {str(out.parent)!r} does not exist")
 
 
-def figure_waits(out: Path, ps: Sequence[float] = (0.05, 0.1, 0.2, 0.4), y_max: int = 20) -> Path:
-    """Fig. 2: the wait g(y) after a transmission of y slots, MEAS (solid) and the optimum (dashed), A = 1."""
+def figure_waits(
+    out: Path,
+    ps: Sequence[float] = (0.05, 0.1, 0.2, 0.4),
+    y_max: int = 20,
+    *,
+    channel: str | None = None,
+    A: float = 1.0,
+) -> Path:
+    """Fig. 2: the wait g(y) after a transmission of y slots, MEAS (solid) and the optimum (dashed), A = 1.
+
+    With ``channel`` (any spec, typically a ``trace:`` or ``markov:`` channel with memory), the
+    exact optimum under its pair law instead, next to the i.i.d. optimum of its marginal (the
+    paper's model of the same delays), for the given A, each with its J on the channel
+    (docs/theory.md §Delays with memory: the pair law).
+    """
     check_figure_path(out)
+    if channel is not None:
+        return _figure_waits_of(out, channel, A=A, y_max=y_max)
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     colors = plt.cm.viridis(np.linspace(0.0, 0.85, len(ps)))
@@ -69,6 +86,40 @@ def figure_waits(out: Path, ps: Sequence[float] = (0.05, 0.1, 0.2, 0.4), y_max: 
     ax.set_xticks(y[:: max(1, y_max // 10)])
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def _figure_waits_of(out: Path, spec: str, *, A: float, y_max: int) -> Path:
+    """``figure waits --channel``: the pair-law optimum of a channel and the i.i.d. optimum of its marginal."""
+    pair = RunConfig.build({"A": A, "channel": spec, "policy": "optimal"}, log_delays=logged_transmissions)
+    iid = RunConfig.build({"A": A, "channel": Iid(base=pair.channel), "policy": "optimal"})
+    j_pair = ef_delta(pair.terms, pair.policy.waits)
+    j_iid = ef_delta(pair.terms, iid.policy.waits)  # the i.i.d. optimum, on the channel as it is
+    j_pred = ef_delta(iid.terms, iid.policy.waits)  # what the i.i.d. theory predicts for it
+    law = pair.channel.pair_law()
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    y = np.arange(1, y_max + 1)
+    seen = np.isin(y, law.marginal.support)  # the delays the channel gives; g elsewhere is the nearest one's
+    for cfg, style, shift, color, label in (
+        (pair, "-", 0.0, "#2ca02c", f"optimum under the pair law ({law.kind}): J = {j_pair:.5g}"),
+        (iid, "--", 0.2, "#d62728", f"i.i.d. optimum of the marginal: J = {j_iid:.5g} (i.i.d. theory: {j_pred:.5g})"),
+    ):
+        g = cfg.policy(y)
+        ax.step(y + shift, g, where="mid", linestyle=style, color=color, linewidth=1.6, label=label)
+        ax.plot(y[seen] + shift, g[seen], "o", color=color, markersize=4)
+    ax.plot([], [], "o", color="0.4", markersize=4, label="markers: delays the channel gives")
+    shown = spec if len(spec) <= 70 else f"{spec[:67]}…"
+    ax.set_xlabel("transmission time of the previous packet y (slots)")
+    ax.set_ylabel("wait before the next sample g(y) (slots)")
+    ax.set_title(f"Wait g(y) on {shown}, A = {A:g}\nthe i.i.d. optimum drawn 0.2 slot to the right", fontsize=9)
+    ax.yaxis.set_major_locator(plt.MaxNLocator(integer=True))
+    ax.set_xticks(y[:: max(1, y_max // 10)])
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)

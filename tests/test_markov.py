@@ -255,3 +255,12 @@ def test_the_wifi_markov_file_is_the_generators_channel():
     emp_long_long = np.mean(d[1:][d[:-1] > 6] > 6)
     assert emp_long_long == pytest.approx(p_long_long, abs=0.02)
     assert p_long_long > 2 * law.marginal.prob[long].sum()  # long delays come in bursts
+
+
+@pytest.mark.parametrize("spec", [f"markov:path={GE}", f"trace:path={SAMPLES / 'wifi_delays.txt'}"])
+def test_figure_waits_draws_a_channel_with_memory(tmp_path, capsys, spec):
+    out = tmp_path / "waits.png"
+    assert main(["figure", "waits", "--channel", spec, "--A", "0.9", "-o", str(out)]) == 0
+    assert out.stat().st_size > 10_000 and capsys.readouterr().out.strip() == f"wrote {out}"
+    assert main(["figure", "waits", "--channel", "markov:path=missing.toml", "-o", str(out)]) == 2
+    assert capsys.readouterr().err.count("\n") == 1

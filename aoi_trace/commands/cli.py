@@ -125,6 +125,8 @@ def run_figure(args: argparse.Namespace) -> int:
         hue=getattr(args, "hue", None),
         theory=not getattr(args, "no_theory", False),
         say=progress.say,
+        channel=getattr(args, "channel", None),
+        A=getattr(args, "A", 1.0),
     )
     print(res.text())
     return EXIT_OK

@@ -59,12 +59,15 @@ def run(
     hue: str | None = None,
     theory: bool = True,
     say: Callable[[str], None] = _quiet,
+    channel: str | None = None,
+    A: float = 1.0,
 ) -> FigureResult:
     """``aoi-trace figure KIND``: ``slots`` and ``seed`` for error-vs-p's simulated points; ``results``,
-    ``x``, ``y``, ``hue`` and ``theory`` for a sweep's; ``say`` gets a line before each simulated point."""
+    ``x``, ``y``, ``hue`` and ``theory`` for a sweep's; ``say`` gets a line before each simulated point;
+    ``channel`` and ``A`` for waits on one channel (its pair-law optimum beside the i.i.d. one)."""
     out = Path(output)
     if kind == "waits":
-        figures.figure_waits(out)
+        figures.figure_waits(out, channel=channel, A=A)
     elif kind == "error-vs-p":
         figures.figure_error_vs_p(out, slots=slots, seed=seed, progress=say)
     else:

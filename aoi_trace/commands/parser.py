@@ -14,7 +14,9 @@ from aoi_trace import __version__
 from aoi_trace.commands.sweep import DEFAULT_TIMEOUT
 from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml, seed_arg
 from aoi_trace.control import OBJECTIVES
+from aoi_trace.errors import ConfigError
 from aoi_trace.recorders import DEFAULT_MAX_POINTS
+from aoi_trace.recorders.chunks import ZSTD_LEVEL, parse_compression
 from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.recorders.rerun_viewer import LOCALHOST
 
@@ -80,6 +82,14 @@ def _port(text: str) -> int:
     return port
 
 
+def _compression(text: str) -> str:
+    try:
+        parse_compression(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def _max_points(text: str) -> int:
     try:
         n = int(text)
@@ -142,7 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--slot-ns", type=int, default=1_000_000, help="slot length in ns: log_time = slot × NS (default 1 ms)"
     )
     p.add_argument(
-        "--compression", choices=("zstd", "lz4", "none"), default="zstd", help="chunk compression (default zstd)"
+        "--compression",
+        type=_compression,
+        default="zstd",
+        metavar="{zstd,zstd:LEVEL,lz4,none}",
+        help=f"chunk compression (default zstd, at level {ZSTD_LEVEL}; zstd:3 is zstandard's default level)",
     )
     p.add_argument("--no-noise", action="store_true", help="do not record /plant/noise")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")
@@ -194,9 +208,13 @@ def build_parser() -> argparse.ArgumentParser:
     f = figs.add_parser(
         "waits",
         help="g(y) against y for several p, MEAS and the exact optimum (Fig. 2)",
-        description="g(y) against y for p in {0.05, 0.1, 0.2, 0.4}, MEAS and the exact optimum, A = 1.",
+        description="g(y) against y for p in {0.05, 0.1, 0.2, 0.4}, MEAS and the exact optimum, A = 1; with "
+        "--channel, the exact optimum of that channel under its pair law (a trace, a Markov channel) next to the "
+        "i.i.d. optimum of its marginal, each with its J.",
     )
     f.add_argument("-o", "--output", required=True, metavar="FILE.png", help="the image to write (.png, .svg, .pdf)")
+    f.add_argument("--channel", metavar="SPEC", help="one channel instead of the geometric ones (any --channel SPEC)")
+    f.add_argument("--A", type=float, default=1.0, metavar="A", help="the scalar A for --channel (default 1)")
     f.set_defaults(command="figure")
     f = figs.add_parser(
         "error-vs-p",
