@@ -680,3 +680,25 @@ def test_ros1_topic(tmp_path: Path) -> None:
     t = read_stamps(tmp_path / "ros1.mcap").topic("/reading")
     assert t.stamp == "header.stamp" and t.decoded == 0  # after uint32 seq: bytes 4..12, no encapsulation header
     np.testing.assert_array_equal(t.generation_ns, g)
+
+
+def test_age_of_the_departures_of_a_recorded_run_is_its_logged_aoi() -> None:
+    """A log of this toolkit: /channel/departure's publish time is the sample's generation, its log time the
+    departure; the slotted age over the departures' span is the AoI the simulator logged, slot by slot."""
+    from aoi_trace.commands.age import run
+    from aoi_trace.recorders.mcap_reader import open_log
+
+    sample = Path(__file__).resolve().parent.parent / "sample_logs" / "d1_meas.mcap"
+    with open_log(sample) as log:
+        blocks = list(log.blocks())
+        A, sigma, slot_ns = log.config["A"], log.config["Sigma"], int(log.config["slot_ns"])
+    slot = np.concatenate([b.slot for b in blocks])
+    aoi = np.concatenate([b.aoi for b in blocks])
+    dep = np.concatenate([b.departures.slot for b in blocks])
+    inside = (slot >= dep.min()) & (slot <= dep.max())
+    f = f_table(np.asarray(A, dtype=np.float64), np.asarray(sigma, dtype=np.float64), int(aoi.max()))
+    res = run([sample], topics=["/channel/departure"], stamp="publish_time", A=json.dumps(A),
+              sigma=json.dumps(sigma), slot_ns=slot_ns)  # fmt: skip
+    (t,) = res.topics
+    assert t.ef_delta == pytest.approx(float(np.mean(f[aoi[inside]])), rel=1e-12)
+    assert t.slots == int(inside.sum())
