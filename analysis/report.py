@@ -153,6 +153,21 @@ def lq_theory_of(config: dict[str, Any] | None) -> tuple[float | None, str | Non
     return cost_theory_of(cfg, weights) if cfg is not None else (None, why)
 
 
+def nonnegative(i: Interval) -> Interval:
+    """The interval of a non-negative quantity, cut at 0 (docs/theory.md §Confidence intervals)."""
+    if i.ci95_low is None or i.ci95_low >= 0.0:
+        return i
+    return Interval(mean=i.mean, ci95_low=0.0, ci95_high=i.ci95_high)
+
+
+def _cost_interval(value: dict[str, float | None] | None, *, converges: bool) -> Interval | None:
+    """A cost average's interval: non-negative, and none where the average does not converge."""
+    if value is None:
+        return None
+    i = nonnegative(Interval(**value))
+    return i if converges else Interval(mean=i.mean, ci95_low=None, ci95_high=None)
+
+
 def is_orthogonal(A: NDArray[np.float64]) -> bool:
     return bool(np.allclose(A.T @ A, np.eye(A.shape[0]), atol=1e-12))
 
@@ -183,7 +198,9 @@ def analyze_log(
         notes = list(log.warnings) + notes
     report = metrics.report()
     sq, fa, aoi, diff = (Interval.of(e) for e in metrics.estimates())
+    sq, fa, aoi = (nonnegative(i) for i in (sq, fa, aoi))  # ||e||², f(Δ), Δ: no negative end
     notes += report["warnings"]
+    theorem1 = report["theorem1_consistent"]
     cfg, why = logged_run(config, weights)
     ef_theory: float | None = None
     ed_theory: float | None = None
@@ -193,6 +210,14 @@ def analyze_log(
         exact = ef_delta(cfg.terms, cfg.policy.waits)
         ef_theory = exact if math.isfinite(exact) else None
         ed_theory = e_delta(cfg.channel.pair_law(), cfg.policy.waits)
+        if not cfg.terms.finite:
+            # the averages grow with the log's length: an interval would claim a limit that does not exist
+            sq, fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa, diff))
+            theorem1 = None
+            notes.append(
+                "J = E[f(Δ)] is infinite for the logged configuration (docs/theory.md §Finiteness): the time "
+                "averages of ||x - x̂||² and f(Δ) do not converge, so they get no interval and Theorem 1 is not checked"
+            )
     cost = metrics.cost_report()
     lq_theory, why_lq = cost_theory_of(cfg, weights)
     if why_lq and why_lq != why:
@@ -216,7 +241,7 @@ def analyze_log(
         ef_delta_renewal=report["ef_delta_renewal"],
         aoi_consistent=report["aoi_consistent"],
         aoi_mismatches=report["aoi_mismatches"],
-        theorem1_consistent=report["theorem1_consistent"],
+        theorem1_consistent=theorem1,
         sq_error_minus_ef_delta=diff,
         batches=report["batches"],
         batch_slots=report["batch_slots"],
@@ -227,8 +252,8 @@ def analyze_log(
         policy=given.get("policy"),
         seed=given.get("seed"),
         corollary_consistent=corollary,
-        lq_cost=None if cost["lq_cost"] is None else Interval(**cost["lq_cost"]),
-        lq_cost_from_aoi=None if cost["lq_cost_from_aoi"] is None else Interval(**cost["lq_cost_from_aoi"]),
+        lq_cost=_cost_interval(cost["lq_cost"], converges=cfg is None or cfg.terms.finite),
+        lq_cost_from_aoi=_cost_interval(cost["lq_cost_from_aoi"], converges=cfg is None or cfg.terms.finite),
         lq_cost_theory=lq_theory,
         lq_cost_consistent=None if infinite else cost["lq_cost_consistent"],
     )

@@ -12,8 +12,9 @@ import pytest
 from geometric_closed_forms import meas_beta, meas_e_delta, zero_wait_e_delta
 
 from aoi_trace.analysis.figures import error_vs_p_point
-from aoi_trace.analysis.metrics import BatchMeans, t_quantile_975
+from aoi_trace.analysis.metrics import BatchMeans, LogMetrics, t_quantile_975
 from aoi_trace.analysis.paper import PAPER_TABLE1
+from aoi_trace.analysis.report import analyze_log
 from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
@@ -21,6 +22,7 @@ from aoi_trace.errors import LogError
 from aoi_trace.model import System
 from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.recorders.mcap_writer import Compression
+from aoi_trace.simulator import simulate
 from aoi_trace.theory import ef_delta
 
 CHUNK_OPCODE = 0x06
@@ -204,3 +206,42 @@ def test_error_vs_p_pairs_the_policies_on_common_random_numbers() -> None:
     assert 0 < pt.ratio_half["meas"] < unpaired / 3
     # the interval is the batch means' t interval of ||e_meas||² - R ||e_zw||², scaled by the zero-wait mean
     assert abs(pt.ratio["meas"] - pt.theory["meas"] / pt.theory["zero-wait"]) < 3 * pt.ratio_half["meas"]
+
+
+def test_analyze_of_a_diverging_run_gives_no_interval_and_no_theorem_1_verdict(tmp_path: Path) -> None:
+    """A = 1.2 on geometric:p=0.2: (1-p)ρ² = 1.152 > 1, J infinite although A - BK is stable."""
+    assert not _finite_by_closed_form(1.2, 0.2)
+    log = tmp_path / "diverges.mcap"
+    with pytest.warns(UserWarning, match="does not converge"):
+        record(RunConfig.build({"A": 1.2, "channel": "geometric:p=0.2"}), out=log, slots=50_000, seed=1)
+    row = analyze_log(log)
+    for est in (row.time_avg_sq_error, row.ef_delta_empirical, row.sq_error_minus_ef_delta):
+        assert est.mean is not None and est.ci95_low is None and est.ci95_high is None
+    assert row.theorem1_consistent is None and row.ef_delta_theory is None
+    assert row.e_delta_empirical.ci95_low is not None  # E[Δ] does converge: (4-p)/(2p) - 1/2
+    assert row.e_delta_theory == pytest.approx(zero_wait_e_delta(0.2), abs=1e-9)
+    assert any("do not converge" in w and "Theorem 1 is not checked" in w for w in row.warnings)
+    text = row.text()
+    assert "[" not in text.split("time-average ||x - x̂||²")[1].splitlines()[0]
+    assert "Theorem 1 (error = E[f(Δ)]): —" in text
+
+
+def test_no_interval_of_a_non_negative_quantity_has_a_negative_end(tmp_path: Path) -> None:
+    """A = 1.1 on geometric:p=0.2 is finite ((1-p)ρ² = 0.968) but heavy-tailed: a 20,000-slot run's t interval
+    reaches below 0 (seed 3); the error, f(Δ) and Δ intervals are cut at 0, the signed difference is not."""
+    assert _finite_by_closed_form(1.1, 0.2)
+    cfg = RunConfig.build({"A": 1.1, "channel": "geometric:p=0.2"})
+    m = LogMetrics(A=cfg.system.A, Sigma=cfg.system.Sigma)
+    for block in simulate(cfg, slots=20_000, seed=3, record_noise=False):
+        m.add(block)
+    raw = m.estimates()
+    assert min(raw[0].ci95_low, raw[1].ci95_low) < 0  # what the plain t interval gives here
+    log = tmp_path / "heavy.mcap"
+    record(cfg, out=log, slots=20_000, seed=3)
+    row = analyze_log(log)
+    for got, want in zip((row.time_avg_sq_error, row.ef_delta_empirical, row.e_delta_empirical), raw, strict=False):
+        assert got.ci95_low == pytest.approx(max(0.0, want.ci95_low), rel=1e-9, abs=0.0)
+        assert got.ci95_high == pytest.approx(want.ci95_high, rel=1e-9)
+    assert row.sq_error_minus_ef_delta.ci95_low == pytest.approx(raw[3].ci95_low, rel=1e-9)
+    for cost in (row.lq_cost, row.lq_cost_from_aoi):
+        assert cost is not None and cost.ci95_low is not None and cost.ci95_low >= 0.0
