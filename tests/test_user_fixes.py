@@ -4,7 +4,11 @@ derivation (closed forms, tables, a second method), never against what the code 
 from __future__ import annotations
 
 import math
+import shlex
+import signal
 import struct
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -245,3 +249,36 @@ def test_no_interval_of_a_non_negative_quantity_has_a_negative_end(tmp_path: Pat
     assert row.sq_error_minus_ef_delta.ci95_low == pytest.approx(raw[3].ci95_low, rel=1e-9)
     for cost in (row.lq_cost, row.lq_cost_from_aoi):
         assert cost is not None and cost.ci95_low is not None and cost.ci95_low >= 0.0
+
+
+# --------------------------------------------------------------------------- 1. a closed pipe
+CLI = str(Path(sys.executable).parent / "aoi-trace")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["policy", "--policy", "optimal", "--channel", "geometric:p=0.01", "--count", "3000"],
+        ["theory"],
+        ["theory", "--json"],
+        ["table", "--slots", "1000", "--json"],
+    ],
+    ids=["policy", "theory", "theory-json", "table"],
+)
+def test_a_closed_stdout_ends_quietly_with_the_sigpipe_status(argv: list[str]) -> None:
+    """The reader of a real pipe is gone before the command writes (as `| head -1` is, once it has its
+    line): no traceback, nothing on stderr, exit status 128 + SIGPIPE."""
+    proc = subprocess.Popen([CLI, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 128 + signal.SIGPIPE
+    assert err == ""
+
+
+def test_head_of_a_long_table_through_the_shell() -> None:
+    """`aoi-trace policy ... --count 3000 | head -1`, as the user typed it."""
+    script = f"{shlex.quote(CLI)} policy --policy optimal --channel geometric:p=0.01 --count 3000 | head -1"
+    proc = subprocess.run(["bash", "-o", "pipefail", "-c", script], capture_output=True, text=True, timeout=120)
+    assert proc.stdout == "policy optimal on geometric:p=0.01, max wait 200\n"
+    assert proc.stderr == "" and proc.returncode in (0, 128 + signal.SIGPIPE)

@@ -10,7 +10,10 @@ sentence on stderr and exit status 2.
 from __future__ import annotations
 
 import argparse
+import io
 import json
+import os
+import signal
 import sys
 import warnings
 from collections.abc import Callable, Sequence
@@ -37,6 +40,7 @@ from aoi_trace.commands.signals import sigterm_as_interrupt
 from aoi_trace.errors import AoiTraceError
 
 EXIT_OK, EXIT_USAGE, EXIT_INTERRUPTED = 0, 2, 130
+EXIT_PIPE = 128 + int(getattr(signal, "SIGPIPE", 13))  # 141, as a shell reports a tool that SIGPIPE killed
 Runner = Callable[[argparse.Namespace], int]
 
 
@@ -302,17 +306,34 @@ def _show_warning(message: Warning | str, category: type[Warning], *_args: objec
     _warn(str(message))
 
 
+def _stdout_closed() -> int:
+    """stdout's reader went away (``aoi-trace … | head -1``): end quietly, with the status of a tool that
+    SIGPIPE killed, as other command-line tools do; stdout now goes to /dev/null, so that the
+    interpreter's last flush at exit finds no broken pipe either."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, io.UnsupportedOperation):  # a stdout without a file descriptor (tests)
+        pass
+    return EXIT_PIPE
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = _show_warning  # one line per warning, like the errors
     args = build_parser().parse_args(argv)
     try:
-        return RUNNERS[args.command](args)
-    except AoiTraceError as exc:
-        print(f"aoi-trace: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("aoi-trace: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        try:
+            code = RUNNERS[args.command](args)
+            sys.stdout.flush()  # a closed pipe shows here, not in the flush at exit
+            return code
+        except AoiTraceError as exc:
+            print(f"aoi-trace: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        except KeyboardInterrupt:
+            print("aoi-trace: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return _stdout_closed()
 
 
 __all__ = ["RUNNERS", "build_parser", "main"]
