@@ -282,3 +282,11 @@ def test_head_of_a_long_table_through_the_shell() -> None:
     proc = subprocess.run(["bash", "-o", "pipefail", "-c", script], capture_output=True, text=True, timeout=120)
     assert proc.stdout == "policy optimal on geometric:p=0.01, max wait 200\n"
     assert proc.stderr == "" and proc.returncode in (0, 128 + signal.SIGPIPE)
+
+
+def test_policy_help_names_both_roundings(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["policy", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "ceil(B-y), 0), the ceiling" in text and "floor(max(β-y, 0)), the floor" in text
+    assert "threshold:beta=β is MEAS with the ceiling" in text

@@ -31,8 +31,9 @@ CHANNEL_HELP = (
     "iid:SPEC (the i.i.d. channel of SPEC's marginal) (default geometric:p=0.1)"
 )
 POLICY_HELP = (
-    "sampling policy g(y): zero-wait | constant:g=G | threshold:beta=B (g = max(ceil(B-y), 0)) | "
-    "meas (the paper's Algorithm 1, on the marginal law of one delay) | optimal (exact optimum, Dinkelbach, under "
+    "sampling policy g(y): zero-wait | constant:g=G | threshold:beta=B (g = max(ceil(B-y), 0), the ceiling) | "
+    "meas (the paper's Algorithm 1, on the marginal law of one delay; g = floor(max(β-y, 0)), the floor, as the "
+    "paper rounds; threshold:beta=β is MEAS with the ceiling) | optimal (exact optimum, Dinkelbach, under "
     "the pair law of consecutive delays) | table:0=G,Y=G,... (g of the largest listed y <= y; policy prints it) "
     "(default zero-wait)"
 )
