@@ -152,9 +152,10 @@ class CompareResult:
     sq_error_width_ratio: float | None
     ef_delta_width_ratio: float | None
     ef_delta_theory_difference: float | None
-    better: str | None  # "first", "second" or None, on E[f(Δ)]
+    better: str | None  # "first", "second" or None, on E[f(Δ)]; None too when ``unranked``
     better_by_sq_error: str | None
     warnings: list[str]
+    unranked: str | None = None  # why the logs are not ranked: different systems or channels
 
     def to_json(self) -> dict[str, Any]:
         """``compare --json``."""
@@ -373,7 +374,12 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
     noise_shared = noise_same and noise_rows > 0
     channel_shared = channel_same and packets_compared > 0
     if not noise_shared:
-        why = "the noise of one log is unknown" if noise_rows == 0 else "their noise differs"
+        if "unknown" in (noise_a, noise_b):
+            why = f"the noise of the {'first' if noise_a == 'unknown' else 'second'} log is unknown"
+        elif log_a.d != log_b.d:
+            why = f"their states have {log_a.d} and {log_b.d} dimensions"
+        else:
+            why = "their noise differs"
         notes.append(f"the logs do not share their noise ({why}): the squared error is compared unpaired")
     if not channel_shared:
         notes.append(
@@ -419,6 +425,9 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
         )
 
     relation = _relation(pa, pb, config_a, config_b)
+    unranked = different_systems(config_a, config_b, log_a.d, log_b.d)
+    if unranked:
+        notes.append(f"the logs are not ranked: {unranked}")
     if relation and not (noise_shared and channel_shared):
         notes.append(f"{relation} by its replay_of metadata, but the draws differ")
     return CompareResult(
@@ -437,15 +446,33 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
         sq_error_width_ratio=_num(sq_unpaired.width / sq_diff.width) if sq_diff.width > 0 else None,
         ef_delta_width_ratio=_num(ef_unpaired.width / ef_diff.width) if ef_diff.width > 0 else None,
         ef_delta_theory_difference=None if theory_a is None or theory_b is None else theory_b - theory_a,
-        better=ef_diff.better(),
-        better_by_sq_error=sq_diff.better(),
+        better=None if unranked else ef_diff.better(),
+        better_by_sq_error=None if unranked else sq_diff.better(),
         warnings=notes,
+        unranked=unranked,
     )
 
 
+def different_systems(config_a: dict[str, Any], config_b: dict[str, Any], d_a: int, d_b: int) -> str | None:
+    """Why two logs' J are not comparable (None when they are): a policy is better than another only for
+    the same plant and noise (A, Σ; K and B do not enter the error) over the same channel."""
+    if d_a != d_b:
+        return f"they are of different systems (d = {d_a} and d = {d_b}), whose errors measure different things"
+    for key, name in (("A", "A"), ("Sigma", "Σ")):
+        if key in config_a and key in config_b:
+            ma, mb = np.asarray(config_a[key], dtype=np.float64), np.asarray(config_b[key], dtype=np.float64)
+            if ma.shape != mb.shape or not np.allclose(ma, mb, rtol=1e-12, atol=0.0):
+                return f"they are of different systems ({name} differs), whose errors measure different things"
+    ch_a, ch_b = config_a.get("channel"), config_b.get("channel")
+    if ch_a is not None and ch_b is not None and ch_a != ch_b:
+        return f"they ran over different channels ({ch_a} and {ch_b}): a policy's merit depends on its channel"
+    return None
+
+
 def _estimate(e: _MeanSE) -> Interval:
+    """One log's interval of a non-negative average (||e||², E[f(Δ)]): cut at 0."""
     h = _half(e.se, e.dof)
-    return Interval(mean=_num(e.mean), ci95_low=_num(e.mean - h), ci95_high=_num(e.mean + h))
+    return Interval(mean=_num(e.mean), ci95_low=_num(max(e.mean - h, 0.0)), ci95_high=_num(e.mean + h))
 
 
 def _relation(pa: Path, pb: Path, config_a: dict[str, Any], config_b: dict[str, Any]) -> str | None:
@@ -525,6 +552,9 @@ def format_comparison(rep: CompareResult) -> str:
     )
     names = {"first": rep.first.policy, "second": rep.second.policy}
     better = rep.better
+    if rep.unranked:
+        lines.append(f"not ranked: {rep.unranked}")
+        return "\n".join(lines)
     lines.append(
         f"better at 95 % (on E[f(Δ)]): the {better} ({names[better] or 'its policy'})"
         if better
