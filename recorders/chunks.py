@@ -16,7 +16,7 @@ import threading
 import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Literal, get_args
+from typing import Literal, cast, get_args
 
 import lz4.frame
 import numpy as np
@@ -24,7 +24,7 @@ import zstandard
 from mcap.opcode import Opcode
 from numpy.typing import NDArray
 
-from aoi_trace.errors import LogError
+from aoi_trace.errors import ConfigError, LogError
 
 from .records import MESSAGE_HEADER, MESSAGE_HEADER_SIZE, MESSAGE_MIN_BODY, RECORD_HEADER_SIZE, record_view
 from .walk import ChunkInfo, LogFile, Scan, walk_records
@@ -33,24 +33,69 @@ Compression = Literal["zstd", "lz4", "none"]
 COMPRESSIONS: tuple[str, ...] = get_args(Compression)
 #: The Chunk record's compression field for each choice ("" is uncompressed).
 CHUNK_COMPRESSION_NAME: dict[str, str] = {"zstd": "zstd", "lz4": "lz4", "none": ""}
-ZSTD_LEVEL = 3  # zstandard's default, the level mcap's Writer gets from zstandard.compress
+# The recorder's default zstd level. Level 1 compresses the recorder's chunks 1.9-2.3x faster than
+# zstandard's default of 3 (the level mcap's Writer uses) for chunks 0.3 % larger (d = 1 and d = 4,
+# benchmarks/bench_record.py); level -1 was 2.3-3.1x faster but 4 % larger. ``zstd:LEVEL`` chooses.
+ZSTD_LEVEL = 1
+ZSTD_LEVELS = range(-(1 << 17), zstandard.MAX_COMPRESSION_LEVEL + 1)  # zstd's own range (0 means 3)
 
 _LOOSE_BATCH = 1 << 16  # messages outside chunks per records buffer
 
 _local = threading.local()
 
 
-def compress_chunk(
-    data: NDArray[np.uint8], compression: Compression, zstd: zstandard.ZstdCompressor
-) -> tuple[bytes, int]:
-    """A chunk's compressed records and the CRC of the uncompressed ones (runs in a worker thread).
+def parse_compression(spec: str) -> tuple[Compression, int]:
+    """``zstd``, ``zstd:LEVEL``, ``lz4`` or ``none`` as (compression, zstd level).
 
-    zstandard, lz4 and zlib release the GIL here, so this overlaps the caller's next block.
+    The level is :data:`ZSTD_LEVEL` unless given; it means nothing but for zstd.
+
+    Raises
+    ------
+    ConfigError
+        Anything else, in one sentence.
+    """
+    name, sep, level_text = str(spec).partition(":")
+    if name not in COMPRESSIONS or (sep and name != "zstd"):
+        raise ConfigError(f"compression must be zstd, zstd:LEVEL, lz4 or none, got {spec!r}")
+    if not sep:
+        return cast(Compression, name), ZSTD_LEVEL
+    try:
+        level = int(level_text, 10)
+    except ValueError:
+        level = None
+    if level is None or level not in ZSTD_LEVELS:
+        raise ConfigError(
+            f"zstd:LEVEL takes an integer level from {ZSTD_LEVELS[0]} (fastest) to {ZSTD_LEVELS[-1]} "
+            f"(smallest), got {level_text!r}"
+        )
+    return "zstd", level
+
+
+def _zstd_compressor(level: int) -> zstandard.ZstdCompressor:
+    """This thread's compressor at ``level``: a context is not thread-safe, and reusing it saves time.
+
+    Its output depends on the data and the level only, so chunks compressed on any thread of a
+    pool are the bytes one thread would write.
+    """
+    contexts: dict[int, zstandard.ZstdCompressor] | None = getattr(_local, "zstd_contexts", None)
+    if contexts is None:
+        contexts = _local.zstd_contexts = {}
+    cctx = contexts.get(level)
+    if cctx is None:
+        cctx = contexts[level] = zstandard.ZstdCompressor(level=level)
+    return cctx
+
+
+def compress_chunk(data: NDArray[np.uint8], compression: Compression, level: int = ZSTD_LEVEL) -> tuple[bytes, int]:
+    """A chunk's compressed records and the CRC of the uncompressed ones (runs on a pool of threads).
+
+    zstandard, lz4 and zlib release the GIL here, so chunks compress on every core while the
+    caller encodes the next ones.
     """
     view = data.data  # the records as a buffer, no copy
     crc = zlib.crc32(view)
     if compression == "zstd":
-        return zstd.compress(view), crc
+        return _zstd_compressor(level).compress(view), crc
     if compression == "lz4":
         return lz4.frame.compress(view), crc
     return data.tobytes(), crc
@@ -255,6 +300,7 @@ __all__ = [
     "CHUNK_COMPRESSION_NAME",
     "COMPRESSIONS",
     "ZSTD_LEVEL",
+    "ZSTD_LEVELS",
     "Compression",
     "Messages",
     "compress_chunk",
@@ -264,6 +310,7 @@ __all__ = [
     "load_chunk",
     "loose_batches",
     "messages_of",
+    "parse_compression",
     "read_index",
     "walk_messages",
 ]

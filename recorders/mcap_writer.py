@@ -5,11 +5,12 @@ message (header, schemas, channels, metadata, chunk and summary records) goes th
 ``mcap`` package's record classes (:mod:`.records`), the summary through the one summary writer
 :func:`.summary.summary_section`.
 
-A finished chunk is compressed (:func:`.chunks.compress_chunk`: zstandard / lz4.frame, as the
-``mcap`` Writer does) in one worker thread while the caller goes on; this thread writes chunks in
-order, so output bytes do not depend on timing and write errors surface from
-:meth:`McapRecorder.write`. At most one finished chunk waits for the file at any time; each one is
-handed to the OS as it is written.
+Finished chunks are compressed (:func:`.chunks.compress_chunk`: zstandard / lz4.frame, as the
+``mcap`` Writer does) on a pool of one thread per core while the caller goes on (zstandard
+releases the GIL); this thread writes them in order, so output bytes do not depend on timing or
+on the number of threads, and write errors surface from :meth:`McapRecorder.write`. At most one
+finished chunk per compressing thread waits for the file at any time; each one is handed to the
+OS as it is written.
 
 File layout: magic, Header, Schemas, Channels, the ``aoi_trace.config`` Metadata, then Chunks,
 each followed by its MessageIndex records, then DataEnd (with the data-section CRC), the summary
@@ -31,7 +32,6 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
-import zstandard
 from mcap.records import Channel, Chunk, ChunkIndex, Header, Metadata, MetadataIndex, Schema, Statistics
 from numpy.typing import NDArray
 
@@ -40,7 +40,7 @@ from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError, RecordError
 
 from . import schema as sc
-from .chunks import CHUNK_COMPRESSION_NAME, COMPRESSIONS, ZSTD_LEVEL, Compression, compress_chunk
+from .chunks import CHUNK_COMPRESSION_NAME, Compression, compress_chunk, parse_compression
 from .encode import BlockPlan, Segment
 from .records import MAGIC, message_index_records, message_layout, record_bytes
 from .summary import summary_section
@@ -50,6 +50,13 @@ LIBRARY = f"aoi-trace/{aoi_trace.__version__}"
 
 _UINT64_LIMIT = 1 << 64
 
+
+def compression_threads() -> int:
+    """Threads that compress chunks: one per core this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def check_log_time(slots: int, slot_ns: int, *, context: str = "", hint: str = "") -> None:
@@ -114,8 +121,9 @@ class McapRecorder:
         Record ``/plant/noise`` (blocks must then carry ``w``).
     slot_ns : int
         Nanoseconds per slot: ``log_time = slot * slot_ns``.
-    compression : {"zstd", "lz4", "none"}
-        Chunk compression.
+    compression : str
+        Chunk compression: ``zstd`` (at :data:`.chunks.ZSTD_LEVEL`), ``zstd:LEVEL``, ``lz4`` or
+        ``none``.
     chunk_size_bytes : int
         Target uncompressed chunk size; a chunk is closed at the first slot boundary at or past
         it, so every message of a slot is in one chunk.
@@ -132,9 +140,10 @@ class McapRecorder:
     Notes
     -----
     Use as a context manager: on leaving, even through an exception, the file is finished
-    validly and keeps every slot written before. The output depends on the inputs only. A hard
-    crash loses the chunk being compressed and the one being filled; everything before is in
-    the file (without a summary: ``mcap recover`` or a summary-less reader gets it back).
+    validly and keeps every slot written before. The output depends on the inputs only (not on
+    the number of compressing threads). A hard crash loses the chunks being compressed (one per
+    core) and the one being filled; everything before is in the file (without a summary:
+    ``mcap recover`` or a summary-less reader gets it back).
     """
 
     __slots__ = (
@@ -144,11 +153,12 @@ class McapRecorder:
         "_with_noise",
         "_slot_ns",
         "_compression",
+        "_zstd_level",
         "_chunk_size",
         "_file",
         "_offset",
         "_data_crc",
-        "_zstd",
+        "_threads",
         "_layouts",
         "_channels",
         "_schemas",
@@ -175,15 +185,14 @@ class McapRecorder:
         q: int,
         with_noise: bool,
         slot_ns: int = sc.DEFAULT_SLOT_NS,
-        compression: Compression = "zstd",
+        compression: str = "zstd",
         chunk_size_bytes: int = 1 << 20,
         overwrite: bool = False,
     ) -> None:
         for name, value, low in (("d", d, 1), ("q", q, 0), ("slot_ns", slot_ns, 1)):
             if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < low:
                 raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
-        if compression not in COMPRESSIONS:
-            raise ConfigError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
+        name, level = parse_compression(compression)
         if not isinstance(chunk_size_bytes, int | np.integer) or chunk_size_bytes < 1:
             raise ConfigError(f"chunk_size_bytes must be a positive integer, got {chunk_size_bytes!r}")
         metadata = _json_config(config)
@@ -192,9 +201,10 @@ class McapRecorder:
         self._d, self._q = int(d), int(q)
         self._with_noise = bool(with_noise)
         self._slot_ns = int(slot_ns)
-        self._compression: Compression = compression
+        self._compression: Compression = name
+        self._zstd_level = level
         self._chunk_size = int(chunk_size_bytes)
-        self._zstd = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        self._threads = compression_threads()
 
         topics = [t for t in sc.TOPICS if t != sc.TOPIC_NOISE or self._with_noise]
         self._schemas = [
@@ -218,7 +228,7 @@ class McapRecorder:
         self._next_slot: int | None = None
         self._committed_end_slot: int | None = None
         self._pending: Segment | None = None
-        self._in_flight: deque[tuple[Segment, Future[tuple[bytes, int]]]] = deque()
+        self._in_flight: deque[tuple[Segment, Future[tuple[bytes, int]]]] = deque()  # in file order
         self._failed = False
         self._finished = False
         self._offset = 0
@@ -241,9 +251,9 @@ class McapRecorder:
             self._finished = True
             self._file.close()
             raise
-        # One worker compresses chunk k while this thread encodes chunk k+1 and writes chunk
-        # k-1: at most one finished chunk is ever waiting to reach the file.
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="aoi-trace-mcap")
+        # The threads compress chunks k .. k+threads-1 while this thread encodes the next one and
+        # writes chunk k-1 once it is compressed: writes stay in file order.
+        self._pool = ThreadPoolExecutor(max_workers=self._threads, thread_name_prefix="aoi-trace-mcap")
 
     # ----------------------------------------------------------------- read-only attributes
     @property
@@ -269,6 +279,11 @@ class McapRecorder:
     @property
     def compression(self) -> Compression:
         return self._compression
+
+    @property
+    def zstd_level(self) -> int:
+        """The zstd level of the chunks (meaningful when ``compression`` is zstd)."""
+        return self._zstd_level
 
     @property
     def chunk_size_bytes(self) -> int:
@@ -413,9 +428,9 @@ class McapRecorder:
         return n
 
     def _queue_chunk(self, seg: Segment) -> None:
-        job = self._pool.submit(compress_chunk, seg.buf, self._compression, self._zstd)
+        job = self._pool.submit(compress_chunk, seg.buf, self._compression, self._zstd_level)
         self._in_flight.append((seg, job))
-        while len(self._in_flight) > 1:
+        while len(self._in_flight) > self._threads:
             self._commit_oldest()
 
     def _commit_oldest(self) -> None:

@@ -14,7 +14,9 @@ from aoi_trace import __version__
 from aoi_trace.commands.sweep import DEFAULT_TIMEOUT
 from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml, seed_arg
 from aoi_trace.control import OBJECTIVES
+from aoi_trace.errors import ConfigError
 from aoi_trace.recorders import DEFAULT_MAX_POINTS
+from aoi_trace.recorders.chunks import ZSTD_LEVEL, parse_compression
 from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.recorders.rerun_viewer import LOCALHOST
 
@@ -81,6 +83,14 @@ def _port(text: str) -> int:
     return port
 
 
+def _compression(text: str) -> str:
+    try:
+        parse_compression(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def _max_points(text: str) -> int:
     try:
         n = int(text)
@@ -143,7 +153,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--slot-ns", type=int, default=1_000_000, help="slot length in ns: log_time = slot × NS (default 1 ms)"
     )
     p.add_argument(
-        "--compression", choices=("zstd", "lz4", "none"), default="zstd", help="chunk compression (default zstd)"
+        "--compression",
+        type=_compression,
+        default="zstd",
+        metavar="{zstd,zstd:LEVEL,lz4,none}",
+        help=f"chunk compression (default zstd, at level {ZSTD_LEVEL}; zstd:3 is zstandard's default level)",
     )
     p.add_argument("--no-noise", action="store_true", help="do not record /plant/noise")
     p.add_argument("--force", action="store_true", help="overwrite an existing output")

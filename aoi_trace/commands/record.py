@@ -23,7 +23,7 @@ from aoi_trace.commands.signals import stop_on_signals
 from aoi_trace.commands.view import ViewSession, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
-from aoi_trace.recorders.mcap_writer import Compression, McapRecorder, check_log_time, check_output_path
+from aoi_trace.recorders.mcap_writer import McapRecorder, check_log_time, check_output_path
 from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
 from aoi_trace.simulator import simulate
 
@@ -97,7 +97,7 @@ def record(
     slots: int,
     seed: int,
     slot_ns: int = DEFAULT_SLOT_NS,
-    compression: Compression = "zstd",
+    compression: str = "zstd",  # zstd, zstd:LEVEL, lz4 or none
     with_noise: bool = True,
     force: bool = False,
     progress: bool = False,
@@ -177,7 +177,7 @@ def run(
     slots: int = 1_000_000,
     seed: int = 0,
     slot_ns: int = DEFAULT_SLOT_NS,
-    compression: Compression = "zstd",
+    compression: str = "zstd",  # zstd, zstd:LEVEL, lz4 or none
     no_noise: bool = False,
     force: bool = False,
     quiet: bool = False,

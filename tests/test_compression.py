@@ -1,0 +1,104 @@
+"""Chunk compression: ``--compression zstd:LEVEL``, and chunks compressed on a pool of threads.
+
+The chunks are checked against zstandard itself (each chunk's data is exactly what one
+``ZstdCompressor`` at the asked level makes of its records), and the file against one recorded
+with a single compressing thread: the same bytes, whatever the number of threads.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import lz4.frame
+import pytest
+import zstandard
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader
+from test_mcap_reader import assert_blocks_equal, read_all, sim_blocks, small_chunk_log
+
+import aoi_trace.recorders.mcap_writer as mcap_writer
+from aoi_trace.errors import ConfigError
+from aoi_trace.recorders.chunks import ZSTD_LEVEL, parse_compression
+from aoi_trace.simulator import concat_blocks
+
+CLI = str(Path(sys.executable).parent / "aoi-trace")
+
+
+def chunks(path: Path) -> list[Chunk]:
+    with path.open("rb") as f:
+        return [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+
+
+@pytest.mark.parametrize(
+    ("spec", "expected"),
+    [("zstd", ("zstd", ZSTD_LEVEL)), ("zstd:3", ("zstd", 3)), ("zstd:-5", ("zstd", -5)), ("zstd:22", ("zstd", 22)),
+     ("lz4", ("lz4", ZSTD_LEVEL)), ("none", ("none", ZSTD_LEVEL))],
+)  # fmt: skip
+def test_compression_specs(spec: str, expected: tuple[str, int]) -> None:
+    assert parse_compression(spec) == expected
+
+
+@pytest.mark.parametrize(
+    ("spec", "match"),
+    [("zstd:23", "from -131072 .* to 22"), ("zstd:", "integer level"), ("zstd:1.5", "integer level"),
+     ("zstd:x", "integer level"), ("lz4:1", "zstd, zstd:LEVEL, lz4 or none"), ("gzip", "zstd, zstd:LEVEL"),
+     ("ZSTD", "zstd, zstd:LEVEL")],
+)  # fmt: skip
+def test_bad_compression_specs_are_one_sentence(spec: str, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        parse_compression(spec)
+
+
+@pytest.mark.parametrize("level", [ZSTD_LEVEL, 3, 9, -3])
+def test_each_chunk_is_zstandards_compression_at_the_level(tmp_path: Path, level: int) -> None:
+    spec = "zstd" if level == ZSTD_LEVEL else f"zstd:{level}"
+    path = small_chunk_log(tmp_path / "c.mcap", d=2, slots=3_000, compression=spec)
+    found = chunks(path)
+    assert len(found) > 10
+    cctx = zstandard.ZstdCompressor(level=level)
+    for c in found:
+        assert c.compression == "zstd"
+        records = zstandard.ZstdDecompressor().decompress(c.data)
+        assert len(records) == c.uncompressed_size
+        assert c.data == cctx.compress(records)
+
+
+def test_lz4_chunks_are_lz4_frames(tmp_path: Path) -> None:
+    path = small_chunk_log(tmp_path / "c.mcap", d=1, slots=2_000, compression="lz4")
+    for c in chunks(path):
+        assert c.compression == "lz4"
+        assert c.data == lz4.frame.compress(lz4.frame.decompress(c.data))
+
+
+@pytest.mark.parametrize("threads", [2, 3, 8])
+def test_the_file_does_not_depend_on_the_number_of_compressing_threads(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, threads: int
+) -> None:
+    monkeypatch.setattr(mcap_writer, "compression_threads", lambda: 1)
+    one = small_chunk_log(tmp_path / "one.mcap", d=2, slots=6_000).read_bytes()
+    monkeypatch.setattr(mcap_writer, "compression_threads", lambda: threads)
+    many = small_chunk_log(tmp_path / "many.mcap", d=2, slots=6_000)
+    assert many.read_bytes() == one
+    found = chunks(many)
+    assert len(found) > 3 * threads
+    starts = [c.message_start_time for c in found]
+    assert starts == sorted(starts) and len(set(starts)) == len(starts)  # written in order
+    assert_blocks_equal(read_all(many), concat_blocks(list(sim_blocks(2, True, 6_000, 1_000))))
+
+
+def test_record_takes_a_level_and_refuses_a_bad_one(tmp_path: Path) -> None:
+    flags = ["record", "--slots", "2000", "--seed", "5", "--quiet", "--force"]
+    three = tmp_path / "three.mcap"
+    proc = subprocess.run([CLI, *flags, "--compression", "zstd:3", "-o", str(three)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert all(c.data == zstandard.ZstdCompressor(level=3).compress(
+        zstandard.ZstdDecompressor().decompress(c.data)) for c in chunks(three))  # fmt: skip
+    bad = subprocess.run([CLI, *flags, "--compression", "zstd:40", "-o", str(tmp_path / "x.mcap")],
+                         capture_output=True, text=True)  # fmt: skip
+    assert bad.returncode == 2
+    last = bad.stderr.strip().splitlines()[-1]  # after argparse's usage lines, one sentence
+    assert last.endswith("zstd:LEVEL takes an integer level from -131072 (fastest) to 22 (smallest), got '40'")
+    assert "Traceback" not in bad.stderr
+    assert not (tmp_path / "x.mcap").exists()
