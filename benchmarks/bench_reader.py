@@ -10,26 +10,36 @@ machine:
 - the baseline: ``mcap.reader.make_reader(f, decoder_factories=[DecoderFactory()])
   .iter_decoded_messages()`` over the same file (stopped after ``--baseline-slots`` slots of
   ``/plant/state`` if given, and scaled), and the ratio fast / baseline;
-- the fast path's peak resident memory in a fresh process, next to the file size.
+- the fast path's peak resident memory in a fresh process, next to the file size;
+- the record layer's own parsers against the ``mcap`` package's record classes on this log (the
+  figures ``recorders/records.py`` cites): the walk at open, a chunk's MessageIndex records by
+  ``MessageIndex.read`` and as a numpy view, the Chunk headers by ``Chunk.read`` and header-only.
 Targets: >= 4,000,000 slots/s (d = 1, zstd, 2e6 slots); >= 20x the baseline.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
+from mcap.records import Chunk, MessageIndex
 from mcap_protobuf.decoder import DecoderFactory
 
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.records import RecordBody, read_chunk_header
+from aoi_trace.recorders.walk import LogFile, scan_file
 
 CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
 
@@ -85,6 +95,51 @@ def peak_rss_mb(path: Path) -> str:
     return f"{int(kb) / 1024:.0f} MB peak RSS for {int(slots):,} slots"
 
 
+def best_of(fn: Callable[[], object], repeat: int) -> float:
+    out = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        out = min(out, time.perf_counter() - t)
+    return out
+
+
+def bench_records(path: Path, repeat: int) -> None:
+    """The record layer's parsers against the mcap package's record classes, on the same records."""
+    f = LogFile(path)
+    try:
+        scan = scan_file(f)
+        t_walk = best_of(lambda: scan_file(f), repeat)
+        print(f"records: the walk at open {t_walk * 1e3:.1f} ms for {len(scan.chunks)} chunks")
+        chunk = scan.chunks[0]
+        bodies = [f.read(pos - 6, 6 + 16 * count) for pos, count in chunk.message_indexes.values()]
+        pairs = sum(count for _, count in chunk.message_indexes.values())
+        t_mcap = best_of(lambda: [MessageIndex.read(ReadDataStream(io.BytesIO(b))) for b in bodies], repeat)
+        t_numpy = best_of(lambda: [np.frombuffer(b, dtype="<u8", offset=6).reshape(-1, 2) for b in bodies], repeat)
+        print(
+            f"records: chunk 0's MessageIndexes ({pairs:,} pairs): MessageIndex.read {t_mcap * 1e3:.2f} ms, "
+            f"numpy view {t_numpy * 1e3:.3f} ms"
+        )
+
+        def whole_chunks() -> None:
+            for c in scan.chunks:
+                Chunk.read(ReadDataStream(io.BytesIO(f.read(c.offset + 9, c.record_end - c.offset - 9))))
+
+        def chunk_headers() -> None:
+            for c in scan.chunks:
+                n = c.record_end - c.offset - 9
+                at = c.offset + 9
+                read_chunk_header(RecordBody(f.read(at, min(n, 64))), n, lambda k, at=at: f.read(at, k))
+
+        t_chunk, t_head = best_of(whole_chunks, repeat), best_of(chunk_headers, repeat)
+        print(
+            f"records: {len(scan.chunks)} Chunk headers: Chunk.read {t_chunk * 1e3:.1f} ms, "
+            f"header only {t_head * 1e3:.2f} ms"
+        )
+    finally:
+        f.close()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slots", type=int, default=2_000_000)
@@ -122,6 +177,7 @@ def main() -> None:
         )
         print(f"fast / baseline: {fast_rate / base_rate:6.1f}x;  fast / general: {fast_rate / (n_gen / dt_gen):6.1f}x")
         print(f"fast-path memory: {peak_rss_mb(path)}; the file is {res.bytes / 1e6:.0f} MB")
+        bench_records(path, args.repeat)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
