@@ -2,13 +2,19 @@
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+RUNTIME_STAMP := $(VENV)/.installed-runtime
 STAMP := $(VENV)/.installed
 
 .PHONY: test demo lint bench clean
 
-$(STAMP): pyproject.toml
+# the runtime only (what `make demo` uses); the test extras (pytest, dask, playwright, ...) on top for `make test`
+$(RUNTIME_STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e .
+	touch $(RUNTIME_STAMP)
+
+$(STAMP): $(RUNTIME_STAMP) pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
@@ -17,7 +23,7 @@ test: $(STAMP)
 	$(BIN)/python scripts/typecheck.py
 	$(BIN)/pytest -q
 
-demo: $(STAMP)
+demo: $(RUNTIME_STAMP)
 	$(BIN)/aoi-trace demo
 
 # mypy --strict over the package as installed (aoi_trace, aoi_trace.recorders, aoi_trace.analysis):

@@ -81,7 +81,9 @@ def _sim(est: Interval | None) -> str:
     return f"{est.mean:.3f} ± {(est.ci95_high - est.ci95_low) / 2:.3f}"
 
 
-def format_table1(rows: list[Table1Row]) -> str:
+def format_table1(rows: list[Table1Row], *, slots: int | None = None) -> str:
+    """The table as text; ``slots``, the length of each simulated cell's run, goes in the footnote (the ±
+    shrink as its square root)."""
     with_sim = any(r.zero_wait_sim is not None for r in rows)
     sim_w = 17
     head = f"{'p':>5} | {'zero-wait':>9} {'paper':>6}" + (f" {'simulated':>{sim_w}}" if with_sim else "")
@@ -103,4 +105,6 @@ def format_table1(rows: list[Table1Row]) -> str:
         lines.append(line)
     if with_sim:
         lines.append("simulated: mean ± half-width of the 95 % batch-means interval, recomputed from each MCAP log")
+        if slots is not None:
+            lines.append(f"          of a {slots:,}-slot run per cell (the ± shrink as 1/√slots)")
     return "\n".join(lines)

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shlex
 import signal
 import struct
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +23,7 @@ from aoi_trace.analysis.figures import error_vs_p_point
 from aoi_trace.analysis.metrics import BatchMeans, LogMetrics, t_quantile_975
 from aoi_trace.analysis.paper import PAPER_TABLE1
 from aoi_trace.analysis.report import analyze_log
+from aoi_trace.commands import demo
 from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
@@ -31,6 +34,7 @@ from aoi_trace.recorders.mcap_writer import Compression
 from aoi_trace.simulator import simulate
 from aoi_trace.theory import ef_delta
 
+ROOT = Path(__file__).resolve().parent.parent
 CHUNK_OPCODE = 0x06
 FOOTER_OPCODE = 0x02
 
@@ -324,3 +328,41 @@ def test_compare_does_not_rank_runs_over_different_channels(tmp_path: Path) -> N
     record(RunConfig.build({"A": 0.9, "channel": "geometric:p=0.2", "policy": "optimal"}), out=same, slots=20_000,
            seed=1)  # fmt: skip
     assert compare_logs(logs[0], same).unranked is None
+
+
+# --------------------------------------------------------------------------- 6-7. make demo, installing
+def test_demo_says_what_it_replaces_and_how_long_a_table_cell_is(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / "zero-wait.mcap").write_bytes(b"an earlier run")
+    (runs / "waits.png").write_bytes(b"an earlier figure")
+    (runs / "mine.txt").write_text("not the demo's")
+    lines: list[str] = []
+    demo.run(runs=runs, slots=5_000, table_slots=2_000, say=lines.append)
+    assert lines[0] == (
+        f"replacing the earlier demo's zero-wait.mcap, waits.png in {runs}/ (--runs DIR writes elsewhere)"
+    )
+    assert (runs / "mine.txt").read_text() == "not the demo's"
+    assert any("of a 2,000-slot run per cell" in line for line in lines)
+    assert {p.name for p in demo.demo_files(runs)} <= {p.name for p in runs.iterdir()}
+
+
+def test_pyproject_license_is_an_spdx_string_and_setuptools_can_read_it() -> None:
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert project["project"]["license"] == "MIT"
+    # PEP 639 license expressions need setuptools >= 77
+    (requirement,) = [r for r in project["build-system"]["requires"] if r.startswith("setuptools")]
+    assert int(requirement.split(">=")[1].split(".")[0]) >= 77
+
+
+def test_make_demo_installs_the_runtime_only() -> None:
+    """`make demo` builds .venv with the runtime dependencies (its own stamp); `make test` adds the extras."""
+    make = (ROOT / "Makefile").read_text()
+    demo_rule = re.search(r"^demo: (.*)$", make, re.M)
+    test_rule = re.search(r"^test: (.*)$", make, re.M)
+    assert demo_rule and test_rule
+    runtime, full = demo_rule.group(1).split()[0], test_rule.group(1).split()[0]
+    assert runtime != full
+    recipe = make.split(f"{runtime}:", 1)[1].split("\n\n", 1)[0]
+    assert "pip install" in recipe and "-e ." in recipe and "[test]" not in recipe
+    assert "[test]" in make.split(f"{full}:", 1)[1].split("\n\n", 1)[0]

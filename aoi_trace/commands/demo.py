@@ -18,6 +18,12 @@ from aoi_trace.commands.view import save_rrd
 from aoi_trace.config import RunConfig
 
 POLICIES = ("zero-wait", "meas", "optimal")
+FIGURES = ("waits", "error-vs-p")
+
+
+def demo_files(runs: Path) -> list[Path]:
+    """Every file the demo writes in ``runs``: each policy's log and Rerun recording, and the figures."""
+    return [runs / f"{p}{s}" for p in POLICIES for s in (".mcap", ".rrd")] + [runs / f"{n}.png" for n in FIGURES]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -48,6 +54,9 @@ def run(
     """``aoi-trace demo``: each step's text goes to ``say`` as soon as it is done (the demo takes minutes)."""
     out_dir = Path(runs)
     out_dir.mkdir(parents=True, exist_ok=True)
+    replaced = [p.name for p in demo_files(out_dir) if p.exists()]
+    if replaced:  # record and view keep an existing file unless --force: the demo says what it replaces
+        say(f"replacing the earlier demo's {', '.join(replaced)} in {out_dir}/ (--runs DIR writes elsewhere)")
     say(f"The paper's case A = 1, Σ = 1, geometric:p=0.1, {slots:,} slots per policy, logs in {out_dir}/\n")
     logs, rows, rrds = [], [], []
     for policy in POLICIES:
@@ -62,9 +71,9 @@ def run(
         rows.append(row)
         rrds.append(rrd)
     table = table_rows(table_slots, 1, progress_line)
-    say(format_table1(table) + "\n")
+    say(format_table1(table, slots=table_slots) + "\n")
     written = []
-    for name, make in (("waits", figures.figure_waits), ("error-vs-p", figures.figure_error_vs_p)):
+    for name, make in zip(FIGURES, (figures.figure_waits, figures.figure_error_vs_p), strict=True):
         path = out_dir / f"{name}.png"
         make(path)
         say(f"wrote {path}")

@@ -41,13 +41,14 @@ class TableResult:
     """Table 1's rows."""
 
     rows: list[Table1Row]
+    slots: int | None = None  # slots per simulated cell
 
     def to_json(self) -> list[dict[str, Any]]:
         """``table --json``: a list of rows."""
         return [r.to_json() for r in self.rows]
 
     def text(self) -> str:
-        return format_table1(self.rows)
+        return format_table1(self.rows, slots=self.slots)
 
 
 def table_rows(slots: int, seed: int, say: Say = _quiet) -> list[Table1Row]:
@@ -60,4 +61,4 @@ def run(*, slots: int = TABLE1_SLOTS, seed: int = 1, say: Say = _quiet) -> Table
     """``aoi-trace table``; ``say`` gets a line before each simulated cell."""
     if slots < 1000:
         raise ConfigError(f"--slots must be >= 1000, got {slots}")
-    return TableResult(rows=table_rows(slots, seed, say))
+    return TableResult(rows=table_rows(slots, seed, say), slots=slots)
