@@ -14,7 +14,7 @@ Pure functions on arrays of generation times g_i and reception times r_i (intege
   t0 = the first generation time, slot(t) = floor((t − t0)/slot_ns) and
   Δ_n = n − max{slot(g_i) : slot(r_i) ≤ n} for every slot n from the first reception's to the
   last's — the time-average squared estimation error an estimator of that plant would have if this
-  topic carried its samples (docs/theory.md §Theorem 1).
+  topic carried its samples (docs/theory.md §The renewal formula).
 
 Receptions at the same log time are one event (the age drops once, to the freshest of them).
 Negative delays (a stamp after its reception: the clocks disagree) are counted and warned about;
