@@ -305,7 +305,7 @@ def format_estimate(e: Interval, *, signed: bool = False) -> str:
     return f"{e.mean:{fmt}}  [{e.ci95_low:{fmt}}, {e.ci95_high:{fmt}}]"
 
 
-def format_row(row: AnalyzeResult) -> str:
+def format_row(row: AnalyzeResult, *, warnings: bool = True) -> str:
     """A readable report of one log."""
     lines = [
         f"{row.path}",
@@ -332,5 +332,6 @@ def format_row(row: AnalyzeResult) -> str:
             f"  cost theory               {_fmt(row.lq_cost_theory)}",
             f"  control cost (cost = tr(PΣ) + E[f_W(Δ)]): {_fmt(row.lq_cost_consistent)}",
         ]
-    lines += [f"  warning: {w}" for w in row.warnings]
+    if warnings:  # analyze prints them on stderr instead, once
+        lines += [f"  warning: {w}" for w in row.warnings]
     return "\n".join(lines)

@@ -241,7 +241,8 @@ class LogReader:
     def _truncation_warning(self, scan: Scan, slots: int, chunks: int, *, exact: bool) -> str:
         where = "in its summary, after all its data" if scan.data_end else "no summary"
         text = (
-            f"the log is truncated ({scan.stop_reason}; {where}): recovered {slots} slots from {chunks} complete chunks"
+            f"the log is truncated ({scan.stop_reason}; {where}): recovered {slots:,} slots from {chunks:,} "
+            f"complete chunk{'s' * (chunks != 1)}"
         )
         if not exact and not scan.data_end:
             text += " (the events near the cut are complete if each topic was written in slot order)"

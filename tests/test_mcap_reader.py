@@ -675,7 +675,7 @@ def _check_cut(path: Path, full: Block) -> int:
     got = concat_blocks(blocks)
     n = len(got)
     assert n == slots and 0 < n <= len(full)
-    assert any("truncated" in w and f"recovered {n} slots" in w for w in warnings), warnings
+    assert any("truncated" in w and f"recovered {n:,} slots" in w for w in warnings), warnings
     assert_blocks_equal(got, prefix(full, n))
     return n
 

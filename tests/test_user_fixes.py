@@ -25,6 +25,7 @@ from aoi_trace.analysis.paper import PAPER_TABLE1
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.commands import demo
 from aoi_trace.commands.cli import main
+from aoi_trace.commands.parser import build_parser
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import LogError
@@ -366,3 +367,60 @@ def test_make_demo_installs_the_runtime_only() -> None:
     recipe = make.split(f"{runtime}:", 1)[1].split("\n\n", 1)[0]
     assert "pip install" in recipe and "-e ." in recipe and "[test]" not in recipe
     assert "[test]" in make.split(f"{full}:", 1)[1].split("\n\n", 1)[0]
+
+
+# --------------------------------------------------------------------------- 8. small ones
+@pytest.mark.parametrize("value", ["0", "-3"])
+def test_policy_count_below_one_is_exit_2(capsys: pytest.CaptureFixture[str], value: str) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["policy", "--count", value])
+    assert info.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err == f"aoi-trace: error: argument --count: must be >= 1, got '{value}'\n"
+
+
+@pytest.mark.parametrize(("text", "value"), [("1e6", 1_000_000), ("1_000_000", 1_000_000), ("2E3", 2000), ("7", 7)])
+def test_counts_take_underscores_and_powers_of_ten(text: str, value: int) -> None:
+    assert build_parser().parse_args(["record", "-o", "x.mcap", "--slots", text]).slots == value
+    assert build_parser().parse_args(["policy", "--count", text]).count == value
+
+
+@pytest.mark.parametrize("text", ["1.5e3", "2.5", "1e-3", "1__0", "_1", "ten", "1e999"])
+def test_counts_refuse_what_is_not_a_whole_number_in_one_sentence(
+    capsys: pytest.CaptureFixture[str], text: str
+) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["record", "-o", "x.mcap", "--slots", text])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    want = f"must be a whole number such as 1000000, 1_000_000 or 1e6, got {text!r}"
+    assert err == f"aoi-trace: error: argument --slots: {want}\n"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["record"], ["theory", "--bogus"], ["nonsense"], ["figure"], ["record", "-o", "x.mcap", "--compression", "xz"]],
+)
+def test_argparse_errors_are_one_sentence_without_the_usage_block(
+    capsys: pytest.CaptureFixture[str], argv: list[str]
+) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and err.startswith("aoi-trace: error: ") and err.count("\n") == 1, err
+    assert "usage:" not in err
+
+
+def test_a_truncated_log_warns_once_with_thousands_separators(tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    record(RunConfig.build({"A": 0.9, "channel": "geometric:p=0.3"}), out=log, slots=200_000, seed=2)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
+    with open_log(cut) as reader:
+        recovered = reader.slots
+    assert recovered > 1000
+    proc = subprocess.run([CLI, "analyze", str(cut)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0
+    both = proc.stdout + proc.stderr
+    assert both.count("the log is truncated") == 1 and "the log is truncated" in proc.stderr
+    assert f"recovered {recovered:,} slots from" in proc.stderr

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from aoi_trace.analysis.report import CSV_COLUMNS, AnalyzeResult, analyze_log, flat
+from aoi_trace.analysis.report import CSV_COLUMNS, AnalyzeResult, analyze_log, flat, format_row
 from aoi_trace.commands.progress import byte_progress
 from aoi_trace.errors import AoiTraceError
 
@@ -42,7 +42,8 @@ class AnalyzeRun:
         return out.getvalue()
 
     def text(self) -> str:
-        return "\n\n".join(r.text() for r in self.rows)
+        """The readable rows, without their warnings: the command prints those on stderr, once."""
+        return "\n\n".join(format_row(r, warnings=False) for r in self.rows)
 
 
 def run(files: Sequence[str | Path], *, validate_crc: bool = True) -> AnalyzeRun:

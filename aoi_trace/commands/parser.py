@@ -8,7 +8,9 @@ frozen dataclass with ``to_json()``, and one runner in :data:`aoi_trace.commands
 from __future__ import annotations
 
 import argparse
-from typing import Any, TypeAlias
+import re
+from collections.abc import Callable
+from typing import Any, NoReturn, TypeAlias
 
 from aoi_trace import __version__
 from aoi_trace.commands.sweep import DEFAULT_TIMEOUT
@@ -101,9 +103,45 @@ def _max_points(text: str) -> int:
     return n
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse whose errors are one sentence (no usage block), as every other error of aoi-trace;
+    its sub-parsers are of this class too (``add_subparsers`` makes them with ``type(self)``)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"aoi-trace: error: {message}\n")
+
+
+_COUNT = re.compile(r"[0-9]+(_[0-9]+)*([eE]\+?[0-9]{1,2})?")
+
+
+def count(minimum: int) -> Callable[[str], int]:
+    """The type of a count flag (``--slots``, ``--count``, ...): an integer, with ``_`` between digits or a
+    power of ten (1000000, 1_000_000, 1e6), at least ``minimum``; 1.5e3 and 2.5 are refused."""
+
+    def parse(text: str) -> int:
+        t = text.strip()
+        if not _COUNT.fullmatch(t):
+            if re.fullmatch(r"-[0-9_]+", t):
+                raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"must be a whole number such as 1000000, 1_000_000 or 1e6, got {text!r}")
+        digits, _, power = t.lower().partition("e")
+        try:
+            n = int(digits) * 10 ** int(power or "0")
+        except ValueError:  # past Python's 4,300-digit limit
+            raise argparse.ArgumentTypeError(
+                f"must be a whole number of at most 4,300 digits, got {len(t):,} characters"
+            ) from None
+        if n < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text!r}")
+        return n
+
+    parse.__name__ = "count"  # argparse names the type in some messages
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``aoi-trace`` parser: every sub-command and its flags."""
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="aoi-trace",
         description="Networked control over random-delay links: the exact theory of the Age of Information in a "
         "single-loop NCS (Champati et al.) and its exact optimal sampling policy; simulation recorded to MCAP; "
@@ -131,7 +169,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_model_flags(p)
     p.add_argument(
-        "--count", type=int, default=50, help="number of rows: y = 0 and the first COUNT-1 support points (default 50)"
+        "--count",
+        type=count(1),
+        default=50,
+        help="number of rows: y = 0 and the first COUNT-1 support points (default 50)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(command="policy")
@@ -147,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_model_flags(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.mcap", help="the log to write")
-    p.add_argument("--slots", type=int, default=1_000_000, help="number of slots to simulate (default 1000000)")
+    p.add_argument("--slots", type=count(0), default=1_000_000, help="number of slots to simulate (default 1000000)")
     p.add_argument("--seed", type=seed_arg, default=0, help="random seed (default 0)")
     p.add_argument(
         "--slot-ns", type=int, default=1_000_000, help="slot length in ns: log_time = slot × NS (default 1 ms)"
@@ -195,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
         "and from simulated, recorded and analyzed runs (95 % intervals), the exact optimum, and the paper's "
         "printed numbers side by side.",
     )
-    p.add_argument("--slots", type=int, default=2_000_000, help="slots per simulated run (default 2000000)")
+    p.add_argument("--slots", type=count(0), default=2_000_000, help="slots per simulated run (default 2000000)")
     p.add_argument("--seed", type=seed_arg, default=1, help="random seed (default 1)")
     p.add_argument("--json", action="store_true", help="a JSON list of rows")
     p.set_defaults(command="table")
@@ -224,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
         "theory as lines, simulations as markers with 95 % intervals.",
     )
     f.add_argument("-o", "--output", required=True, metavar="FILE.png", help="the image to write (.png, .svg, .pdf)")
-    f.add_argument("--slots", type=int, default=200_000, help="slots per simulated point (default 200000)")
+    f.add_argument("--slots", type=count(0), default=200_000, help="slots per simulated point (default 200000)")
     f.add_argument("--seed", type=seed_arg, default=1, help="random seed (default 1)")
     f.set_defaults(command="figure")
     f = figs.add_parser(
@@ -250,8 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
         "RUNS/, analyze the logs, print Table 1 from theory and simulation, and write both figures.",
     )
     p.add_argument("--runs", default="runs", help="output directory (default runs)")
-    p.add_argument("--slots", type=int, default=1_000_000, help="slots per recorded policy (default 1000000)")
-    p.add_argument("--table-slots", type=int, default=500_000, help="slots per Table 1 run (default 500000)")
+    p.add_argument("--slots", type=count(0), default=1_000_000, help="slots per recorded policy (default 1000000)")
+    p.add_argument("--table-slots", type=count(0), default=500_000, help="slots per Table 1 run (default 500000)")
     p.set_defaults(command="demo")
 
     for add in (add_view, add_replay, add_compare, add_sweep, add_info, add_recover, add_age):
@@ -402,7 +443,7 @@ def add_sweep(sub: Subparsers) -> None:
     tls.add_argument("--tls-key", metavar="KEY.pem", help="its private key (unless it is in --tls-cert's file)")
     p.add_argument(
         "--workers",
-        type=int,
+        type=count(0),
         metavar="N",
         help="local cluster: N worker processes (default one per core); with --scheduler: wait for N workers",
     )
@@ -416,7 +457,7 @@ def add_sweep(sub: Subparsers) -> None:
         metavar="SECONDS",
         help=f"how long to try to reach the scheduler and its workers (default {DEFAULT_TIMEOUT:g})",
     )
-    p.add_argument("--limit", type=int, metavar="N", help="run at most N of the missing points this time")
+    p.add_argument("--limit", type=count(0), metavar="N", help="run at most N of the missing points this time")
     p.add_argument("--force", action="store_true", help="discard the rows already in the output and run every point")
     p.add_argument("--dry-run", action="store_true", help="validate and list the points (done or to do); run nothing")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
