@@ -150,6 +150,7 @@ class Simulator:
         self._w_last = np.zeros(d)
         self._prev_was_sample = False
         self._mean_y = cfg.channel.pmf().mean
+        self._informed_at: int | None = None  # the slot the first sample taken after slot 0 arrives
 
     def __iter__(self) -> Iterator[Block]:
         for s0 in range(0, self.slots, self.block_slots):
@@ -202,6 +203,12 @@ class Simulator:
         # W[n-1] drives slot n: the first row is the carry from the previous block
         w = self.draws.noise(n)
         w_prev = np.concatenate((self._w_last[None, :], w[:-1]))
+        if self._informed_at is None:
+            informative = np.flatnonzero((sc.packet >= 1) & (sc.generated > 0))  # a sample at slot 0 holds X[0] = 0
+            informed_at = int(sc.departed[informative[0]]) if informative.size else s1
+            self._informed_at = informed_at if informative.size else None
+        else:
+            informed_at = self._informed_at
         x, x_hat, u, aoi, carry = run_slots(
             self._A,
             self._A_cl,
@@ -219,6 +226,13 @@ class Simulator:
                 f"the plant state left the floating-point range at slot {bad}: the closed loop "
                 f"A - BK is unstable (give a stabilising K, or the LQR default)"
             )
+        if s0 < informed_at:
+            # Until a sample taken after slot 0 arrives, the estimator knows only X[0] = 0 and has sent no
+            # control: X̂ = U = 0 exactly. The loop's x̂ = x - e is 0 only to rounding there (x and e take
+            # different roundings of the same sums), so the logged values are set; x and e, and so every
+            # later slot, are left as computed.
+            x_hat[: informed_at - s0] = 0.0
+            u[: informed_at - s0] = 0.0
 
         samples = Samples(
             packet=sc.packet[s_lo:s_hi],

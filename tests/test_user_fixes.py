@@ -13,6 +13,7 @@ import subprocess
 import sys
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,7 +33,7 @@ from aoi_trace.errors import LogError
 from aoi_trace.model import System
 from aoi_trace.recorders.mcap_reader import open_log
 from aoi_trace.recorders.mcap_writer import Compression
-from aoi_trace.simulator import simulate
+from aoi_trace.simulator import concat_blocks, simulate
 from aoi_trace.theory import ef_delta
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -424,3 +425,27 @@ def test_a_truncated_log_warns_once_with_thousands_separators(tmp_path: Path) ->
     both = proc.stdout + proc.stderr
     assert both.count("the log is truncated") == 1 and "the log is truncated" in proc.stderr
     assert f"recovered {recovered:,} slots from" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "values",
+    [
+        {"A": 0.9, "channel": "geometric:p=0.1", "policy": "zero-wait"},
+        {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"},
+        {"A": "[[1.0, 0.1], [0, 0.95]]", "B": "[[0], [1]]", "channel": "poisson:mean=4", "policy": "optimal"},
+    ],
+    ids=["zero-wait", "meas", "d2"],
+)
+def test_estimate_and_control_are_exactly_zero_until_a_sample_after_slot_0_arrives(values: dict[str, Any]) -> None:
+    """X̂[n] = A^Δ X[n-Δ] + Σ A^(i-1) B U[n-i] is 0 while the newest sample is X[0] = 0 (docs/theory.md §Slot
+    conventions): bit for bit, not 1e-16 (slot 2 of a zero-wait run was); from the first informative arrival on
+    the estimate is that sample's."""
+    cfg = RunConfig.build(values)
+    block = concat_blocks(list(simulate(cfg, slots=3000, seed=7, block_slots=64)))  # the cut falls inside blocks
+    dep = block.departures
+    informed = int(dep.slot[np.flatnonzero(dep.generated_slot > 0)[0]])
+    assert informed > 2
+    assert np.all(block.x_hat[:informed] == 0.0) and np.all(block.u[:informed] == 0.0)
+    assert np.any(block.x_hat[informed] != 0.0)
+    # the state is untouched: x is the plant driven by the noise alone until then, and X̂ = X - e after
+    np.testing.assert_allclose(block.x[1], block.w[0], rtol=0, atol=0)
