@@ -120,6 +120,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slots", type=int, default=4_000_000)
     ap.add_argument("--repeat", type=int, default=3, help="record runs per case, each beside a floor pass")
+    ap.add_argument("--d", type=int, nargs="+", choices=sorted(CASES), default=sorted(CASES), help="cases (default 1 4)")
     ap.add_argument("--baseline-slots", type=int, default=200_000)
     ap.add_argument("--oracle-slots", type=int, default=20_000)
     ap.add_argument("--memory-slots", type=int, default=100_000_000, help="0 to skip the memory run")
@@ -137,8 +138,8 @@ def main() -> None:
             f"first simulated block in this process (1,000 slots, interpreted): {t_first:.3f} s; numba and its "
             f"cached loop, which longer runs load: {time.perf_counter() - t:.2f} s"
         )
-        for d, values in CASES.items():
-            cfg = RunConfig.build(values)
+        for d in args.d:
+            cfg = RunConfig.build(CASES[d])
             print(f"d={d}:")
             dt, size = bench_record(cfg, args.slots, tmp, f"d{d}", args.repeat)
             rate = args.slots / dt

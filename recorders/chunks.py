@@ -13,7 +13,6 @@ walking the records.
 from __future__ import annotations
 
 import threading
-import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Literal, cast, get_args
@@ -21,6 +20,7 @@ from typing import Literal, cast, get_args
 import lz4.frame
 import numpy as np
 import zstandard
+from isal import isal_zlib
 from mcap.opcode import Opcode
 from numpy.typing import NDArray
 
@@ -42,6 +42,10 @@ ZSTD_LEVELS = range(-(1 << 17), zstandard.MAX_COMPRESSION_LEVEL + 1)  # zstd's o
 _LOOSE_BATCH = 1 << 16  # messages outside chunks per records buffer
 
 _local = threading.local()
+
+# CRC-32 (zlib's polynomial, as MCAP's CRCs are) by ISA-L: 13.7 GB/s here against zlib's 2.0, which
+# on a record's 700 MB of chunk records is 0.3 s of the 2 s run (and as much on every CRC-checked read).
+crc32 = isal_zlib.crc32
 
 
 def parse_compression(spec: str) -> tuple[Compression, int]:
@@ -93,7 +97,7 @@ def compress_chunk(data: NDArray[np.uint8], compression: Compression, level: int
     caller encodes the next ones.
     """
     view = data.data  # the records as a buffer, no copy
-    crc = zlib.crc32(view)
+    crc = crc32(view)
     if compression == "zstd":
         return _zstd_compressor(level).compress(view), crc
     if compression == "lz4":
@@ -155,7 +159,7 @@ def crc_mismatch(chunk: ChunkInfo, records: bytes) -> tuple[int, int] | None:
     """(stored, computed) CRC when the chunk's records fail its CRC check; None when they pass (or it has none)."""
     if chunk.crc == 0:
         return None
-    actual = zlib.crc32(records)
+    actual = crc32(records)
     return None if actual == chunk.crc else (chunk.crc, actual)
 
 
@@ -220,8 +224,10 @@ class Messages:
 
     def payloads(self, buf: bytes, select: NDArray[np.bool_]) -> list[bytes]:
         """The payloads of the selected messages, in file order."""
-        off, length = self.offset[select].tolist(), self.length[select].tolist()
-        return [buf[o + MESSAGE_HEADER_SIZE : o + RECORD_HEADER_SIZE + n] for o, n in zip(off, length, strict=True)]
+        off = self.offset[select]
+        start = (off + MESSAGE_HEADER_SIZE).tolist()
+        end = (off + RECORD_HEADER_SIZE + self.length[select]).tolist()
+        return list(map(buf.__getitem__, map(slice, start, end)))
 
     def index_pairs(self) -> dict[int, NDArray[np.uint64]]:
         """The (log_time, offset) pairs of a MessageIndex per channel, in file order."""
@@ -304,6 +310,7 @@ __all__ = [
     "Compression",
     "Messages",
     "compress_chunk",
+    "crc32",
     "crc_mismatch",
     "decompress_chunk",
     "index_mismatch",

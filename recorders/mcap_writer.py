@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import zlib
 from collections import deque
 from collections.abc import Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -40,7 +39,7 @@ from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError, RecordError
 
 from . import schema as sc
-from .chunks import CHUNK_COMPRESSION_NAME, Compression, compress_chunk, parse_compression
+from .chunks import CHUNK_COMPRESSION_NAME, Compression, compress_chunk, crc32, parse_compression
 from .encode import BlockPlan, Segment
 from .records import MAGIC, message_index_records, message_layout, record_bytes
 from .summary import summary_section
@@ -578,7 +577,7 @@ class McapRecorder:
         # Offset and CRC move only once the whole record is in the file.
         self._offset += len(data)
         if data_section:
-            self._data_crc = zlib.crc32(data, self._data_crc)
+            self._data_crc = crc32(data, self._data_crc)
 
 
 __all__ = ["LIBRARY", "PROFILE", "Compression", "McapRecorder", "check_log_time", "check_output_path"]

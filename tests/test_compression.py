@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 
 import lz4.frame
+import numpy as np
 import pytest
 import zstandard
 from mcap.records import Chunk
@@ -20,7 +22,7 @@ from test_mcap_reader import assert_blocks_equal, read_all, sim_blocks, small_ch
 
 import aoi_trace.recorders.mcap_writer as mcap_writer
 from aoi_trace.errors import ConfigError
-from aoi_trace.recorders.chunks import ZSTD_LEVEL, parse_compression
+from aoi_trace.recorders.chunks import ZSTD_LEVEL, crc32, parse_compression
 from aoi_trace.simulator import concat_blocks
 
 CLI = str(Path(sys.executable).parent / "aoi-trace")
@@ -102,3 +104,11 @@ def test_record_takes_a_level_and_refuses_a_bad_one(tmp_path: Path) -> None:
     assert last.endswith("zstd:LEVEL takes an integer level from -131072 (fastest) to 22 (smallest), got '40'")
     assert "Traceback" not in bad.stderr
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_the_crc_is_zlibs_crc32() -> None:
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 7, 4096, 1 << 20):
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        assert crc32(data) == zlib.crc32(data)
+        assert crc32(data, 12345) == zlib.crc32(data, 12345)  # running, as the data-section CRC is
