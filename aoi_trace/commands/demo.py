@@ -73,7 +73,8 @@ def run(
     table = table_rows(table_slots, 1, progress_line)
     say(format_table1(table, slots=table_slots) + "\n")
     written = []
-    for name, make in zip(FIGURES, (figures.figure_waits, figures.figure_error_vs_p), strict=True):
+    makers: tuple[Callable[[Path], Path], ...] = (figures.figure_waits, figures.figure_error_vs_p)
+    for name, make in zip(FIGURES, makers, strict=True):
         path = out_dir / f"{name}.png"
         make(path)
         say(f"wrote {path}")

@@ -23,7 +23,7 @@ from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.recorders.rerun_viewer import LOCALHOST
 
 MODEL_KEYS = ("A", "B", "sigma", "K", "Q", "R", "channel", "policy", "max_wait", "objective")
-Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
+Subparsers: TypeAlias = "argparse._SubParsersAction[Parser]"
 
 CHANNEL_HELP = (
     "transmission-time distribution, in slots >= 1: geometric:p=P | deterministic:y=Y | "
@@ -126,7 +126,7 @@ def count(minimum: int) -> Callable[[str], int]:
             raise argparse.ArgumentTypeError(f"must be a whole number such as 1000000, 1_000_000 or 1e6, got {text!r}")
         digits, _, power = t.lower().partition("e")
         try:
-            n = int(digits) * 10 ** int(power or "0")
+            n: int = int(digits) * 10 ** int(power or "0")
         except ValueError:  # past Python's 4,300-digit limit
             raise argparse.ArgumentTypeError(
                 f"must be a whole number of at most 4,300 digits, got {len(t):,} characters"
