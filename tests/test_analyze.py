@@ -142,7 +142,7 @@ def test_truncated_log_is_analyzed_up_to_its_last_chunk_with_a_warning(tmp_path,
     code, out, err = run_cli(capsys, "analyze", str(cut), "--json")
     row = json.loads(out)
     assert code == 0 and 0 < row["slots"] < 200_000
-    assert "truncated" in err and f"recovered {row['slots']} slots" in err
+    assert "truncated" in err and f"recovered {row['slots']:,} slots" in err
 
 
 @pytest.mark.parametrize(

@@ -157,7 +157,7 @@ def test_cut_anywhere_analyze_recovers_or_says_why(
                 continue
             assert code == 0, (name, at, err)
             assert json.loads(out)["slots"] == want, (name, at)
-            assert f"recovered {want} slots" in err and "Traceback" not in err
+            assert f"recovered {want:,} slots" in err and "Traceback" not in err
             res = recover(cut, fixed, force=True)
             assert (res.slots, res.first_slot, res.reencoded) == (want, 0, False), (name, at)
             assert_blocks_equal(read_all(fixed), prefix(full, want))
@@ -177,7 +177,7 @@ def test_cut_logs_through_the_console_script(logs: dict[str, Path], tmp_path: Pa
         proc = subprocess.run([CLI, "analyze", str(cut)], capture_output=True, text=True, timeout=120)
         assert "Traceback" not in proc.stderr
         if recovered:
-            assert proc.returncode == 0 and f"recovered {expected_slots(src, at)} slots" in proc.stderr
+            assert proc.returncode == 0 and f"recovered {expected_slots(src, at):,} slots" in proc.stderr
             assert "E[f(Δ)] theory" in proc.stdout
         else:
             assert proc.returncode == 2
