@@ -111,7 +111,7 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"aoi-trace: error: {message}\n")
 
 
-_COUNT = re.compile(r"[0-9]+(_[0-9]+)*([eE]\+?[0-9]{1,2})?")
+_COUNT = r"[0-9]+(_[0-9]+)*([eE]\+?[0-9]{1,2})?"  # 1000000, 1_000_000, 1e6
 
 
 def count(minimum: int) -> Callable[[str], int]:
@@ -120,7 +120,7 @@ def count(minimum: int) -> Callable[[str], int]:
 
     def parse(text: str) -> int:
         t = text.strip()
-        if not _COUNT.fullmatch(t):
+        if not re.fullmatch(_COUNT, t):
             if re.fullmatch(r"-[0-9_]+", t):
                 raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {text!r}")
             raise argparse.ArgumentTypeError(f"must be a whole number such as 1000000, 1_000_000 or 1e6, got {text!r}")
