@@ -9,7 +9,8 @@ The MCAP modules, in the order of the data:
   load: decompress + size + CRC; message indexes and headers), ``summary`` (the one summary writer);
 - record: ``encode`` (a block's messages as whole arrays), ``mcap_writer`` (``McapRecorder``);
 - read: ``fast`` (the recorder's chunks), ``decoding`` (any writer's, by schema), ``assemble``
-  (columns into blocks), ``logconfig``, ``mcap_reader`` (``open_log``); ``log_delays``, ``stamps``;
+  (columns into blocks), ``logconfig``, ``mcap_reader`` (``open_log``); ``log_delays``;
+  ``stamps`` (any topic's stamps, with ``stamp_fields``, ``ros`` and ``stamp_fast``);
 - look and repair: ``describe`` (info), ``check`` (info --check), ``recover``; ``mcap_doctor``
   re-exports the three.
 

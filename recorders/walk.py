@@ -304,6 +304,10 @@ def _looks_like(head: bytes) -> str:
         return "; it looks like JSON text"
     if head and not head.strip(b"\x00"):
         return "; the file starts with zero bytes"
+    if head.startswith(b"SQLite f"):
+        return "; it is an SQLite database (a rosbag2 .db3 bag: convert it with `ros2 bag convert` or rosbags-convert)"
+    if head.startswith(b"#ROSBAG"):
+        return "; it is a ROS 1 bag (convert it to MCAP with `mcap convert`)"
     return ""
 
 

@@ -413,11 +413,32 @@ def test_non_mcap_file_is_one_sentence(tmp_path: Path, capsys: pytest.CaptureFix
     head = repr(b'{"slot":')
     assert code == 2 and out == ""
     assert err == f"aoi-trace: error: {bad} is not an MCAP file (bad magic {head}; it looks like JSON text)\n"
+    for head, what in ((b"SQLite format 3\x00", "rosbag2 .db3 bag"), (b"#ROSBAG V2.0\n", "ROS 1 bag")):
+        other = tmp_path / "other.bag"
+        other.write_bytes(head + bytes(64))
+        code, out, err = cli(capsys, "age", str(other))
+        assert code == 2 and out == "" and what in err and err.count("\n") == 1
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
     assert cli(capsys, "age", str(empty))[0] == 2
     code, _, err = cli(capsys, "age", str(tmp_path / "missing.mcap"))
     assert code == 2 and "cannot open" in err
+
+
+def test_a_chunk_that_fails_its_crc_is_one_sentence_and_no_crc_reads_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    g, r = periodic(100, 10 * MS, MS)
+    rows = rows_of(g, r)
+    path = write_mcap(tmp_path / "x.mcap", rows, compression="none")
+    data = bytearray(path.read_bytes())
+    at = data.index(rows[50][3]) + len(rows[50][3]) - 1  # the last byte of a payload: its float64 value
+    data[at] ^= 0xFF
+    path.write_bytes(bytes(data))
+    code, out, err = cli(capsys, "age", str(path))
+    assert code == 2 and out == "" and "fails its CRC check" in err and err.count("\n") == 1
+    code, out, _ = cli(capsys, "age", str(path), "--no-crc", "--json")
+    assert code == 0 and json.loads(out)[0]["messages"] == 100
 
 
 def test_truncated_bag_is_read_to_its_last_whole_chunk(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
