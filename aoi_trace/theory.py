@@ -1,4 +1,4 @@
-"""Exact E[f(Δ)] and E[Δ] of a wait policy by the renewal formula (Theorem 1: docs/theory.md §The renewal formula).
+"""Model/theory: exact E[f(Δ)] and E[Δ] of a wait policy (Theorem 1, docs/theory.md §The renewal formula).
 
 ``E[f(Δ)] = E[F(Y + G + Y') - F(Y)] / E[G + Y']`` with ``F(m) = Σ_{j<m} f(j)`` and ``G = g(Y)``,
 the expectations taken under the *pair law* of consecutive transmission times (Y, Y') =
@@ -45,7 +45,7 @@ class Renewal:
     Attributes
     ----------
     law : PairLaw
-        The pair law, truncated for the growth rate r (see ``aoi_trace.channels``).
+        The pair law, truncated for the growth rate r (see ``aoi_trace.laws``).
     max_wait : int
         M, the largest allowed wait in slots.
     growth : float
