@@ -1,4 +1,4 @@
-"""The LQG control cost through the AoI: ``E[XᵀQX + UᵀRU] = tr(PΣ) + E[f_W(Δ)]`` (docs/theory.md §The control cost).
+"""Model/theory: the LQG control cost through the AoI, ``tr(PΣ) + E[f_W(Δ)]`` (docs/theory.md §The control cost).
 
 With K the LQR gain of (A, B, Q, R), P the DARE solution and ``U = -K X̂``, completing the square
 gives ``E[XᵀQX + UᵀRU] = tr(PΣ) + E[eᵀWe]`` with ``W = Kᵀ(R + BᵀPB)K`` (since ``U + KX = Ke``), and

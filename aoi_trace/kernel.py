@@ -1,4 +1,4 @@
-"""The simulator's per-slot loop, compiled with numba.
+"""Simulate: the simulator's per-slot loop, compiled with numba.
 
 For the slots m = 0 .. n-1 of a block, from the carries (the values at the slot before the
 block) and the drive ``w_prev[m] = W[m-1]``:

@@ -1,4 +1,4 @@
-"""The plant and its controller: a validated system description and the function f(Δ).
+"""Model: the plant and its controller, a validated system description and the function f(Δ).
 
 docs/theory.md §Slot conventions (the model), §The function f and §Finiteness. Pure functions, no I/O.
 """

@@ -1,4 +1,4 @@
-"""Sampling policies as wait tables g(y), y = 0, 1, ... (docs/theory.md §MEAS, §The exact optimum).
+"""Model/theory: sampling policies as wait tables g(y), y = 0, 1, ... (docs/theory.md §MEAS, §The exact optimum).
 
 The wait G_k = g(Y_{k-1}) is chosen when packet k-1 departs; ``g(0)`` is the first wait G_1.
 A policy is a table ``waits[y]`` for y = 0 .. max(support), with 0 <= g <= M; for a y beyond the
