@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from aoi_trace.model import FTable
 from aoi_trace.commands.record import record
 from aoi_trace.commands.view import Target, view_log
 from aoi_trace.config import RunConfig
+from aoi_trace.model import FTable
 from aoi_trace.recorders import rerun_sink as rs
 from aoi_trace.recorders.mcap_reader import open_log
 
