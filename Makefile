@@ -33,7 +33,7 @@ lint: $(STAMP)
 	$(BIN)/python scripts/typecheck.py
 
 bench: $(STAMP)
-	for b in theory record mcap_writer reader analyze view replay sweep doctor; do \
+	for b in theory startup record mcap_writer reader analyze view replay sweep sweep_points doctor age; do \
 		echo "== benchmarks/bench_$$b.py"; $(BIN)/python benchmarks/bench_$$b.py || exit 1; done
 
 clean:
