@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 from bench_reader import bench_baseline
-from floors import describe, measure_floors
+from floors import describe, measure_floors, scaling
 
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.commands.record import record
@@ -71,6 +71,11 @@ def main() -> None:
             )
         assert floors is not None
         print(describe(floors))
+        speedup = scaling(path)[1]
+        print(
+            f"the machine's ceiling: zstd decompression on 2 threads is {speedup:.2f}x one thread here (2.00 on two "
+            "free cores)"
+        )
         print(
             f"analyze (read + all metrics, CRCs on): {best:6.2f} s = {args.slots / best / 1e6:5.2f} M slots/s, best of "
             f"{args.repeat}; {best_floor / best:4.2f}x the one-core decompression floor ({best_floor:5.2f} s; "

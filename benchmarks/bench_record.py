@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 from bench_mcap_writer import bench_baseline, encoded_messages
-from floors import describe, measure_floors
+from floors import describe, measure_floors, scaling
 
 from aoi_trace import kernel
 from aoi_trace.commands.record import record
@@ -53,6 +53,7 @@ def bench_record(cfg: RunConfig, slots: int, tmp: Path, tag: str, repeat: int) -
     """Best record time of ``repeat`` runs, each beside a floor pass over its own log's chunks."""
     out = tmp / f"record-{tag}.mcap"
     best_rec = best_floor = float("inf")
+    speedup = float("nan")
     size = 0
     floors = None
     for i in range(repeat):
@@ -60,6 +61,8 @@ def bench_record(cfg: RunConfig, slots: int, tmp: Path, tag: str, repeat: int) -
         res = record(cfg, out=out, slots=slots, seed=1, force=True)
         dt = time.perf_counter() - t
         floors = measure_floors(out, level=3, repeat=1)
+        if i == repeat - 1:
+            speedup = scaling(out, level=3)[0]
         out.unlink()
         size = res.bytes
         best_rec, best_floor = min(best_rec, dt), min(best_floor, floors.compress_s)
@@ -70,6 +73,10 @@ def bench_record(cfg: RunConfig, slots: int, tmp: Path, tag: str, repeat: int) -
         )
     assert floors is not None
     print("      " + describe(floors).replace("\n", "\n      "))
+    print(
+        f"      the machine's ceiling: zstd 3 on 2 threads runs {speedup:.2f}x as fast as on one here (2.00 on two "
+        "free cores)"
+    )
     print(
         f"      best of {repeat}: record {best_rec:6.2f} s, floor {best_floor:6.2f} s: "
         f"record is {best_floor / best_rec:4.2f}x the one-core zstd-3 floor (target >= 1.5); "
@@ -120,7 +127,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slots", type=int, default=4_000_000)
     ap.add_argument("--repeat", type=int, default=3, help="record runs per case, each beside a floor pass")
-    ap.add_argument("--d", type=int, nargs="+", choices=sorted(CASES), default=sorted(CASES), help="cases (default 1 4)")
+    ap.add_argument("--d", type=int, nargs="+", choices=sorted(CASES), default=sorted(CASES), help="cases (1 4)")
     ap.add_argument("--baseline-slots", type=int, default=200_000)
     ap.add_argument("--oracle-slots", type=int, default=20_000)
     ap.add_argument("--memory-slots", type=int, default=100_000_000, help="0 to skip the memory run")

@@ -19,8 +19,10 @@ usage: python benchmarks/floors.py LOG.mcap [--level N] [--repeat R]
 from __future__ import annotations
 
 import argparse
+import itertools
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -127,6 +129,49 @@ def measure_floors(path: Path, *, level: int = 3, repeat: int = 3, compress: boo
     )
 
 
+def _on_threads(work: Callable[[list[bytes]], None], items: list[bytes], threads: int) -> float:
+    """Wall seconds of ``work`` over ``items`` split round-robin across ``threads`` threads."""
+    parts = [items[i::threads] for i in range(threads)]
+    runners = [threading.Thread(target=work, args=(p,)) for p in parts]
+    t = time.perf_counter()
+    for r in runners:
+        r.start()
+    for r in runners:
+        r.join()
+    return time.perf_counter() - t
+
+
+def scaling(path: Path, *, threads: int = 2, chunks: int = 128, level: int = 3, repeat: int = 3) -> tuple[float, float]:
+    """How much faster ``threads`` threads run zstd than one on this machine: (compression, decompression).
+
+    The first ``chunks`` chunks of ``path`` (held in memory) are compressed at ``level`` and
+    decompressed, on one thread and split across ``threads`` (zstandard releases the GIL), best of
+    ``repeat``. On a machine of ``threads`` free cores this is close to ``threads``; it is the
+    ceiling of any speed-up that record and analyze can get from their threads here.
+    """
+    stored = [c for c in itertools.islice(stored_chunks(path), chunks)]
+    dctx = zstandard.ZstdDecompressor()
+    raw = [_decompress(c, dctx) for c in stored]
+    packed = [zstandard.ZstdCompressor(level=level).compress(r) for r in raw]
+
+    def compress(items: list[bytes]) -> None:
+        cctx = zstandard.ZstdCompressor(level=level)
+        for r in items:
+            cctx.compress(r)
+
+    def decompress(items: list[bytes]) -> None:
+        d = zstandard.ZstdDecompressor()
+        for c in items:
+            d.decompress(c)
+
+    out = []
+    for work, items in ((compress, raw), (decompress, packed)):
+        one = min(_on_threads(work, items, 1) for _ in range(repeat))
+        many = min(_on_threads(work, items, threads) for _ in range(repeat))
+        out.append(one / many)
+    return out[0], out[1]
+
+
 def describe(f: Floors) -> str:
     """Two lines: what the floors were measured on, and the floors."""
     stored = f"{f.stored_bytes / 1e6:,.0f} MB as stored: ratio {f.uncompressed_bytes / f.stored_bytes:.2f}"
@@ -147,6 +192,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     print(describe(measure_floors(args.log, level=args.level, repeat=args.repeat)))
+    c, d = scaling(args.log, level=args.level)
+    print(f"  2 threads against 1 here: zstd {args.level} compression {c:.2f}x, decompression {d:.2f}x")
 
 
 if __name__ == "__main__":
