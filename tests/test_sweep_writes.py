@@ -1,10 +1,11 @@
-"""The sweep's results file is rewritten at most once a second (or every FLUSH_ROWS rows), not after
-every finished point: the writes of a sweep counted on a fake clock and a fake cluster.
+"""The sweep's results file is rewritten at most once a second, and no sooner than FLUSH_SHARE times
+the last rewrite's duration after it (so the rewrites stay a bounded share of the wall time however
+long the sweep), not after every finished point: the writes of a sweep counted on a fake clock and
+a fake cluster.
 
 The points finish 0.3 s apart on the fake clock (and all at one instant in the second test), so
 the expected count follows from the throttle's rule alone: a write for the first row, one
-whenever FLUSH_SECONDS have passed since the last write or FLUSH_ROWS rows are waiting, and a
-last one at the end.
+whenever the interval has passed since the last write, and a last one at the end.
 """
 
 from __future__ import annotations
@@ -44,22 +45,28 @@ class FakeClient:
         pass
 
 
-def expected_writes(finish_times: list[float]) -> int:
-    """The throttle's rule, counted independently of the code."""
-    writes, last, pending = 0, -math.inf, 0
+def expected_writes(finish_times: list[float], write_seconds: float = 0.0) -> int:
+    """The throttle's rule, counted independently of the code (each write taking ``write_seconds``)."""
+    writes, last = 0, -math.inf
+    interval = sweep.FLUSH_SECONDS
     for t in finish_times:
-        pending += 1
-        if pending >= sweep.FLUSH_ROWS or t - last >= sweep.FLUSH_SECONDS:
-            writes, last, pending = writes + 1, t, 0
+        if t - last >= interval:
+            writes, last = writes + 1, t
+            interval = max(sweep.FLUSH_SECONDS, sweep.FLUSH_SHARE * write_seconds)
     return writes + 1  # the final write
 
 
-def count_writes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, n_points: int, step: float) -> tuple[int, Path]:
+def count_writes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, n_points: int, step: float, write_seconds: float | None = None
+) -> tuple[int, Path]:
     spec = tmp_path / "s.toml"
     spec.write_text(f"slots = 1000\nseeds = {list(range(n_points))}\n")
     description = sweep.load_sweep(spec)
     clock = iter(i * step for i in range(10**6))  # one tick per finished point (the throttle's only call)
-    fake_time = SimpleNamespace(monotonic=lambda: next(clock), perf_counter=time.perf_counter)
+    # write_seconds: each write seems to take that long (two perf_counter calls around it)
+    ticks = iter(i * (write_seconds or 0.0) for i in range(10**6))
+    perf = time.perf_counter if write_seconds is None else (lambda: next(ticks))
+    fake_time = SimpleNamespace(monotonic=lambda: next(clock), perf_counter=perf)
     monkeypatch.setattr(sweep, "time", fake_time)  # the sweep module's clock only
     monkeypatch.setattr(sweep, "_import_distributed", lambda: SimpleNamespace(as_completed=iter))
     writes = []
@@ -83,7 +90,14 @@ def test_points_a_third_of_a_second_apart_are_written_about_once_a_second(tmp_pa
     assert writes == expected_writes([i * step for i in range(n)]) == 6  # t = 0, 1.2, 2.4, 3.6, 4.8; the end
 
 
-def test_points_finishing_at_once_are_written_every_flush_rows(tmp_path, monkeypatch):
+def test_points_finishing_at_once_are_written_at_the_first_row_and_the_end(tmp_path, monkeypatch):
     n = 120
     writes, _ = count_writes(tmp_path, monkeypatch, n, 0.0)
-    assert writes == expected_writes([0.0] * n) == 1 + (n - 1) // sweep.FLUSH_ROWS + 1  # 4, not 121
+    assert writes == expected_writes([0.0] * n) == 2  # not 121
+
+
+def test_slow_rewrites_stretch_the_interval(tmp_path, monkeypatch):
+    # a rewrite of 0.2 s waits 20 x 0.2 = 4 s: t = 0, 4.2, 8.4, ... of 40 points 0.3 s apart
+    n, step = 40, 0.3
+    writes, _ = count_writes(tmp_path, monkeypatch, n, step, write_seconds=0.2)
+    assert writes == expected_writes([i * step for i in range(n)], 0.2) == 4  # t = 0, 4.2, 8.4; the end

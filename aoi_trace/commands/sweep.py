@@ -58,8 +58,9 @@ from aoi_trace.config import DEFAULTS, MATRIX_KEYS
 from aoi_trace.errors import ClusterError, ConfigError, RecordError
 
 DEFAULT_TIMEOUT = 10.0  # seconds to reach a scheduler (and to see its first worker)
-FLUSH_SECONDS = 1.0  # rewrite the Parquet file at most this often while results arrive
-FLUSH_ROWS = 50  # ... or after this many new rows, whichever comes first
+FLUSH_SECONDS = 1.0  # rewrite the Parquet file at most this often while results arrive, and
+FLUSH_SHARE = 20  # ... no sooner than this many times the last rewrite's duration after it: each rewrite
+# holds every row so far, so a fixed row count or period would make a long sweep's rewrites quadratic
 EXTRA_HINT = "install the distributed extra: pip install 'aoi-trace[distributed]'"
 
 
@@ -404,7 +405,7 @@ def run_sweep(
                     fut = client.submit(run_point, p, logs, key=f"aoi-sweep-{token}-{p.index}", pure=False)
                     futures.append(fut)
                     by_future[fut] = p
-                last_write, pending = -math.inf, 0  # the first row is written at once
+                last_write, interval = -math.inf, FLUSH_SECONDS  # the first row is written at once
                 for fut in distributed.as_completed(futures) if futures else ():
                     p = by_future.pop(fut)
                     try:
@@ -415,12 +416,14 @@ def run_sweep(
                     rows.append(result.to_row())
                     ran.append(p.key)
                     failed += result.error is not None
-                    pending += 1
                     if bar is not None:
                         bar.update(1)
-                    if pending >= FLUSH_ROWS or time.monotonic() - last_write >= FLUSH_SECONDS:
+                    now = time.monotonic()
+                    if now - last_write >= interval:
+                        started = time.perf_counter()
                         write_results(output, rows, order)
-                        last_write, pending = time.monotonic(), 0
+                        interval = max(FLUSH_SECONDS, FLUSH_SHARE * (time.perf_counter() - started))
+                        last_write = now
             except KeyboardInterrupt:
                 interrupted = "interrupted"
                 client.cancel(list(by_future))
