@@ -23,6 +23,7 @@ so are constant stamps, with which the age only grows and means nothing.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,6 +38,7 @@ FloatArray = NDArray[np.float64]
 
 QUANTILES = (0.5, 0.9, 0.99)
 MAX_AGE_SLOTS = 2_000_000  # the slotted age's f table is built up to the largest age: bound it
+_PARALLEL = 1 << 18  # from this many messages on, age() computes the delays on a second thread
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -140,16 +142,25 @@ def _events(g: IntArray, r: IntArray) -> tuple[IntArray, IntArray]:
 def delays(g: IntArray, r: IntArray, quantiles: tuple[float, ...] = QUANTILES) -> Delays:
     """The delays r_i − g_i, in seconds (empty input: count 0 and NaNs)."""
     g, r = _check(g, r)
+    return _delays(g, r, quantiles)
+
+
+def _delays(g: IntArray, r: IntArray, quantiles: tuple[float, ...] = QUANTILES) -> Delays:
     d = (r - g).astype(np.float64) / 1e9
     if d.size == 0:
         nan = float("nan")
         return Delays(count=0, mean_s=nan, min_s=nan, max_s=nan, quantiles_s={}, negative=0)
+    mean = float(np.mean(d))  # before the sort: the pairwise sum in file order
+    # np.quantile partitions its input around each order statistic it needs, which takes twice as
+    # long as numpy's (SIMD) sort; on a sorted array it finds them at once. The quantiles of the
+    # same values in any order are the same numbers, to the bit.
+    d.sort()
     qs = np.quantile(d, quantiles)
     return Delays(
         count=int(d.size),
-        mean_s=float(np.mean(d)),
-        min_s=float(d.min()),
-        max_s=float(d.max()),
+        mean_s=mean,
+        min_s=float(d[0]),
+        max_s=float(d[-1]),
         quantiles_s={f"p{round(q * 100):d}": float(v) for q, v in zip(quantiles, qs, strict=True)},
         negative=int(np.count_nonzero(r < g)),
     )
@@ -165,17 +176,8 @@ def mean_aoi(g: IntArray, r: IntArray) -> float | None:
     g, r = reception_order(g, r)
     if r.size == 0:
         return None
-    return _mean_aoi(*_events(g, r))
-
-
-def _mean_aoi(u: IntArray, G: IntArray) -> float | None:
-    if u.size < 2:
-        return None
-    width = np.diff(u).astype(np.float64)
-    start = (u[:-1] - G[:-1]).astype(np.float64)
-    end = (u[1:] - G[:-1]).astype(np.float64)
-    area = float(np.sum(width * (start + end))) / 2.0
-    return area / float(u[-1] - u[0]) / 1e9
+    u, G = _events(g, r)
+    return _sawtooth(u, G, np.diff(u), G[1:] > G[:-1])[0]
 
 
 def peak_aoi(g: IntArray, r: IntArray) -> tuple[float | None, int]:
@@ -183,15 +185,9 @@ def peak_aoi(g: IntArray, r: IntArray) -> tuple[float | None, int]:
     g, r = reception_order(g, r)
     if r.size == 0:
         return None, 0
-    return _peak_aoi(*_events(g, r))
-
-
-def _peak_aoi(u: IntArray, G: IntArray) -> tuple[float | None, int]:
-    lowers = np.flatnonzero(G[1:] > G[:-1]) + 1
-    if lowers.size == 0:
-        return None, 0
-    before = (u[lowers] - G[lowers - 1]).astype(np.float64)
-    return float(np.mean(before)) / 1e9, int(lowers.size)
+    u, G = _events(g, r)
+    _, peak, peaks = _sawtooth(u, G, np.diff(u), G[1:] > G[:-1])
+    return peak, peaks
 
 
 def inter_reception(r: IntArray) -> Gaps:
@@ -199,9 +195,14 @@ def inter_reception(r: IntArray) -> Gaps:
     r = np.asarray(r, dtype=np.int64).reshape(-1)
     if r.size >= 2 and not bool(np.all(r[1:] >= r[:-1])):
         r = np.sort(r)
-    if r.size < 2:
+    return _gaps(np.diff(r))
+
+
+def _gaps(diff: IntArray) -> Gaps:
+    """:func:`inter_reception` of the differences of the sorted reception times."""
+    if diff.size == 0:
         return Gaps(count=0, mean_s=None, min_s=None, max_s=None)
-    gaps = np.diff(r).astype(np.float64) / 1e9
+    gaps = diff.astype(np.float64) / 1e9
     return Gaps(count=int(gaps.size), mean_s=float(np.mean(gaps)), min_s=float(gaps.min()), max_s=float(gaps.max()))
 
 
@@ -248,10 +249,30 @@ def ef_delta(g: IntArray, r: IntArray, f: FTable, slot_ns: int) -> float:
 
 
 def age(g: IntArray, r: IntArray) -> Age:
-    """Everything :mod:`aoi_trace.analysis.age` says about one topic, with its warnings."""
-    g, r = reception_order(g, r)
+    """Everything :mod:`aoi_trace.analysis.age` says about one topic, with its warnings.
+
+    The same figures as :func:`delays`, :func:`mean_aoi`, :func:`peak_aoi` and
+    :func:`inter_reception` (to the bit), with each array pass done once: the reception times'
+    differences serve the order check, the inter-reception times and the saw-tooth's widths; the
+    freshest-g prefix maximum serves the stale counts and the events; and when no two receptions
+    share a log time (the usual case) the events are the receptions themselves, with no gather.
+    On a long topic the delays (their sort above all) are computed on a second thread beside the
+    saw-tooth: numpy releases the GIL in both.
+    """
+    g, r = _check(g, r)
     n = int(g.size)
-    dl = delays(g, r)
+    gaps = np.diff(r)
+    if n >= 2 and int(gaps.min()) < 0:
+        g, r = reception_order(g, r)
+        gaps = np.diff(r)
+    if n >= _PARALLEL:
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="aoi-age") as pool:
+            job = pool.submit(_delays, g, r)
+            rest = _ages(g, r, gaps)
+            dl = job.result()
+    else:
+        dl, rest = _delays(g, r), _ages(g, r, gaps)
+    mean, peak, peaks, stale, out_of_order, constant = rest
     warnings: list[str] = []
     if dl.negative:
         warnings.append(
@@ -259,30 +280,71 @@ def age(g: IntArray, r: IntArray) -> Age:
             f"{dl.min_s * 1e3:.6g} ms): the sender's and the recorder's clocks disagree (skew); the ages "
             "below are computed as they are"
         )
-    constant = n >= 2 and bool(np.all(g == g[0]))
     if constant:
         warnings.append(
             f"all {n:,} messages carry the same stamp ({int(g[0])} ns): the age only grows, and means nothing "
             "(is the stamp filled in by the sender?)"
         )
-    freshest = np.maximum.accumulate(g) if n else g
-    stale = int(np.count_nonzero(g[1:] <= freshest[:-1])) if n > 1 else 0
-    out_of_order = int(np.count_nonzero(g[1:] < freshest[:-1])) if n > 1 else 0
-    u, G = _events(g, r) if n else (g, g)
-    peak, peaks = _peak_aoi(u, G) if n else (None, 0)
     return Age(
         messages=n,
         delays=dl,
         span_s=float(r[-1] - r[0]) / 1e9 if n else 0.0,
-        mean_aoi_s=_mean_aoi(u, G),
+        mean_aoi_s=mean,
         mean_peak_aoi_s=peak,
         peaks=peaks,
         stale=stale,
         out_of_order=out_of_order,
-        inter_reception=inter_reception(r),
+        inter_reception=_gaps(gaps),
         constant_stamps=constant,
         warnings=tuple(warnings),
     )
+
+
+def _ages(g: IntArray, r: IntArray, gaps: IntArray) -> tuple[float | None, float | None, int, int, int, bool]:
+    """Of (g, r) in reception order: mean AoI, mean peak AoI, peaks, stale, out of order, constant stamps."""
+    n = int(g.size)
+    if n == 0:
+        return None, None, 0, 0, 0, False
+    freshest = np.maximum.accumulate(g)
+    constant = n >= 2 and int(freshest[-1]) == int(g[0]) == int(g.min())  # max = min: all the same
+    fresher = g[1:] > freshest[:-1]  # the receptions that bring a fresher g than any before
+    stale = n - 1 - int(np.count_nonzero(fresher))
+    out_of_order = int(np.count_nonzero(g[1:] < freshest[:-1]))
+    if n < 2 or int(gaps.min()) > 0:
+        # Every reception time distinct: each reception is an event, and the ones that lower the
+        # age are the fresher ones (G_j > G_{j-1} exactly when g_j beats the prefix maximum).
+        mean, peak, peaks = _sawtooth(r, freshest, gaps, fresher)
+    else:
+        last = np.flatnonzero(np.append(gaps != 0, True))
+        u, G = r[last], freshest[last]
+        mean, peak, peaks = _sawtooth(u, G, np.diff(u), G[1:] > G[:-1])
+    return mean, peak, peaks, stale, out_of_order, constant
+
+
+def _sawtooth(
+    u: IntArray, G: IntArray, width: IntArray, lowers: NDArray[np.bool_]
+) -> tuple[float | None, float | None, int]:
+    """The time-average AoI and the mean peak AoI (seconds, and the peaks' count) of the events (u, G).
+
+    ``width`` is diff(u), ``lowers`` G[1:] > G[:-1] (the events that lower the age). The integral is
+    :func:`mean_aoi`'s sum of trapezoids; the age just before each event, u_{j+1} − G_j, serves both
+    it and the peaks. The integer differences are cast into float buffers as they are computed (the
+    values of ``(a - b).astype(float)``, with no temporaries).
+    """
+    if u.size < 2:
+        return None, None, 0
+    m = u.size - 1
+    end = np.empty(m, dtype=np.float64)  # the age just before each event after the first
+    np.subtract(u[1:], G[:-1], out=end, casting="unsafe")
+    area = np.empty(m, dtype=np.float64)
+    np.subtract(u[:-1], G[:-1], out=area, casting="unsafe")  # the age just after each event but the last
+    np.add(area, end, out=area)
+    np.multiply(width.astype(np.float64), area, out=area)
+    mean = float(np.sum(area)) / 2.0 / float(u[-1] - u[0]) / 1e9
+    before = end[lowers]
+    if before.size == 0:
+        return mean, None, 0
+    return mean, float(np.mean(before)) / 1e9, int(before.size)
 
 
 __all__ = [

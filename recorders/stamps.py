@@ -24,13 +24,16 @@ The records
 -----------
 Each file is read by the record layer that every reader shares: :func:`.walk.scan_file` finds the
 schemas, channels, chunks with their message indexes and the messages outside chunks (and where
-a crash cut the file); a few worker threads load the chunks (:func:`.chunks.load_chunk`:
-decompressed, size- and CRC-checked) and find their Message records
-(:func:`.chunks.messages_of`: the message indexes where they account for every record, else a
-walk of the records, so an incomplete index never drops a message), a few chunks ahead of the
-one being read (memory: O(chunk)); schema and channel records inside chunks are registered as
-they come. The stamps of each channel's messages are then read as arrays where the stamp has a
-fixed offset (:mod:`.stamp_fast`), else decoded.
+a crash cut the file). A few worker threads load the chunks, a few ahead of the one being read
+(memory: O(chunk)): each decompresses its chunk (:func:`.chunks.load_chunk`: size- and
+CRC-checked), finds its Message records channel by channel through the message indexes where
+these tile the records (:func:`.stamp_fast.indexed_records`; else :func:`.chunks.messages_of`
+walks the records, so an incomplete index never drops a message), and gathers each channel's
+times by the channel's plan (:class:`.stamp_fast.Plan`: the stamps as arrays where they have a
+fixed offset). The reading thread registers the schema and channel records found in chunks,
+decodes the messages whose stamp has no fixed offset, and puts the arrays together. A chunk
+loaded before its channels' first message was read is gathered by the plan the channel will
+have (found on a stand-in), or by the whole header when that is not known yet.
 
 Bad input is a :class:`~aoi_trace.errors.LogError` (or, for a ``stamp`` that does not exist or is
 not a time, a :class:`~aoi_trace.errors.ConfigError`) of one sentence. A truncated file is read to
@@ -52,13 +55,25 @@ from typing import Any
 
 import numpy as np
 from mcap.records import Channel, Schema
+from numpy.typing import NDArray
 
-from aoi_trace.errors import ConfigError, LogError
+from aoi_trace.errors import AoiTraceError, ConfigError, LogError
 
 from .chunks import Messages, load_chunk, messages_of, read_index
 from .records import RECORD_HEADER_SIZE, Malformed
 from .ros import ROS_ENCODINGS, RosTypes, ros_types
-from .stamp_fast import ChannelStamps, IntArray, TopicParts
+from .stamp_fast import (
+    COUNT_PLAN,
+    HEADER_PLAN,
+    ChannelRecords,
+    ChannelStamps,
+    IntArray,
+    Others,
+    Plan,
+    TopicParts,
+    grouped_records,
+    indexed_records,
+)
 from .stamp_fields import PUBLISH_TIME, NoStamp, ProtoTypes, StampField, proto_descriptor, split_path
 from .walk import ChunkInfo, LogFile, Scan, scan_file
 
@@ -130,20 +145,39 @@ class _File:
     log: LogFile
     scan: Scan
     handlers: dict[int, ChannelStamps] = field(default_factory=dict)
+    # The plan each channel will have, for the chunks loaded before its first message is read.
+    plans: dict[int, Plan] = field(default_factory=dict)
 
     @property
     def path(self) -> Path:
         return self.log.path
 
 
+#: A records buffer, its records that are not messages (opcode, body offset, length), its messages by channel.
+_Loaded = tuple[NDArray[np.uint8], Others, list[ChannelRecords]]
 #: The chunks being loaded, in file order, each with its job.
-_Queue = deque[tuple[Future[tuple[bytes, Messages]], ChunkInfo]]
+_Queue = deque[tuple[Future[_Loaded], ChunkInfo]]
 
 
-def _load(log: LogFile, chunk: ChunkInfo, validate_crc: bool) -> tuple[bytes, Messages]:
-    """A chunk's records and its Message records (on a worker thread: decompression releases the GIL)."""
+def _load(log: LogFile, chunk: ChunkInfo, validate_crc: bool, plans: dict[int, Plan]) -> _Loaded:
+    """A chunk's records and each channel's times, by its plan (on a worker thread).
+
+    Decompression and numpy's gathers release the GIL, so the chunks ahead load on other cores
+    while the caller reads the one before; what is left to the caller is the messages to decode
+    one by one and the appending.
+    """
     raw = load_chunk(log, chunk, validate_crc)
-    return raw, messages_of(raw, read_index(log, chunk), f"{log.path}: {chunk.describe()}")
+    buf = np.frombuffer(raw, dtype=np.uint8)
+    index = read_index(log, chunk)
+    found = indexed_records(buf, index, plans)
+    if found is not None:
+        others, records = found
+    else:
+        msgs = messages_of(raw, index, f"{log.path}: {chunk.describe()}")
+        others, records = msgs.others, grouped_records(buf, msgs, plans)
+    for recs in records:
+        recs.take_values(buf)
+    return buf, others, records
 
 
 class _Reader:
@@ -185,7 +219,8 @@ class _Reader:
                 self._drain(state, queue, 0)  # the chunks before them first
                 self._loose(state, loose[done:before])
                 done = before
-            queue.append((self._pool.submit(_load, state.log, chunk, self.validate_crc), chunk))
+            plans = self._plans(state, chunk.message_indexes)
+            queue.append((self._pool.submit(_load, state.log, chunk, self.validate_crc, plans), chunk))
             self._drain(state, queue, _AHEAD)
         self._drain(state, queue, 0)
         if done < len(loose):
@@ -202,9 +237,9 @@ class _Reader:
         """Read the loaded chunks in file order until at most ``keep`` are in flight."""
         while len(queue) > keep:
             job, chunk = queue[0]
-            raw, msgs = job.result()
+            buf, others, records = job.result()
             queue.popleft()
-            self._messages(state, raw, msgs, chunk.describe())
+            self._messages(state, buf, others, records, chunk.describe())
 
     def _loose(self, state: _File, loose: list[tuple[int, int]]) -> None:
         """Messages outside chunks (an unchunked file), a batch at a time, read like a chunk's records."""
@@ -215,29 +250,57 @@ class _Reader:
             raw = state.log.read(lo, hi - lo)  # their span: the walk checked each fits the file
             bodies = np.fromiter((body for body, _ in batch), dtype=np.int64, count=len(batch))
             offs = bodies - (lo + RECORD_HEADER_SIZE)
-            self._messages(state, raw, Messages.of(raw, offs, []), "the messages outside chunks")
+            msgs = Messages.of(raw, offs, [])
+            buf = np.frombuffer(raw, dtype=np.uint8)
+            records = grouped_records(buf, msgs, self._plans(state, msgs.channels()))
+            self._messages(state, buf, [], records, "the messages outside chunks")
 
-    def _messages(self, state: _File, raw: bytes, msgs: Messages, label: str) -> None:
+    def _messages(
+        self, state: _File, buf: NDArray[np.uint8], others: Others, records: list[ChannelRecords], label: str,
+    ) -> None:  # fmt: skip
         """Register the schemas and channels among the records, hand each channel's messages to it."""
         try:
-            for opcode, body, length in msgs.others:
-                state.scan.register(opcode, raw[body : body + length])
+            for opcode, body, length in others:
+                state.scan.register(opcode, buf[body : body + length].tobytes())
         except Malformed as exc:
             raise LogError(f"{state.path}: {label} holds a malformed record ({exc})") from None
-        if len(msgs) == 0:
-            return
-        order = np.argsort(msgs.channel, kind="stable")
-        ids, first = np.unique(msgs.channel[order], return_index=True)
-        bounds = [*first.tolist(), len(msgs)]
-        for k, cid in enumerate(ids.tolist()):
-            sel = order[bounds[k] : bounds[k + 1]]
-            handler = self._handler(state, cid)
+        for recs in records:
+            handler = self._handler(state, recs.channel)
             if handler is None:
                 self.warnings.append(
-                    f"{state.path}: {sel.size:,} message(s) in {label} are on channel {cid}, which no record defines"
+                    f"{state.path}: {recs.offset.size:,} message(s) in {label} are on channel {recs.channel}, "
+                    "which no record defines"
                 )
                 continue
-            handler.take(raw, msgs.offset[sel], msgs.length[sel], msgs.log_time[sel], msgs.publish_time[sel])
+            handler.take(buf, recs)
+
+    def _plans(self, state: _File, channels: Iterable[int]) -> dict[int, Plan]:
+        """Each channel's plan: its handler's, else the one it will have (the whole header if not known)."""
+        out = {}
+        for cid in channels:
+            handler = state.handlers.get(cid)
+            if handler is not None:
+                out[cid] = handler.plan
+                continue
+            known = state.plans.get(cid)
+            if known is None:
+                known = state.plans[cid] = self._probe(state, cid)
+            out[cid] = known
+        return out
+
+    def _probe(self, state: _File, cid: int) -> Plan:
+        """The plan a channel's handler will have, found on a stand-in (no topic is registered, nothing raised)."""
+        channel = state.scan.channels.get(cid)
+        if channel is None:
+            return HEADER_PLAN  # defined inside a chunk not read yet
+        if not (self.wanted is None or channel.topic in self.wanted):
+            return COUNT_PLAN
+        probe = ChannelStamps(TopicParts(channel.topic, True), channel.topic, str(state.path))
+        try:
+            self._resolve(probe, channel, state.scan.schemas.get(channel.schema_id))
+        except AoiTraceError:
+            return HEADER_PLAN  # the handler raises it when the channel's first message is read
+        return probe.plan
 
     # channels
     def _handler(self, state: _File, cid: int) -> ChannelStamps | None:
@@ -299,7 +362,8 @@ class _Reader:
                 raise
             handler.set_stamp(NoStamp(str(exc).removeprefix(f"--stamp {path}: ")), None)
             return
-        handler.set_stamp(stamp, types.decoder(stamp))
+        decoder = types.decoder  # made when a message first needs it: rosbags' type store takes milliseconds
+        handler.set_stamp(stamp, lambda: decoder(stamp))
 
     def _types(self, enc: str, schema: Schema, where: str) -> RosTypes | ProtoTypes | None:
         key = (enc, schema.encoding, schema.data)

@@ -723,3 +723,126 @@ def test_age_of_the_departures_of_a_recorded_run_is_its_logged_aoi() -> None:
     (t,) = res.topics
     assert t.ef_delta == pytest.approx(float(np.mean(f[aoi[inside]])), rel=1e-12)
     assert t.slots == int(inside.sum())
+
+
+# --------------------------------------------------------------------------- the fast path's own checks
+def message_indexes(data: bytes | bytearray) -> list[tuple[int, int, int]]:
+    """(channel id, file offset of the (log_time, offset) pairs, pairs) of each top-level MessageIndex record."""
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        op = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        if op == 0x07:
+            cid, nbytes = struct.unpack_from("<HI", data, pos + 9)
+            out.append((cid, pos + 15, nbytes // 16))
+        if op == 0x02:
+            break
+        pos += 9 + length
+    return out
+
+
+def test_message_indexes_in_another_order_repeated_or_incomplete_lose_no_message(tmp_path: Path) -> None:
+    """The indexes are followed only where they tile a chunk's records; any other chunk is walked."""
+    n = 3000
+    g, r = periodic(n, 7 * MS, known_delays(n, seed=9))
+    rows = rows_of(g, r)
+    String = STORE.types["std_msgs/msg/String"]
+    for i in range(0, n, 7):
+        rows[i] = ("/chatter", "std_msgs/msg/String", int(r[i]), string(String(data="y" * (i % 5))))
+    keep = np.ones(n, dtype=bool)
+    keep[::7] = False
+    path = write_mcap(tmp_path / "x.mcap", rows, chunk_size=16 << 10)
+    data = bytearray(path.read_bytes())
+    indexes = message_indexes(data)
+    reading = max({c for c, _, _ in indexes}, key=lambda c: sum(k for cid, _, k in indexes if cid == c))
+    long = [e for e in indexes if e[0] == reading and e[2] >= 4]  # the /reading indexes
+    assert len(long) >= 6
+    _, at, count = long[1]  # the pairs in reverse order
+    pairs = [bytes(data[at + 16 * k : at + 16 * k + 16]) for k in range(count)]
+    data[at : at + 16 * count] = b"".join(reversed(pairs))
+    _, at, _ = long[3]  # one message listed twice, the next one left out
+    data[at + 16 : at + 32] = data[at : at + 16]
+    _, at, _ = long[5]  # an offset past the chunk
+    data[at + 8 : at + 16] = struct.pack("<Q", 1 << 40)
+    path.write_bytes(bytes(data))
+    rec = read_stamps(path)
+    t = rec.topic("/reading")
+    np.testing.assert_array_equal(t.generation_ns, g[keep])
+    np.testing.assert_array_equal(t.reception_ns, r[keep])
+    assert t.decoded == 0 and rec.topic("/chatter").messages == int((~keep).sum()) and rec.warnings == ()
+
+
+def test_a_stamp_far_into_the_message_and_a_short_message_at_a_chunk_end(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    STORE.register(get_types_from_msg("float64[16] pad\nbuiltin_interfaces/Time stamp\n", "demo_msgs/msg/Padded"))
+    Padded, T = STORE.types["demo_msgs/msg/Padded"], STORE.types["builtin_interfaces/msg/Time"]
+    n = 400
+    g, r = periodic(n, 10 * MS, known_delays(n, seed=13))
+    rows = [
+        ("/padded", "demo_msgs/msg/Padded", int(ri),
+         bytes(STORE.serialize_cdr(Padded(pad=np.full(16, 0.5), stamp=T(sec=int(gi) // 10**9, nanosec=int(gi) % 10**9)),
+                                   "demo_msgs/msg/Padded")))
+        for gi, ri in zip(g, r, strict=True)
+    ]  # fmt: skip
+    t = read_stamps(write_mcap(tmp_path / "p.mcap", rows, compression="lz4")).topic("/padded")
+    assert t.stamp == "stamp" and t.decoded == 0  # at payload byte 4 + 128: gathered apart from the header
+    np.testing.assert_array_equal(t.generation_ns, g)
+    # the last message of the file is cut to 6 payload bytes: too short for its stamp, and for rosbags
+    cut = rows_of(g[:50], r[:50])
+    cut[-1] = (*cut[-1][:3], cut[-1][3][:6])
+    path = write_mcap(tmp_path / "cut.mcap", cut, compression="none")
+    code, out, err = cli(capsys, "age", str(path))
+    assert code == 2 and out == "" and err.count("\n") == 1
+    assert f"the /reading message at log time {int(r[49])} ns cannot be decoded" in err
+
+
+def test_gather_records_against_struct_unpack() -> None:
+    from aoi_trace.recorders.stamp_fast import HEADER_LAYOUT, gather_records, layout
+
+    rng = np.random.default_rng(8)
+    records, offs = bytearray(), []
+    for k in range(60):
+        payload = rng.integers(0, 256, size=int(rng.integers(0, 40)), dtype=np.uint8).tobytes()
+        offs.append(len(records))
+        records += struct.pack("<BQHIQQ", 5, 22 + len(payload), k % 3, k, 1000 + k, 2000 + k) + payload
+    buf = np.frombuffer(bytes(records), dtype=np.uint8)
+    at = np.asarray(offs, dtype=np.int64)
+    wide = layout({"record_length": ("<u8", 1), "log_time": ("<u8", 15), "tail": ("<u4", 60)})
+    for dtype in (HEADER_LAYOUT, wide):
+        got = gather_records(buf, at, dtype)
+        for i, off in enumerate(offs):
+            _, length, _, _, log_time, _ = struct.unpack_from("<BQHIQQ", records, off)
+            assert int(got["record_length"][i]) == length and int(got["log_time"][i]) == log_time
+            if dtype is wide:
+                tail = records[off + 60 : off + 64]
+                expected = struct.unpack("<I", tail)[0] if len(tail) == 4 else 0  # past the end: zeros
+                assert len(tail) < 4 or int(got["tail"][i]) == expected
+
+
+def test_age_of_a_long_topic_against_exact_integer_sums() -> None:
+    """Past the size where age() computes the delays on a second thread; ties and receptions out of order."""
+    rng = np.random.default_rng(17)
+    n = 300_000
+    g = 10_000 * np.arange(n, dtype=np.int64) + rng.integers(0, 3000, size=n)
+    r = (g + rng.integers(1000, 40_000, size=n)) // 100 * 100  # coarse log times: many ties
+    r[rng.integers(0, n, size=50)] -= 100_000  # and a few receptions out of order
+    a = age(g, r)
+    order = np.argsort(r, kind="stable")
+    gs, rs = g[order], r[order]
+    freshest = np.maximum.accumulate(gs)
+    last = np.flatnonzero(np.append(rs[1:] != rs[:-1], True))
+    u, G = rs[last].tolist(), freshest[last].tolist()
+    twice_area = sum((u[j + 1] - u[j]) * (u[j] + u[j + 1] - 2 * G[j]) for j in range(len(u) - 1))  # exact
+    assert a.mean_aoi_s is not None and a.mean_peak_aoi_s is not None
+    assert a.mean_aoi_s == pytest.approx(twice_area / 2 / (u[-1] - u[0]) / 1e9, rel=1e-12)
+    peaks = [u[j] - G[j - 1] for j in range(1, len(u)) if G[j] > G[j - 1]]
+    assert a.peaks == len(peaks) and a.mean_peak_aoi_s == pytest.approx(sum(peaks) / len(peaks) / 1e9, rel=1e-12)
+    d = (r - g) / 1e9
+    assert a.delays.quantiles_s == {f"p{round(q * 100)}": float(np.quantile(d, q)) for q in (0.5, 0.9, 0.99)}
+    assert (a.delays.min_s, a.delays.max_s, a.delays.count) == (float(d.min()), float(d.max()), n)
+    assert a.delays.mean_s == pytest.approx(float(sum((r - g).tolist())) / n / 1e9, rel=1e-12)
+    later = gs[1:] < freshest[:-1]
+    assert a.out_of_order == int(later.sum()) and a.stale == int((gs[1:] <= freshest[:-1]).sum())
+    gaps = np.diff(rs)
+    assert a.inter_reception.count == n - 1 and a.inter_reception.max_s == float(gaps.max()) / 1e9
