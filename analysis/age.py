@@ -146,7 +146,9 @@ def delays(g: IntArray, r: IntArray, quantiles: tuple[float, ...] = QUANTILES) -
 
 
 def _delays(g: IntArray, r: IntArray, quantiles: tuple[float, ...] = QUANTILES) -> Delays:
-    d = (r - g).astype(np.float64) / 1e9
+    d = np.empty(r.size, dtype=np.float64)
+    np.subtract(r, g, out=d, casting="unsafe")  # (r - g).astype(float), with no temporary
+    d /= 1e9
     if d.size == 0:
         nan = float("nan")
         return Delays(count=0, mean_s=nan, min_s=nan, max_s=nan, quantiles_s={}, negative=0)
@@ -202,7 +204,7 @@ def _gaps(diff: IntArray) -> Gaps:
     """:func:`inter_reception` of the differences of the sorted reception times."""
     if diff.size == 0:
         return Gaps(count=0, mean_s=None, min_s=None, max_s=None)
-    gaps = diff.astype(np.float64) / 1e9
+    gaps = np.divide(diff, 1e9)  # diff.astype(float) / 1e9, in one pass
     return Gaps(count=int(gaps.size), mean_s=float(np.mean(gaps)), min_s=float(gaps.min()), max_s=float(gaps.max()))
 
 
@@ -339,7 +341,7 @@ def _sawtooth(
     area = np.empty(m, dtype=np.float64)
     np.subtract(u[:-1], G[:-1], out=area, casting="unsafe")  # the age just after each event but the last
     np.add(area, end, out=area)
-    np.multiply(width.astype(np.float64), area, out=area)
+    np.multiply(width, area, out=area)  # width as a float, element by element
     mean = float(np.sum(area)) / 2.0 / float(u[-1] - u[0]) / 1e9
     before = end[lowers]
     if before.size == 0:

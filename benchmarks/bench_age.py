@@ -24,6 +24,7 @@ Targets: age >= 1,000,000 messages/s, >= 10x baseline 1 and >= 10x baseline 2.
 from __future__ import annotations
 
 import argparse
+import os
 import struct
 import sys
 import tempfile
@@ -76,15 +77,16 @@ def make_bag(path: Path, n: int) -> None:
         finish()
 
 
-def bench_age(path: Path, repeat: int) -> tuple[float, int]:
-    best, n = float("inf"), 0
+def bench_age(path: Path, repeat: int) -> tuple[list[float], int]:
+    """Each run's seconds (read and every figure, as the command computes them) and the messages."""
+    times, n = [], 0
     for _ in range(repeat):
         t = time.perf_counter()
         res = age([path], topics=["/reading"])
-        best = min(best, time.perf_counter() - t)
+        times.append(time.perf_counter() - t)
         n = res.topics[0].messages
         assert res.topics[0].decoded == 0
-    return best, n
+    return times, n
 
 
 def bench_mcap(path: Path, limit: int) -> tuple[float, int, list[bytes]]:
@@ -143,10 +145,12 @@ def main(argv: list[str] | None = None) -> int:
         size = path.stat().st_size / 1e6
         print(f"bag: {args.messages:,} messages of {READING} (+10 % std_msgs/String), {size:.1f} MB zstd, "
               f"written in {time.perf_counter() - t:.1f} s")  # fmt: skip
-        seconds, n = bench_age(path, args.repeat)
+        times, n = bench_age(path, args.repeat)
+        seconds = min(times)
         rate = n / seconds
         print(
-            f"age             {n:,} messages in {seconds:.3f} s: {rate / 1e6:.2f} M messages/s (best of {args.repeat})"
+            f"age             {n:,} messages in {seconds:.3f} s: {rate / 1e6:.2f} M messages/s (best of {args.repeat}: "
+            f"{', '.join(f'{t:.3f}' for t in times)} s; load average {os.getloadavg()[0]:.2f})"
         )
         base_s, base_n, payloads = bench_mcap(path, args.baseline_messages)
         base = base_n / base_s
