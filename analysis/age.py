@@ -157,12 +157,13 @@ def _delays(g: IntArray, r: IntArray, quantiles: tuple[float, ...] = QUANTILES) 
     # long as numpy's (SIMD) sort; on a sorted array it finds them at once. The quantiles of the
     # same values in any order are the same numbers, to the bit.
     d.sort()
-    qs = np.quantile(d, quantiles)
+    low, high = float(d[0]), float(d[-1])
+    qs = np.quantile(d, quantiles, overwrite_input=True)  # d is ours: no copy of it
     return Delays(
         count=int(d.size),
         mean_s=mean,
-        min_s=float(d[0]),
-        max_s=float(d[-1]),
+        min_s=low,
+        max_s=high,
         quantiles_s={f"p{round(q * 100):d}": float(v) for q, v in zip(quantiles, qs, strict=True)},
         negative=int(np.count_nonzero(r < g)),
     )
