@@ -6,13 +6,14 @@ payload: CDR puts the first field right after the 4-byte encapsulation header, s
 offset follows from CDR's alignment rules, :mod:`.ros`; ROS 1 has no header and no alignment).
 
 Each channel says what it reads of each of its Message records, at fixed positions from the
-record's opcode: its :attr:`ChannelStamps.layout`, a numpy structured dtype (the opcode and the
-record length always; the log time, the publish time, the encapsulation header and the stamp as
-the channel needs them). :func:`gather_records` reads those bytes of every message of a channel
-in one fancy-indexed gather (:func:`.records.record_view`) out of the decompressed records, and
-:meth:`ChannelStamps.take` turns them into (g, r) arrays, with no Python step per message. A
-message that does not fit (another CDR encapsulation, a payload too short) is decoded by the
-channel's decoder, as are the stamps at no fixed offset.
+record's opcode, and how that gives its times: its :class:`Plan` (a numpy structured dtype of the
+opcode and the record length always, and the log time, the publish time, the encapsulation header
+and the stamp as the channel needs them). :func:`gather_records` reads those bytes of every
+message of a channel in one fancy-indexed gather (:func:`.records.record_view`) out of the
+decompressed records, and :meth:`Plan.values` turns them into (g, r) arrays with no Python step
+per message, on the thread that loaded the chunk; :meth:`ChannelStamps.take` decodes the messages
+that do not fit (another CDR encapsulation, a payload too short) by the channel's decoder, as it
+does the stamps at no fixed offset, and keeps the arrays.
 
 :func:`indexed_records` finds a chunk's messages channel by channel through its message indexes
 (each channel's offsets are there, grouped, so the messages need no sort by channel) and keeps
@@ -118,7 +119,7 @@ class Plan:
                 parts = gather(buf, np.minimum(offs + self.apart, buf.size - size), parts_dtype)
         else:
             parts = recs
-        if self.kind == "time":
+        if self.kind == "time":  # two 4-byte integers (the only Time with a fixed offset, :mod:`.ros`)
             g = parts["sec"].astype(np.int64)
             g *= 1_000_000_000
             g += parts["nsec"]
