@@ -342,6 +342,41 @@ def grouped_records(buf: NDArray[np.uint8], msgs: Messages, plans: Mapping[int, 
     return out
 
 
+class Column:
+    """An int64 array filled a chunk at a time, in room reserved ahead (the message indexes' counts).
+
+    The reading thread copies each chunk's times in as the chunk arrives, while the workers load
+    the next ones, rather than joining them all at the end; room not reserved is made by doubling.
+    """
+
+    def __init__(self) -> None:
+        self._data = np.zeros(0, dtype=np.int64)
+        self._size = 0
+        self._reserved = 0
+
+    def reserve(self, n: int) -> None:
+        """Room for ``n`` more values than reserved so far (a hint: appending past it works)."""
+        self._reserved += n
+
+    def append(self, values: IntArray) -> None:
+        end = self._size + int(values.size)
+        if end > self._data.size:
+            grown = np.empty(max(end, self._reserved, 2 * self._data.size), dtype=np.int64)
+            grown[: self._size] = self._data[: self._size]
+            self._data = grown
+        self._data[self._size : end] = values
+        self._size = end
+
+    def __len__(self) -> int:
+        return self._size
+
+    def array(self) -> IntArray:
+        """The values appended, in order (the buffer itself when it holds just them)."""
+        if self._size == self._data.size:
+            return self._data
+        return self._data[: self._size].copy()
+
+
 @dataclass
 class TopicParts:
     """What is gathered for one topic, over every channel and file of a recording."""
@@ -353,8 +388,8 @@ class TopicParts:
     messages: int = 0
     stamps: list[str] = field(default_factory=list)
     reason: str = ""
-    g: list[IntArray] = field(default_factory=list)
-    r: list[IntArray] = field(default_factory=list)
+    g: Column = field(default_factory=Column)
+    r: Column = field(default_factory=Column)
     decoded: int = 0
 
 
@@ -443,6 +478,12 @@ class ChannelStamps:
         self.topic.g.append(g)
         self.topic.r.append(r)
 
+    def reserve(self, n: int) -> None:
+        """Room for this many messages' times (the channel's count in the file's message indexes)."""
+        if self.active:
+            self.topic.g.reserve(n)
+            self.topic.r.reserve(n)
+
     def _decode_one(self, payload: bytes, log_time: int) -> int:
         try:
             if self.decode is None:
@@ -488,6 +529,7 @@ __all__ = [
     "HEADER_PLAN",
     "ChannelRecords",
     "ChannelStamps",
+    "Column",
     "DecoderFactory",
     "IntArray",
     "Others",

@@ -323,6 +323,7 @@ class _Reader:
         handler = state.handlers[cid] = ChannelStamps(topic, channel.topic, str(state.path))
         if topic.selected:
             self._resolve(handler, channel, schema)
+            handler.reserve(sum(c.message_indexes.get(cid, (0, 0))[1] for c in state.scan.chunks))
         return handler
 
     def _resolve(self, handler: ChannelStamps, channel: Channel, schema: Schema | None) -> None:
@@ -397,8 +398,7 @@ class _Reader:
         out = []
         for t in self.topics.values():
             has = bool(t.stamps)
-            g = np.concatenate(t.g) if t.g else np.zeros(0, dtype=np.int64)
-            r = np.concatenate(t.r) if t.r else np.zeros(0, dtype=np.int64)
+            g, r = t.g.array(), t.r.array()
             reason = "" if has else (t.reason or ("not selected" if not t.selected else "no messages"))
             out.append(
                 TopicStamps(
