@@ -78,8 +78,16 @@ class BatchMeans:
 
     def add(self, values: FloatArray) -> None:
         """Append per-slot values, shape (n, k)."""
-        n = values.shape[0]
-        self.total += values.sum(axis=0)
+        self.add_rows(np.ascontiguousarray(np.asarray(values, dtype=np.float64).T))
+
+    def add_rows(self, rows: FloatArray) -> None:
+        """Append per-slot values given as one row per series, shape (k, n).
+
+        The layout analyze builds: every sum runs along a contiguous row (summing the columns of
+        an (n, k) array strides across it, 2 to 5 times slower here).
+        """
+        n = rows.shape[1]
+        self.total += rows.sum(axis=1)
         self.n += n
         pos = 0
         while pos < n:
@@ -88,11 +96,11 @@ class BatchMeans:
                 # whole batches at once: as many as fit before the next doubling
                 room = 2 * self.min_batches - len(self.full)
                 count = min((n - pos) // self.batch, room)
-                sums = values[pos : pos + count * self.batch].reshape(count, self.batch, self.k).sum(axis=1)
-                self.full.extend(sums)
+                sums = rows[:, pos : pos + count * self.batch].reshape(self.k, count, self.batch).sum(axis=2)
+                self.full.extend(sums.T)
                 pos += count * self.batch
             else:
-                self.partial += values[pos : pos + take].sum(axis=0)
+                self.partial += rows[:, pos : pos + take].sum(axis=1)
                 self.fill += take
                 pos += take
                 if self.fill == self.batch:
@@ -233,10 +241,14 @@ class LogMetrics:
             return
         if self.first_slot is None:
             self.first_slot = block.first_slot
+        # one row per series (||x - x̂||², f(Δ), Δ, ||x - x̂||² - f(Δ)), each contiguous
+        rows = np.empty((4, n))
         e = block.x - block.x_hat
-        sq = np.einsum("ij,ij->i", e, e)
-        fa = self.f(block.aoi)
-        self.series.add(np.column_stack((sq, fa, block.aoi.astype(np.float64), sq - fa)))
+        np.einsum("ij,ij->i", e, e, out=rows[0])
+        rows[1] = self.f(block.aoi)
+        rows[2] = block.aoi
+        np.subtract(rows[0], rows[1], out=rows[3])
+        self.series.add_rows(rows)
         if self.cost_series is not None:
             self._cost(block)
         self._check_aoi(block)
@@ -247,23 +259,25 @@ class LogMetrics:
     def _cost(self, block: Block) -> None:
         """The per-slot LQ cost ``x[n]ᵀQx[n] + u[n]ᵀRu[n]`` and, with lq, ``tr(PΣ) + f_W(Δ[n])``."""
         assert self.cost_series is not None and self.Q is not None and self.R is not None
-        cost = np.einsum("ij,jk,ik->i", block.x, self.Q, block.x) + np.einsum("ij,jk,ik->i", block.u, self.R, block.u)
+        rows = np.empty((3, len(block)))
+        np.einsum("ij,jk,ik->i", block.x, self.Q, block.x, out=rows[0])
+        rows[0] += np.einsum("ij,jk,ik->i", block.u, self.R, block.u)
         if self.f_w is not None and self.lq is not None:
-            decomposition = self.lq.offset + self.f_w(block.aoi)
+            np.add(self.f_w(block.aoi), self.lq.offset, out=rows[1])
         else:
-            decomposition = np.full(cost.shape, np.nan)
-        self.cost_series.add(np.column_stack((cost, decomposition, cost - decomposition)))
+            rows[1] = np.nan
+        np.subtract(rows[0], rows[1], out=rows[2])
+        self.cost_series.add_rows(rows)
 
     def _check_aoi(self, block: Block) -> None:
         """Δ[n] = n - S of the newest departure at or before n, recomputed from the departures."""
         dep = block.departures
-        idx = np.searchsorted(dep.slot, block.slot, side="right") - 1
-        # S of that departure; before the block's first departure, the newest one of earlier blocks
-        generated = np.full(idx.shape, self._last_generated, dtype=np.int64)
-        seen = idx >= 0
-        generated[seen] = dep.generated_slot[idx[seen]]
-        expected = block.slot - generated
-        bad = np.flatnonzero(expected != block.aoi)
+        # S of that departure, slot by slot: the departures (in slot order, inside the block) cut the
+        # block into runs; before its first departure, S is the newest one of earlier blocks
+        cuts = np.asarray(dep.slot, dtype=np.int64) - block.first_slot
+        runs = np.diff(cuts, prepend=0, append=len(block))
+        generated = np.repeat(np.concatenate(([self._last_generated], dep.generated_slot)), runs)
+        bad = np.flatnonzero(block.slot - generated != block.aoi)
         if bad.size:
             self.aoi_mismatches += int(bad.size)
             if self.first_mismatch is None:

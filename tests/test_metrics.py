@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -82,6 +83,29 @@ def test_aoi_check_catches_a_tampered_slot():
     m.add(tampered)
     rep = m.report()
     assert rep["aoi_consistent"] is False and rep["aoi_mismatches"] == 1
+
+
+def test_aoi_check_finds_every_tampered_slot_across_blocks_as_the_definition_does():
+    # the definition, slot by slot: Δ[n] = n - S of the newest departure at or before n
+    cfg = RunConfig.build({"A": 1, "channel": "geometric:p=0.3"})
+    whole = concat_blocks(list(simulate(cfg, slots=6_000, seed=2)))
+    dep = whole.departures
+    # tamper at a departure slot, the slot before one, the first slot of a block and the last slot
+    tampered_slots = sorted({int(dep.slot[3]), int(dep.slot[10]) - 1, 2_000, 2_001, 5_999})
+    aoi = whole.aoi.copy()
+    aoi[tampered_slots] += 7
+    tampered = dataclasses.replace(whole, aoi=aoi)
+    # blocks that cut through a departure's slot and start right at a departure
+    later = int(dep.slot[np.searchsorted(dep.slot, 3_000)])
+    cuts = [0, 2_000, later, later + 1, 6_000]
+    m = LogMetrics(A=cfg.system.A, Sigma=cfg.system.Sigma)
+    for lo, hi in itertools.pairwise(cuts):
+        m.add(tampered.window(lo, hi))
+    newest = np.searchsorted(dep.slot, whole.slot, side="right") - 1
+    generated = np.where(newest >= 0, dep.generated_slot[np.maximum(newest, 0)], 0)
+    expected_bad = np.flatnonzero(whole.slot - generated != aoi)
+    assert expected_bad.tolist() == tampered_slots
+    assert m.aoi_mismatches == len(tampered_slots) and m.first_mismatch == tampered_slots[0]
 
 
 @pytest.mark.parametrize("policy", ["zero-wait", "meas", "optimal"])
