@@ -7,10 +7,11 @@ message (header, schemas, channels, metadata, chunk and summary records) goes th
 
 Finished chunks are compressed (:func:`.chunks.compress_chunk`: zstandard / lz4.frame, as the
 ``mcap`` Writer does) on a pool of one thread per core while the caller goes on (zstandard
-releases the GIL); this thread writes them in order, so output bytes do not depend on timing or
-on the number of threads, and write errors surface from :meth:`McapRecorder.write`. At most one
-finished chunk per compressing thread waits for the file at any time; each one is handed to the
-OS as it is written.
+releases the GIL), and one writer thread writes them in order as they come out, so output bytes
+do not depend on timing or on the number of threads, and the caller does not wait for the file
+(here, handing a chunk to the OS's page cache costs about a third of what encoding it does).
+Write errors surface from :meth:`McapRecorder.write`. At most one finished chunk per compressing
+thread, plus one, waits for the file at any time; each one is handed to the OS as it is written.
 
 File layout: magic, Header, Schemas, Channels, the ``aoi_trace.config`` Metadata, then Chunks,
 each followed by its MessageIndex records, then DataEnd (with the data-section CRC), the summary
@@ -140,8 +141,8 @@ class McapRecorder:
     -----
     Use as a context manager: on leaving, even through an exception, the file is finished
     validly and keeps every slot written before. The output depends on the inputs only (not on
-    the number of compressing threads). A hard crash loses the chunks being compressed (one per
-    core) and the one being filled; everything before is in the file (without a summary:
+    the number of compressing threads). A hard crash loses the chunks being compressed or written
+    (one per core, plus one) and the one being filled; everything before is in the file (without a summary:
     ``mcap recover`` or a summary-less reader gets it back).
     """
 
@@ -170,6 +171,7 @@ class McapRecorder:
         "_committed_end_slot",
         "_pending",
         "_pool",
+        "_writer",
         "_in_flight",
         "_failed",
         "_finished",
@@ -227,7 +229,7 @@ class McapRecorder:
         self._next_slot: int | None = None
         self._committed_end_slot: int | None = None
         self._pending: Segment | None = None
-        self._in_flight: deque[tuple[Segment, Future[tuple[bytes, int]]]] = deque()  # in file order
+        self._in_flight: deque[tuple[Segment, Future[None]]] = deque()  # chunks queued for the file, in file order
         self._failed = False
         self._finished = False
         self._offset = 0
@@ -251,8 +253,9 @@ class McapRecorder:
             self._file.close()
             raise
         # The threads compress chunks k .. k+threads-1 while this thread encodes the next one and
-        # writes chunk k-1 once it is compressed: writes stay in file order.
+        # the writer thread writes chunk k-1 once it is compressed: one writer, so file order.
         self._pool = ThreadPoolExecutor(max_workers=self._threads, thread_name_prefix="aoi-trace-mcap")
+        self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="aoi-trace-mcap-write")
 
     # ----------------------------------------------------------------- read-only attributes
     @property
@@ -333,6 +336,8 @@ class McapRecorder:
         if self._finished:
             raise RecordError(f"{self._path} is already finished; cannot write more slots")
         if self._failed:
+            while self._in_flight:  # the writer thread's error, if it is not surfaced yet
+                self._reap_oldest()
             raise RecordError(f"{self._path} failed to write earlier; cannot write more slots")
         n = self._validate(block)
         if n == 0:
@@ -428,22 +433,34 @@ class McapRecorder:
 
     def _queue_chunk(self, seg: Segment) -> None:
         job = self._pool.submit(compress_chunk, seg.buf, self._compression, self._zstd_level)
-        self._in_flight.append((seg, job))
-        while len(self._in_flight) > self._threads:
-            self._commit_oldest()
+        self._in_flight.append((seg, self._writer.submit(self._commit, seg, job)))
+        while len(self._in_flight) > self._threads + 1:
+            self._reap_oldest()
 
-    def _commit_oldest(self) -> None:
-        """Write the oldest queued chunk and its message indexes, once it is compressed."""
-        seg, job = self._in_flight[0]
+    def _reap_oldest(self) -> None:
+        """Wait until the oldest queued chunk is in the file (this thread)."""
+        seg, written = self._in_flight[0]
         try:
-            compressed, crc = job.result()
+            written.result()
         except BaseException:
-            # An interrupt while waiting leaves the chunk queued (finish writes it); a failed
-            # job means that chunk can never be written, so nothing after it may be either.
-            if job.done() and not job.cancelled() and job.exception() is not None:
+            # An interrupt while waiting leaves the chunk queued (finish waits for it); a chunk
+            # that failed can never be written, so nothing after it is either (the writer skips
+            # them).
+            if written.done() and not written.cancelled() and written.exception() is not None:
                 self._failed = True
                 self._in_flight.clear()
                 self._pending = None
+            raise
+        self._in_flight.popleft()
+
+    def _commit(self, seg: Segment, job: Future[tuple[bytes, int]]) -> None:
+        """Write a chunk and its message indexes once it is compressed (the writer thread, in file order)."""
+        if self._failed:
+            raise RecordError(f"{self._path}: a chunk before this one failed to write; the slots written before are kept")
+        try:
+            compressed, crc = job.result()
+        except BaseException:
+            self._failed = True
             raise
         data = seg.buf
         start_time = seg.first_slot * self._slot_ns
@@ -473,7 +490,6 @@ class McapRecorder:
 
         self._write(chunk_record + indexes, data_section=True)  # unbuffered: in the OS at once
         # Book-keeping only after the chunk is in the file.
-        self._in_flight.popleft()
         self._chunk_index_records += index_bytes
         self._chunk_count += 1
         for cid, pairs in seg.index.items():
@@ -491,15 +507,15 @@ class McapRecorder:
         self._finished = True
         error: RecordError | None = None
         try:
-            if not self._failed:
-                try:
-                    if self._pending is not None:
-                        self._queue_chunk(self._pending)
-                        self._pending = None
-                    while self._in_flight:
-                        self._commit_oldest()
-                except RecordError as exc:
-                    error = exc  # the chunk that failed is lost; still close the file validly
+            try:
+                if self._pending is not None and not self._failed:
+                    self._queue_chunk(self._pending)
+                self._pending = None
+                while self._in_flight:
+                    self._reap_oldest()
+            except RecordError as exc:
+                error = exc  # the chunk that failed is lost; still close the file validly
+            self._writer.shutdown(wait=True, cancel_futures=True)  # no chunk write runs past here
             self._pending = None
             self._in_flight.clear()
             try:
@@ -507,6 +523,7 @@ class McapRecorder:
             except RecordError as exc:
                 error = error or exc
         finally:
+            self._writer.shutdown(wait=True, cancel_futures=True)
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._file.close()
         if error is not None:
@@ -568,9 +585,7 @@ class McapRecorder:
                     continue
                 view = view[written:]
         except OSError as exc:
-            self._failed = True
-            self._pending = None
-            self._in_flight.clear()
+            self._failed = True  # the caller (this thread or the writer's) drops what is queued
             raise RecordError(
                 f"cannot write {self._path}: {exc.strerror or exc}; the slots written before are kept"
             ) from exc

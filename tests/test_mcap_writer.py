@@ -799,16 +799,16 @@ def test_interrupt_in_the_middle_of_a_block_loses_nothing_accepted(
     """Ctrl-C while a chunk is being compressed: finish still writes every accepted slot."""
     run = make_run([100, 5000], 1, 1, with_noise=False, seed=17)
     path = tmp_path / "run.mcap"
-    real = McapRecorder._commit_oldest
+    real = McapRecorder._reap_oldest
     calls = []
 
-    def commit_oldest(self: McapRecorder) -> None:
+    def reap_oldest(self: McapRecorder) -> None:
         calls.append(1)
         if len(calls) == 4:
             raise KeyboardInterrupt
         real(self)
 
-    monkeypatch.setattr(McapRecorder, "_commit_oldest", commit_oldest)
+    monkeypatch.setattr(McapRecorder, "_reap_oldest", reap_oldest)
     with pytest.raises(KeyboardInterrupt):
         with McapRecorder(path, config={}, d=1, q=1, with_noise=False, chunk_size_bytes=20_000) as rec:
             for b in run.blocks:
