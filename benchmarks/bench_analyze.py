@@ -29,6 +29,7 @@ from bench_reader import bench_baseline
 from floors import describe, measure_floors, scaling
 
 from aoi_trace.analysis.report import analyze_log
+from aoi_trace.commands.memory import keep_freed_memory
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 
@@ -49,6 +50,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--memory-slots", type=int, default=0, help="also measure peak memory on a log this long")
     args = ap.parse_args()
+    keep_freed_memory()  # as the command line does (aoi_trace/commands/memory.py)
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-"))
     try:
         cfg = RunConfig.build(CASE)

@@ -36,6 +36,7 @@ from bench_mcap_writer import bench_baseline, encoded_messages
 from floors import describe, measure_floors, scaling
 
 from aoi_trace import kernel
+from aoi_trace.commands.memory import keep_freed_memory
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.simulator import concat_blocks, simulate
@@ -132,6 +133,7 @@ def main() -> None:
     ap.add_argument("--oracle-slots", type=int, default=20_000)
     ap.add_argument("--memory-slots", type=int, default=100_000_000, help="0 to skip the memory run")
     args = ap.parse_args()
+    keep_freed_memory()  # as the command line does (aoi_trace/commands/memory.py)
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-"))
     try:
         print(f"{args.slots:,} slots per run, zstd (record's default level), channel geometric:p=0.1, policy meas")

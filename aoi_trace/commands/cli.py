@@ -35,6 +35,7 @@ from aoi_trace.commands import (
     theory,
     view,
 )
+from aoi_trace.commands.memory import keep_freed_memory
 from aoi_trace.commands.parser import build_parser, model_config
 from aoi_trace.commands.signals import sigterm_as_interrupt
 from aoi_trace.errors import AoiTraceError
@@ -320,6 +321,7 @@ def _stdout_closed() -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = _show_warning  # one line per warning, like the errors
+    keep_freed_memory()
     args = build_parser().parse_args(argv)
     try:
         try:
