@@ -41,7 +41,7 @@ def dimensions_from_payloads(state: int, estimate: int) -> tuple[int, int] | Non
 
 
 def fast_columns(
-    buf: bytes, offsets: dict[int, NDArray[np.int64]], layouts: dict[int, MessageLayout]
+    buf: bytes | memoryview, offsets: dict[int, NDArray[np.int64]], layouts: dict[int, MessageLayout]
 ) -> dict[str, Columns] | None:
     """Decode a recorder chunk from its message offsets per channel; None if they do not fit it exactly."""
     if set(offsets) - set(layouts):

@@ -8,10 +8,10 @@ Fast path, for logs written by this package's recorder (the Header's ``library``
 Every message of a channel then has the same length, so a chunk is decoded with no Python loop
 per message (:mod:`.fast`): its MessageIndex records give the message offsets, one fancy-indexed
 gather per channel copies the records into a contiguous array, and each field is a strided copy
-out of it. Chunks are read, decompressed, CRC-checked and gathered by a few worker threads
-(zstandard, zlib and numpy release the GIL), in file order, a few chunks ahead of the consumer:
-memory is O(chunk), not O(file). A chunk whose message indexes do not describe it exactly (the
-last chunk of a truncated file) is decoded message by message instead.
+out of it. Chunks are read, decompressed and CRC-checked by a child process a few chunks ahead
+of the decoding (:mod:`.chunk_process`), in file order: memory is O(chunk), not O(file). A
+chunk whose message indexes do not describe it exactly (the last chunk of a truncated file) is
+decoded message by message instead.
 
 General path, for any other log that follows the topic contract: any chunking, compression,
 channel interleaving or message order, protobuf messages decoded by the schema's
@@ -35,9 +35,7 @@ without it, ``Block.w`` is None.
 from __future__ import annotations
 
 import os
-from collections import deque
 from collections.abc import Callable, Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
 from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
@@ -53,6 +51,7 @@ from aoi_trace.errors import ConfigError, LogError
 
 from . import schema as sc
 from .assemble import EVENT_FIELDS, Assembler, empty_events
+from .chunk_process import loaded_chunks
 from .chunks import Messages, load_chunk, loose_batches, walk_messages
 from .decoding import Columns, Decoder, concat_columns, decoder
 from .fast import dimensions_from_payloads, fast_columns, message_offsets
@@ -77,7 +76,6 @@ DEFAULT_BLOCK_SLOTS = 1 << 17
 
 _REQUIRED_TOPICS = (sc.TOPIC_STATE, sc.TOPIC_ESTIMATE)
 _INT64_MAX = (1 << 63) - 1
-_WORKERS = max(1, min(4, os.cpu_count() or 1))
 
 
 class LogReader:
@@ -272,13 +270,15 @@ class LogReader:
         return total == chunk.uncompressed_size
 
     def _load_part(self, chunk: ChunkInfo) -> dict[str, Columns]:
-        """One chunk decoded into per-topic columns (runs in a worker thread on the fast path)."""
+        """One chunk read and decoded into per-topic columns."""
         cached = self._tail
         if cached is not None and cached[0] == chunk.number:
             # copies: the caller may change a block in place, the next read must not see it
             return {t: {k: v.copy() for k, v in cols.items()} for t, cols in cached[1].items()}
-        buf = load_chunk(self._file, chunk, self.validate_crc)
-        where = f"{self.path}: {chunk.describe()}"
+        return self._part_of(chunk, load_chunk(self._file, chunk, self.validate_crc))
+
+    def _part_of(self, chunk: ChunkInfo, buf: bytes | memoryview) -> dict[str, Columns]:
+        """A chunk's records decoded into per-topic columns (copies: ``buf`` may be reused after)."""
         if self._indexes_fit(chunk):
             pairs = {}
             for cid, (offset, count) in chunk.message_indexes.items():
@@ -289,12 +289,13 @@ class LogReader:
                 return cols
         # No usable index: find the records by walking them (one short Python step per record),
         # then gather as above; if even that does not fit, decode message by message.
-        msgs = walk_messages(buf, where)
+        records = bytes(buf)
+        msgs = walk_messages(records, f"{self.path}: {chunk.describe()}")
         walked = message_offsets(msgs)
-        cols = None if walked is None else fast_columns(buf, walked, self._layouts)
+        cols = None if walked is None else fast_columns(records, walked, self._layouts)
         if cols is not None:
             return cols
-        return self._decode(buf, msgs)
+        return self._decode(records, msgs)
 
     # ----------------------------------------------------------------- general decoding
     def _update_decoders(self, scan: Scan) -> None:
@@ -469,28 +470,21 @@ class LogReader:
 
     def _fast_blocks(self, size: int | None) -> Iterator[Block]:
         asm = Assembler(self.path, self.d, self.q, self.has_noise, size)
-        chunks = iter(self._chunks)
-        pool = ThreadPoolExecutor(max_workers=_WORKERS, thread_name_prefix="aoi-trace-read")
-        futures: deque[Future[dict[str, Columns]]] = deque()
-
-        def submit() -> None:
-            chunk = next(chunks, None)
-            if chunk is not None:
-                futures.append(pool.submit(self._load_part, chunk))
-
+        chunks = self._chunks
+        tail = self._tail
+        if tail is not None and chunks and chunks[-1].number == tail[0]:
+            chunks = chunks[:-1]  # the torn last chunk was decoded at open
+        # A child process reads and decompresses the chunks ahead of the decoding here.
+        loaded = loaded_chunks(self._file, chunks, self.validate_crc)
         try:
-            # A few chunks in flight: the workers decompress ahead while blocks are consumed.
-            for _ in range(_WORKERS + 1):
-                submit()
-            while futures:
-                part = futures.popleft().result()
-                submit()
+            for chunk, buf in loaded:
+                part = self._part_of(chunk, buf)
                 yield from asm.add(part)
+            if chunks is not self._chunks:
+                yield from asm.add(self._load_part(self._chunks[-1]))
             yield from asm.finish()
         finally:
-            for fut in futures:
-                fut.cancel()
-            pool.shutdown(wait=True, cancel_futures=True)
+            loaded.close()
 
     def to_pandas(self) -> dict[str, pandas.DataFrame]:
         """The whole log as three DataFrames (it must fit in memory).

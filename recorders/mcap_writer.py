@@ -456,7 +456,9 @@ class McapRecorder:
     def _commit(self, seg: Segment, job: Future[tuple[bytes, int]]) -> None:
         """Write a chunk and its message indexes once it is compressed (the writer thread, in file order)."""
         if self._failed:
-            raise RecordError(f"{self._path}: a chunk before this one failed to write; the slots written before are kept")
+            raise RecordError(
+                f"{self._path}: a chunk before this one failed to write; the slots written before are kept"
+            )
         try:
             compressed, crc = job.result()
         except BaseException:

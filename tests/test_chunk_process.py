@@ -1,0 +1,110 @@
+"""Chunks read by a child process (recorders/chunk_process.py): the records of reading them here, whatever happens."""
+
+from __future__ import annotations
+
+import os
+import struct
+import threading
+from pathlib import Path
+
+import pytest
+from test_mcap_reader import _chunk_offsets, _patched, assert_blocks_equal, read_all, small_chunk_log
+
+from aoi_trace.errors import LogError
+from aoi_trace.recorders import chunk_process
+from aoi_trace.recorders.chunks import load_chunk
+from aoi_trace.recorders.walk import LogFile, scan_file
+
+pytestmark = pytest.mark.skipif(not chunk_process._fork_is_safe(), reason="no fork here: chunks are read in-process")
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = small_chunk_log(tmp_path_factory.mktemp("chunks") / "many.mcap", slots=5_000)
+    assert len(_chunk_offsets(path)) >= 4 * chunk_process.MIN_CHUNKS
+    return path
+
+
+def in_process(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(chunk_process, "MIN_CHUNKS", 10**9)
+
+
+def test_the_child_yields_every_chunks_records_as_loading_it_here_does(log: Path) -> None:
+    f = LogFile(log)
+    chunks = scan_file(f).chunks
+    got = [(c.number, type(buf), bytes(buf)) for c, buf in chunk_process.loaded_chunks(f, chunks, True)]
+    assert [n for n, _, _ in got] == [c.number for c in chunks]
+    assert {t for _, t, _ in got} == {memoryview}  # from the child's ring, not loaded here
+    assert [records for _, _, records in got] == [load_chunk(f, c, True) for c in chunks]
+    f.close()
+
+
+def test_blocks_read_through_the_child_are_the_blocks_read_here(log: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    through_child = read_all(log)
+    in_process(monkeypatch)
+    assert_blocks_equal(through_child, read_all(log))
+
+
+def test_a_damaged_chunk_is_the_same_error_as_read_here(
+    log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    start, _ = _chunk_offsets(log)[17]
+    crc_at = start + 9 + 24
+    stored = struct.unpack_from("<I", log.read_bytes(), crc_at)[0]
+    path = _patched(log, tmp_path / "crc.mcap", crc_at, struct.pack("<I", stored ^ 0x5A5A))
+    with pytest.raises(LogError) as child:
+        read_all(path)
+    in_process(monkeypatch)
+    with pytest.raises(LogError) as here:
+        read_all(path)
+    assert str(child.value) == str(here.value) and f"chunk 17 (at byte {start}) fails its CRC check" in str(here.value)
+
+
+def test_a_child_that_dies_midway_leaves_the_rest_to_this_process(log: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    real = chunk_process._child
+
+    def dies_after_five(f, chunks, *args):  # type: ignore[no-untyped-def]
+        real(f, chunks[:5], *args)
+        os._exit(9)
+
+    monkeypatch.setattr(chunk_process, "_child", dies_after_five)
+    f = LogFile(log)
+    chunks = scan_file(f).chunks
+    got = [(type(buf), bytes(buf)) for _, buf in chunk_process.loaded_chunks(f, chunks, True)]
+    assert [t for t, _ in got[:5]] == [memoryview] * 5 and {t for t, _ in got[5:]} == {bytes}
+    assert [records for _, records in got] == [load_chunk(f, c, True) for c in chunks]
+    f.close()
+
+
+def test_stopping_early_kills_and_reaps_the_child(log: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    pids: list[int] = []
+    real_fork = os.fork
+
+    def fork() -> int:
+        pid = real_fork()
+        if pid:
+            pids.append(pid)
+        return pid
+
+    monkeypatch.setattr(chunk_process.os, "fork", fork)
+    f = LogFile(log)
+    loaded = chunk_process.loaded_chunks(f, scan_file(f).chunks, True)
+    next(loaded)
+    loaded.close()
+    f.close()
+    assert len(pids) == 1
+    with pytest.raises(ChildProcessError):  # reaped: no such child of this process any more
+        os.waitpid(pids[0], os.WNOHANG)
+
+
+def test_with_another_thread_alive_the_chunks_are_read_here(log: Path) -> None:
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        f = LogFile(log)
+        assert {type(buf) for _, buf in chunk_process.loaded_chunks(f, scan_file(f).chunks, True)} == {bytes}
+        f.close()
+    finally:
+        stop.set()
+        other.join()
