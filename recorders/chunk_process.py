@@ -32,7 +32,7 @@ from .chunks import crc_mismatch, decompress_chunk, load_chunk
 from .walk import ChunkInfo, LogFile
 
 #: Fewer chunks than this are read in this process (a fork costs more than it saves).
-MIN_CHUNKS = 8
+MIN_CHUNKS = 16
 #: Ring slots: chunks decompressed ahead of the reader.
 RING_SLOTS = 4
 #: Larger stated chunk sizes are read in this process (the ring would be too big).

@@ -20,14 +20,13 @@ from typing import Literal, cast, get_args
 import lz4.frame
 import numpy as np
 import zstandard
-from isal import isal_zlib
 from mcap.opcode import Opcode
 from numpy.typing import NDArray
 
 from aoi_trace.errors import ConfigError, LogError
 
 from .records import MESSAGE_HEADER, MESSAGE_HEADER_SIZE, MESSAGE_MIN_BODY, RECORD_HEADER_SIZE, record_view
-from .walk import ChunkInfo, LogFile, Scan, walk_records
+from .walk import ChunkInfo, LogFile, Scan, crc32, walk_records
 
 Compression = Literal["zstd", "lz4", "none"]
 COMPRESSIONS: tuple[str, ...] = get_args(Compression)
@@ -42,10 +41,6 @@ ZSTD_LEVELS = range(-(1 << 17), zstandard.MAX_COMPRESSION_LEVEL + 1)  # zstd's o
 _LOOSE_BATCH = 1 << 16  # messages outside chunks per records buffer
 
 _local = threading.local()
-
-# CRC-32 (zlib's polynomial, as MCAP's CRCs are) by ISA-L: 13.7 GB/s here against zlib's 2.0, which
-# on a record's 700 MB of chunk records is 0.3 s of the 2 s run (and as much on every CRC-checked read).
-crc32 = isal_zlib.crc32
 
 
 def parse_compression(spec: str) -> tuple[Compression, int]:

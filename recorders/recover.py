@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,7 +29,7 @@ from .mcap_reader import RECORDER_LIBRARY_PREFIX, open_log
 from .mcap_writer import McapRecorder, check_output_path
 from .records import MAGIC, Malformed, message_index_records, record_bytes
 from .summary import summary_section
-from .walk import ChunkInfo, LogFile, Progress, Scan, about_the_log, plural, scan_file
+from .walk import ChunkInfo, LogFile, Progress, Scan, about_the_log, crc32, plural, scan_file
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -92,7 +91,7 @@ class _Out:
             raise RecordError(f"cannot write {self.path}: {exc.strerror or exc}") from None
         self.offset += len(data)
         if data_section:
-            self.crc = zlib.crc32(data, self.crc)
+            self.crc = crc32(data, self.crc)
         return at
 
     def close(self) -> None:

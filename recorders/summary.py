@@ -9,7 +9,6 @@ package's classes.
 
 from __future__ import annotations
 
-import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,7 +27,7 @@ from mcap.records import (
 )
 
 from .records import MAGIC, Malformed, parse, record_bytes
-from .walk import LogFile, Scan
+from .walk import LogFile, Scan, crc32
 
 
 def summary_section(
@@ -84,7 +83,7 @@ def summary_section(
     summary = b"".join(g for _, g in groups) + record_bytes(*offsets)
     footer = record_bytes(Footer(summary_start=summary_start, summary_offset_start=position, summary_crc=0))
     # The summary CRC covers the summary section up to the Footer's own crc field.
-    crc = zlib.crc32(footer[:-4], zlib.crc32(summary))
+    crc = crc32(footer[:-4], crc32(summary))
     return data_end + summary + footer[:-4] + crc.to_bytes(4, "little") + MAGIC
 
 

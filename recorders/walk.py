@@ -17,12 +17,12 @@ from __future__ import annotations
 import os
 import struct
 import threading
-import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
 
+from isal import isal_zlib
 from mcap.opcode import Opcode
 from mcap.records import Channel, DataEnd, Header, Schema
 
@@ -51,6 +51,10 @@ Progress = Callable[[int, int], None]
 _MAX_UNCOMPRESSED_CHUNK = 1 << 32  # a larger claimed size is corruption, not data
 _PREAD: Callable[[int, int, int], bytes] | None = getattr(os, "pread", None)
 _CRC_READ = 8 << 20
+
+# CRC-32 (zlib's polynomial, as MCAP's CRCs are) by ISA-L: 13.7 GB/s here against zlib's 2.0, which
+# on a record's 700 MB of chunk records is 0.3 s of the 2 s run (and as much on every CRC-checked read).
+crc32 = isal_zlib.crc32
 _HEAD = struct.Struct("<BQ")
 
 
@@ -102,7 +106,7 @@ class LogFile:
         """The CRC-32 of bytes start .. end - 1, read in pieces of bounded size."""
         crc = 0
         for pos in range(start, end, _CRC_READ):
-            crc = zlib.crc32(self.read(pos, min(_CRC_READ, end - pos)), crc)
+            crc = crc32(self.read(pos, min(_CRC_READ, end - pos)), crc)
         return crc
 
     def close(self) -> None:
