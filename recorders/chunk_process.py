@@ -31,8 +31,9 @@ from collections.abc import Generator, Iterator, Sequence
 from .chunks import crc_mismatch, decompress_chunk, load_chunk
 from .walk import ChunkInfo, LogFile
 
-#: Fewer chunks than this are read in this process (a fork costs more than it saves).
-MIN_CHUNKS = 16
+#: Logs with fewer bytes of records than this are read in this process: a fork and the copies on
+#: write after it cost 10-45 ms here (more in a larger process), the child saves about 1.4 ms per MB.
+MIN_RECORDS_BYTES = 64 << 20
 #: Ring slots: chunks decompressed ahead of the reader.
 RING_SLOTS = 4
 #: Larger stated chunk sizes are read in this process (the ring would be too big).
@@ -66,7 +67,8 @@ def loaded_chunks(
         A chunk cannot be read, decompressed, or fails its CRC check (as :func:`.chunks.load_chunk`).
     """
     slot_bytes = max((c.uncompressed_size for c in chunks), default=0)
-    if len(chunks) < MIN_CHUNKS or slot_bytes > MAX_RING_CHUNK_BYTES or not _fork_is_safe():
+    records_bytes = sum(c.uncompressed_size for c in chunks)
+    if records_bytes < MIN_RECORDS_BYTES or slot_bytes > MAX_RING_CHUNK_BYTES or not _fork_is_safe():
         yield from in_this_process(f, chunks, validate_crc)
         return
     ring = mmap.mmap(-1, max(slot_bytes, 1) * RING_SLOTS)  # anonymous and shared with the child
@@ -174,4 +176,4 @@ def _child(
             return
 
 
-__all__ = ["MAX_RING_CHUNK_BYTES", "MIN_CHUNKS", "RING_SLOTS", "in_this_process", "loaded_chunks"]
+__all__ = ["MAX_RING_CHUNK_BYTES", "MIN_RECORDS_BYTES", "RING_SLOTS", "in_this_process", "loaded_chunks"]

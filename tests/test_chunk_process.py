@@ -21,12 +21,26 @@ pytestmark = pytest.mark.skipif(not chunk_process._fork_is_safe(), reason="no fo
 @pytest.fixture(scope="module")
 def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = small_chunk_log(tmp_path_factory.mktemp("chunks") / "many.mcap", slots=5_000)
-    assert len(_chunk_offsets(path)) >= 4 * chunk_process.MIN_CHUNKS
+    assert len(_chunk_offsets(path)) >= 8 * chunk_process.RING_SLOTS
     return path
 
 
+@pytest.fixture(autouse=True)
+def child_for_small_logs(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(chunk_process, "MIN_RECORDS_BYTES", 1)  # the test logs are small
+
+
 def in_process(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(chunk_process, "MIN_CHUNKS", 10**9)
+    monkeypatch.setattr(chunk_process, "MIN_RECORDS_BYTES", 1 << 62)
+
+
+def test_small_logs_are_read_here(log: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.undo()  # the default threshold
+    f = LogFile(log)
+    chunks = scan_file(f).chunks
+    assert sum(c.uncompressed_size for c in chunks) < chunk_process.MIN_RECORDS_BYTES
+    assert {type(buf) for _, buf in chunk_process.loaded_chunks(f, chunks, True)} == {bytes}
+    f.close()
 
 
 def test_the_child_yields_every_chunks_records_as_loading_it_here_does(log: Path) -> None:
