@@ -8,46 +8,42 @@ from pathlib import Path
 from typing import Any
 
 from aoi_trace.commands.progress import byte_progress
+from aoi_trace.recorders import mcap_doctor
 from aoi_trace.recorders.mcap_doctor import recover
 
 
 @dataclass(frozen=True, kw_only=True)
 class RecoverResult:
-    """What ``recover`` wrote."""
+    """What ``recover`` wrote (``result``), and from which input (``source``, as the user named it)."""
 
     source: str
-    path: Path
-    slots: int
-    first_slot: int | None
-    chunks_kept: int
-    chunks_found: int
-    dropped: list[str]
-    reencoded: bool
-    bytes: int
+    result: mcap_doctor.RecoverResult
 
     def to_json(self) -> dict[str, Any]:
         """``recover --json``."""
+        r = self.result
         return {
-            "path": str(self.path),
-            "slots": self.slots,
-            "first_slot": self.first_slot,
-            "chunks_kept": self.chunks_kept,
-            "chunks_found": self.chunks_found,
-            "dropped": self.dropped,
-            "reencoded": self.reencoded,
-            "bytes": self.bytes,
+            "path": str(r.path),
+            "slots": r.slots,
+            "first_slot": r.first_slot,
+            "chunks_kept": r.chunks_kept,
+            "chunks_found": r.chunks_found,
+            "dropped": list(r.dropped),
+            "reencoded": r.reencoded,
+            "bytes": r.bytes,
         }
 
     def text(self) -> str:
-        first = self.first_slot or 0
-        span = f" ({first:,} .. {first + self.slots - 1:,})" if self.slots else ""
-        how = ", re-encoded" if self.reencoded else ""
+        r = self.result
+        first = r.first_slot or 0
+        span = f" ({first:,} .. {first + r.slots - 1:,})" if r.slots else ""
+        how = ", re-encoded" if r.reencoded else ""
         lines = [
-            f"recovered {self.slots:,} slots{span} in {self.chunks_kept:,} of {self.chunks_found:,} chunks{how}: "
-            f"{self.source} -> {self.path} ({self.bytes:,} bytes)"
+            f"recovered {r.slots:,} slots{span} in {r.chunks_kept:,} of {r.chunks_found:,} chunks{how}: "
+            f"{self.source} -> {r.path} ({r.bytes:,} bytes)"
         ]
-        if self.dropped:
-            lines += [f"  dropped: {d}" for d in self.dropped]
+        if r.dropped:
+            lines += [f"  dropped: {d}" for d in r.dropped]
         else:
             lines.append("  nothing dropped: every chunk was sound (the summary is rewritten)")
         return "\n".join(lines)
@@ -57,14 +53,4 @@ def run(input: str | Path, *, output: str | Path, force: bool = False) -> Recove
     """``aoi-trace recover BROKEN.mcap -o FIXED.mcap``."""
     with byte_progress(f"recover {Path(input).name}") as progress:
         res = recover(Path(input), Path(output), force=force, progress=progress)
-    return RecoverResult(
-        source=str(input),
-        path=res.path,
-        slots=res.slots,
-        first_slot=res.first_slot,
-        chunks_kept=res.chunks_kept,
-        chunks_found=res.chunks_found,
-        dropped=list(res.dropped),
-        reencoded=res.reencoded,
-        bytes=res.bytes,
-    )
+    return RecoverResult(source=str(input), result=res)
