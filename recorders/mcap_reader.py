@@ -208,7 +208,7 @@ class LogReader:
             self._layouts = {}
             return False
         self._check_topics(topics)
-        self._update_decoders(scan)  # for a chunk the indexes do not describe (built here: threads share them)
+        self._update_decoders(scan)  # for a chunk the indexes do not describe (built once, here)
         state_id = topics[sc.TOPIC_STATE][0]
         slots = 0
         for i, chunk in enumerate(scan.chunks):

@@ -460,10 +460,12 @@ class McapRecorder:
                 f"{self._path}: a chunk before this one failed to write; the slots written before are kept"
             )
         try:
-            compressed, crc = job.result()
+            self._write_chunk(seg, *job.result())
         except BaseException:
-            self._failed = True
+            self._failed = True  # no later chunk may follow a chunk that is not in the file
             raise
+
+    def _write_chunk(self, seg: Segment, compressed: bytes, crc: int) -> None:
         data = seg.buf
         start_time = seg.first_slot * self._slot_ns
         end_time = (seg.end_slot - 1) * self._slot_ns

@@ -847,6 +847,34 @@ def test_failed_chunk_job_keeps_the_chunks_before(tmp_path: Path, monkeypatch: p
     assert rows == expected_messages(run)[: len(rows)]
 
 
+def test_a_chunk_the_writer_thread_fails_on_is_the_last_word(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An error while the writer thread writes chunk k: chunks k+1.. (queued behind it) never reach the file."""
+    from aoi_trace.recorders import mcap_writer
+
+    run = make_run([100, 5000], 1, 1, with_noise=False, seed=19)
+    path = tmp_path / "run.mcap"
+    real = mcap_writer.message_index_records
+    calls = []
+
+    def index_records(*args: Any) -> Any:
+        calls.append(1)
+        if len(calls) == 3:
+            raise ValueError("no index for this one")
+        return real(*args)
+
+    monkeypatch.setattr(mcap_writer, "message_index_records", index_records)
+    with pytest.raises(ValueError, match="no index"):
+        with McapRecorder(path, config={}, d=1, q=1, with_noise=False, chunk_size_bytes=20_000) as rec:
+            for b in run.blocks:
+                rec.write(b)
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) == 2
+    rows = as_rows(decoded_messages(path))
+    assert counts(rows)[sc.TOPIC_STATE] == rec.slots_written > 0
+    assert rows == expected_messages(run)[: len(rows)]
+
+
 def test_sequence_wraps_modulo_2_to_the_32(tmp_path: Path) -> None:
     first = (1 << 32) - 20
     run = make_run([15, 25], 1, 1, with_noise=True, seed=19, first=first)
