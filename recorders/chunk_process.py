@@ -8,14 +8,14 @@ forked child has no GIL to share: it decompresses chunk k+1 .. k+4 into a ring o
 while the reader decodes chunk k (1.6-2.1 s for the same analyze). :func:`loaded_chunks` falls
 back to reading in this process where a fork is not safe or not worth it.
 
-Protocol: the child takes a free ring slot (one byte on the *free* pipe), reads the chunk,
-decompresses it bounded by its stated size, checks the size and the CRC, copies the records into
-the slot and reports ``(slot, ok, length)`` on the *ready* pipe; the reader hands the slot back
-once it is done with it. A chunk the child cannot load (damaged data, a read error) is reported
-not ok and the child stops: the reader loads that chunk itself, which raises the error a reader
-without the child raises (:func:`.chunks.load_chunk`). If the child dies, the reader loads the
-rest itself. The child ignores SIGINT (Ctrl-C is the reader's to handle) and is killed and
-reaped when the reader stops, early or not.
+Protocol: the child takes a free ring slot (one byte on the *free* pipe), loads the chunk as the
+reader would (:func:`.chunks.load_chunk`: read, decompressed bounded by its stated size, size
+and CRC checked), copies the records into the slot and reports ``(slot, ok, length)`` on the
+*ready* pipe; the reader hands the slot back once it is done with it. A chunk the child cannot
+load (damaged data, a read error) is reported not ok and the child stops: the reader loads that
+chunk itself, which raises the error a reader without the child raises. If the child dies, the
+reader loads the rest itself. The child ignores SIGINT (Ctrl-C is the reader's to handle) and is
+killed and reaped when the reader stops, early or not.
 """
 
 from __future__ import annotations
@@ -28,7 +28,9 @@ import sys
 import threading
 from collections.abc import Generator, Iterator, Sequence
 
-from .chunks import crc_mismatch, decompress_chunk, load_chunk
+from aoi_trace.errors import LogError
+
+from .chunks import load_chunk
 from .walk import ChunkInfo, LogFile
 
 #: Logs with fewer bytes of records than this are read in this process: a fork and the copies on
@@ -158,15 +160,9 @@ def _child(
         if not token:
             return  # the reader stopped
         slot = token[0]
-        if chunk.compression not in ("zstd", "lz4", ""):
-            os.write(ready_w, _REPORT.pack(slot, False, 0))  # the reader's load_chunk names it
-            return
         try:
-            records = decompress_chunk(
-                f.read(chunk.data_offset, chunk.data_length), chunk.compression, chunk.uncompressed_size
-            )
-            ok = len(records) == chunk.uncompressed_size and not (validate_crc and crc_mismatch(chunk, records))
-        except Exception:  # noqa: BLE001 - reported; the reader loads it and says what is wrong
+            records, ok = load_chunk(f, chunk, validate_crc), True
+        except LogError:  # reported; the reader loads it and says what is wrong
             records, ok = b"", False
         if ok:
             start = slot * slot_bytes
