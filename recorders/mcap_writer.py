@@ -142,8 +142,8 @@ class McapRecorder:
     Use as a context manager: on leaving, even through an exception, the file is finished
     validly and keeps every slot written before. The output depends on the inputs only (not on
     the number of compressing threads). A hard crash loses the chunks being compressed or written
-    (one per core, plus one) and the one being filled; everything before is in the file (without a summary:
-    ``mcap recover`` or a summary-less reader gets it back).
+    (one per core, plus one) and the one being filled; everything before is in the file (without
+    a summary: ``mcap recover`` or a summary-less reader gets it back).
     """
 
     __slots__ = (

@@ -819,57 +819,39 @@ def test_interrupt_in_the_middle_of_a_block_loses_nothing_accepted(
     assert rows == expected_messages(run)[: len(rows)]
 
 
-def test_failed_chunk_job_keeps_the_chunks_before(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """A chunk that cannot be compressed ends the file after the chunks written before it."""
+@pytest.mark.parametrize(
+    ("step", "fails_on", "error"),
+    [
+        # a chunk that cannot be compressed (on the compressing threads)
+        ("compress_chunk", 5, MemoryError("no room to compress")),
+        # an error while the writer thread writes a chunk: the chunks queued behind it never reach the file
+        ("message_index_records", 3, ValueError("no index for this one")),
+    ],
+)
+def test_a_chunk_that_fails_ends_the_file_after_the_chunks_before_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, step: str, fails_on: int, error: Exception
+) -> None:
     from aoi_trace.recorders import mcap_writer
 
     run = make_run([100, 5000], 1, 1, with_noise=False, seed=18)
     path = tmp_path / "run.mcap"
-    real = mcap_writer.compress_chunk
+    real = getattr(mcap_writer, step)
     calls = []
 
-    def pack(*args: Any) -> tuple[bytes, int]:
+    def failing(*args: Any) -> Any:
         calls.append(1)
-        if len(calls) == 5:
-            raise MemoryError("no room to compress")
+        if len(calls) == fails_on:
+            raise error
         return real(*args)
 
-    monkeypatch.setattr(mcap_writer, "compress_chunk", pack)
-    with pytest.raises(MemoryError):
+    monkeypatch.setattr(mcap_writer, step, failing)
+    with pytest.raises(type(error), match=str(error)):
         with McapRecorder(path, config={}, d=1, q=1, with_noise=False, chunk_size_bytes=20_000) as rec:
             for b in run.blocks:
                 rec.write(b)
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
-    assert summary is not None and len(summary.chunk_indexes) == 4
-    rows = as_rows(decoded_messages(path))
-    assert counts(rows)[sc.TOPIC_STATE] == rec.slots_written > 0
-    assert rows == expected_messages(run)[: len(rows)]
-
-
-def test_a_chunk_the_writer_thread_fails_on_is_the_last_word(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """An error while the writer thread writes chunk k: chunks k+1.. (queued behind it) never reach the file."""
-    from aoi_trace.recorders import mcap_writer
-
-    run = make_run([100, 5000], 1, 1, with_noise=False, seed=19)
-    path = tmp_path / "run.mcap"
-    real = mcap_writer.message_index_records
-    calls = []
-
-    def index_records(*args: Any) -> Any:
-        calls.append(1)
-        if len(calls) == 3:
-            raise ValueError("no index for this one")
-        return real(*args)
-
-    monkeypatch.setattr(mcap_writer, "message_index_records", index_records)
-    with pytest.raises(ValueError, match="no index"):
-        with McapRecorder(path, config={}, d=1, q=1, with_noise=False, chunk_size_bytes=20_000) as rec:
-            for b in run.blocks:
-                rec.write(b)
-    with open(path, "rb") as f:
-        summary = make_reader(f).get_summary()
-    assert summary is not None and len(summary.chunk_indexes) == 2
+    assert summary is not None and len(summary.chunk_indexes) == fails_on - 1
     rows = as_rows(decoded_messages(path))
     assert counts(rows)[sc.TOPIC_STATE] == rec.slots_written > 0
     assert rows == expected_messages(run)[: len(rows)]
