@@ -1,7 +1,7 @@
 """The age of foreign logs: delays, the AoI saw-tooth and E[f(Δ)] of a topic's (g_i, r_i).
 
 Pure functions on arrays of generation times g_i and reception times r_i (integers, ns), as
-:func:`aoi_trace.recorders.stamps.read_stamps` reads them (docs/theory.md §The age of foreign logs):
+:func:`aoi_trace.recorders.bags.stamps.read_stamps` reads them (docs/theory.md §The age of foreign logs):
 
 - the delays r_i − g_i;
 - the AoI Δ(t) = t − max{g_i : r_i ≤ t}, integrated exactly over [r_first, r_last): between two

@@ -56,7 +56,7 @@ from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES, 
 from aoi_trace.analysis.report import Interval, format_estimate, theory_of
 from aoi_trace.errors import LogError
 from aoi_trace.model import FTable
-from aoi_trace.recorders.mcap_reader import LogReader, open_log
+from aoi_trace.recorders.mcaplog.reader import LogReader, open_log
 
 FloatArray = NDArray[np.float64]
 NOISE_RTOL = 1e-9  # a recovered noise value agrees with the other log's to this, relative

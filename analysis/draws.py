@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.block import Block
-from aoi_trace.recorders.mcap_reader import LogReader
+from aoi_trace.recorders.mcaplog.reader import LogReader
 
 FloatArray = NDArray[np.float64]
 Columns = tuple[NDArray[Any], ...]

@@ -24,7 +24,7 @@ from aoi_trace.config import RunConfig
 from aoi_trace.control import cost_renewal, lq_cost
 from aoi_trace.errors import AoiTraceError
 from aoi_trace.recorders.log_delays import logged_transmissions
-from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.theory import e_delta, ef_delta
 
 ESTIMATE_KEYS = ("time_avg_sq_error", "ef_delta_empirical", "e_delta_empirical")

@@ -16,7 +16,7 @@ machine:
   ``msg.header.stamp``, the decoder ``age`` falls back to) over as many payloads already in memory,
   and the ratio;
 - with ``--libraries``: mcap-ros2-support's decoder (``mcap_ros2.decoder.DecoderFactory``) on the
-  same payloads, next to rosbags' (the library choice in :mod:`aoi_trace.recorders.ros`).
+  same payloads, next to rosbags' (the library choice in :mod:`aoi_trace.recorders.bags.ros`).
 
 Targets: age >= 1,000,000 messages/s, >= 10x baseline 1 and >= 10x baseline 2.
 """

@@ -21,8 +21,8 @@ from pathlib import Path
 
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
-from aoi_trace.recorders.mcap_doctor import check, describe, recover
-from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.mcaplog.doctor import check, describe, recover
+from aoi_trace.recorders.mcaplog.reader import open_log
 
 CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
 

@@ -23,8 +23,8 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from aoi_trace.block import Block, Departures, Samples
-from aoi_trace.recorders import schema as sc
-from aoi_trace.recorders.mcap_writer import McapRecorder
+from aoi_trace.recorders.mcaplog import schema as sc
+from aoi_trace.recorders.mcaplog.writer import McapRecorder
 
 SLOT_NS = 1_000_000
 

@@ -12,7 +12,7 @@ machine:
   ``/plant/state`` if given, and scaled), and the ratio fast / baseline;
 - the fast path's peak resident memory in a fresh process, next to the file size;
 - the record layer's own parsers against the ``mcap`` package's record classes on this log (the
-  figures ``recorders/records.py`` cites): the walk at open, a chunk's MessageIndex records by
+  figures ``recorders/mcaplog/records.py`` cites): the walk at open, a chunk's MessageIndex records by
   ``MessageIndex.read`` and as a numpy view, the Chunk headers by ``Chunk.read`` and header-only.
 Targets: >= 4,000,000 slots/s (d = 1, zstd, 2e6 slots); >= 20x the baseline.
 """
@@ -37,9 +37,9 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
-from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recorders.records import RecordBody, read_chunk_header
-from aoi_trace.recorders.walk import LogFile, scan_file
+from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.mcaplog.records import RecordBody, read_chunk_header
+from aoi_trace.recorders.mcaplog.walk import LogFile, scan_file
 
 CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
 
@@ -47,7 +47,7 @@ CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
 # the benchmark process's own peak (the general path holds the whole decoded log).
 PEAK_SCRIPT = """
 import sys
-from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.mcaplog.reader import open_log
 with open_log(sys.argv[1]) as log:
     n = sum(len(b) for b in log.blocks())
 with open("/proc/self/status") as fh:

@@ -25,8 +25,8 @@ from aoi_trace.commands.record import record
 from aoi_trace.commands.view import Target, view_log
 from aoi_trace.config import RunConfig
 from aoi_trace.model import FTable
-from aoi_trace.recorders import rerun_sink as rs
-from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.viewer import sink as rs
 
 CASE = {"A": 0.9, "channel": "geometric:p=0.2", "policy": "optimal"}
 

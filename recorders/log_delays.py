@@ -7,7 +7,7 @@ Two kinds of log:
 - any other MCAP log (a ROS 2 bag, ...), with ``topic=T[,stamp=FIELD],slot_ns=NS``: the delays of
   that topic, Y_k = max(1, ceil((r_k − g_k)/slot_ns)) in reception order, with g_k its stamp and
   r_k its log time (docs/theory.md §The age of foreign logs; the stamp as in
-  :func:`aoi_trace.recorders.stamps.read_stamps`).
+  :func:`aoi_trace.recorders.bags.stamps.read_stamps`).
 """
 
 from __future__ import annotations
@@ -20,9 +20,8 @@ import numpy as np
 
 from aoi_trace.channels import ChannelWarning, IntArray
 from aoi_trace.errors import ConfigError
-
-from .mcap_reader import open_log
-from .stamps import read_stamps
+from aoi_trace.recorders.bags.stamps import read_stamps
+from aoi_trace.recorders.mcaplog.reader import open_log
 
 
 def logged_transmissions(path: Path, params: Mapping[str, str] | None = None) -> IntArray:

@@ -29,8 +29,8 @@ from aoi_trace.channels import parse_channel
 from aoi_trace.commands.cli import main
 from aoi_trace.errors import ConfigError, LogError
 from aoi_trace.model import FTable, f_table
+from aoi_trace.recorders.bags.stamps import read_stamps
 from aoi_trace.recorders.log_delays import logged_transmissions
-from aoi_trace.recorders.stamps import read_stamps
 
 READING = "demo_msgs/msg/Reading"
 T0 = 1_700_000_000_000_000_000  # ns since the epoch: stamps as a real robot's clock gives them
@@ -707,7 +707,7 @@ def test_age_of_the_departures_of_a_recorded_run_is_its_logged_aoi() -> None:
     """A log of this toolkit: /channel/departure's publish time is the sample's generation, its log time the
     departure; the slotted age over the departures' span is the AoI the simulator logged, slot by slot."""
     from aoi_trace.commands.age import run
-    from aoi_trace.recorders.mcap_reader import open_log
+    from aoi_trace.recorders.mcaplog.reader import open_log
 
     sample = Path(__file__).resolve().parent.parent / "sample_logs" / "d1_meas.mcap"
     with open_log(sample) as log:
@@ -798,7 +798,7 @@ def test_a_stamp_far_into_the_message_and_a_short_message_at_a_chunk_end(
 
 
 def test_gather_records_against_struct_unpack() -> None:
-    from aoi_trace.recorders.stamp_fast import HEADER_LAYOUT, gather_records, layout
+    from aoi_trace.recorders.bags.fast import HEADER_LAYOUT, gather_records, layout
 
     rng = np.random.default_rng(8)
     records, offs = bytearray(), []

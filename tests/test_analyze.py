@@ -14,7 +14,7 @@ from aoi_trace.analysis.report import analyze_log
 from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import log_config, record
 from aoi_trace.config import RunConfig
-from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.simulator import concat_blocks
 
 SAMPLES = sorted((Path(__file__).resolve().parent.parent / "sample_logs").glob("*.mcap"))

@@ -1,4 +1,4 @@
-"""Chunks read by a child process (recorders/chunk_process.py): the records of reading them here, whatever happens."""
+"""Chunks read by a child process (recorders/mcaplog/chunk_process.py): the records of reading them here."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import pytest
 from test_mcap_reader import _chunk_offsets, _patched, assert_blocks_equal, read_all, small_chunk_log
 
 from aoi_trace.errors import LogError
-from aoi_trace.recorders import chunk_process
-from aoi_trace.recorders.chunks import load_chunk
-from aoi_trace.recorders.walk import LogFile, scan_file
+from aoi_trace.recorders.mcaplog import chunk_process
+from aoi_trace.recorders.mcaplog.chunks import load_chunk
+from aoi_trace.recorders.mcaplog.walk import LogFile, scan_file
 
 pytestmark = pytest.mark.skipif(not chunk_process._fork_is_safe(), reason="no fork here: chunks are read in-process")
 

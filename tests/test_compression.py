@@ -20,9 +20,9 @@ from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
 from test_mcap_reader import assert_blocks_equal, read_all, sim_blocks, small_chunk_log
 
-import aoi_trace.recorders.mcap_writer as mcap_writer
+import aoi_trace.recorders.mcaplog.writer as mcap_writer
 from aoi_trace.errors import ConfigError
-from aoi_trace.recorders.chunks import ZSTD_LEVEL, crc32, parse_compression
+from aoi_trace.recorders.mcaplog.chunks import ZSTD_LEVEL, crc32, parse_compression
 from aoi_trace.simulator import concat_blocks
 
 CLI = str(Path(sys.executable).parent / "aoi-trace")

@@ -31,8 +31,8 @@ from aoi_trace.control import cost_renewal, lq_cost, parse_objective
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System, f_table
 from aoi_trace.policies import zero_wait
-from aoi_trace.recorders import rerun_sink as rs
-from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.viewer import sink as rs
 from aoi_trace.theory import ef_delta, renewal
 
 Matrix = NDArray[np.float64]

@@ -164,9 +164,9 @@ def test_lazy_imports_are_heavy_third_party_packages_with_a_reason() -> None:
 
 def test_the_walk_sees_every_package_module() -> None:
     mods = {module_of(p, ROOT) for p in sources(ROOT)}
-    assert {"aoi_trace.errors", "aoi_trace.recorders.mcap_reader", "aoi_trace.analysis.report",
+    assert {"aoi_trace.errors", "aoi_trace.recorders.mcaplog.reader", "aoi_trace.analysis.report",
             "aoi_trace.commands.cli"} <= mods  # fmt: skip
-    names = ("aoi_trace", "aoi_trace.model", "aoi_trace.recorders.schema", "aoi_trace.analysis.metrics",
+    names = ("aoi_trace", "aoi_trace.model", "aoi_trace.recorders.mcaplog.schema", "aoi_trace.analysis.metrics",
              "aoi_trace.commands.sweep", "aoi_trace.__main__")  # fmt: skip
     assert [layer(m, ROOT) for m in names] == [0, 0, 1, 2, 3, 3]
 
@@ -178,6 +178,7 @@ def _tree(tmp: Path, files: dict[str, str]) -> Path:
         (tmp / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp / name).write_text("")
     for name, text in files.items():
+        (tmp / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp / name).write_text(text)
     return tmp
 
@@ -185,16 +186,16 @@ def _tree(tmp: Path, files: dict[str, str]) -> Path:
 @pytest.mark.parametrize(
     ("name", "text", "found"),
     [
-        ("aoi_trace/model.py", "from aoi_trace.recorders import schema\n", "core imports recorders"),
+        ("aoi_trace/model.py", "from aoi_trace.recorders.mcaplog import schema\n", "core imports recorders"),
         ("aoi_trace/model.py", "import aoi_trace.commands.cli\n", "core imports commands"),
-        ("recorders/schema.py", "from ..analysis import report\n", "recorders imports analysis"),
-        ("recorders/schema.py", "from ..commands.cli import main\n", "recorders imports commands"),
+        ("recorders/mcaplog/schema.py", "from ...analysis import report\n", "recorders imports analysis"),
+        ("recorders/mcaplog/schema.py", "from ...commands.cli import main\n", "recorders imports commands"),
         ("analysis/report.py", "def f():\n    from aoi_trace.commands import cli\n", "analysis imports commands"),
         ("aoi_trace/model.py", "from . import commands\n", "core imports commands"),
     ],
 )
 def test_the_checker_finds_an_upward_import(tmp_path: Path, name: str, text: str, found: str) -> None:
-    others = {"recorders/schema.py": "", "analysis/report.py": "", "aoi_trace/commands/cli.py": ""}
+    others = {"recorders/mcaplog/schema.py": "", "analysis/report.py": "", "aoi_trace/commands/cli.py": ""}
     root = _tree(tmp_path, {**others, name: text})
     (line,) = upward(root)
     assert line.startswith(f"{name}:") and found in line
@@ -204,8 +205,8 @@ def test_the_checker_allows_downward_imports_and_finds_lazy_package_imports(tmp_
     root = _tree(
         tmp_path,
         {
-            "recorders/schema.py": "from aoi_trace.errors import *\nfrom ..errors import *\n",
-            "analysis/report.py": "from aoi_trace.recorders import schema\nfrom . import draws\n",
+            "recorders/mcaplog/schema.py": "from aoi_trace.errors import *\nfrom ..errors import *\n",
+            "analysis/report.py": "from aoi_trace.recorders.mcaplog import schema\nfrom . import draws\n",
             "analysis/draws.py": "def f():\n    from aoi_trace import errors  # lazy\n",
             "aoi_trace/commands/cli.py": "from aoi_trace.analysis import report\nfrom ..recorders import schema\n",
         },

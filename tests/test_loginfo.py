@@ -33,9 +33,9 @@ from test_mcap_reader import (
 )
 
 from aoi_trace.commands.cli import main
-from aoi_trace.recorders import schema as sc
-from aoi_trace.recorders.mcap_doctor import RECOVERY_METADATA_NAME, check, describe, recover
-from aoi_trace.recorders.walk import LogFile, scan_file
+from aoi_trace.recorders.mcaplog import schema as sc
+from aoi_trace.recorders.mcaplog.doctor import RECOVERY_METADATA_NAME, check, describe, recover
+from aoi_trace.recorders.mcaplog.walk import LogFile, scan_file
 from aoi_trace.simulator import concat_blocks
 
 

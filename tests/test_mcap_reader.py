@@ -29,9 +29,9 @@ from aoi_trace.block import Block
 from aoi_trace.commands.record import log_config, record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError, LogError
-from aoi_trace.recorders import schema as sc
-from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recorders.mcap_writer import McapRecorder
+from aoi_trace.recorders.mcaplog import schema as sc
+from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.mcaplog.writer import McapRecorder
 from aoi_trace.simulator import concat_blocks, simulate
 
 SAMPLE_LOGS = sorted((Path(__file__).resolve().parent.parent / "sample_logs").glob("*.mcap"))

@@ -41,8 +41,8 @@ from mcap_protobuf.decoder import DecoderFactory
 import aoi_trace
 from aoi_trace.block import Block, Departures, Samples
 from aoi_trace.errors import ConfigError, RecordError
-from aoi_trace.recorders import schema as sc
-from aoi_trace.recorders.mcap_writer import McapRecorder
+from aoi_trace.recorders.mcaplog import schema as sc
+from aoi_trace.recorders.mcaplog.writer import McapRecorder
 
 SLOT_NS = 1_000_000
 JS_DIR = Path(__file__).parent / "js"
@@ -614,7 +614,7 @@ def test_file_size_limit_keeps_the_chunks_written_before(tmp_path: Path) -> None
         sys.path.insert(0, {str(Path(__file__).parent)!r})
         from test_mcap_writer import make_run
         from aoi_trace.errors import RecordError
-        from aoi_trace.recorders.mcap_writer import McapRecorder
+        from aoi_trace.recorders.mcaplog.writer import McapRecorder
         run = make_run([20_000] * 5, 1, 1, with_noise=True, seed=3)
         resource.setrlimit(resource.RLIMIT_FSIZE, (1_500_000, 1_500_000))
         rec = McapRecorder({str(path)!r}, config={{}}, d=1, q=1, with_noise=True)
@@ -831,7 +831,7 @@ def test_interrupt_in_the_middle_of_a_block_loses_nothing_accepted(
 def test_a_chunk_that_fails_ends_the_file_after_the_chunks_before_it(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, step: str, fails_on: int, error: Exception
 ) -> None:
-    from aoi_trace.recorders import mcap_writer
+    from aoi_trace.recorders.mcaplog import writer as mcap_writer
 
     run = make_run([100, 5000], 1, 1, with_noise=False, seed=18)
     path = tmp_path / "run.mcap"

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.mcaplog.reader import open_log
 
 CLI = str(Path(sys.executable).parent / "aoi-trace")
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_logs" / "d1_meas.mcap"

@@ -22,7 +22,7 @@ from oracle import oracle
 from aoi_trace.commands.cli import main
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
-from aoi_trace.recorders.mcap_reader import open_log
+from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.simulator import simulate
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -34,10 +34,10 @@ from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import log_config, record
 from aoi_trace.commands.replay import LogDraws, replay_log
 from aoi_trace.config import RunConfig
-from aoi_trace.recorders import schema as sc
 from aoi_trace.recorders.log_delays import logged_transmissions
-from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recorders.mcap_writer import McapRecorder
+from aoi_trace.recorders.mcaplog import schema as sc
+from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.mcaplog.writer import McapRecorder
 from aoi_trace.simulator import concat_blocks, simulate
 from aoi_trace.theory import ef_delta
 

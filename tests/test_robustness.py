@@ -55,10 +55,10 @@ from aoi_trace.commands.record import log_config, record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError, LogError, RecordError
 from aoi_trace.model import excited_spectral_radius
-from aoi_trace.recorders import schema as sc
-from aoi_trace.recorders.mcap_doctor import check, recover
-from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recorders.mcap_writer import McapRecorder
+from aoi_trace.recorders.mcaplog import schema as sc
+from aoi_trace.recorders.mcaplog.doctor import check, recover
+from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.mcaplog.writer import McapRecorder
 from aoi_trace.simulator import simulate
 from aoi_trace.theory import _correlate_valid, e_delta, ef_delta
 

@@ -33,8 +33,8 @@ from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import LogError
 from aoi_trace.model import System
-from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recorders.mcap_writer import Compression
+from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.mcaplog.writer import Compression
 from aoi_trace.simulator import concat_blocks, simulate
 from aoi_trace.theory import ef_delta
 

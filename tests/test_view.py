@@ -26,9 +26,9 @@ from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import log_config, record
 from aoi_trace.commands.view import Target, live_view, save_rrd
 from aoi_trace.config import RunConfig
-from aoi_trace.recorders import rerun_sink as rs
-from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recorders.rerun_viewer import rerun_binary
+from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.viewer import sink as rs
+from aoi_trace.recorders.viewer.processes import rerun_binary
 from aoi_trace.simulator import concat_blocks
 from aoi_trace.theory import e_delta, ef_delta
 
@@ -544,7 +544,7 @@ def test_web_viewer_draws_the_aoi_in_a_headless_browser(tmp_path):
 
 
 def test_connect_streams_to_a_running_viewer(capsys):
-    from aoi_trace.recorders.rerun_viewer import ServedViewer
+    from aoi_trace.recorders.viewer.processes import ServedViewer
 
     viewer = ServedViewer()  # the Rerun binary's gRPC server, on 127.0.0.1
     try:

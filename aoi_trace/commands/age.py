@@ -1,6 +1,6 @@
 """Age: ``aoi-trace age``, the delays, the AoI and E[f(Δ)] of any MCAP topic (ROS 2 bags included).
 
-The stamps are read by :func:`aoi_trace.recorders.stamps.read_stamps`, the figures computed by
+The stamps are read by :func:`aoi_trace.recorders.bags.stamps.read_stamps`, the figures computed by
 :mod:`aoi_trace.analysis.age` (docs/theory.md §The age of foreign logs); this module puts them
 together and in words.
 """
@@ -24,10 +24,10 @@ from aoi_trace.commands.view import open_recording, target_of
 from aoi_trace.config import parse_matrix
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import FTable, System
-from aoi_trace.recorders import DEFAULT_MAX_POINTS
-from aoi_trace.recorders.rerun_age import AgeSeries, age_blueprint, send_age
-from aoi_trace.recorders.rerun_viewer import LOCALHOST, ServedViewer
-from aoi_trace.recorders.stamps import Recording, TopicStamps, read_stamps
+from aoi_trace.recorders.bags.stamps import Recording, TopicStamps, read_stamps
+from aoi_trace.recorders.viewer import DEFAULT_MAX_POINTS
+from aoi_trace.recorders.viewer.age import AgeSeries, age_blueprint, send_age
+from aoi_trace.recorders.viewer.processes import LOCALHOST, ServedViewer
 
 CSV_COLUMNS = (
     "topic", "messages", "stamp", "mean_delay_s", "min_delay_s", "max_delay_s", "p50_delay_s", "p90_delay_s",

@@ -1,6 +1,6 @@
 """Read: ``aoi-trace info``, what a log holds, and with ``--check`` whether it is sound (like ``mcap doctor``).
 
-The work is done by :mod:`aoi_trace.recorders.mcap_doctor`; this module puts it in words.
+The work is done by :mod:`aoi_trace.recorders.mcaplog.doctor`; this module puts it in words.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from aoi_trace.commands.progress import byte_progress
-from aoi_trace.recorders.mcap_doctor import check as check_log
-from aoi_trace.recorders.mcap_doctor import describe
+from aoi_trace.recorders.mcaplog.doctor import check as check_log
+from aoi_trace.recorders.mcaplog.doctor import describe
 
 EXIT_OK, EXIT_PROBLEMS = 0, 1
 
@@ -131,7 +131,7 @@ class InfoResult:
 
 
 def run(files: Sequence[str | Path], *, check: bool = False) -> InfoResult:
-    """Describe each log; with ``check``, validate it too (:func:`aoi_trace.recorders.mcap_doctor.check`)."""
+    """Describe each log; with ``check``, validate it too (:func:`aoi_trace.recorders.mcaplog.doctor.check`)."""
     rows = []
     for path in files:
         info = describe(path)

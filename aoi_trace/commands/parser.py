@@ -17,10 +17,10 @@ from aoi_trace.commands.sweep import DEFAULT_TIMEOUT
 from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml, seed_arg
 from aoi_trace.control import OBJECTIVES
 from aoi_trace.errors import ConfigError
-from aoi_trace.recorders import DEFAULT_MAX_POINTS
-from aoi_trace.recorders.chunks import ZSTD_LEVEL, parse_compression
 from aoi_trace.recorders.log_delays import logged_transmissions
-from aoi_trace.recorders.rerun_viewer import LOCALHOST
+from aoi_trace.recorders.mcaplog.chunks import ZSTD_LEVEL, parse_compression
+from aoi_trace.recorders.viewer import DEFAULT_MAX_POINTS
+from aoi_trace.recorders.viewer.processes import LOCALHOST
 
 MODEL_KEYS = ("A", "B", "sigma", "K", "Q", "R", "channel", "policy", "max_wait", "objective")
 Subparsers: TypeAlias = "argparse._SubParsersAction[Parser]"

@@ -26,7 +26,7 @@ def bar(total: int, unit: str, *, desc: str | None = None) -> Any:
 class CountProgress:
     """A ``progress(done, total)`` callback that draws a bar of ``unit``, created at the first call.
 
-    For the record walks of :mod:`aoi_trace.recorders.mcap_doctor`, which learn the total only
+    For the record walks of :mod:`aoi_trace.recorders.mcaplog.doctor`, which learn the total only
     once they have scanned the file, and for analyze's slots. Use it as a context manager, so the
     bar is closed.
     """

@@ -23,8 +23,8 @@ from aoi_trace.commands.signals import stop_on_signals
 from aoi_trace.commands.view import ViewSession, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
-from aoi_trace.recorders.mcap_writer import McapRecorder, check_log_time, check_output_path
-from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
+from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
+from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time, check_output_path
 from aoi_trace.simulator import simulate
 
 

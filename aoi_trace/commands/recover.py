@@ -1,5 +1,5 @@
 """Read → recover: ``aoi-trace recover``, a valid log from a truncated or damaged one (the work is in
-:func:`aoi_trace.recorders.mcap_doctor.recover`)."""
+:func:`aoi_trace.recorders.mcaplog.doctor.recover`)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from aoi_trace.commands.progress import byte_progress
-from aoi_trace.recorders import mcap_doctor
-from aoi_trace.recorders.mcap_doctor import recover
+from aoi_trace.recorders.mcaplog import doctor as mcap_doctor
+from aoi_trace.recorders.mcaplog.doctor import recover
 
 
 @dataclass(frozen=True, kw_only=True)

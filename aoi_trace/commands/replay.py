@@ -45,8 +45,8 @@ from aoi_trace.config import RunConfig, parse_matrix
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
 from aoi_trace.policies import Policy
 from aoi_trace.recorders.log_delays import logged_transmissions
-from aoi_trace.recorders.mcap_reader import LogReader, open_log
-from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
+from aoi_trace.recorders.mcaplog.reader import LogReader, open_log
+from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.simulator import simulate
 
 FloatArray = NDArray[np.float64]

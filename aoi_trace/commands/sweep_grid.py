@@ -24,8 +24,8 @@ from aoi_trace.commands.record import record
 from aoi_trace.config import DEFAULTS, MATRIX_KEYS, RunConfig, parse_matrix
 from aoi_trace.errors import AoiTraceError, ConfigError
 from aoi_trace.recorders.log_delays import logged_transmissions
-from aoi_trace.recorders.mcap_writer import Compression, check_log_time
-from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
+from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
+from aoi_trace.recorders.mcaplog.writer import Compression, check_log_time
 
 DEFAULT_SLOTS = 1_000_000
 TEMP_COMPRESSION: Compression = "none"  # for the logs that are not kept

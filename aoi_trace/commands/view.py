@@ -1,6 +1,6 @@
 """View: ``aoi-trace view`` streams a log (or a live run) into Rerun.
 
-The blocks of a log go through :class:`~aoi_trace.recorders.rerun_sink.RerunSink` into one of
+The blocks of a log go through :class:`~aoi_trace.recorders.viewer.sink.RerunSink` into one of
 four targets:
 
 - ``save``: an ``.rrd`` file, written as ``OUT.rrd.partial`` and renamed when complete;
@@ -25,10 +25,9 @@ from aoi_trace.analysis.report import lq_theory_of, theory_of
 from aoi_trace.block import Block
 from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.errors import ConfigError, RecordError, ViewerError
-from aoi_trace.recorders import DEFAULT_MAX_POINTS
-from aoi_trace.recorders.mcap_reader import open_log
-from aoi_trace.recorders.rerun_sink import APPLICATION_ID, RerunSink, default_blueprint
-from aoi_trace.recorders.rerun_viewer import (
+from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.viewer import DEFAULT_MAX_POINTS
+from aoi_trace.recorders.viewer.processes import (
     LOCALHOST,
     ServedViewer,
     has_display,
@@ -36,6 +35,7 @@ from aoi_trace.recorders.rerun_viewer import (
     reachable,
     rerun_binary,
 )
+from aoi_trace.recorders.viewer.sink import APPLICATION_ID, RerunSink, default_blueprint
 
 TargetKind = Literal["save", "spawn", "serve", "connect"]
 _FLUSH_TIMEOUT = 120.0
@@ -376,7 +376,7 @@ def save_rrd(
 ) -> Path:
     """Write the Rerun recording of a log to ``rrd_path`` (``make demo``'s ``runs/*.rrd``).
 
-    ``max_points`` None means the default decimation (:data:`~aoi_trace.recorders.rerun_sink.DEFAULT_MAX_POINTS`
+    ``max_points`` None means the default decimation (:data:`~aoi_trace.recorders.viewer.sink.DEFAULT_MAX_POINTS`
     rows per series), 0 keeps every slot. An existing file is replaced unless ``force`` is False.
     """
     target = Target(kind="save", path=Path(rrd_path), force=force)

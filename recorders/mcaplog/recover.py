@@ -25,11 +25,11 @@ from aoi_trace.errors import LogError, RecordError
 from . import schema as sc
 from .chunks import Messages, index_mismatch, load_chunk, loose_batches, messages_of, read_index, walk_messages
 from .logconfig import slot_ns_of
-from .mcap_reader import RECORDER_LIBRARY_PREFIX, open_log
-from .mcap_writer import McapRecorder, check_output_path
+from .reader import RECORDER_LIBRARY_PREFIX, open_log
 from .records import MAGIC, Malformed, message_index_records, record_bytes
 from .summary import summary_section
 from .walk import ChunkInfo, LogFile, Progress, Scan, about_the_log, crc32, plural, scan_file
+from .writer import McapRecorder, check_output_path
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -34,10 +34,16 @@ from mcap.opcode import Opcode
 from numpy.typing import NDArray
 
 from aoi_trace.errors import ConfigError, LogError
+from aoi_trace.recorders.mcaplog.chunks import Messages
+from aoi_trace.recorders.mcaplog.records import (
+    MESSAGE_HEADER,
+    MESSAGE_HEADER_SIZE,
+    MESSAGE_MIN_BODY,
+    RECORD_HEADER_SIZE,
+    record_view,
+)
 
-from .chunks import Messages
-from .records import MESSAGE_HEADER, MESSAGE_HEADER_SIZE, MESSAGE_MIN_BODY, RECORD_HEADER_SIZE, record_view
-from .stamp_fields import NoStamp, StampDecoder, StampField, json_decoder, json_default, json_stamp
+from .fields import NoStamp, StampDecoder, StampField, json_decoder, json_default, json_stamp
 
 IntArray = NDArray[np.int64]
 #: Records that are not messages, as (opcode, body offset, body length) in a records buffer.

@@ -16,7 +16,7 @@ from aoi_trace.errors import LogError
 from . import schema as sc
 from .chunks import load_chunk, loose_batches, walk_messages
 from .logconfig import decode_values, slot_ns_of
-from .mcap_reader import open_log
+from .reader import open_log
 from .summary import Summary, read_summary
 from .walk import LogFile, Scan, scan_file
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from aoi_trace.errors import ConfigError, LogError
 
-from .stamp_fields import NOT_A_TIME, StampDecoder, StampField, StampKind, attribute_decoder, split_path, time_names
+from .fields import NOT_A_TIME, StampDecoder, StampField, StampKind, attribute_decoder, split_path, time_names
 
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import FieldDesc, Typesdict

@@ -6,7 +6,7 @@ each selected topic that has a stamp, two arrays in file order: the generation t
 the stamp) and the reception times r_i (ns, the MCAP ``log_time``). The age of information is
 computed from them by :mod:`aoi_trace.analysis.age` (docs/theory.md §The age of foreign logs).
 
-The stamp (:mod:`.stamp_fields`)
+The stamp (:mod:`.fields`)
 --------------------------------
 ``stamp`` names a field by its path (``header.stamp``, ``stamp``, ``info.stamp``, any nested path)
 holding a ``builtin_interfaces/Time`` (``sec``, ``nanosec``; any message of two such integer fields,
@@ -18,7 +18,7 @@ the name Foxglove's schemas use); a topic with neither has no stamp, and says wh
 Decoding by the log's own schemas: ``cdr`` messages with ``ros2msg`` or ``ros2idl`` schemas and
 ``ros1`` messages with ``ros1msg`` schemas through rosbags' type system (:mod:`.ros`, which says
 why rosbags), ``protobuf`` through the schema's ``FileDescriptorSet``, ``json`` by the path in each
-message (:mod:`.stamp_fields`).
+message (:mod:`.fields`).
 
 The records
 -----------
@@ -27,9 +27,9 @@ schemas, channels, chunks with their message indexes and the messages outside ch
 a crash cut the file). A few worker threads load the chunks, a few ahead of the one being read
 (memory: O(chunk)): each decompresses its chunk (:func:`.chunks.load_chunk`: size- and
 CRC-checked), finds its Message records channel by channel through the message indexes where
-these tile the records (:func:`.stamp_fast.indexed_records`; else :func:`.chunks.messages_of`
+these tile the records (:func:`.fast.indexed_records`; else :func:`..mcaplog.chunks.messages_of`
 walks the records, so an incomplete index never drops a message), and gathers each channel's
-times by the channel's plan (:class:`.stamp_fast.Plan`: the stamps as arrays where they have a
+times by the channel's plan (:class:`.fast.Plan`: the stamps as arrays where they have a
 fixed offset). The reading thread registers the schema and channel records found in chunks,
 decodes the messages whose stamp has no fixed offset, and puts the arrays together. A chunk
 loaded before its channels' first message was read is gathered by the plan the channel will
@@ -58,11 +58,11 @@ from mcap.records import Channel, Schema
 from numpy.typing import NDArray
 
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
+from aoi_trace.recorders.mcaplog.chunks import Messages, load_chunk, messages_of, read_index
+from aoi_trace.recorders.mcaplog.records import RECORD_HEADER_SIZE, Malformed
+from aoi_trace.recorders.mcaplog.walk import ChunkInfo, LogFile, Scan, scan_file
 
-from .chunks import Messages, load_chunk, messages_of, read_index
-from .records import RECORD_HEADER_SIZE, Malformed
-from .ros import ROS_ENCODINGS, RosTypes, ros_types
-from .stamp_fast import (
+from .fast import (
     COUNT_PLAN,
     HEADER_PLAN,
     ChannelRecords,
@@ -74,8 +74,8 @@ from .stamp_fast import (
     grouped_records,
     indexed_records,
 )
-from .stamp_fields import PUBLISH_TIME, NoStamp, ProtoTypes, StampField, proto_descriptor, split_path
-from .walk import ChunkInfo, LogFile, Scan, scan_file
+from .fields import PUBLISH_TIME, NoStamp, ProtoTypes, StampField, proto_descriptor, split_path
+from .ros import ROS_ENCODINGS, RosTypes, ros_types
 
 _LOOSE_BATCH = 1 << 16  # messages outside chunks handled per batch
 _WORKERS = max(1, min(4, os.cpu_count() or 1))  # threads that load chunks

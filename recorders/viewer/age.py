@@ -1,7 +1,7 @@
 """Stamps → Rerun: each topic's AoI saw-tooth with its receptions as markers, on the log-time timeline.
 
 For a topic with generation times g_i and reception times r_i (ns, from
-:func:`aoi_trace.recorders.stamps.read_stamps`), the age Δ(t) = t − max{g_i : r_i ≤ t} rises with
+:func:`aoi_trace.recorders.bags.stamps.read_stamps`), the age Δ(t) = t − max{g_i : r_i ≤ t} rises with
 slope 1 between receptions and drops at each one that brings a fresher g (docs/theory.md §The age
 of foreign logs). It is sent as a line through two points per reception time u_j: the age just
 before (u_j − G_{j−1}, 1 ns earlier) and just after (u_j − G_j), so the viewer draws the
@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from aoi_trace.recorders import DEFAULT_MAX_POINTS
+from . import DEFAULT_MAX_POINTS
 
 if TYPE_CHECKING:
     import rerun as rr

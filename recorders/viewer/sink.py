@@ -1,6 +1,6 @@
 """The Rerun sink: blocks of slots in, a Rerun recording out (docs/log-format.md §Blocks).
 
-Blocks come from a log (:func:`aoi_trace.recorders.mcap_reader.open_log`) or live from the
+Blocks come from a log (:func:`aoi_trace.recorders.mcaplog.reader.open_log`) or live from the
 simulator; each block becomes a few ``send_columns`` calls, one per entity, never one ``rr.log``
 per slot. Every row is indexed on two timelines: ``slot`` (a sequence) and ``time`` (a duration,
 ``log_time = slot × slot_ns`` as in the MCAP contract, docs/log-format.md §Time).
@@ -45,8 +45,9 @@ from numpy.typing import NDArray
 from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import FTable
-from aoi_trace.recorders import DEFAULT_MAX_POINTS  # rows per series above which a window is decimated
-from aoi_trace.recorders.schema import DEFAULT_SLOT_NS
+from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
+
+from . import DEFAULT_MAX_POINTS  # rows per series above which a window is decimated
 
 if TYPE_CHECKING:
     import rerun as rr

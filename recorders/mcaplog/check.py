@@ -37,7 +37,7 @@ from .chunks import (
 from .decoding import Columns, Decoder, decoder
 from .fast import fast_columns
 from .logconfig import slot_ns_of
-from .mcap_reader import open_log
+from .reader import open_log
 from .records import Malformed, MessageLayout, message_layout, opcode_name
 from .summary import read_summary
 from .walk import LogFile, Progress, Scan, about_the_log, plural, scan_file
