@@ -30,11 +30,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from aoi_trace.arrays import IntArray
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import FTable
-
-IntArray = NDArray[np.int64]
-FloatArray = NDArray[np.float64]
 
 QUANTILES = (0.5, 0.9, 0.99)
 MAX_AGE_SLOTS = 2_000_000  # the slotted age's f table is built up to the largest age: bound it

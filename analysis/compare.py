@@ -49,16 +49,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from aoi_trace.analysis.draws import aligned, sha256_of, slot_noise
 from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES, BatchMeans, t_quantile_975
 from aoi_trace.analysis.report import Interval, format_estimate, theory_of
+from aoi_trace.arrays import FloatArray
 from aoi_trace.errors import LogError
 from aoi_trace.model import FTable
 from aoi_trace.recorders.mcaplog.reader import LogReader, open_log
 
-FloatArray = NDArray[np.float64]
 NOISE_RTOL = 1e-9  # a recovered noise value agrees with the other log's to this, relative
 
 

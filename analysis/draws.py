@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from aoi_trace.arrays import FloatArray
 from aoi_trace.block import Block
 from aoi_trace.recorders.mcaplog.reader import LogReader
 
-FloatArray = NDArray[np.float64]
 Columns = tuple[NDArray[Any], ...]
 
 

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from aoi_trace.arrays import FloatArray
 from aoi_trace.block import Block
 from aoi_trace.errors import AoiTraceError
 from aoi_trace.model import FTable, LqCost, System, same_gain
@@ -33,7 +33,6 @@ from aoi_trace.model import FTable, LqCost, System, same_gain
 MIN_BATCHES = 32
 MIN_FINAL_BATCHES = 8
 DEPARTURES_PER_BATCH = 50
-FloatArray = NDArray[np.float64]
 
 
 def t_quantile_975(dof: int) -> float:

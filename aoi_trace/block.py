@@ -10,11 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-from numpy.typing import NDArray
-
-Int64Array = NDArray[np.int64]
-Float64Array = NDArray[np.float64]
+from aoi_trace.arrays import FloatArray, IntArray
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -33,10 +29,10 @@ class Samples:
         Y_{k-1}, the transmission time the wait was chosen from (0 for k = 1).
     """
 
-    packet: Int64Array
-    slot: Int64Array
-    wait: Int64Array
-    prev_transmission: Int64Array
+    packet: IntArray
+    slot: IntArray
+    wait: IntArray
+    prev_transmission: IntArray
 
     def __len__(self) -> int:
         return int(self.packet.shape[0])
@@ -58,10 +54,10 @@ class Departures:
         Transmission time Y_k >= 1, in slots.
     """
 
-    packet: Int64Array
-    generated_slot: Int64Array
-    slot: Int64Array
-    transmission: Int64Array
+    packet: IntArray
+    generated_slot: IntArray
+    slot: IntArray
+    transmission: IntArray
 
     def __len__(self) -> int:
         return int(self.packet.shape[0])
@@ -91,12 +87,12 @@ class Block:
         Departures received in this slot range.
     """
 
-    slot: Int64Array
-    x: Float64Array
-    u: Float64Array
-    x_hat: Float64Array
-    aoi: Int64Array
-    w: Float64Array | None
+    slot: IntArray
+    x: FloatArray
+    u: FloatArray
+    x_hat: FloatArray
+    aoi: IntArray
+    w: FloatArray | None
     samples: Samples
     departures: Departures
 

@@ -12,10 +12,11 @@ from __future__ import annotations
 import math
 from typing import Literal, get_args
 
+from aoi_trace.arrays import IntArray
 from aoi_trace.channels import Channel
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System
-from aoi_trace.theory import IntArray, Renewal, ef_delta, renewal
+from aoi_trace.theory import Renewal, ef_delta, renewal
 
 Objective = Literal["error", "control"]
 OBJECTIVES: tuple[Objective, ...] = get_args(Objective)

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.errors import ConfigError
-from aoi_trace.laws import MAX_SUPPORT, TAIL_TOL, Channel, FloatArray, IntArray, Pmf, check_longest, finite_pmf
+from aoi_trace.laws import MAX_SUPPORT, TAIL_TOL, Channel, Pmf, check_longest, finite_pmf
 
 _lgamma = np.frompyfunc(math.lgamma, 1, 1)
 

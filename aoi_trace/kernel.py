@@ -29,9 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
+from aoi_trace.arrays import BoolArray, FloatArray, IntArray
 
 
 @dataclass

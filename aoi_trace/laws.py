@@ -30,15 +30,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
+from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.errors import ConfigError
 
 TAIL_TOL = 1e-15
 MAX_SUPPORT = 200_000  # beyond this a truncated support is too long for exact evaluation
 
-IntArray = NDArray[np.int64]
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)

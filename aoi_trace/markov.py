@@ -15,12 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.errors import ConfigError
 from aoi_trace.laws import (
     TAIL_TOL,
     Channel,
-    FloatArray,
-    IntArray,
     PairLaw,
     Pmf,
     finite_pmf,

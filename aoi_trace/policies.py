@@ -13,11 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from aoi_trace.arrays import IntArray
 from aoi_trace.channels import MAX_SUPPORT, Pmf
 from aoi_trace.errors import ConfigError
 from aoi_trace.theory import Renewal, check_waits, ef_delta
-
-IntArray = NDArray[np.int64]
 
 POLICY_FORMS = ("zero-wait", "constant:g=…", "threshold:beta=…", "meas", "optimal", "table:0=g,y=g,…")
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from typing import Protocol, cast
 
 import numpy as np
-from numpy.typing import NDArray
 
+from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.block import Block, Departures, Samples
 from aoi_trace.channels import Channel
 from aoi_trace.config import RunConfig
@@ -35,8 +35,6 @@ from aoi_trace.model import excited_spectral_radius, noise_factor, spectral_radi
 BLOCK_SLOTS = 1 << 17
 PACKET_BATCH = 4096
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 class Draws(Protocol):

@@ -16,14 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
-from numpy.typing import NDArray
 
+from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.channels import Channel, PairLaw, Pmf
 from aoi_trace.errors import ConfigError, TheoryError
 from aoi_trace.model import System, excited_spectral_radius, f_table
-
-IntArray = NDArray[np.int64]
-FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, kw_only=True)

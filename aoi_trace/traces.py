@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aoi_trace.arrays import IntArray
 from aoi_trace.errors import ConfigError
 from aoi_trace.iid import Explicit
 from aoi_trace.laws import (
@@ -24,7 +25,6 @@ from aoi_trace.laws import (
     PAIR_TRACE,
     TAIL_TOL,
     Channel,
-    IntArray,
     PairLaw,
     Pmf,
     check_longest,

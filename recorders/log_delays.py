@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from aoi_trace.channels import ChannelWarning, IntArray
+from aoi_trace.arrays import IntArray
+from aoi_trace.channels import ChannelWarning
 from aoi_trace.errors import ConfigError
 from aoi_trace.recorders.bags.stamps import read_stamps
 from aoi_trace.recorders.mcaplog.reader import open_log

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from aoi_trace.analysis.draws import RowQueue, sha256_of, slot_noise
 from aoi_trace.analysis.metrics import logged_weights
+from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.block import Block
 from aoi_trace.channels import Channel, Trace, parse_channel, trace
 from aoi_trace.commands.record import check_output, record
@@ -49,8 +50,6 @@ from aoi_trace.recorders.mcaplog.reader import LogReader, open_log
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.simulator import simulate
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 Columns = tuple[NDArray[Any], ...]
 
 #: Policies whose wait table is computed from the channel's pmf.

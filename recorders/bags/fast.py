@@ -33,6 +33,7 @@ import numpy as np
 from mcap.opcode import Opcode
 from numpy.typing import NDArray
 
+from aoi_trace.arrays import IntArray
 from aoi_trace.errors import ConfigError, LogError
 from aoi_trace.recorders.mcaplog.chunks import Messages
 from aoi_trace.recorders.mcaplog.records import (
@@ -45,7 +46,6 @@ from aoi_trace.recorders.mcaplog.records import (
 
 from .fields import NoStamp, StampDecoder, StampField, json_decoder, json_default, json_stamp
 
-IntArray = NDArray[np.int64]
 #: Records that are not messages, as (opcode, body offset, body length) in a records buffer.
 Others = list[tuple[int, int, int]]
 #: Makes a channel's decoder when a message first needs it (a type system is slow to build).

@@ -28,7 +28,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+
+from aoi_trace.arrays import FloatArray, IntArray
 
 from . import DEFAULT_MAX_POINTS
 
@@ -36,8 +37,6 @@ if TYPE_CHECKING:
     import rerun as rr
     import rerun.blueprint as rrb
 
-IntArray = NDArray[np.int64]
-FloatArray = NDArray[np.float64]
 
 TIMELINE = "log_time"
 AOI_COLOR = (230, 25, 75)

@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 
+from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import FTable
@@ -72,8 +72,6 @@ ENTITY_DEPARTURES = "/channel/departures"
 ENTITY_CONFIG = "/config"
 
 Rgb = tuple[int, int, int]
-Int64Array = NDArray[np.int64]
-Float64Array = NDArray[np.float64]
 
 #: The AoI saw-tooth's colour; no other series uses a red (the browser test looks for it).
 AOI_COLOR: Rgb = (230, 25, 75)
@@ -224,7 +222,7 @@ def bucket_slots(window_slots: int, max_points: int | None) -> int:
     return math.ceil(window_slots / (max_points // 2))
 
 
-def envelope_indices(groups: Int64Array, values: Float64Array) -> Int64Array:
+def envelope_indices(groups: IntArray, values: FloatArray) -> IntArray:
     """Row indices of the minimum and the maximum of each group, in increasing order.
 
     Parameters
@@ -261,7 +259,7 @@ class Envelope:
         self._slots = np.zeros(0, dtype=np.int64)
         self._values = np.zeros(0, dtype=np.float64)
 
-    def add(self, slots: Int64Array, values: Float64Array) -> tuple[Int64Array, Float64Array]:
+    def add(self, slots: IntArray, values: FloatArray) -> tuple[IntArray, FloatArray]:
         """Rows to send now (those of the complete buckets)."""
         if self.bucket == 1:
             return slots, values
@@ -275,7 +273,7 @@ class Envelope:
         keep = envelope_indices(groups[:cut], v[:cut])
         return s[keep], v[keep]
 
-    def finish(self) -> tuple[Int64Array, Float64Array]:
+    def finish(self) -> tuple[IntArray, FloatArray]:
         """The rows of the last, partial bucket."""
         s, v = self._slots, self._values
         self._slots, self._values = s[:0], v[:0]
@@ -342,7 +340,7 @@ def config_markdown(
 
 
 # --------------------------------------------------------------------------- the sink
-def _weights(config: dict[str, Any] | None) -> tuple[Float64Array, Float64Array] | None:
+def _weights(config: dict[str, Any] | None) -> tuple[FloatArray, FloatArray] | None:
     """The LQR weights (Q, R) of a configuration, None unless both are there (the reader checked their shapes)."""
     if not config or "Q" not in config or "R" not in config:
         return None
@@ -480,7 +478,7 @@ class RerunSink:
             self._send(ENTITY_COST_THEORY, ends, np.full(2, self.lq_theory))
 
     # ----------------------------------------------------------------- columns
-    def _send(self, entity: str, slots: Int64Array, values: Float64Array) -> None:
+    def _send(self, entity: str, slots: IntArray, values: FloatArray) -> None:
         import rerun as rr  # heavy (about 1 s): imported only when a view is made
 
         if slots.size == 0:
@@ -495,7 +493,7 @@ class RerunSink:
         )
         self.stats.rows[entity] += int(slots.size)
 
-    def _series(self, entity: str, slots: Int64Array, values: Float64Array | Int64Array) -> None:
+    def _series(self, entity: str, slots: IntArray, values: FloatArray | IntArray) -> None:
         s, v = self._envelopes[entity].add(slots, np.ascontiguousarray(values, dtype=np.float64))
         self._send(entity, s, v)
 
