@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 from bench_reader import bench_baseline
 from floors import describe, measure_floors, scaling
+from timing import peak_memory
 
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.commands.memory import keep_freed_memory
@@ -34,13 +33,6 @@ from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 
 CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
-
-
-def peak_memory(path: Path) -> str:
-    cli = str(Path(sys.executable).parent / "aoi-trace")
-    proc = subprocess.run(["/usr/bin/time", "-v", cli, "analyze", str(path), "--json"], capture_output=True, text=True)
-    keep = [ln.strip() for ln in proc.stderr.splitlines() if "Maximum resident" in ln or "Elapsed (wall" in ln]
-    return "; ".join(keep)
 
 
 def main() -> None:
@@ -95,7 +87,7 @@ def main() -> None:
             record(cfg, out=big, slots=args.memory_slots, seed=1, with_noise=False)
             print(
                 f"peak memory of analyze on {args.memory_slots:,} slots ({big.stat().st_size / 1e9:.1f} GB): "
-                f"{peak_memory(big)}"
+                f"{peak_memory(['analyze', str(big), '--json'])}"
             )
             big.unlink()
     finally:

@@ -15,9 +15,9 @@ from __future__ import annotations
 import argparse
 import shutil
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
+
+from timing import best_of
 
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
@@ -25,15 +25,6 @@ from aoi_trace.recorders.mcaplog.doctor import check, describe, recover
 from aoi_trace.recorders.mcaplog.reader import open_log
 
 CASE = {"A": 1.0, "channel": "geometric:p=0.1", "policy": "meas"}
-
-
-def best(fn: Callable[[], object], repeat: int) -> float:
-    out = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        out = min(out, time.perf_counter() - t)
-    return out
 
 
 def read_all(path: Path) -> int:
@@ -56,11 +47,11 @@ def main() -> None:
         out = Path(tmp) / "fixed.mcap"
         copy = Path(tmp) / "copy.mcap"
 
-        t_read = best(lambda: read_all(path), args.repeat)
-        t_copy = best(lambda: shutil.copyfile(cut, copy), args.repeat)
-        t_info = best(lambda: describe(path), args.repeat)
-        t_check = best(lambda: check(path), args.repeat)
-        t_recover = best(lambda: recover(cut, out, force=True), args.repeat)
+        t_read = best_of(lambda: read_all(path), args.repeat)
+        t_copy = best_of(lambda: shutil.copyfile(cut, copy), args.repeat)
+        t_info = best_of(lambda: describe(path), args.repeat)
+        t_check = best_of(lambda: check(path), args.repeat)
+        t_recover = best_of(lambda: recover(cut, out, force=True), args.repeat)
         kept = recover(cut, out, force=True).slots
 
     print(f"log: {args.slots:,} slots, {size / 1e6:.1f} MB (zstd, d = 1, with noise)")

@@ -26,7 +26,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +33,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk, MessageIndex
 from mcap_protobuf.decoder import DecoderFactory
+from timing import best_of
 
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
@@ -93,15 +93,6 @@ def peak_rss_mb(path: Path) -> str:
         return f"n/a ({proc.stderr.strip().splitlines()[-1] if proc.stderr else proc.returncode})"
     slots, kb = proc.stdout.split()
     return f"{int(kb) / 1024:.0f} MB peak RSS for {int(slots):,} slots"
-
-
-def best_of(fn: Callable[[], object], repeat: int) -> float:
-    out = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        out = min(out, time.perf_counter() - t)
-    return out
 
 
 def bench_records(path: Path, repeat: int) -> None:

@@ -17,12 +17,10 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import subprocess
-import sys
 import tempfile
-import time
-from collections.abc import Callable
 from pathlib import Path
+
+from timing import best_of, peak_memory
 
 from aoi_trace.analysis.compare import compare_logs
 from aoi_trace.analysis.report import analyze_log
@@ -31,22 +29,6 @@ from aoi_trace.commands.replay import replay_log
 from aoi_trace.config import RunConfig
 
 CASE = {"A": 0.9, "channel": "geometric:p=0.2", "policy": "zero-wait"}
-
-
-def best_of(repeat: int, job: Callable[[], object]) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        job()
-        best = min(best, time.perf_counter() - t)
-    return best
-
-
-def peak_memory(argv: list[str]) -> str:
-    cli = str(Path(sys.executable).parent / "aoi-trace")
-    proc = subprocess.run(["/usr/bin/time", "-v", cli, *argv], capture_output=True, text=True)
-    keep = [ln.strip() for ln in proc.stderr.splitlines() if "Maximum resident" in ln or "Elapsed (wall" in ln]
-    return "; ".join(keep)
 
 
 def main() -> None:
@@ -59,14 +41,14 @@ def main() -> None:
     try:
         cfg = RunConfig.build(CASE)
         src, bare = tmp / "zw.mcap", tmp / "zw-bare.mcap"
-        t_record = best_of(args.repeat, lambda: record(cfg, out=src, slots=args.slots, seed=1, force=True))
+        t_record = best_of(lambda: record(cfg, out=src, slots=args.slots, seed=1, force=True), args.repeat)
         record(cfg, out=bare, slots=args.slots, seed=1, with_noise=False)
         out = tmp / "opt.mcap"
-        t_replay = best_of(args.repeat, lambda: replay_log(src, out=out, policy="optimal", force=True))
-        t_bare = best_of(args.repeat, lambda: replay_log(bare, out=tmp / "b.mcap", policy="optimal", force=True))
-        t_analyze = best_of(args.repeat, lambda: (analyze_log(src), analyze_log(out)))
+        t_replay = best_of(lambda: replay_log(src, out=out, policy="optimal", force=True), args.repeat)
+        t_bare = best_of(lambda: replay_log(bare, out=tmp / "b.mcap", policy="optimal", force=True), args.repeat)
+        t_analyze = best_of(lambda: (analyze_log(src), analyze_log(out)), args.repeat)
         rep: dict = {}
-        t_compare = best_of(args.repeat, lambda: rep.update(compare_logs(src, out).to_json()))
+        t_compare = best_of(lambda: rep.update(compare_logs(src, out).to_json()), args.repeat)
         n = args.slots / 1e6
         print(f"{args.slots:,} slots of A = 0.9, geometric:p=0.2, zero-wait replayed under optimal, d = 1")
         print(f"record (baseline)            {t_record:6.2f} s  {n / t_record:5.2f} M slots/s")

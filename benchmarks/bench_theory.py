@@ -19,10 +19,10 @@ Run: make bench (or python benchmarks/bench_theory.py).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from timing import best_of
 
 from aoi_trace.channels import Geometric, parse_channel
 from aoi_trace.model import System
@@ -35,15 +35,6 @@ PAIR_CASES = (
     ("Markov geometric(0.8)/geometric(0.1)", 1.0, f"markov:path={ROOT / 'sample_logs' / 'gilbert_elliott.toml'}"),
     ("Wi-Fi trace, 2,000 delays", 0.9, f"trace:path={ROOT / 'sample_logs' / 'wifi_delays.txt'}"),
 )
-
-
-def best_of(fn: Callable[[], object], repeat: int = 5) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def theory_and_optimum(system: System, spec: str, max_wait: int) -> tuple[Renewal, np.ndarray, float, float]:
@@ -82,7 +73,7 @@ def loop_step(terms: Renewal, lam: float) -> float:
 
 def main() -> None:
     system, channel, max_wait = System.build(A=1.0, sigma=1.0), Geometric(p=0.01), 200
-    t_full = best_of(lambda: optimal(renewal(system, channel, max_wait)))
+    t_full = best_of(lambda: optimal(renewal(system, channel, max_wait)), 5)
     terms = renewal(system, channel, max_wait)
     lam = ef_delta(terms, np.zeros(terms.max_y + 1, dtype=np.int64))
     H = terms.H_scaled.tolist()
@@ -101,8 +92,8 @@ def main() -> None:
 
     for name, a, spec in PAIR_CASES:
         system = System.build(A=a, sigma=1.0)
-        t_pair = best_of(lambda spec=spec, system=system: theory_and_optimum(system, spec, max_wait))
-        t_iid = best_of(lambda spec=spec, system=system: theory_and_optimum(system, f"iid:{spec}", max_wait))
+        t_pair = best_of(lambda spec=spec, system=system: theory_and_optimum(system, spec, max_wait), 5)
+        t_iid = best_of(lambda spec=spec, system=system: theory_and_optimum(system, f"iid:{spec}", max_wait), 5)
         terms, waits, ef, ed = theory_and_optimum(system, spec, max_wait)
         iid_terms, iid_waits, iid_ef, _ = theory_and_optimum(system, f"iid:{spec}", max_wait)
         zero = np.zeros(terms.max_y + 1, dtype=np.int64)
