@@ -71,23 +71,6 @@ def gain_of(A: Matrix, B: Matrix, R: Matrix, P: Matrix) -> Matrix:
     return np.asarray(np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), dtype=np.float64)
 
 
-def lqr_gain(A: Matrix, B: Matrix, Q: Matrix, R: Matrix) -> Matrix:
-    """Infinite-horizon discrete LQR gain K (U = -K X) from the discrete algebraic Riccati equation.
-
-    Parameters
-    ----------
-    A : (d, d) array
-    B : (d, q) array
-    Q : (d, d) array, symmetric PSD
-    R : (q, q) array, symmetric PD
-
-    Returns
-    -------
-    K : (q, d) array
-    """
-    return gain_of(A, B, R, riccati(A, B, Q, R))
-
-
 def same_gain(K: Matrix, other: Matrix) -> bool:
     """Whether two gains agree to rounding (a logged K against the LQR gain of the logged Q, R)."""
     if K.shape != other.shape:

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from aoi_trace.arrays import IntArray
 from aoi_trace.channels import MAX_SUPPORT, Pmf
 from aoi_trace.errors import ConfigError
-from aoi_trace.theory import Renewal, check_waits, ef_delta
+from aoi_trace.theory import Renewal, ef_delta
 
 POLICY_FORMS = ("zero-wait", "constant:g=…", "threshold:beta=…", "meas", "optimal", "table:0=g,y=g,…")
 
@@ -234,7 +234,3 @@ def _number(key: str, value: str, expected: str, text: str) -> float:
     except ValueError as exc:
         raise ConfigError(f"policy {text!r}: {expected} must be a number, got {value!r}") from exc
 
-
-def table_waits(waits: IntArray, max_wait: int) -> Policy:
-    """A policy from an explicit table (used by the brute-force checks and by replay)."""
-    return Policy(spec="table", waits=check_waits(waits, max_wait))
