@@ -312,12 +312,3 @@ def e_delta(law: PairLaw | Pmf, waits: IntArray) -> float:
     numerator = float(pmf.prob @ (s * s - s - y * y + y + (2.0 * s - 1.0) * m1 + m2)) / 2.0
     return numerator / (float(pmf.prob @ g) + pmf.mean)
 
-
-def check_waits(waits: IntArray, max_wait: int) -> IntArray:
-    """Validate a wait table: integers in 0 .. max_wait."""
-    waits = np.asarray(waits, dtype=np.int64)
-    if waits.ndim != 1 or waits.size == 0:
-        raise ConfigError("a wait table must be a non-empty list of waits")
-    if np.any(waits < 0) or np.any(waits > max_wait):
-        raise ConfigError(f"every wait must lie in 0 .. max_wait = {max_wait}")
-    return waits
