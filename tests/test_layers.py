@@ -8,6 +8,11 @@ Layers by path (as ``aoi_trace.recorders`` and ``aoi_trace.analysis`` are instal
 - 2, ``analysis/``;
 - 3, the commands: any subpackage of ``aoi_trace/`` (``aoi_trace/commands/``) and ``aoi_trace/__main__.py``.
 
+The package root ``aoi_trace/__init__.py`` is core, and the one place that reaches up: its ``API`` table
+names objects of every layer as ``"module:attribute"`` strings, imported by ``importlib`` when a user
+asks for one (PEP 562), not by an import statement; the last test here checks the table names only
+attributes that exist.
+
 Every import of the package is walked with ``ast`` (module level and inside functions, absolute
 and relative, ``import a.b`` and ``from a import b``, where ``b`` may be a module). A module may
 import its own layer and those below; a package module is never imported inside a function (no
@@ -162,6 +167,51 @@ def test_lazy_imports_are_heavy_third_party_packages_with_a_reason() -> None:
     assert bad == []
 
 
+def source_of(module: str, root: Path) -> Path | None:
+    """The source file of an installed module name (the inverse of :func:`module_of`), if there is one."""
+    for pkg, folder in sorted(PACKAGES.items(), key=lambda t: -len(t[0])):
+        if module == pkg or module.startswith(pkg + "."):
+            base = root.joinpath(folder, *module.split(".")[len(pkg.split(".")) :])
+            return next((p for p in (base / "__init__.py", base.with_suffix(".py")) if p.is_file()), None)
+    return None
+
+
+def defined_names(path: Path) -> set[str]:
+    """The names a module defines or imports at its top level."""
+    names: set[str] = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, ast.FunctionDef | ast.ClassDef):
+            names.add(node.name)
+        elif isinstance(node, ast.Assign):
+            names |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.add(node.target.id)
+        elif isinstance(node, ast.ImportFrom | ast.Import):
+            names |= {(alias.asname or alias.name).split(".")[0] for alias in node.names}
+    return names
+
+
+def api_entries_missing(root: Path = ROOT) -> list[str]:
+    """The entries of the root's ``API`` table whose module or attribute does not exist (read with ``ast``)."""
+    tree = ast.parse((root / "aoi_trace" / "__init__.py").read_text())
+    (table,) = (
+        node.value
+        for node in tree.body
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and node.target.id == "API"
+    )
+    missing = []
+    for name, where in ast.literal_eval(table).items():
+        module, attribute = where.split(":")
+        path = source_of(module, root)
+        if path is None or attribute not in defined_names(path):
+            missing.append(f"{name}: {where}")
+    return missing
+
+
+def test_the_roots_api_table_names_existing_attributes() -> None:
+    assert api_entries_missing() == []
+
+
 def test_the_walk_sees_every_package_module() -> None:
     mods = {module_of(p, ROOT) for p in sources(ROOT)}
     assert {"aoi_trace.errors", "aoi_trace.recorders.mcaplog.reader", "aoi_trace.analysis.report",
@@ -213,3 +263,20 @@ def test_the_checker_allows_downward_imports_and_finds_lazy_package_imports(tmp_
     )
     assert upward(root) == []
     assert package_imports_in_functions(root) == ["analysis/draws.py:2  aoi_trace.analysis.draws -> aoi_trace.errors"]
+
+
+def test_the_api_check_finds_a_missing_module_or_attribute(tmp_path: Path) -> None:
+    table = (
+        'API: dict[str, str] = {"a": "aoi_trace.errors:Err", "b": "aoi_trace.analysis.report:gone", '
+        '"c": "aoi_trace.analysis.nowhere:x", "d": "aoi_trace.commands:run", "e": "aoi_trace:API"}\n'
+    )
+    root = _tree(
+        tmp_path,
+        {
+            "aoi_trace/__init__.py": table,
+            "aoi_trace/errors.py": "class Err(Exception): ...\n",
+            "analysis/report.py": "def here(): ...\n",
+            "aoi_trace/commands/__init__.py": "from .cli import run\n",
+        },
+    )
+    assert api_entries_missing(root) == ["b: aoi_trace.analysis.report:gone", "c: aoi_trace.analysis.nowhere:x"]
