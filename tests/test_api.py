@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from geometric_closed_forms import zero_wait_e_delta
 
 import aoi_trace
 from aoi_trace.analysis.frames import slots_frame
@@ -24,7 +25,6 @@ from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
 from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.simulator import simulate
-from geometric_closed_forms import zero_wait_e_delta
 
 ROOT = Path(__file__).resolve().parent.parent
 HEAVY = ("numpy", "scipy", "numba", "pandas", "matplotlib", "rerun", "mcap", "zstandard", "lz4", "rosbags")
