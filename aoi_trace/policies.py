@@ -233,4 +233,3 @@ def _number(key: str, value: str, expected: str, text: str) -> float:
         return float(value)
     except ValueError as exc:
         raise ConfigError(f"policy {text!r}: {expected} must be a number, got {value!r}") from exc
-

@@ -311,4 +311,3 @@ def e_delta(law: PairLaw | Pmf, waits: IntArray) -> float:
     m1, m2 = row_m1[rows], row_m2[rows]
     numerator = float(pmf.prob @ (s * s - s - y * y + y + (2.0 * s - 1.0) * m1 + m2)) / 2.0
     return numerator / (float(pmf.prob @ g) + pmf.mean)
-
