@@ -334,34 +334,10 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
 
     pa, pb = Path(log_a.path), Path(log_b.path)
     a, b = _side(pa, log_a), _side(pb, log_b)
-
-    # pass 1, slot by slot: the squared error, and whether the noise is the same
-    sq_a, sq_b, sq_d = BatchMeans(1), BatchMeans(1), BatchMeans(1)
-    exact = log_a.has_noise and log_b.has_noise
-    noise_same, noise_rows = True, 0
-    for ra, rb in aligned(_slot_rows(a), _slot_rows(b)):
-        if ra is not None:
-            sq_a.add(ra[0][:, None])
-        if rb is not None:
-            sq_b.add(rb[0][:, None])
-        if ra is not None and rb is not None:
-            sq_d.add((rb[0] - ra[0])[:, None])
-            if noise_same:
-                ok, rows = _noise_agrees(ra[1], rb[1], exact)
-                noise_same, noise_rows = ok, noise_rows + rows
-
-    # pass 2, packet by packet: the cycles, and whether the transmission times are the same
-    cy_a, cy_b, cy_p = BatchMeans(2), BatchMeans(2), BatchMeans(4)
-    channel_same, packets_compared = True, 0
-    for ra, rb in aligned(_cycle_rows(a), _cycle_rows(b)):
-        if ra is not None:
-            cy_a.add(np.column_stack(ra[:2]))
-        if rb is not None:
-            cy_b.add(np.column_stack(rb[:2]))
-        if ra is not None and rb is not None:
-            cy_p.add(np.column_stack((ra[0], ra[1], rb[0], rb[1])))
-            channel_same = channel_same and bool(np.array_equal(ra[2], rb[2]))
-            packets_compared += len(ra[0])
+    slots = _slot_pass(a, b, exact=log_a.has_noise and log_b.has_noise)
+    cycles = _cycle_pass(a, b)
+    sq_a, sq_b, sq_d = slots.first, slots.second, slots.paired
+    cy_a, cy_b, cy_p = cycles.first, cycles.second, cycles.paired
     notes = [f"first: {n}" for n in a.notes] + [f"second: {n}" for n in b.notes]
     config_a, config_b = log_a.config or {}, log_b.config or {}
     noise_a = "recorded" if log_a.has_noise else ("recovered" if a.B is not None else "unknown")
@@ -370,8 +346,8 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
     if cy_a.n == 0 or cy_b.n == 0:
         empty = pa if cy_a.n == 0 else pb
         raise LogError(f"{empty} has no departures: E[f(Δ)] cannot be estimated by cycles")
-    noise_shared = noise_same and noise_rows > 0
-    channel_shared = channel_same and packets_compared > 0
+    noise_shared = slots.same and slots.compared > 0
+    channel_shared = cycles.same and cycles.compared > 0
     if not noise_shared:
         if "unknown" in (noise_a, noise_b):
             why = f"the noise of the {'first' if noise_a == 'unknown' else 'second'} log is unknown"
@@ -383,7 +359,7 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
     if not channel_shared:
         notes.append(
             "the logs do not share their transmission times: E[f(Δ)] is compared unpaired"
-            if packets_compared
+            if cycles.compared
             else "the logs have no packets in common: E[f(Δ)] is compared unpaired"
         )
     if noise_shared and sq_a.n != sq_b.n:
@@ -402,27 +378,11 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
     ef_unpaired = _interval(
         rb_.mean - ra_.mean, se, dof, paired=False, batches=min(ra_.batches, rb_.batches), length=None
     )
-    ef_paired = paired_ratio_difference(cy_p) if packets_compared else None
+    ef_paired = paired_ratio_difference(cy_p) if cycles.compared else None
 
     sq_diff = sq_paired if noise_shared else sq_unpaired
     ef_diff = ef_paired if channel_shared and ef_paired is not None else ef_unpaired
     theory_a, theory_b = theory_of(config_a)[0], theory_of(config_b)[0]
-
-    def summary(
-        side: _Side, config: dict[str, Any], packets: int, e: _MeanSE, r: _MeanSE, noise: str, ef_t: float | None
-    ) -> LogSummary:
-        return LogSummary(
-            path=str(side.path),
-            policy=config.get("policy"),
-            channel=config.get("channel"),
-            slots=side.log.slots,
-            packets=packets,
-            noise=noise,
-            time_avg_sq_error=_estimate(e),
-            ef_delta=_estimate(r),
-            ef_delta_theory=ef_t,
-        )
-
     relation = _relation(pa, pb, config_a, config_b)
     unranked = different_systems(config_a, config_b, log_a.d, log_b.d)
     if unranked:
@@ -430,14 +390,14 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
     if relation and not (noise_shared and channel_shared):
         notes.append(f"{relation} by its replay_of metadata, but the draws differ")
     return CompareResult(
-        first=summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a),
-        second=summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b),
+        first=_summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a),
+        second=_summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b),
         paired=noise_shared and channel_shared,
         noise_shared=noise_shared,
         channel_shared=channel_shared,
         relation=relation,
         paired_slots=sq_d.n if noise_shared else 0,
-        paired_cycles=packets_compared if channel_shared else 0,
+        paired_cycles=cycles.compared if channel_shared else 0,
         sq_error_difference=sq_diff,
         ef_delta_difference=ef_diff,
         sq_error_difference_unpaired=sq_unpaired,
@@ -449,6 +409,68 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
         better_by_sq_error=None if unranked else sq_diff.better(),
         warnings=notes,
         unranked=unranked,
+    )
+
+
+@dataclass(frozen=True)
+class _Pass:
+    """One pass over both logs: each side's batch means, the paired ones, whether the draws agreed
+    where both logs have them, and how many rows (slots or packets) were compared."""
+
+    first: BatchMeans
+    second: BatchMeans
+    paired: BatchMeans
+    same: bool
+    compared: int
+
+
+def _slot_pass(a: _Side, b: _Side, *, exact: bool) -> _Pass:
+    """Slot by slot: the squared error, and whether the noise is the same (``exact`` when both logs
+    recorded it; recovered noise agrees to NOISE_RTOL)."""
+    sq_a, sq_b, sq_d = BatchMeans(1), BatchMeans(1), BatchMeans(1)
+    noise_same, noise_rows = True, 0
+    for ra, rb in aligned(_slot_rows(a), _slot_rows(b)):
+        if ra is not None:
+            sq_a.add(ra[0][:, None])
+        if rb is not None:
+            sq_b.add(rb[0][:, None])
+        if ra is not None and rb is not None:
+            sq_d.add((rb[0] - ra[0])[:, None])
+            if noise_same:
+                ok, rows = _noise_agrees(ra[1], rb[1], exact)
+                noise_same, noise_rows = ok, noise_rows + rows
+    return _Pass(sq_a, sq_b, sq_d, noise_same, noise_rows)
+
+
+def _cycle_pass(a: _Side, b: _Side) -> _Pass:
+    """Packet by packet: the cycles (reward, length), and whether the transmission times are the same."""
+    cy_a, cy_b, cy_p = BatchMeans(2), BatchMeans(2), BatchMeans(4)
+    channel_same, packets_compared = True, 0
+    for ra, rb in aligned(_cycle_rows(a), _cycle_rows(b)):
+        if ra is not None:
+            cy_a.add(np.column_stack(ra[:2]))
+        if rb is not None:
+            cy_b.add(np.column_stack(rb[:2]))
+        if ra is not None and rb is not None:
+            cy_p.add(np.column_stack((ra[0], ra[1], rb[0], rb[1])))
+            channel_same = channel_same and bool(np.array_equal(ra[2], rb[2]))
+            packets_compared += len(ra[0])
+    return _Pass(cy_a, cy_b, cy_p, channel_same, packets_compared)
+
+
+def _summary(
+    side: _Side, config: dict[str, Any], packets: int, e: _MeanSE, r: _MeanSE, noise: str, ef_t: float | None
+) -> LogSummary:
+    return LogSummary(
+        path=str(side.path),
+        policy=config.get("policy"),
+        channel=config.get("channel"),
+        slots=side.log.slots,
+        packets=packets,
+        noise=noise,
+        time_avg_sq_error=_estimate(e),
+        ef_delta=_estimate(r),
+        ef_delta_theory=ef_t,
     )
 
 
