@@ -1,0 +1,10 @@
+"""Model/theory/simulate for many loops on one channel: the network, its schedules, exact per-loop theory, the simulator.
+
+DESIGN §10 and docs/theory.md §Many loops on one channel. Core layer: pure functions, no I/O.
+
+- :mod:`aoi_trace.network.model`: loops, networks and schedule specs (``round-robin``,
+  ``cyclic:2,1,3,1``, ``random:1=0.5,2=0.5``, ``max-age``, ``max-error``), and a network from a
+  parsed TOML description;
+- :mod:`aoi_trace.network.theory`: each loop's exact E[f(Δ_i)], E[Δ_i] and LQ cost;
+- :mod:`aoi_trace.network.simulator`: the N loops slot by slot, one packet in flight.
+"""

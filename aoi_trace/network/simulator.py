@@ -1,0 +1,393 @@
+"""Network simulator: N loops on one channel, one packet in flight, block by block (DESIGN §10).
+
+When the channel frees at slot n (the previous packet's departure, or 0), the schedule picks loop i;
+loop i's sample is generated at n and departs Y slots later, Y from loop i's law. Each loop is then
+the single loop of docs/theory.md §Slot conventions with its own departures: per block, its slots go
+through the same compiled loop (:func:`aoi_trace.kernel.run_slots`). From loop i's side, the
+"wait" G_k before its sample k is the other loops' airtime since its previous departure, so each
+loop's block is an ordinary :class:`aoi_trace.block.Block`.
+
+Random streams: loop i's noise and delays come from ``SeedSequence([seed, i]).spawn(2)``, and a
+randomized schedule's choices from ``SeedSequence([seed, 0])``, so adding a loop changes no other
+loop's draws. Delays are drawn in fixed batches of ``DELAY_BATCH``: loop i's k-th packet takes its
+stream's k-th delay whatever the schedule.
+
+Decisions: ``max-age`` serves the largest Δ_i, ``max-error`` the largest ``weight_i · f_i(Δ_i)`` (or
+``f_{W_i}`` for the control objective); ties go to the loop served least recently, never-served
+loops first by number.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from aoi_trace.arrays import FloatArray, IntArray
+from aoi_trace.block import Block, Departures, Samples
+from aoi_trace.control import Objective, parse_objective
+from aoi_trace.errors import ConfigError, SimulationError
+from aoi_trace.kernel import Carry, run_slots
+from aoi_trace.model import FTable, noise_factor
+from aoi_trace.network.model import Loop, Network
+
+BLOCK_SLOTS = 1 << 16
+DELAY_BATCH = 1024
+CHOICE_BATCH = 4096
+
+
+@dataclass(frozen=True, kw_only=True)
+class Decisions:
+    """The channel's decisions inside a block: each packet put on the channel.
+
+    Attributes
+    ----------
+    slot : (m,) int64
+        The slot the channel freed and the chosen loop's sample was generated.
+    loop : (m,) int64
+        The loop served, from 1.
+    transmission : (m,) int64
+        The packet's transmission time Y (slots); it departs at ``slot + transmission``.
+    """
+
+    slot: IntArray
+    loop: IntArray
+    transmission: IntArray
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkBlock:
+    """The slots ``slot[0] .. slot[-1]`` of every loop, and the channel's decisions among them.
+
+    ``loops[i - 1]`` is loop i's :class:`~aoi_trace.block.Block` (its state, estimate, control, AoI,
+    samples and departures); a sample's ``wait`` is the slots from the loop's previous departure to
+    its generation, the other loops' airtime.
+    """
+
+    slot: IntArray
+    loops: tuple[Block, ...]
+    decisions: Decisions
+
+
+@dataclass
+class _Packets:
+    """One loop's packets that still matter: k, S_k, D_k, Y_k, G_k (packet 0 is the start, at slot 0)."""
+
+    packet: IntArray
+    generated: IntArray
+    departed: IntArray
+    transmission: IntArray
+    wait: IntArray
+
+
+class _Stream:
+    """Draws of one law in fixed batches, so that the k-th value does not depend on when it is asked for."""
+
+    def __init__(self, draw: Callable[[int], IntArray], batch: int) -> None:
+        self._draw, self._batch = draw, batch
+        self._values = np.zeros(0, dtype=np.int64)
+        self._at = 0
+
+    def take(self, n: int) -> IntArray:
+        """The next n values."""
+        parts = []
+        while n > 0:
+            if self._at == self._values.size:
+                self._values, self._at = np.asarray(self._draw(self._batch), dtype=np.int64), 0
+            part = self._values[self._at : self._at + n]
+            self._at += part.size
+            n -= part.size
+            parts.append(part)
+        if len(parts) == 1:
+            return parts[0]
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+    def next(self) -> int:
+        """The next value (the same sequence as :meth:`take`)."""
+        if self._at == self._values.size:
+            self._values, self._at = np.asarray(self._draw(self._batch), dtype=np.int64), 0
+        self._at += 1
+        return int(self._values[self._at - 1])
+
+
+class _LoopRun:
+    """One loop's per-slot state across blocks: its packets, the kernel's carry and its noise stream."""
+
+    def __init__(self, loop: Loop, noise_rng: np.random.Generator) -> None:
+        sysm = loop.system
+        self.A, self.K = sysm.A, sysm.K
+        self.BK = sysm.B @ sysm.K
+        self.A_cl = sysm.A - self.BK
+        self.L = noise_factor(sysm.Sigma)
+        self.rng = noise_rng
+        zero = np.zeros(1, dtype=np.int64)
+        self.packets = _Packets(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
+        self.pending: list[tuple[IntArray, IntArray, IntArray]] = []  # (generated, transmission, wait) to add
+        self.last_departure = 0
+        self.carry = Carry(z=np.zeros(sysm.d), e=np.zeros(sysm.d), x=np.zeros(sysm.d), aoi=0)
+        self.w_last = np.zeros(sysm.d)
+        self.prev_was_sample = False
+        self.informed_at: int | None = None
+
+    def add(self, generated: IntArray, transmission: IntArray) -> None:
+        """Packets of this loop put on the channel at slots ``generated`` (increasing), with their delays."""
+        if generated.size == 0:
+            return
+        departed = generated + transmission
+        previous = np.concatenate(([self.last_departure], departed[:-1]))
+        self.pending.append((generated, transmission, generated - previous))
+        self.last_departure = int(departed[-1])
+
+    def noise(self, n: int) -> FloatArray:
+        z = self.rng.standard_normal((n, self.L.shape[0]))
+        if np.count_nonzero(self.L - np.diag(np.diag(self.L))) == 0:  # diagonal Σ: scale the columns
+            return np.asarray(z * np.diag(self.L), dtype=np.float64)
+        return np.asarray(z @ self.L.T, dtype=np.float64)
+
+    def flush(self) -> None:
+        if not self.pending:
+            return
+        gen, y, wait = (np.concatenate(col) for col in zip(*self.pending, strict=True))
+        first = int(self.packets.packet[-1]) + 1
+        new = _Packets(
+            packet=first + np.arange(gen.size, dtype=np.int64), generated=gen, departed=gen + y, transmission=y, wait=wait
+        )
+        p = self.packets
+        self.packets = _Packets(
+            *(np.concatenate((getattr(p, f), getattr(new, f))) for f in ("packet", "generated", "departed", "transmission", "wait"))
+        )
+        self.pending = []
+
+    def block(self, s0: int, s1: int, record_noise: bool) -> Block:
+        """The loop's slots s0 .. s1 - 1 (every packet generated before s1 is known)."""
+        self.flush()
+        n = s1 - s0
+        sc = self.packets
+        s_lo, s_hi = (int(v) for v in np.searchsorted(sc.generated, (s0, s1), side="left"))
+        first, d_hi = (int(v) for v in np.searchsorted(sc.departed, (s0, s1), side="left"))
+        s_lo = max(s_lo, 1)  # index 0 is generated before s0, or is packet 0
+        ev = slice(first + int(first < sc.packet.size and sc.packet[first] == 0), d_hi)
+        is_sample = np.zeros(n + 1, dtype=bool)  # is_sample[m]: slot s0 + m - 1 is a sample slot
+        is_sample[sc.generated[s_lo:s_hi] - s0 + 1] = True
+        is_sample[0] = self.prev_was_sample
+        is_departure = np.zeros(n, dtype=bool)
+        is_departure[sc.departed[first:d_hi] - s0] = True  # packet 0 "departs" at slot 0: Δ[0] = 0
+        w = self.noise(n)
+        w_prev = np.concatenate((self.w_last[None, :], w[:-1]))
+        if self.informed_at is None:
+            informative = np.flatnonzero((sc.packet >= 1) & (sc.generated > 0))  # a sample at slot 0 holds X[0] = 0
+            if informative.size:
+                self.informed_at = int(sc.departed[informative[0]])
+        informed_at = s1 if self.informed_at is None else self.informed_at
+        x, x_hat, u, aoi, carry = run_slots(
+            self.A, self.A_cl, self.BK, self.K, w_prev, is_sample[:n], is_departure, sc.transmission[first:d_hi], self.carry
+        )
+        if not np.all(np.isfinite(x)):
+            bad = s0 + int(np.argmin(np.all(np.isfinite(x), axis=1)))
+            raise SimulationError(f"a plant state left the floating-point range at slot {bad}: its closed loop is unstable")
+        if s0 < informed_at:
+            # as for one loop: until a sample taken after slot 0 arrives, X̂ = U = 0 exactly
+            x_hat[: informed_at - s0] = 0.0
+            u[: informed_at - s0] = 0.0
+        samples = Samples(
+            packet=sc.packet[s_lo:s_hi],
+            slot=sc.generated[s_lo:s_hi],
+            wait=sc.wait[s_lo:s_hi],
+            prev_transmission=sc.transmission[s_lo - 1 : s_hi - 1],
+        )
+        departures = Departures(
+            packet=sc.packet[ev], generated_slot=sc.generated[ev], slot=sc.departed[ev], transmission=sc.transmission[ev]
+        )
+        self.carry, self.w_last = carry, w[-1]
+        self.prev_was_sample = bool(is_sample[n])
+        keep = max(0, int(np.searchsorted(sc.departed, s1, side="right")) - 1)
+        self.packets = _Packets(
+            sc.packet[keep:], sc.generated[keep:], sc.departed[keep:], sc.transmission[keep:], sc.wait[keep:]
+        )
+        return Block(
+            slot=np.arange(s0, s1, dtype=np.int64),
+            x=x,
+            u=u,
+            x_hat=x_hat,
+            aoi=aoi,
+            w=w if record_noise else None,
+            samples=samples,
+            departures=departures,
+        )
+
+
+def _sampler(loop: Loop, rng: np.random.Generator) -> Callable[[int], IntArray]:
+    """n draws of the loop's transmission time from its own stream."""
+    return lambda n: loop.channel.sample(rng, n)
+
+
+class NetworkSimulator:
+    """Simulate ``slots`` slots of a network from ``seed``, yielding :class:`NetworkBlock` objects.
+
+    Parameters
+    ----------
+    network : Network
+    slots : int
+        Slots n = 0 .. slots - 1.
+    seed : int
+        Loop i's streams are ``SeedSequence([seed, i])``, the schedule's ``SeedSequence([seed, 0])``.
+    objective : ``"error"`` or ``"control"``
+        What ``max-error`` compares: ``weight · f(Δ)`` or ``weight · f_W(Δ)`` (every loop then needs Q/R).
+    block_slots : int
+    record_noise : bool
+        Whether the loops' blocks carry W.
+    """
+
+    def __init__(
+        self,
+        network: Network,
+        *,
+        slots: int,
+        seed: int = 0,
+        objective: Objective | str = "error",
+        block_slots: int = BLOCK_SLOTS,
+        record_noise: bool = True,
+    ) -> None:
+        if slots < 1:
+            raise ConfigError(f"slots must be >= 1, got {slots}")
+        if block_slots < 2:
+            raise ConfigError(f"block_slots must be >= 2, got {block_slots}")
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ConfigError(f"the seed must be an integer >= 0, got {seed!r}")
+        self.objective = parse_objective(objective)
+        self.network, self.slots, self.block_slots, self.record_noise = network, slots, block_slots, record_noise
+        sched = network.schedule
+        n_loops = network.size
+        self._runs: list[_LoopRun] = []
+        self._delays: list[_Stream] = []
+        for number, loop in enumerate(network.loops, start=1):
+            noise_seq, delay_seq = np.random.SeedSequence([int(seed), number]).spawn(2)
+            self._runs.append(_LoopRun(loop, np.random.Generator(np.random.PCG64(noise_seq))))
+            delay_rng = np.random.Generator(np.random.PCG64(delay_seq))
+            self._delays.append(_Stream(_sampler(loop, delay_rng), DELAY_BATCH))
+        self._period = sched.cyclic_period(n_loops) if sched.kind in ("round-robin", "cyclic") else ()
+        self._choice: _Stream | None = None
+        if sched.kind == "random":
+            pi = np.array(sched.pi(n_loops))
+            choice_rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), 0])))
+            self._choice = _Stream(
+                lambda n: np.asarray(choice_rng.choice(n_loops, size=n, p=pi / pi.sum()), dtype=np.int64), CHOICE_BATCH
+            )
+        self._f: list[FTable] = []
+        if sched.kind == "max-error":
+            for number, loop in enumerate(network.loops, start=1):
+                W = None
+                if self.objective == "control":
+                    if not loop.system.is_lqr:
+                        raise ConfigError(
+                            f"max-error with the control objective compares the loops' costs f_W(Δ), but loop {number} "
+                            "gives K, so no Q and R say which cost it minimizes; give its Q and R instead"
+                        )
+                    W = loop.system.lq_cost().W
+                self._f.append(FTable(loop.system.A, loop.system.Sigma, weight=W))
+        self._free = 0  # the slot the channel frees next
+        self._decided = 0  # decisions taken
+        self._last_generated = [0] * n_loops  # T_i: the generation slot of loop i's newest sample (0: X[0])
+        self._last_decision = [-1] * n_loops  # the decision that last served loop i (-1: never)
+        self._decisions: list[tuple[IntArray, IntArray, IntArray]] = []  # (slot, loop from 1, Y) not yet in a block
+        self._mean_y = min(loop.channel.mean for loop in network.loops)
+
+    def __iter__(self) -> Iterator[NetworkBlock]:
+        for s0 in range(0, self.slots, self.block_slots):
+            yield self._block(s0, min(s0 + self.block_slots, self.slots))
+
+    def _pick(self, slot: int) -> int:
+        """The loop (from 0) ``max-age`` or ``max-error`` serves when the channel frees at ``slot``."""
+        loops = self.network.loops
+        ages = [slot - t for t in self._last_generated]
+        if self.network.schedule.kind == "max-age":
+            values = [float(a) for a in ages]
+        else:
+            top = max(ages)
+            for table in self._f:
+                if top >= table.values.size:
+                    table(np.array([top], dtype=np.int64))  # extends the table
+            values = [loops[i].weight * float(self._f[i].values[a]) for i, a in enumerate(ages)]
+        # ties: never served first (by number), then the loop served least recently
+        return max(range(len(loops)), key=lambda i: (values[i], self._last_decision[i] < 0, -self._last_decision[i], -i))
+
+    def _decide_by_state(self, until: int) -> tuple[IntArray, IntArray]:
+        """``max-age`` and ``max-error``: decisions one at a time until the channel frees at or after ``until``.
+
+        Returns the loops chosen (from 0) and their delays; the ages and last decisions are updated
+        as they go, and :meth:`_decide_until` updates them again to the same values.
+        """
+        chosen: list[int] = []
+        delays: list[int] = []
+        free, decided = self._free, self._decided
+        while free < until:
+            i = self._pick(free)
+            y = self._delays[i].next()
+            chosen.append(i)
+            delays.append(y)
+            self._last_generated[i], self._last_decision[i] = free, decided
+            decided += 1
+            free += max(y, 1)
+        return np.array(chosen, dtype=np.int64), np.array(delays, dtype=np.int64)
+
+    def _decide_until(self, until: int) -> None:
+        """Put packets on the channel until it frees at or after slot ``until``."""
+        n_loops = self.network.size
+        while self._free < until:
+            # a fixed sequence of loops (cyclic, random) is decided a batch at once
+            batch = max(256, int((until - self._free) / self._mean_y) + 64)
+            if self._period:
+                where = (self._decided + np.arange(batch)) % len(self._period)
+                chosen = np.asarray(self._period, dtype=np.int64)[where] - 1
+            elif self._choice is not None:
+                chosen = self._choice.take(batch)
+            else:
+                chosen, y = self._decide_by_state(until)
+            if self._period or self._choice is not None:
+                y = np.empty(chosen.size, dtype=np.int64)
+                for i in range(n_loops):
+                    mine = chosen == i
+                    y[mine] = self._delays[i].take(int(np.count_nonzero(mine)))
+            if np.any(y < 1):
+                raise ConfigError("a transmission time below 1 slot was drawn; Y >= 1 is required")
+            departed = self._free + np.cumsum(y)
+            generated = departed - y
+            for i in range(n_loops):
+                mine = chosen == i
+                if np.any(mine):
+                    self._runs[i].add(generated[mine], y[mine])
+                    self._last_generated[i] = int(generated[mine][-1])
+                    self._last_decision[i] = self._decided + int(np.flatnonzero(mine)[-1])
+            self._decisions.append((generated, chosen + 1, y))
+            self._decided += chosen.size
+            self._free = int(departed[-1])
+
+    def _block(self, s0: int, s1: int) -> NetworkBlock:
+        self._decide_until(s1)
+        slot, loop, y = (np.concatenate(col) for col in zip(*self._decisions, strict=True))
+        cut = int(np.searchsorted(slot, s1, side="left"))
+        self._decisions = [(slot[cut:], loop[cut:], y[cut:])]
+        blocks = tuple(run.block(s0, s1, self.record_noise) for run in self._runs)
+        return NetworkBlock(
+            slot=np.arange(s0, s1, dtype=np.int64),
+            loops=blocks,
+            decisions=Decisions(slot=slot[:cut], loop=loop[:cut], transmission=y[:cut]),
+        )
+
+
+def simulate_network(
+    network: Network,
+    *,
+    slots: int,
+    seed: int = 0,
+    objective: Objective | str = "error",
+    block_slots: int = BLOCK_SLOTS,
+    record_noise: bool = True,
+) -> Iterator[NetworkBlock]:
+    """Simulate the network for ``slots`` slots from ``seed`` (see :class:`NetworkSimulator`)."""
+    return iter(
+        NetworkSimulator(
+            network, slots=slots, seed=seed, objective=objective, block_slots=block_slots, record_noise=record_noise
+        )
+    )

@@ -1,0 +1,364 @@
+"""Network theory: each loop's exact E[f(Δ_i)], E[Δ_i] and LQ cost under a fixed schedule (DESIGN §10).
+
+Loop i's AoI renews at its own deliveries. After a delivery of delay Y, the channel carries S slots
+of the other loops' packets, then loop i's next packet of delay Y' (docs/theory.md §Many loops on
+one channel)::
+
+    J_i = E[F_i(Y + S + Y') - F_i(Y)] / E[S + Y'],    F_i(n) = Σ_{m<n} f_i(m),
+
+summed over loop i's appearances in one period for a cyclic schedule (S_a the delays of the loops
+between appearance a and the next), and with S a geometric number of draws from the other loops'
+mixture for a randomized one.
+
+E[F(Z)] is evaluated exactly through the linear recursion F obeys. On the subspace the noise
+excites (basis U, A_r = UᵀAU, Σ_r = UᵀΣU, W_r = UᵀWU), the state ``v_n = (vec P_n, F(n), 1)``
+follows ``v_{n+1} = M v_n`` with::
+
+    M = [[A_r ⊗ A_r, 0, vec Σ_r], [vec W_rᵀ, 1, 0], [0, 0, 1]],   v_0 = (0, 0, 1),
+
+so ``F(n) = e_Fᵀ M^n v_0`` and, for independent delays, ``E[F(Y + S + Y')] = e_Fᵀ E[M^Y] E[M^S]
+E[M^Y'] v_0``. ``E[M^Y]`` is ``p M (I - (1-p) M)⁻¹`` for geometric(p) delays (exact, however close
+to the finiteness boundary), and ``Σ_y p_y M^y`` over the support for the other laws, truncated as
+:mod:`aoi_trace.laws` says (the weighted tail below ``TAIL_TOL · E[r^Y]``); a randomized schedule's
+``E[M^S] = π_i (I - Σ_{j≠i} π_j E[M^{Y_j}])⁻¹``. E[Δ] is the same formula with f(j) = j (A = Σ = 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from aoi_trace.arrays import FloatArray
+from aoi_trace.channels import Channel, Geometric
+from aoi_trace.model import System, excited_spectral_radius, noise_factor
+from aoi_trace.network.model import Network
+
+Matrix = FloatArray
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopTheory:
+    """One loop's exact figures under a schedule.
+
+    Attributes
+    ----------
+    loop : int
+        The loop's number, from 1.
+    name : str
+    weight : float
+    finite : bool
+        Whether E[f(Δ_i)] is finite.
+    ef_delta : float
+        J_i = E[f_i(Δ_i)], the time-average squared estimation error (inf when infinite).
+    e_delta : float
+        E[Δ_i] in slots (inf for a loop the schedule never serves).
+    lq_cost : float or None
+        ``tr(P_iΣ_i) + E[f_{W_i}(Δ_i)]``, the time-average LQ cost; None when K was given.
+    rho_excited : float
+        ρ_exc(A_i), the spectral radius on the subspace the noise excites.
+    note : str
+        A sentence on a loop that is never served or whose error is infinite; empty otherwise.
+    """
+
+    loop: int
+    name: str
+    weight: float
+    finite: bool
+    ef_delta: float
+    e_delta: float
+    lq_cost: float | None
+    rho_excited: float
+    note: str = ""
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkTheory:
+    """Every loop's figures and the weighted totals, or the reason there is no closed form.
+
+    Attributes
+    ----------
+    loops : tuple of LoopTheory
+        One per loop, in order; empty when ``reason`` is set.
+    ef_delta : float or None
+        ``Σ_i weight_i J_i`` (inf when a weighted loop is infinite).
+    lq_cost : float or None
+        ``Σ_i weight_i · cost_i`` when every loop has its LQR weights; None otherwise.
+    reason : str
+        Why there is no exact theory (``max-error``: its pattern of service is not fixed).
+    """
+
+    loops: tuple[LoopTheory, ...]
+    ef_delta: float | None
+    lq_cost: float | None
+    reason: str = ""
+
+
+def excited_basis(A: Matrix, Sigma: Matrix) -> Matrix:
+    """An orthonormal basis U (d, k) of the subspace the noise excites (the controllable subspace of (A, Σ^½)).
+
+    The subspace is A-invariant, so ``A U = U (UᵀAU)``; k = 0 when Σ = 0, U = I when it is all of R^d.
+    """
+    d = A.shape[0]
+    L = noise_factor(Sigma)
+    blocks = [L]
+    for _ in range(d - 1):
+        blocks.append(A @ blocks[-1])
+    U, s, _ = np.linalg.svd(np.hstack(blocks))
+    rank = int(np.sum(s > 1e-10 * max(1.0, float(s[0]) if s.size else 1.0)))
+    if rank == d:
+        return np.eye(d)
+    return np.asarray(U[:, :rank], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Lift:
+    """The linear recursion of F for one (A, Σ, W): ``F(n) = e_Fᵀ M^n v_0`` (the module docstring).
+
+    Attributes
+    ----------
+    M : (k² + 2, k² + 2) array
+    growth : float
+        r = max(1, ρ_exc(A)²), the growth rate of f; pmfs are truncated for it.
+    """
+
+    M: Matrix
+    growth: float
+
+    @classmethod
+    def of(cls, A: Matrix, Sigma: Matrix, W: Matrix | None = None) -> Lift:
+        """The lift of f(Δ) = tr(W P_Δ) (W = I by default) on the subspace the noise excites."""
+        rho = excited_spectral_radius(A, Sigma)
+        U = excited_basis(A, Sigma)
+        k = U.shape[1]
+        A_r, S_r = U.T @ A @ U, U.T @ Sigma @ U
+        W_r = np.eye(k) if W is None else U.T @ W @ U
+        D = k * k + 2
+        M = np.zeros((D, D))
+        M[: k * k, : k * k] = np.kron(A_r, A_r)  # vec(A P Aᵀ) = (A ⊗ A) vec P, row-major vec
+        M[: k * k, D - 1] = S_r.ravel()
+        M[D - 2, : k * k] = W_r.ravel()  # F(n+1) = F(n) + tr(W P_n)
+        M[D - 2, D - 2] = 1.0
+        M[D - 1, D - 1] = 1.0
+        return cls(M=M, growth=max(1.0, rho * rho))
+
+    @property
+    def size(self) -> int:
+        return int(self.M.shape[0])
+
+    def moment(self, channel: Channel) -> Matrix:
+        """``E[M^Y]`` for Y from ``channel`` (call only where ``E[r^Y]`` is finite)."""
+        if isinstance(channel, Geometric):
+            p = channel.p
+            return np.asarray(p * np.linalg.solve(np.eye(self.size) - (1.0 - p) * self.M, self.M), dtype=np.float64)
+        r = self.growth
+        pmf = channel.pmf(r)
+        weights = pmf.weighted(r)  # p_y r^y: the powers are of M / r, which stay in range
+        X = self.M / r
+        power, at = np.eye(self.size), 0
+        out = np.zeros_like(self.M)
+        for y, c in zip(pmf.support.tolist(), weights.tolist(), strict=True):
+            power = power @ (X if y - at == 1 else np.linalg.matrix_power(X, y - at))
+            at = y
+            out += c * power
+        return out
+
+    def F_of(self, G: Matrix) -> float:
+        """``e_Fᵀ G v_0``: E[F(Z)] when G = E[M^Z]."""
+        return float(G[self.size - 2, self.size - 1])
+
+
+def growth_moment(channel: Channel, r: float) -> float:
+    """``E[r^Y]`` (inf when it diverges); exact for geometric delays."""
+    if not channel.moment_finite(r):
+        return math.inf
+    if isinstance(channel, Geometric):
+        return channel.p * r / (1.0 - (1.0 - channel.p) * r)
+    return float(np.sum(channel.pmf(r).weighted(r)))
+
+
+def mean_delay(channel: Channel, r: float) -> float:
+    """E[Y] in slots, exact for geometric delays, else on the support truncated for growth ``r``."""
+    if isinstance(channel, Geometric):
+        return 1.0 / channel.p
+    return channel.pmf(r).mean
+
+
+def open_loop_error(A: Matrix, Sigma: Matrix, W: Matrix | None = None) -> float:
+    """``tr(W P)`` with ``P = A P Aᵀ + Σ``, the error of a loop never updated (inf unless ρ_exc(A) < 1)."""
+    U = excited_basis(A, Sigma)
+    k = U.shape[1]
+    if k == 0:
+        return 0.0
+    if excited_spectral_radius(A, Sigma) >= 1.0:
+        return math.inf
+    A_r, S_r = U.T @ A @ U, U.T @ Sigma @ U
+    W_r = np.eye(k) if W is None else U.T @ W @ U
+    P = np.linalg.solve(np.eye(k * k) - np.kron(A_r, A_r), S_r.ravel())
+    return float(W_r.ravel() @ P)
+
+
+def _gaps(period: tuple[int, ...], loop: int) -> list[tuple[int, ...]]:
+    """For each appearance of ``loop`` in one cyclic period, the loops served before its next appearance."""
+    where = [t for t, j in enumerate(period) if j == loop]
+    n = len(period)
+    out = []
+    for a, t in enumerate(where):
+        nxt = where[a + 1] if a + 1 < len(where) else where[0] + n
+        out.append(tuple(period[u % n] for u in range(t + 1, nxt)))
+    return out
+
+
+@dataclass(frozen=True)
+class _Ratio:
+    """A renewal ratio's parts for one f: numerator E[F(Y+S+Y') - F(Y)] and length E[S + Y']."""
+
+    numerator: float
+    length: float
+
+
+def _cyclic(lift: Lift, channels: list[Channel], period: tuple[int, ...], loop: int) -> _Ratio | None:
+    """Loop ``loop``'s renewal parts under a cyclic period; None when an E[r^Y] diverges."""
+    r = lift.growth
+    used = sorted(set(period))
+    if any(not channels[j - 1].moment_finite(r) for j in used):
+        return None
+    G = {j: lift.moment(channels[j - 1]) for j in used}
+    mean = {j: mean_delay(channels[j - 1], r) for j in used}
+    Gi = G[loop]
+    first = Gi[:, -1]  # E[M^Y] v_0
+    numerator = length = 0.0
+    for others in _gaps(period, loop):
+        v = first
+        for j in others:
+            v = G[j] @ v
+        numerator += float((Gi @ v)[-2]) - float(first[-2])
+        length += math.fsum(mean[j] for j in others) + mean[loop]
+    return _Ratio(numerator, length)
+
+
+def _randomized(lift: Lift, channels: list[Channel], pi: tuple[float, ...], loop: int) -> _Ratio | None:
+    """Loop ``loop``'s renewal parts under random service with probabilities π; None when E[r^S] diverges.
+
+    ``S = Z_1 + … + Z_K``, ``K ~ Geometric(π_i)`` on {0, 1, …}: ``E[M^S] = π_i (I - Σ_{j≠i} π_j E[M^{Y_j}])⁻¹``,
+    finite iff ``Σ_{j≠i} π_j E[r^{Y_j}] < 1``.
+    """
+    r = lift.growth
+    served = [j for j in range(1, len(pi) + 1) if pi[j - 1] > 0.0]
+    if any(not channels[j - 1].moment_finite(r) for j in served):
+        return None
+    others = [j for j in served if j != loop]
+    if r > 1.0 and math.fsum(pi[j - 1] * growth_moment(channels[j - 1], r) for j in others) >= 1.0:
+        return None
+    Gi = lift.moment(channels[loop - 1])
+    mix = np.zeros_like(lift.M)
+    for j in others:
+        mix += pi[j - 1] * lift.moment(channels[j - 1])
+    p = pi[loop - 1]
+    first = Gi[:, -1]
+    v = p * np.linalg.solve(np.eye(lift.size) - mix, first)  # E[M^S] E[M^Y] v_0
+    numerator = float((Gi @ v)[-2]) - float(first[-2])
+    mean_s = math.fsum(pi[j - 1] * mean_delay(channels[j - 1], r) for j in others) / p
+    return _Ratio(numerator, mean_s + mean_delay(channels[loop - 1], r))
+
+
+def _ratio(lift: Lift, network: Network, loop: int) -> float:
+    """J for ``lift``'s f of loop ``loop``, inf where infinite (the loop is known to be served)."""
+    channels = [lp.channel for lp in network.loops]
+    sched = network.schedule
+    if sched.kind == "random":
+        parts = _randomized(lift, channels, sched.pi(network.size), loop)
+    else:
+        parts = _cyclic(lift, channels, sched.cyclic_period(network.size), loop)
+    return math.inf if parts is None else parts.numerator / parts.length
+
+
+def is_served(network: Network, loop: int) -> bool:
+    """Whether the schedule ever serves loop ``loop`` (a fixed schedule may leave a loop out)."""
+    sched = network.schedule
+    if sched.kind == "random":
+        return sched.pi(network.size)[loop - 1] > 0.0
+    if sched.kind == "cyclic":
+        return loop in sched.period
+    return True
+
+
+_AGE = Lift.of(np.ones((1, 1)), np.ones((1, 1)))  # f(j) = j: E[f(Δ)] is E[Δ]
+
+
+def loop_theory(network: Network, loop: int) -> LoopTheory:
+    """Loop ``loop``'s (from 1) exact J, E[Δ] and LQ cost under the network's fixed schedule (DESIGN §10)."""
+    lp = network.loops[loop - 1]
+    system: System = lp.system
+    rho = excited_spectral_radius(system.A, system.Sigma)
+    W = system.lq_cost().W if system.is_lqr else None
+    offset = system.lq_cost().offset if system.is_lqr else 0.0
+    if not is_served(network, loop):
+        error = open_loop_error(system.A, system.Sigma)
+        cost = None if W is None else offset + open_loop_error(system.A, system.Sigma, W)
+        state = (
+            f"keeps the open-loop error tr P = {error:.6g} (P = APAᵀ + Σ)"
+            if math.isfinite(error)
+            else f"has an infinite error (ρ_exc(A) = {rho:.6g} >= 1: the open-loop error grows without bound)"
+        )
+        note = f"loop {loop} is never served by the schedule {network.schedule.spec}: it {state} and E[Δ] is infinite"
+        return LoopTheory(
+            loop=loop,
+            name=lp.name,
+            weight=lp.weight,
+            finite=math.isfinite(error),
+            ef_delta=error,
+            e_delta=math.inf,
+            lq_cost=cost,
+            rho_excited=rho,
+            note=note,
+        )
+    ef = _ratio(Lift.of(system.A, system.Sigma), network, loop)
+    cost = None if W is None else (offset + _ratio(Lift.of(system.A, system.Sigma, W), network, loop))
+    if cost is not None and not math.isfinite(ef):
+        cost = math.inf  # the same divergence: f_W grows as f does (or is 0, when W = 0)
+    note = ""
+    if not math.isfinite(ef):
+        note = (
+            f"loop {loop}'s error is infinite under {network.schedule.spec}: E[r^Y] or E[r^S] diverges for "
+            f"r = ρ_exc(A)² = {rho * rho:.6g} (docs/theory.md §Many loops on one channel)"
+        )
+    return LoopTheory(
+        loop=loop,
+        name=lp.name,
+        weight=lp.weight,
+        finite=math.isfinite(ef),
+        ef_delta=ef,
+        e_delta=_ratio(_AGE, network, loop),
+        lq_cost=cost,
+        rho_excited=rho,
+        note=note,
+    )
+
+
+def _weighted(values: list[tuple[float, float]]) -> float:
+    """``Σ w v`` over (weight, value) pairs, a loop of weight 0 counting 0 even when its value is infinite."""
+    return math.fsum(w * v for w, v in values if w > 0.0)
+
+
+def network_theory(network: Network) -> NetworkTheory:
+    """Every loop's exact figures and the weighted totals (``max-age`` is round-robin; ``max-error`` has none)."""
+    if network.schedule.kind == "max-error":
+        return NetworkTheory(
+            loops=(),
+            ef_delta=None,
+            lq_cost=None,
+            reason="max-error has no closed form: which loop it serves depends on the errors' path, not on a "
+            "fixed pattern; the figures come from simulation",
+        )
+    loops = tuple(loop_theory(network, i) for i in range(1, network.size + 1))
+    costs = [lt.lq_cost for lt in loops]
+    total_cost = (
+        None if any(c is None for c in costs) else _weighted([(lt.weight, float(lt.lq_cost or 0.0)) for lt in loops])
+    )
+    return NetworkTheory(
+        loops=loops,
+        ef_delta=_weighted([(lt.weight, lt.ef_delta) for lt in loops]),
+        lq_cost=total_cost,
+    )
