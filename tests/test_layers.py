@@ -3,10 +3,11 @@
 Layers by path (as ``aoi_trace.recorders`` and ``aoi_trace.analysis`` are installed from
 ``recorders/`` and ``analysis/``, pyproject's package-dir):
 
-- 0, core: the top-level modules of ``aoi_trace/`` (errors, block, model, channels, ...);
+- 0, core: the top-level modules of ``aoi_trace/`` (errors, block, model, channels, ...) and the
+  core subpackage ``aoi_trace/network/``;
 - 1, ``recorders/``;
 - 2, ``analysis/``;
-- 3, the commands: any subpackage of ``aoi_trace/`` (``aoi_trace/commands/``) and ``aoi_trace/__main__.py``.
+- 3, the commands: any other subpackage of ``aoi_trace/`` (``aoi_trace/commands/``) and ``aoi_trace/__main__.py``.
 
 Every import of the package is walked with ``ast`` (module level and inside functions, absolute
 and relative, ``import a.b`` and ``from a import b``, where ``b`` may be a module). A module may
@@ -60,6 +61,8 @@ def layer(module: str, root: Path) -> int:
         return 1
     if parts[:2] == ["aoi_trace", "analysis"]:
         return 2
+    if parts[:2] == ["aoi_trace", "network"]:
+        return 0
     if module == "aoi_trace":
         return 0
     if len(parts) == 2 and (root / "aoi_trace" / f"{parts[1]}.py").is_file():
@@ -171,6 +174,12 @@ def test_the_walk_sees_every_package_module() -> None:
     assert [layer(m, ROOT) for m in names] == [0, 0, 1, 2, 3, 3]
 
 
+def test_the_network_subpackage_is_core() -> None:
+    names = ("aoi_trace.network", "aoi_trace.network.model", "aoi_trace.network.theory", "aoi_trace.network.simulator")
+    assert {module_of(p, ROOT) for p in sources(ROOT)} >= set(names)
+    assert [layer(m, ROOT) for m in names] == [0, 0, 0, 0]
+
+
 # --------------------------------------------------------------------------- the checker on a made-up tree
 def _tree(tmp: Path, files: dict[str, str]) -> Path:
     for name in ("aoi_trace/__init__.py", "aoi_trace/errors.py", "aoi_trace/commands/__init__.py",
@@ -192,6 +201,7 @@ def _tree(tmp: Path, files: dict[str, str]) -> Path:
         ("recorders/mcaplog/schema.py", "from ...commands.cli import main\n", "recorders imports commands"),
         ("analysis/report.py", "def f():\n    from aoi_trace.commands import cli\n", "analysis imports commands"),
         ("aoi_trace/model.py", "from . import commands\n", "core imports commands"),
+        ("aoi_trace/network/theory.py", "from aoi_trace.recorders.mcaplog import schema\n", "core imports recorders"),
     ],
 )
 def test_the_checker_finds_an_upward_import(tmp_path: Path, name: str, text: str, found: str) -> None:
