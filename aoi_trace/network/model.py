@@ -238,16 +238,15 @@ def read_network(data: Mapping[str, Any]) -> Network:
     if not isinstance(tables, list) or not tables or not all(isinstance(t, Mapping) for t in tables):
         raise ConfigError("a network needs [[loop]] tables, one per loop")
     shared = {key: data[key] for key in SHARED_KEYS if key in data}
-    dims = {_dimension(t, number) for number, t in enumerate(tables, start=1)}
+    dims = [_dimension(t, number) for number, t in enumerate(tables, start=1)]
     for key, value in shared.items():
-        if key in ("channel", "weight") or len(dims) == 1:
-            continue
-        if key == "sigma" and as_matrix(value, key).size == 1:
+        if key in ("channel", "weight") or (key == "sigma" and as_matrix(value, key).size == 1):
             continue  # a scalar σ² means σ²·I in every dimension
-        if any(key not in t for t in tables):
+        takers = sorted({d for d, t in zip(dims, tables, strict=True) if key not in t})
+        if len(takers) > 1:
             raise ConfigError(
-                f"{key} at the top level applies to every loop, but the loops have mixed dimensions "
-                f"({', '.join(str(d) for d in sorted(dims))}); give {key} in each [[loop]] instead"
+                f"{key} at the top level applies to every loop that does not give its own, but those loops have "
+                f"mixed dimensions ({', '.join(str(d) for d in takers)}); give {key} in each [[loop]] instead"
             )
     loops = tuple(build_loop({**shared, **t}, number) for number, t in enumerate(tables, start=1))
     return Network.build(loops, data.get("schedule", "round-robin"))
