@@ -134,16 +134,21 @@ def test_a_network_is_read_from_loop_tables_with_shared_keys() -> None:
         ({"loop": [{"A": 0.5}, {"channel": "geometric:p=0.5"}]}, r"loop 2: A is missing \(every \[\[loop\]\] needs"),
         ({"schedule": "round-robin"}, r"a network needs \[\[loop\]\] tables"),
         ({"loop": []}, r"a network needs \[\[loop\]\] tables"),
-        ({"loop": [{"A": 0.5}, {"A": [[1, 0], [0, 1]]}], "Q": [[1, 0], [0, 1]]},
-         r"Q at the top level applies to every loop that does not give its own, but those loops have mixed "
-         r"dimensions \(1, 2\); give Q in each \[\[loop\]\] instead"),
+        (
+            {"loop": [{"A": 0.5}, {"A": [[1, 0], [0, 1]]}], "Q": [[1, 0], [0, 1]]},
+            r"Q at the top level applies to every loop that does not give its own, but those loops have mixed "
+            r"dimensions \(1, 2\); give Q in each \[\[loop\]\] instead",
+        ),
         ({"loop": [{"A": 0.5}, {"A": [[1, 0], [0, 1]]}], "B": 1.0}, "B at the top level .* mixed dimensions"),
         ({"loop": [{"A": 0.5, "channel": "geometric:p=2"}]}, r"loop 1: geometric: p must be in \(0, 1\]"),
         ({"loop": [{"A": 0.5, "channel": 3}]}, "loop 1: channel must be a string"),
         ({"loop": [{"A": [[1, 2]]}]}, "loop 1: A must be a square matrix"),
         ({"loop": [{"A": 0.5, "weight": "heavy"}]}, "loop 1: weight must be a number"),
         ({"loop": [{"A": 0.5, "name": ""}]}, "loop 1: name must be a non-empty string"),
-        ({"loop": [{"A": 0.5}], "schedule": "cyclic:1,2"}, "cyclic: the schedule names loop 2, but the network has 1 loop$"),
+        (
+            {"loop": [{"A": 0.5}], "schedule": "cyclic:1,2"},
+            "cyclic: the schedule names loop 2, but the network has 1 loop$",
+        ),
     ],
 )
 def test_a_bad_network_description_is_one_sentence(data: dict[str, object], message: str) -> None:

@@ -1,4 +1,4 @@
-"""Model/theory/simulate for many loops on one channel: the network, its schedules, exact per-loop theory, the simulator.
+"""Model/theory/simulate for many loops on one channel: the network, its schedules, its theory, its simulator.
 
 DESIGN §10 and docs/theory.md §Many loops on one channel. Core layer: pure functions, no I/O.
 

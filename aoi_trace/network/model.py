@@ -100,7 +100,10 @@ def parse_schedule(text: str) -> Schedule:
         return Schedule(kind=name)
     parts = [part.strip() for part in body.split(",")]
     if not body.strip() or any(not part for part in parts):
-        raise ConfigError(f"{name}: expected {'loop numbers such as cyclic:2,1,3' if name == 'cyclic' else 'loop=probability pairs such as random:1=0.5,2=0.5'}, got {body.strip()!r}")  # noqa: E501
+        want = (
+            "loop numbers such as cyclic:2,1,3" if name == "cyclic" else "loop=probability pairs such as random:1=0.5"
+        )
+        raise ConfigError(f"{name}: expected {want}, got {body.strip()!r}")
     if name == "cyclic":
         return Schedule(kind="cyclic", period=tuple(_loop_number(part, name) for part in parts))
     pairs: dict[int, float] = {}
@@ -114,7 +117,9 @@ def parse_schedule(text: str) -> Schedule:
         try:
             p = float(value)
         except ValueError as exc:
-            raise ConfigError(f"random: the probability of loop {loop} must be a number, got {value.strip()!r}") from exc
+            raise ConfigError(
+                f"random: the probability of loop {loop} must be a number, got {value.strip()!r}"
+            ) from exc
         if not (p >= 0.0 and math.isfinite(p)):
             raise ConfigError(f"random: the probability of loop {loop} must be a non-negative number, got {p}")
         pairs[loop] = p

@@ -19,6 +19,7 @@ loops first by number.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -151,11 +152,18 @@ class _LoopRun:
         gen, y, wait = (np.concatenate(col) for col in zip(*self.pending, strict=True))
         first = int(self.packets.packet[-1]) + 1
         new = _Packets(
-            packet=first + np.arange(gen.size, dtype=np.int64), generated=gen, departed=gen + y, transmission=y, wait=wait
+            packet=first + np.arange(gen.size, dtype=np.int64),
+            generated=gen,
+            departed=gen + y,
+            transmission=y,
+            wait=wait,
         )
         p = self.packets
         self.packets = _Packets(
-            *(np.concatenate((getattr(p, f), getattr(new, f))) for f in ("packet", "generated", "departed", "transmission", "wait"))
+            *(
+                np.concatenate((getattr(p, f), getattr(new, f)))
+                for f in ("packet", "generated", "departed", "transmission", "wait")
+            )
         )
         self.pending = []
 
@@ -181,11 +189,21 @@ class _LoopRun:
                 self.informed_at = int(sc.departed[informative[0]])
         informed_at = s1 if self.informed_at is None else self.informed_at
         x, x_hat, u, aoi, carry = run_slots(
-            self.A, self.A_cl, self.BK, self.K, w_prev, is_sample[:n], is_departure, sc.transmission[first:d_hi], self.carry
+            self.A,
+            self.A_cl,
+            self.BK,
+            self.K,
+            w_prev,
+            is_sample[:n],
+            is_departure,
+            sc.transmission[first:d_hi],
+            self.carry,
         )
         if not np.all(np.isfinite(x)):
             bad = s0 + int(np.argmin(np.all(np.isfinite(x), axis=1)))
-            raise SimulationError(f"a plant state left the floating-point range at slot {bad}: its closed loop is unstable")
+            raise SimulationError(
+                f"a plant state left the floating-point range at slot {bad}: its closed loop is unstable"
+            )
         if s0 < informed_at:
             # as for one loop: until a sample taken after slot 0 arrives, X̂ = U = 0 exactly
             x_hat[: informed_at - s0] = 0.0
@@ -197,7 +215,10 @@ class _LoopRun:
             prev_transmission=sc.transmission[s_lo - 1 : s_hi - 1],
         )
         departures = Departures(
-            packet=sc.packet[ev], generated_slot=sc.generated[ev], slot=sc.departed[ev], transmission=sc.transmission[ev]
+            packet=sc.packet[ev],
+            generated_slot=sc.generated[ev],
+            slot=sc.departed[ev],
+            transmission=sc.transmission[ev],
         )
         self.carry, self.w_last = carry, w[-1]
         self.prev_was_sample = bool(is_sample[n])
@@ -300,17 +321,23 @@ class NetworkSimulator:
     def _pick(self, slot: int) -> int:
         """The loop (from 0) ``max-age`` or ``max-error`` serves when the channel frees at ``slot``."""
         loops = self.network.loops
-        ages = [slot - t for t in self._last_generated]
-        if self.network.schedule.kind == "max-age":
-            values = [float(a) for a in ages]
-        else:
-            top = max(ages)
-            for table in self._f:
-                if top >= table.values.size:
-                    table(np.array([top], dtype=np.int64))  # extends the table
-            values = [loops[i].weight * float(self._f[i].values[a]) for i, a in enumerate(ages)]
-        # ties: never served first (by number), then the loop served least recently
-        return max(range(len(loops)), key=lambda i: (values[i], self._last_decision[i] < 0, -self._last_decision[i], -i))
+        last = self._last_decision
+        best, best_key = 0, (-math.inf, False, 0)
+        for i, generated in enumerate(self._last_generated):
+            age = slot - generated
+            if self._f:
+                table = self._f[i]
+                if age >= table.values.size:
+                    table(np.array([age], dtype=np.int64))  # extends the table
+                weight = loops[i].weight
+                value = weight * float(table.values[age]) if weight > 0.0 else 0.0  # no 0 · inf
+            else:
+                value = float(age)
+            # ties: never served first (by number), then the loop served least recently
+            key = (value, last[i] < 0, -last[i])
+            if key > best_key:
+                best, best_key = i, key
+        return best
 
     def _decide_by_state(self, until: int) -> tuple[IntArray, IntArray]:
         """``max-age`` and ``max-error``: decisions one at a time until the channel frees at or after ``until``.
