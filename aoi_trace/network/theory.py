@@ -26,7 +26,7 @@ to the finiteness boundary), and ``Σ_y p_y M^y`` over the support for the other
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -125,6 +125,7 @@ class Lift:
 
     M: Matrix
     growth: float
+    known: dict[Channel, Matrix] = field(default_factory=dict, compare=False, repr=False)  # moments computed
 
     @classmethod
     def of(cls, A: Matrix, Sigma: Matrix, W: Matrix | None = None) -> Lift:
@@ -148,7 +149,14 @@ class Lift:
         return int(self.M.shape[0])
 
     def moment(self, channel: Channel) -> Matrix:
-        """``E[M^Y]`` for Y from ``channel`` (call only where ``E[r^Y]`` is finite)."""
+        """``E[M^Y]`` for Y from ``channel`` (call only where ``E[r^Y]`` is finite); kept for the next call."""
+        if channel not in self.known:
+            value = self._moment(channel)
+            value.setflags(write=False)
+            self.known[channel] = value
+        return self.known[channel]
+
+    def _moment(self, channel: Channel) -> Matrix:
         if isinstance(channel, Geometric):
             p = channel.p
             return np.asarray(p * np.linalg.solve(np.eye(self.size) - (1.0 - p) * self.M, self.M), dtype=np.float64)
@@ -284,11 +292,17 @@ def is_served(network: Network, loop: int) -> bool:
     return True
 
 
-_AGE = Lift.of(np.ones((1, 1)), np.ones((1, 1)))  # f(j) = j: E[f(Δ)] is E[Δ]
+def age_lift() -> Lift:
+    """The lift of f(j) = j (A = Σ = 1), whose E[f(Δ)] is E[Δ]."""
+    return Lift.of(np.ones((1, 1)), np.ones((1, 1)))
 
 
-def loop_theory(network: Network, loop: int) -> LoopTheory:
-    """Loop ``loop``'s (from 1) exact J, E[Δ] and LQ cost under the network's fixed schedule (DESIGN §10)."""
+def loop_theory(network: Network, loop: int, *, ages: Lift | None = None) -> LoopTheory:
+    """Loop ``loop``'s (from 1) exact J, E[Δ] and LQ cost under the network's fixed schedule (DESIGN §10).
+
+    ``ages``, the :func:`age_lift`, may be shared between the loops of one network (it keeps the
+    moments of the channels it has seen).
+    """
     lp = network.loops[loop - 1]
     system: System = lp.system
     rho = excited_spectral_radius(system.A, system.Sigma)
@@ -330,7 +344,7 @@ def loop_theory(network: Network, loop: int) -> LoopTheory:
         weight=lp.weight,
         finite=math.isfinite(ef),
         ef_delta=ef,
-        e_delta=_ratio(_AGE, network, loop),
+        e_delta=_ratio(age_lift() if ages is None else ages, network, loop),
         lq_cost=cost,
         rho_excited=rho,
         note=note,
@@ -352,7 +366,8 @@ def network_theory(network: Network) -> NetworkTheory:
             reason="max-error has no closed form: which loop it serves depends on the errors' path, not on a "
             "fixed pattern; the figures come from simulation",
         )
-    loops = tuple(loop_theory(network, i) for i in range(1, network.size + 1))
+    ages = age_lift()
+    loops = tuple(loop_theory(network, i, ages=ages) for i in range(1, network.size + 1))
     costs = [lt.lq_cost for lt in loops]
     total_cost = (
         None if any(c is None for c in costs) else _weighted([(lt.weight, float(lt.lq_cost or 0.0)) for lt in loops])
