@@ -4,6 +4,7 @@ schedules' rules checked on the decisions, the streams keyed by loop, and one lo
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -231,3 +232,11 @@ def test_a_loop_absent_from_a_cyclic_schedule_is_never_updated() -> None:
     aoi, err = _per_slot(blocks, 2)
     np.testing.assert_array_equal(aoi, np.arange(50_000))
     assert _covers(err[1000:], loop_theory(net, 3).ef_delta)  # the open-loop error, once the transient is gone
+
+
+def test_max_error_breaks_ties_by_least_recent_service_so_equal_values_give_round_robin() -> None:
+    # weight 0 everywhere: every value ties at 0, and the tie rule alone decides
+    silent = [dataclasses.replace(lp, weight=0.0) for lp in CELL]
+    blocks = _run(Network.build(silent, "max-error"), 4_000)
+    _, loop, _ = _decisions(blocks)
+    np.testing.assert_array_equal(loop, np.resize([1, 2, 3], loop.size))

@@ -7,6 +7,7 @@ is checked against the single-loop renewal formula.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -106,8 +107,8 @@ def test_the_total_weights_each_loop_and_a_weight_zero_loop_does_not_count() -> 
     assert th.loops[2].ef_delta == math.inf  # (1 - 0.2)·1.5² > 1
     assert th.ef_delta == pytest.approx(2.0 * th.loops[0].ef_delta + 0.5 * th.loops[1].ef_delta, rel=1e-15)
     assert th.lq_cost == pytest.approx(2.0 * th.loops[0].lq_cost + 0.5 * th.loops[1].lq_cost, rel=1e-15)  # type: ignore[operator]
-    assert network_theory(Network.build([*loops[:2], loops[2].__class__(**{**loops[2].__dict__, "weight": 1.0})],
-                                        "round-robin")).ef_delta == math.inf  # fmt: skip
+    weighted = Network.build([*loops[:2], dataclasses.replace(loops[2], weight=1.0)], "round-robin")
+    assert network_theory(weighted).ef_delta == math.inf
 
 
 def test_max_error_has_no_closed_form_and_says_why() -> None:
