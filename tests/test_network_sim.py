@@ -14,7 +14,7 @@ from conftest import f_by_powers
 from aoi_trace.block import Block
 from aoi_trace.channels import parse_channel
 from aoi_trace.config import RunConfig
-from aoi_trace.errors import ConfigError
+from aoi_trace.errors import ConfigError, SimulationError
 from aoi_trace.model import FTable, System, noise_factor
 from aoi_trace.network.model import Loop, Network
 from aoi_trace.network.simulator import DELAY_BATCH, NetworkBlock, simulate_network
@@ -240,3 +240,11 @@ def test_max_error_breaks_ties_by_least_recent_service_so_equal_values_give_roun
     blocks = _run(Network.build(silent, "max-error"), 4_000)
     _, loop, _ = _decisions(blocks)
     np.testing.assert_array_equal(loop, np.resize([1, 2, 3], loop.size))
+
+
+def test_an_unstable_closed_loop_is_warned_about_and_stops_the_run_in_a_sentence() -> None:
+    wild = Loop(system=System.build(A=3.0, K=0.0), channel=parse_channel("geometric:p=0.5"), name="wild")
+    with pytest.warns(UserWarning, match="loop 2: the closed loop A - BK is unstable"):
+        sim = simulate_network(Network.build([CELL[0], wild], "round-robin"), slots=2_000)
+    with pytest.raises(SimulationError, match="left the floating-point range at slot"):
+        list(sim)

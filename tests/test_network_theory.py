@@ -53,12 +53,11 @@ def _law(channel: str) -> tuple[list[int], list[float]]:
 @pytest.mark.parametrize("channel", ["geometric:p=0.3", "geometric:p=0.8", "uniform:low=1,high=4", "poisson:mean=2.5",
                                      "negbin:r=2,p=0.5", "pmf:1=0.2,3=0.5,7=0.3", "deterministic:y=3"])  # fmt: skip
 @pytest.mark.parametrize("A", [0.5, 1.0, 1.1, A2, A2_STABLE])
-@pytest.mark.parametrize("schedule", ["round-robin", "cyclic:1", "random:1=1", "max-age"])
-def test_one_loop_network_equals_the_single_loop_zero_wait_theory(A: object, channel: str, schedule: str) -> None:
+def test_one_loop_network_equals_the_single_loop_zero_wait_theory(A: object, channel: str) -> None:
     loop = _loop(A, channel)
     if not loop.channel.moment_finite(max(1.0, 1.1**2)) and A in (1.1, A2):
         pytest.skip("infinite here; the finiteness tests cover it")
-    got = loop_theory(Network.build([loop], schedule), 1)
+    got = loop_theory(Network.build([loop], "round-robin"), 1)
     terms = renewal(loop.system, loop.channel, 0)
     zero = np.zeros(1, dtype=np.int64)
     assert got.ef_delta == pytest.approx(ef_delta(terms, zero), rel=1e-12)
@@ -66,6 +65,15 @@ def test_one_loop_network_equals_the_single_loop_zero_wait_theory(A: object, cha
     cost = lq_cost(loop.system, cost_renewal(loop.system, loop.channel, 0), zero)
     assert got.lq_cost == pytest.approx(cost, rel=1e-12)
     assert got.finite and got.note == ""
+
+
+@pytest.mark.parametrize("schedule", ["cyclic:1", "cyclic:1,1,1", "random:1=1", "max-age"])
+def test_every_fixed_schedule_of_one_loop_is_the_single_loop(schedule: str) -> None:
+    loop = _loop(A2, "pmf:1=0.2,3=0.5,7=0.3")
+    want = loop_theory(Network.build([loop], "round-robin"), 1)
+    got = loop_theory(Network.build([loop], schedule), 1)
+    assert (got.ef_delta, got.e_delta, got.lq_cost) == pytest.approx((want.ef_delta, want.e_delta, want.lq_cost),
+                                                                      rel=1e-13)  # fmt: skip
 
 
 def test_near_the_boundary_the_geometric_closed_form_is_exact_where_the_single_loop_theory_refuses() -> None:

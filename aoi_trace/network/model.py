@@ -58,15 +58,6 @@ class Schedule:
             return "random:" + ",".join(f"{i}={p!r}" for i, p in self.probabilities)
         return self.kind
 
-    @property
-    def is_fixed(self) -> bool:
-        """Whether the sequence of loops served is fixed in advance or drawn independently of the ages.
-
-        Round-robin, cyclic and random schedules are; for them the per-loop theory is exact.
-        ``max-age`` coincides with round-robin (docs/theory.md §Many loops on one channel).
-        """
-        return self.kind in ("round-robin", "cyclic", "random")
-
     def cyclic_period(self, loops: int) -> tuple[int, ...]:
         """The period of loop numbers of a round-robin (1 .. N), cyclic or max-age schedule."""
         if self.kind == "cyclic":

@@ -20,6 +20,7 @@ loops first by number.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -30,7 +31,7 @@ from aoi_trace.block import Block, Departures, Samples
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError, SimulationError
 from aoi_trace.kernel import Carry, run_slots
-from aoi_trace.model import FTable, noise_factor
+from aoi_trace.model import FTable, noise_factor, spectral_radius
 from aoi_trace.network.model import Loop, Network
 
 BLOCK_SLOTS = 1 << 16
@@ -283,6 +284,13 @@ class NetworkSimulator:
         self._runs: list[_LoopRun] = []
         self._delays: list[_Stream] = []
         for number, loop in enumerate(network.loops, start=1):
+            rho = spectral_radius(loop.system.A - loop.system.B @ loop.system.K)
+            if rho > 1 + 1e-9:
+                warnings.warn(
+                    f"loop {number}: the closed loop A - BK is unstable (spectral radius {rho:.6g}): its state grows "
+                    "without bound and leaves the floating-point range",
+                    stacklevel=2,
+                )
             noise_seq, delay_seq = np.random.SeedSequence([int(seed), number]).spawn(2)
             self._runs.append(_LoopRun(loop, np.random.Generator(np.random.PCG64(noise_seq))))
             delay_rng = np.random.Generator(np.random.PCG64(delay_seq))
