@@ -382,7 +382,7 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
 
     sq_diff = sq_paired if noise_shared else sq_unpaired
     ef_diff = ef_paired if channel_shared and ef_paired is not None else ef_unpaired
-    theory_a, theory_b = theory_of(config_a)[0], theory_of(config_b)[0]
+    theory_a, theory_b = theory_of(config_a, log=log_a.path)[0], theory_of(config_b, log=log_b.path)[0]
     relation = _relation(pa, pb, config_a, config_b)
     unranked = different_systems(config_a, config_b, log_a.d, log_b.d)
     if unranked:

@@ -14,7 +14,7 @@ from aoi_trace.analysis.metrics import BatchMeans, LogMetrics, t_quantile_975
 from aoi_trace.channels import Iid
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
-from aoi_trace.recorders.log_delays import logged_transmissions
+from aoi_trace.recorders.log_delays import run_config
 from aoi_trace.simulator import simulate
 from aoi_trace.theory import ef_delta
 
@@ -94,7 +94,7 @@ def figure_waits(
 
 def _figure_waits_of(out: Path, spec: str, *, A: float, y_max: int) -> Path:
     """``figure waits --channel``: the pair-law optimum of a channel and the i.i.d. optimum of its marginal."""
-    pair = RunConfig.build({"A": A, "channel": spec, "policy": "optimal"}, log_delays=logged_transmissions)
+    pair = run_config({"A": A, "channel": spec, "policy": "optimal"})
     iid = RunConfig.build({"A": A, "channel": Iid(base=pair.channel), "policy": "optimal"})
     j_pair = ef_delta(pair.terms, pair.policy.waits)
     j_iid = ef_delta(pair.terms, iid.policy.waits)  # the i.i.d. optimum, on the channel as it is

@@ -23,7 +23,7 @@ from aoi_trace.analysis.metrics import Estimate, LoggedWeights, LogMetrics, logg
 from aoi_trace.config import RunConfig
 from aoi_trace.control import cost_renewal, lq_cost
 from aoi_trace.errors import AoiTraceError
-from aoi_trace.recorders.log_delays import logged_transmissions
+from aoi_trace.recorders.log_delays import logged_channel, run_config
 from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.theory import e_delta, ef_delta
 
@@ -94,9 +94,12 @@ class AnalyzeResult:
 
 
 def logged_run(
-    config: dict[str, Any] | None, weights: LoggedWeights | None = None
+    config: dict[str, Any] | None, weights: LoggedWeights | None = None, *, log: str | Path | None = None
 ) -> tuple[RunConfig | None, str | None]:
     """The RunConfig of a logged configuration, or why there is none.
+
+    ``log`` is the log's path: measured delays the channel names are looked for beside it too
+    (:func:`aoi_trace.recorders.log_delays.logged_channel`).
 
     Where the logged K is the LQR gain of the logged Q and R (``weights.lq``), the system is rebuilt
     from Q and R, so that a policy optimal for the control cost is rebuilt as it was recorded.
@@ -106,27 +109,28 @@ def logged_run(
     weights = logged_weights(config) if weights is None else weights
     gain = {"Q": config["Q"], "R": config["R"]} if weights.lq is not None else {"K": config.get("K", 0)}
     try:
-        cfg = RunConfig.build(
+        cfg = run_config(
             {
                 "A": config["A"],
                 "B": config.get("B"),
                 "sigma": config["Sigma"],
                 **gain,
-                "channel": config["channel"],
+                "channel": logged_channel(config, log),
                 "policy": config["policy"],
                 "max_wait": config.get("max_wait"),
                 "objective": config.get("objective"),
-            },
-            log_delays=logged_transmissions,
+            }
         )
     except (AoiTraceError, KeyError, TypeError) as exc:
         return None, f"the theory of the logged configuration cannot be computed: {exc}"
     return cfg, None
 
 
-def theory_of(config: dict[str, Any] | None) -> tuple[float | None, float | None, str | None]:
-    """(E[f(Δ)], E[Δ], why-not) of a logged configuration; None where infinite or not computable."""
-    cfg, why = logged_run(config)
+def theory_of(
+    config: dict[str, Any] | None, *, log: str | Path | None = None
+) -> tuple[float | None, float | None, str | None]:
+    """(E[f(Δ)], E[Δ], why-not) of a logged configuration (of the log ``log``); None where not finite or computable."""
+    cfg, why = logged_run(config, log=log)
     if cfg is None:
         return None, None, why
     ef = ef_delta(cfg.terms, cfg.policy.waits)
@@ -201,7 +205,7 @@ def analyze_log(
     sq, fa, aoi = (nonnegative(i) for i in (sq, fa, aoi))  # ||e||², f(Δ), Δ: no negative end
     notes += report["warnings"]
     theorem1 = report["theorem1_consistent"]
-    cfg, why = logged_run(config, weights)
+    cfg, why = logged_run(config, weights, log=path)
     ef_theory: float | None = None
     ed_theory: float | None = None
     if cfg is None:

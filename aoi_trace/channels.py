@@ -7,12 +7,15 @@ from here. The channels live by kind, each module one step of the same model:
   ``r``, TAIL_TOL) and its pair law (:class:`PairLaw`), and the :class:`Channel` base;
 - :mod:`aoi_trace.iid`: the i.i.d. parametric channels (geometric, deterministic, uniform, poisson,
   negbin, ``pmf:``) and ``iid:SPEC``;
-- :mod:`aoi_trace.traces`: measured delays, from a delay file or an MCAP log (through the injected
-  :data:`LogDelays`), replayed in order (``trace:``) or as their distribution (``empirical:``);
+- :mod:`aoi_trace.traces`: measured delays, from a delay file or an MCAP log (read by the
+  :data:`LogDelays` that only :mod:`aoi_trace.recorders.log_delays` hands in), replayed in order
+  (``trace:``) or as their distribution (``empirical:``);
 - :mod:`aoi_trace.markov`: the Markov channel (``markov:``), delays with memory.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 from aoi_trace.errors import ConfigError
 from aoi_trace.iid import Deterministic, Explicit, Geometric, Iid, NegBin, Poisson, Uniform
@@ -29,11 +32,15 @@ from aoi_trace.laws import (
 from aoi_trace.markov import MARKOV_KEYS, Markov, read_markov, stationary_law
 from aoi_trace.traces import (
     LOG_KEYS,
+    LOG_READER,
     MCAP_MAGIC,
     ChannelWarning,
+    Empirical,
     LogDelays,
     Trace,
+    channel_sha256,
     cyclic_pair_law,
+    delays_sha256,
     empirical,
     read_delays,
     trace,
@@ -41,6 +48,7 @@ from aoi_trace.traces import (
 
 __all__ = [
     "IID",
+    "LOG_READER",
     "MARKOV_KEYS",
     "MAX_SUPPORT",
     "MCAP_MAGIC",
@@ -49,6 +57,7 @@ __all__ = [
     "Channel",
     "ChannelWarning",
     "Deterministic",
+    "Empirical",
     "Explicit",
     "Geometric",
     "Iid",
@@ -60,7 +69,9 @@ __all__ = [
     "Poisson",
     "Trace",
     "Uniform",
+    "channel_sha256",
     "cyclic_pair_law",
+    "delays_sha256",
     "empirical",
     "markov",
     "parse_channel",
@@ -119,17 +130,19 @@ _KEYS = {
 }
 
 
-def parse_channel(text: str, *, log_delays: LogDelays | None = None) -> Channel:
+def parse_channel(text: str, *, log_delays: LogDelays | None = None, root: Path | None = None) -> Channel:
     """Parse a CLI channel string such as ``geometric:p=0.1``, ``pmf:1=0.2,3=0.8`` or ``markov:path=F.toml``.
 
-    ``log_delays`` reads the delays of a ``trace:`` over an MCAP log (see :func:`trace`).
+    A ``trace:`` or ``empirical:`` over an MCAP log is refused here: it is built by
+    :func:`aoi_trace.recorders.log_delays.channel_of`, the one caller that passes ``log_delays``
+    (the log reader). ``root``: the directory a relative delay path is read from (see :func:`trace`).
     """
     name, _, body = text.strip().partition(":")
     name = name.strip().lower()
     if name == "iid":
         if not body.strip():
             raise ConfigError("iid: expected iid:SPEC, the i.i.d. channel of another channel's marginal, got nothing")
-        return Iid(base=parse_channel(body, log_delays=log_delays))
+        return Iid(base=parse_channel(body, log_delays=log_delays, root=root))
     if name == "pmf":
         kv = _parse_kv(body, "pmf")
         try:
@@ -168,5 +181,5 @@ def parse_channel(text: str, *, log_delays: LogDelays | None = None) -> Channel:
     end = int(_num(kv, "end", name, int)) if "end" in kv else None
     params = {k: kv[k] for k in LOG_KEYS if k in kv}
     if name == "trace":
-        return trace(kv["path"], slot_ns, start=start, end=end, log_delays=log_delays, params=params)
-    return empirical(kv["path"], slot_ns, start, end, log_delays=log_delays, params=params)
+        return trace(kv["path"], slot_ns, start=start, end=end, log_delays=log_delays, params=params, root=root)
+    return empirical(kv["path"], slot_ns, start, end, log_delays=log_delays, params=params, root=root)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from aoi_trace.channels import Channel, LogDelays, parse_channel
+from aoi_trace.channels import Channel, LogDelays, channel_sha256, parse_channel
 from aoi_trace.control import Objective, cost_renewal, parse_objective
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System
@@ -85,7 +85,9 @@ class RunConfig:
     def build(cls, values: dict[str, Any], *, log_delays: LogDelays | None = None) -> RunConfig:
         """Build from a dict of the keys in ``DEFAULTS`` (missing keys take their defaults).
 
-        ``log_delays`` reads a ``trace:`` channel's MCAP log (see :func:`aoi_trace.channels.trace`).
+        A channel over an MCAP log is refused here: such a config is built by
+        :func:`aoi_trace.recorders.log_delays.run_config`, the one caller that passes ``log_delays``
+        (the log reader, see :func:`aoi_trace.channels.trace`).
         """
         v = {**DEFAULTS, **{k: val for k, val in values.items() if val is not None}}
         unknown = set(v) - set(DEFAULTS)
@@ -117,10 +119,15 @@ class RunConfig:
         )
 
     def to_json(self) -> dict[str, Any]:
-        """The configuration keys of the MCAP ``aoi_trace.config`` record (docs/log-format.md §Configuration)."""
+        """The configuration keys of the MCAP ``aoi_trace.config`` record (docs/log-format.md §Configuration).
+
+        A channel of measured delays adds ``delays_sha256``, their digest (:func:`aoi_trace.channels.channel_sha256`).
+        """
+        digest = channel_sha256(self.channel)
         return {
             **self.system.to_json(),
             "channel": self.channel.spec,
+            **({} if digest is None else {"delays_sha256": digest}),
             "policy": self.policy.spec,
             "max_wait": self.max_wait,
             "objective": self.objective,

@@ -1,7 +1,8 @@
 """Model → channels: measured delays — delay files, MCAP logs' delays, ``trace:`` (in order) and ``empirical:``.
 
-A delay file holds one delay per line (:func:`read_delays`); an MCAP log's delays are read by the
-:data:`LogDelays` function the commands hand in (channels are mathematics and read no logs).
+A delay file holds one delay per line (:func:`read_delays`); an MCAP log's delays are read by a
+:data:`LogDelays` function handed in by the one layer that reads logs
+(:mod:`aoi_trace.recorders.log_delays`: channels are mathematics and read no logs).
 ``trace:`` replays the sequence in order, with its cyclic pair law; ``empirical:`` takes the
 delays as i.i.d. draws of their distribution (an :class:`aoi_trace.iid.Explicit` pmf). Reading
 the file is the only I/O, done once when the channel is built.
@@ -9,6 +10,7 @@ the file is the only I/O, done once when the channel is built.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import warnings
 from collections.abc import Callable, Mapping
@@ -19,7 +21,7 @@ import numpy as np
 
 from aoi_trace.arrays import IntArray
 from aoi_trace.errors import ConfigError
-from aoi_trace.iid import Explicit
+from aoi_trace.iid import Explicit, Iid
 from aoi_trace.laws import (
     MAX_SUPPORT,
     PAIR_TRACE,
@@ -43,11 +45,17 @@ class ChannelWarning(UserWarning):
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 LogDelays = Callable[[Path, Mapping[str, str]], IntArray]
-"""Reads the delays Y_k of an MCAP log (the log-reading layer's job, handed in by the commands): its
+"""Reads the delays Y_k of an MCAP log (handed in only by :mod:`aoi_trace.recorders.log_delays`): its
 ``/channel/departure`` transmission times, or with ``topic`` (and ``slot_ns``, ``stamp``) in the
 parameters a foreign topic's delays Y_k = max(1, ceil((r_k − g_k)/slot_ns))."""
 
 LOG_KEYS = ("topic", "stamp")  # the channel keys that only an MCAP log's reader understands
+LOG_READER = "aoi_trace.recorders.log_delays"  # the module that builds channels over MCAP logs
+
+
+def delays_sha256(delays: IntArray) -> str:
+    """The digest of a delay sequence: SHA-256 of its values as little-endian int64, in order (hex)."""
+    return hashlib.sha256(np.asarray(delays, dtype="<i8").tobytes()).hexdigest()
 
 
 def read_delays(path: Path, slot_ns: int | None) -> IntArray:
@@ -106,13 +114,23 @@ def _topic_suffix(params: Mapping[str, str] | None) -> str:
 
 
 def _delays_of(
-    name: str, path: str, slot_ns: int | None, log_delays: LogDelays | None, params: Mapping[str, str] | None
+    name: str,
+    path: str,
+    slot_ns: int | None,
+    log_delays: LogDelays | None,
+    params: Mapping[str, str] | None,
+    root: Path | None,
 ) -> IntArray:
-    """The delays of a delay file, or of an MCAP log through ``log_delays`` (``params``: topic=, stamp=)."""
-    file, extra = Path(path), dict(params or {})
+    """The delays of a delay file, or of an MCAP log through ``log_delays`` (``params``: topic=, stamp=).
+
+    A relative ``path`` is read from ``root`` when given (the path itself stays as typed).
+    """
+    file, extra = Path(path) if root is None else root / path, dict(params or {})
+    if extra and not file.exists():
+        raise ConfigError(f"{name}: {file} is not found ({sorted(extra)[0]}= reads an MCAP log or a ROS 2 bag)")
     if not _is_mcap(file):
         if extra:
-            raise ConfigError(f"{name}: {sorted(extra)[0]}= applies to an MCAP log, and {path} is a delay file")
+            raise ConfigError(f"{name}: {sorted(extra)[0]}= applies to an MCAP log, and {file} is a delay file")
         return read_delays(file, slot_ns)
     if slot_ns is not None and "topic" not in extra:
         raise ConfigError(
@@ -121,7 +139,10 @@ def _delays_of(
     if "stamp" in extra and "topic" not in extra:
         raise ConfigError(f"{name}: stamp= needs topic=, the topic whose stamps it names")
     if log_delays is None:
-        raise ConfigError(f"{name}: {path} is an MCAP log, and reading its delays needs the log reader")
+        raise ConfigError(
+            f"{name}: {file} is an MCAP log, which the core does not read; build the channel with "
+            f"{LOG_READER}.channel_of(spec), or the RunConfig with {LOG_READER}.run_config(values)"
+        )
     if slot_ns is not None:
         extra["slot_ns"] = str(slot_ns)
     return log_delays(file, extra)
@@ -175,6 +196,8 @@ class Trace(Channel):
         The sequence (the part kept), every value >= 1.
     start, end : int, int or None
         Where that part lies in the file (0 and None: all of it); :func:`trace` cuts it.
+    sha256 : str
+        The digest of ``delays`` (:func:`delays_sha256`), logged as ``delays_sha256``.
     """
 
     path: str
@@ -182,6 +205,7 @@ class Trace(Channel):
     delays: IntArray = field(repr=False)
     start: int = 0
     end: int | None = None
+    sha256: str = field(init=False, default="")
     _pmf: Pmf = field(init=False, repr=False)
     _law: list[PairLaw] = field(init=False, repr=False, default_factory=list)
     _positions: dict[object, int] = field(init=False, repr=False, default_factory=dict)
@@ -199,6 +223,7 @@ class Trace(Channel):
         check_longest(int(delays.max()), f"trace: {self.path}")
         delays.setflags(write=False)
         object.__setattr__(self, "delays", delays)
+        object.__setattr__(self, "sha256", delays_sha256(delays))
         values, counts = np.unique(delays, return_counts=True)
         object.__setattr__(self, "_pmf", finite_pmf(values, np.log(counts / delays.size)))
         suffix = ("" if self.slot_ns is None else f",slot_ns={self.slot_ns}") + _part_suffix(self.start, self.end)
@@ -275,15 +300,17 @@ def trace(
     end: int | None = None,
     log_delays: LogDelays | None = None,
     params: Mapping[str, str] | None = None,
+    root: Path | None = None,
 ) -> Trace:
     """``trace:path=FILE[,slot_ns=…][,start=…][,end=…]``: the delays of a delay file or of an MCAP log, in order.
 
     ``start`` and ``end`` keep delays ``start .. end - 1`` (counted from 0). An MCAP log's delays
-    are read by ``log_delays`` (channels are mathematics and read no logs: the commands pass
-    :func:`aoi_trace.recorders.log_delays.logged_transmissions`); ``params`` (``topic=``,
-    ``stamp=``) name a foreign topic of the log, whose delays are taken in reception order.
+    are read by ``log_delays`` (channels are mathematics and read no logs: build a channel over a
+    log with :func:`aoi_trace.recorders.log_delays.channel_of`); ``params`` (``topic=``,
+    ``stamp=``) name a foreign topic of the log, whose delays are taken in reception order. A
+    relative ``path`` is read from the directory ``root`` when given; the spec keeps it as typed.
     """
-    delays = _delays_of("trace", path, slot_ns, log_delays, params)
+    delays = _delays_of("trace", path, slot_ns, log_delays, params, root)
     if delays.size == 0:
         raise ConfigError(f"trace: {path} holds no delays")
     part = _part(np.asarray(delays, dtype=np.int64), start, end, f"trace: {path}")
@@ -295,6 +322,13 @@ def trace(
     return ch
 
 
+@dataclass(frozen=True, kw_only=True)
+class Empirical(Explicit):
+    """``empirical:``: the empirical pmf of measured delays, with ``sha256`` the digest of the delays it counts."""
+
+    sha256: str = ""
+
+
 def empirical(
     path: str,
     slot_ns: int | None = None,
@@ -303,21 +337,38 @@ def empirical(
     *,
     log_delays: LogDelays | None = None,
     params: Mapping[str, str] | None = None,
-) -> Explicit:
+    root: Path | None = None,
+) -> Empirical:
     """``empirical:path=FILE[,slot_ns=…][,start=…][,end=…]``: the empirical distribution of measured delays.
 
     The delays are taken as i.i.d. draws of their distribution (``trace:`` keeps their order);
     ``start`` and ``end`` keep delays ``start .. end - 1`` of the file, as for ``trace:``. FILE
     may be an MCAP log, read as for ``trace:`` (``topic=``, ``stamp=``: a foreign topic's delays).
     """
-    delays = _part(_delays_of("empirical", path, slot_ns, log_delays, params), start, end, f"empirical: {path}")
+    delays = _part(
+        _delays_of("empirical", path, slot_ns, log_delays, params, root), start, end, f"empirical: {path}"
+    )
     values, counts = np.unique(delays, return_counts=True)
     spec = f"empirical:path={path}{_topic_suffix(params)}" + ("" if slot_ns is None else f",slot_ns={slot_ns}")
     spec += _part_suffix(start, end)
-    ch = Explicit(
+    ch = Empirical(
         values=tuple(int(v) for v in values),
         weights=tuple(float(c) / delays.size for c in counts),
         label="empirical",
+        sha256=delays_sha256(delays),
     )
     object.__setattr__(ch, "spec", spec)
     return ch
+
+
+def channel_sha256(channel: Channel) -> str | None:
+    """The digest of the measured delays a channel was built from (``trace:``, ``empirical:``, ``iid:`` of one).
+
+    None for a channel that reads no delays. It is logged as ``delays_sha256`` beside the channel's
+    spec, so that the delays can be found again (and checked) when the log is read elsewhere.
+    """
+    if isinstance(channel, Trace | Empirical):
+        return channel.sha256
+    if isinstance(channel, Iid):
+        return channel_sha256(channel.base)
+    return None

@@ -1,5 +1,11 @@
 """Read → channel: the delays of a recorded log, as the delay sequence of a ``trace:`` (or ``empirical:``) channel.
 
+The one place where a channel spec that names a log or a bag is resolved: every command and
+analysis builds its channels with :func:`channel_of` and its configurations with
+:func:`run_config` (the core's ``parse_channel`` and ``RunConfig.build`` refuse a log, naming
+these), and the channel of a logged configuration with :func:`logged_channel`, which finds the
+delays from the working directory or beside the log and checks their logged digest.
+
 Two kinds of log:
 
 - a log of this toolkit: the transmission times Y_k of its ``/channel/departure`` topic, in
@@ -12,14 +18,17 @@ Two kinds of log:
 
 from __future__ import annotations
 
+import re
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from aoi_trace.arrays import IntArray
-from aoi_trace.channels import ChannelWarning
+from aoi_trace.channels import Channel, ChannelWarning, Trace, channel_sha256, parse_channel, trace
+from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
 from aoi_trace.recorders.bags.stamps import read_stamps
 from aoi_trace.recorders.mcaplog.reader import open_log
@@ -92,3 +101,66 @@ def topic_delays(path: Path, *, topic: str, stamp: str | None, slot_ns: int) -> 
             stacklevel=2,
         )
     return slotted_delays(t.generation_ns, t.reception_ns, slot_ns)
+
+
+def channel_of(spec: str | Channel, *, root: Path | None = None) -> Channel:
+    """The channel of a ``--channel`` spec, a ``trace:``/``empirical:`` over an MCAP log or bag read here.
+
+    A :class:`Channel` is returned as it is. ``root``: the directory a relative path is read from
+    (the spec keeps the path as typed).
+    """
+    if isinstance(spec, Channel):
+        return spec
+    return parse_channel(spec, log_delays=logged_transmissions, root=root)
+
+
+def log_trace(path: str | Path) -> Trace:
+    """``trace:path=LOG``: the transmission times of a log of this toolkit, in packet order."""
+    return trace(str(path), log_delays=logged_transmissions)
+
+
+def run_config(values: Mapping[str, Any]) -> RunConfig:
+    """:meth:`RunConfig.build` of a config's values, a channel over an MCAP log or bag read here."""
+    return RunConfig.build(dict(values), log_delays=logged_transmissions)
+
+
+def logged_channel(config: Mapping[str, Any], log: str | Path | None = None) -> Channel:
+    """The channel of a logged configuration, its measured delays found again and checked by their digest.
+
+    The logged ``channel`` keeps its path as typed, relative to where the run was made. It is
+    read from the working directory, then (a relative path) from the directory of ``log``, and a
+    file is taken only when its delays have the logged ``delays_sha256`` (a configuration without
+    one, from before the digest, is read from the working directory alone, unchecked). Raises
+    :class:`ConfigError` saying why when none fits.
+    """
+    spec = config["channel"]
+    if not isinstance(spec, str):
+        raise ConfigError(f"the logged channel {spec!r} is not a channel spec")
+    digest = config.get("delays_sha256")
+    if not isinstance(digest, str):
+        return channel_of(spec)
+    typed = re.search(r"(?:^|[:,])path=([^,]*)", spec)
+    roots: list[Path | None] = [None]
+    if log is not None and typed is not None and not Path(typed.group(1)).is_absolute():
+        beside = Path(log).parent
+        if beside.resolve() != Path.cwd().resolve():
+            roots.append(beside)
+    mismatched: list[str] = []
+    errors: list[ConfigError] = []
+    for root in roots:
+        try:
+            channel = channel_of(spec, root=root)
+        except ConfigError as exc:
+            errors.append(exc)
+            continue
+        if channel_sha256(channel) == digest:
+            return channel
+        mismatched.append("the working directory" if root is None else str(root))
+    if mismatched:
+        raise ConfigError(
+            f"the delays of {spec} in {' and in '.join(mismatched)} are not those the log was recorded with "
+            f"(their SHA-256 is not the logged delays_sha256 {digest[:12]}…)"
+        )
+    if len(roots) > 1:
+        raise ConfigError(f"{errors[0]}; nor are they beside the log, in {roots[1]}")
+    raise errors[0]

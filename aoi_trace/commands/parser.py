@@ -17,7 +17,7 @@ from aoi_trace.commands.sweep import DEFAULT_TIMEOUT
 from aoi_trace.config import DEFAULT_MAX_WAIT, RunConfig, load_toml, seed_arg
 from aoi_trace.control import OBJECTIVES
 from aoi_trace.errors import ConfigError
-from aoi_trace.recorders.log_delays import logged_transmissions
+from aoi_trace.recorders.log_delays import run_config
 from aoi_trace.recorders.mcaplog.chunks import ZSTD_LEVEL, parse_compression
 from aoi_trace.recorders.viewer import DEFAULT_MAX_POINTS
 from aoi_trace.recorders.viewer.processes import LOCALHOST
@@ -66,13 +66,13 @@ def add_model_flags(p: argparse.ArgumentParser) -> None:
 
 def model_config(args: argparse.Namespace) -> RunConfig:
     """The RunConfig from ``--config`` and the model flags (flags win); a ``trace:`` log's delays are read
-    through :func:`aoi_trace.recorders.log_delays.logged_transmissions`."""
+    by :func:`aoi_trace.recorders.log_delays.run_config`."""
     values: dict[str, Any] = load_toml(args.config) if args.config else {}
     for key in MODEL_KEYS:
         flag = getattr(args, key)
         if flag is not None:
             values[key] = flag
-    return RunConfig.build(values, log_delays=logged_transmissions)
+    return run_config(values)
 
 
 def _port(text: str) -> int:

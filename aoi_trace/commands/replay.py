@@ -40,12 +40,12 @@ from aoi_trace.analysis.draws import RowQueue, sha256_of, slot_noise
 from aoi_trace.analysis.metrics import logged_weights
 from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.block import Block
-from aoi_trace.channels import Channel, Trace, parse_channel, trace
+from aoi_trace.channels import Channel, Trace
 from aoi_trace.commands.record import check_output, record
 from aoi_trace.config import RunConfig, parse_matrix
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
 from aoi_trace.policies import Policy
-from aoi_trace.recorders.log_delays import logged_transmissions
+from aoi_trace.recorders.log_delays import channel_of, log_trace, logged_channel
 from aoi_trace.recorders.mcaplog.reader import LogReader, open_log
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.simulator import simulate
@@ -308,10 +308,10 @@ def replay_config(
     fresh: Channel | None = None
     why = ""
     if channel is not None:
-        fresh = parse_channel(channel, log_delays=logged_transmissions)
+        fresh = channel_of(channel)
     elif isinstance(config.get("channel"), str):
         try:
-            fresh = parse_channel(config["channel"], log_delays=logged_transmissions)
+            fresh = logged_channel(config, log.path)
         except AoiTraceError as exc:
             why = f"its channel {config['channel']!r} cannot be rebuilt ({exc})"
     else:
@@ -321,7 +321,7 @@ def replay_config(
         if _needs_pmf(policy_text):
             raise ConfigError(f"policy {policy_text!r} needs the channel's pmf, but {where}: {why}; {hint}")
         notes.append(f"{where}: {why}; the replay runs on the log's own transmission times and can draw no more")
-    table_channel = fresh if fresh is not None else trace(where, log_delays=logged_transmissions)
+    table_channel = fresh if fresh is not None else log_trace(where)
     max_wait = max_wait if max_wait is not None else config.get("max_wait")
     lqr = K is None and logged_weights(config).lq is not None
     gain = {"Q": config["Q"], "R": config["R"]} if lqr else {"K": K if K is not None else config["K"]}

@@ -23,7 +23,7 @@ from aoi_trace.analysis.report import analyze_log, flat
 from aoi_trace.commands.record import record
 from aoi_trace.config import DEFAULTS, MATRIX_KEYS, RunConfig, parse_matrix
 from aoi_trace.errors import AoiTraceError, ConfigError
-from aoi_trace.recorders.log_delays import logged_transmissions
+from aoi_trace.recorders.log_delays import run_config
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.recorders.mcaplog.writer import Compression, check_log_time
 
@@ -189,7 +189,7 @@ def load_sweep(path: str | Path) -> Sweep:
     for combo in itertools.product(*(grid[k] for k in axes)):
         values = {**base, **dict(zip(axes, combo, strict=True))}
         try:
-            cfg = RunConfig.build(values, log_delays=logged_transmissions)
+            cfg = run_config(values)
             params = canonical_params(cfg, values)
         except AoiTraceError as exc:
             raise ConfigError(f"grid point {_describe(values, axes)} in {where} is invalid: {exc}") from exc
@@ -274,7 +274,7 @@ def run_point(point: Point, log_dir: str | None = None) -> PointRow:
     error = log = packets = None
     columns: dict[str, Any] = {}
     try:
-        cfg = RunConfig.build(point.values, log_delays=logged_transmissions)
+        cfg = run_config(point.values)
         if log_dir is not None:
             out = Path(log_dir) / point.log_name
             record(cfg, out=out, slots=point.slots, seed=point.seed, force=True)
