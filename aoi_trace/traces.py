@@ -345,9 +345,7 @@ def empirical(
     ``start`` and ``end`` keep delays ``start .. end - 1`` of the file, as for ``trace:``. FILE
     may be an MCAP log, read as for ``trace:`` (``topic=``, ``stamp=``: a foreign topic's delays).
     """
-    delays = _part(
-        _delays_of("empirical", path, slot_ns, log_delays, params, root), start, end, f"empirical: {path}"
-    )
+    delays = _part(_delays_of("empirical", path, slot_ns, log_delays, params, root), start, end, f"empirical: {path}")
     values, counts = np.unique(delays, return_counts=True)
     spec = f"empirical:path={path}{_topic_suffix(params)}" + ("" if slot_ns is None else f",slot_ns={slot_ns}")
     spec += _part_suffix(start, end)

@@ -27,12 +27,13 @@ from mcap.writer import Writer
 from aoi_trace.analysis.compare import compare_readers, paired_ratio_difference
 from aoi_trace.analysis.draws import slot_noise
 from aoi_trace.analysis.metrics import BatchMeans, t_quantile_975
+from aoi_trace.analysis.replay_draws import LogDraws
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.block import Block
 from aoi_trace.channels import ChannelWarning, Trace, parse_channel, read_delays
 from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import log_config, record
-from aoi_trace.commands.replay import LogDraws, replay_log
+from aoi_trace.commands.replay import replay_log
 from aoi_trace.config import RunConfig
 from aoi_trace.recorders.log_delays import logged_transmissions
 from aoi_trace.recorders.mcaplog import schema as sc
