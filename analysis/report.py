@@ -148,12 +148,12 @@ def cost_theory_of(cfg: RunConfig | None, weights: LoggedWeights) -> tuple[float
     return value, None
 
 
-def lq_theory_of(config: dict[str, Any] | None) -> tuple[float | None, str | None]:
+def lq_theory_of(config: dict[str, Any] | None, *, log: str | Path | None = None) -> tuple[float | None, str | None]:
     """(tr(PΣ) + E[f_W(Δ)], why-not) of a logged configuration (the Rerun sink's theory line of the cost)."""
     weights = logged_weights(config)
     if weights.lq is None:
         return None, weights.note
-    cfg, why = logged_run(config, weights)
+    cfg, why = logged_run(config, weights, log=log)
     return cost_theory_of(cfg, weights) if cfg is not None else (None, why)
 
 

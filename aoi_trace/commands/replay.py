@@ -22,6 +22,10 @@ conditioned on what the log knows of it (``Y >= N - S_{K+1}``), and the replay s
 drew. A trace channel continues its sequence instead (packet k takes delay k). Whether any fresh
 draw is needed is known before the run, from the recorded ``Y_k`` and the new wait table alone;
 a log without a usable channel in its configuration then fails before anything is written.
+
+The draw model (:class:`~aoi_trace.analysis.replay_draws.LogDraws`, the pre-pass
+:func:`~aoi_trace.analysis.replay_draws.survey`) is :mod:`aoi_trace.analysis.replay_draws`; this
+module builds the replay's configuration, runs it and writes the new log.
 """
 
 from __future__ import annotations
