@@ -94,17 +94,18 @@ def test_theory_and_policy_of_a_log_or_bag_are_those_of_its_delays(
     source: tuple[str, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
     spec, file = source
-    outputs = []
-    for channel in (spec, f"trace:path={file}"):
-        code, out, err = cli(capsys, "theory", "--A", "0.9", "--channel", channel, "--policy", "optimal", "--json")
-        assert code == 0, err
-        theory = json.loads(out)
-        assert theory.pop("channel") == channel
-        code, out, err = cli(capsys, "policy", "--A", "0.9", "--channel", channel, "--policy", "optimal", "--json")
-        assert code == 0, err
-        outputs.append((theory, json.loads(out)))
-    assert outputs[0] == outputs[1]
-    assert outputs[0][0]["mean_y"] == pytest.approx(float(np.loadtxt(file).mean()), rel=1e-12)
+    for kind in ("trace", "empirical"):
+        outputs = []
+        for channel in (spec.replace("trace:", f"{kind}:", 1), f"{kind}:path={file}"):
+            code, out, err = cli(capsys, "theory", "--A", "0.9", "--channel", channel, "--policy", "optimal", "--json")
+            assert code == 0, err
+            theory = json.loads(out)
+            assert theory.pop("channel") == channel
+            code, out, err = cli(capsys, "policy", "--A", "0.9", "--channel", channel, "--policy", "optimal", "--json")
+            assert code == 0, err
+            outputs.append((theory, json.loads(out)))
+        assert outputs[0] == outputs[1]
+        assert outputs[0][0]["mean_y"] == pytest.approx(float(np.loadtxt(file).mean()), rel=1e-12)
 
 
 def test_record_and_analyze_of_a_log_or_bag_channel(
@@ -144,6 +145,7 @@ def test_replay_with_a_log_or_bag_channel(
     np.testing.assert_array_equal(departures_of(logs[0]), departures_of(logs[1]))
 
 
+@pytest.mark.filterwarnings("ignore::aoi_trace.channels.ChannelWarning")  # the simulator draws a block ahead
 def test_a_sweep_grid_point_over_a_log_or_bag(source: tuple[str, Path], tmp_path: Path) -> None:
     spec, file = source
     toml = tmp_path / "s.toml"
