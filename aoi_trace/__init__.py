@@ -31,7 +31,8 @@ API: dict[str, str] = {
     # a configuration: the keys of --config (RunConfig.build({"channel": ..., "policy": ...}))
     "RunConfig": "aoi_trace.config:RunConfig",
     "load_toml": "aoi_trace.config:load_toml",
-    "parse_channel": "aoi_trace.channels:parse_channel",
+    "run_config": "aoi_trace.recorders.log_delays:run_config",  # RunConfig.build that also reads trace: logs and bags
+    "parse_channel": "aoi_trace.recorders.log_delays:channel_of",  # likewise for one --channel spec
     "Channel": "aoi_trace.laws:Channel",
     "AoiTraceError": "aoi_trace.errors:AoiTraceError",
     # the theory and the policy of a configuration (aoi-trace theory, aoi-trace policy)
@@ -61,6 +62,9 @@ API: dict[str, str] = {
     "TopicStamps": "aoi_trace.recorders.bags.stamps:TopicStamps",
     "age": "aoi_trace.analysis.age:age",
     "Age": "aoi_trace.analysis.age:Age",
+    # a log's own draws, for a counterfactual run (what aoi-trace replay uses)
+    "survey": "aoi_trace.analysis.replay_draws:survey",
+    "LogDraws": "aoi_trace.analysis.replay_draws:LogDraws",
 }
 
 __all__ = ["__version__", *API]
