@@ -6,7 +6,6 @@ The keys are the same everywhere: the CLI flags (``--A``, ``--sigma``, ``--max-w
 
 from __future__ import annotations
 
-import argparse
 import json
 import tomllib
 from dataclasses import dataclass
@@ -15,26 +14,15 @@ from typing import Any
 
 from aoi_trace.channels import Channel, LogDelays, parse_channel
 from aoi_trace.control import Objective, cost_renewal, parse_objective
+from aoi_trace.defaults import DEFAULT_MAX_WAIT as DEFAULT_MAX_WAIT
+from aoi_trace.defaults import DEFAULTS as DEFAULTS
+from aoi_trace.defaults import MATRIX_KEYS as MATRIX_KEYS
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System
 from aoi_trace.policies import Policy, parse_policy
 from aoi_trace.theory import Renewal, renewal
 
-DEFAULT_MAX_WAIT = 200  # the optimum of the paper's hardest case (p = 0.01) waits 90 slots
 MAX_WAIT = 100_000  # the largest M: the renewal tables and the optimum's search grow with it
-DEFAULTS: dict[str, Any] = {
-    "A": 1.0,
-    "B": None,
-    "sigma": 1.0,
-    "K": None,
-    "Q": None,
-    "R": None,
-    "channel": "geometric:p=0.1",
-    "policy": "zero-wait",
-    "max_wait": DEFAULT_MAX_WAIT,
-    "objective": "error",
-}
-MATRIX_KEYS = ("A", "B", "sigma", "K", "Q", "R")
 
 
 def parse_matrix(text: str | float | int | list[Any], name: str) -> Any:
@@ -125,14 +113,3 @@ class RunConfig:
             "max_wait": self.max_wait,
             "objective": self.objective,
         }
-
-
-def seed_arg(text: str) -> int:
-    """The ``--seed`` flags' type: an integer >= 0 (numpy's SeedSequence takes no negative seed)."""
-    try:
-        seed = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if seed < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {seed}")
-    return seed

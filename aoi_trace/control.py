@@ -10,16 +10,14 @@ constant; the cost-optimal policy is Dinkelbach's iteration on those tables.
 from __future__ import annotations
 
 import math
-from typing import Literal, get_args
 
 from aoi_trace.arrays import IntArray
 from aoi_trace.channels import Channel
+from aoi_trace.defaults import OBJECTIVES as OBJECTIVES
+from aoi_trace.defaults import Objective as Objective
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System
 from aoi_trace.theory import Renewal, ef_delta, renewal
-
-Objective = Literal["error", "control"]
-OBJECTIVES: tuple[Objective, ...] = get_args(Objective)
 
 
 def parse_objective(text: object) -> Objective:

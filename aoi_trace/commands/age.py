@@ -343,13 +343,14 @@ def view(
     grpc_port: int = 0,
     web_port: int = 0,
     force: bool = False,
+    validate_crc: bool = True,
 ) -> AgeView:
     """``aoi-trace view LOG.mcap --age``: each stamped topic's AoI saw-tooth in Rerun, the figures beside it."""
     target = target_of(
         file, save=save, spawn=spawn, serve=serve, connect=connect, bind=bind, grpc_port=grpc_port,
         web_port=web_port, force=force,
     )  # fmt: skip
-    res = run([file], topics=topics, stamp=stamp)
+    res = run([file], topics=topics, stamp=stamp, validate_crc=validate_crc)
     shown = [t for t in res.topics if t.age is not None]
     if not shown:
         reasons = "; ".join(f"{t.topic}: {t.reason}" for t in res.topics) or "it has no topics"

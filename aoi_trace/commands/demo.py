@@ -11,6 +11,7 @@ from typing import Any
 from aoi_trace.analysis import figures
 from aoi_trace.analysis.paper import Table1Row, format_table1
 from aoi_trace.analysis.report import AnalyzeResult, analyze_log
+from aoi_trace.commands.args.demo import RUNS, SLOTS, TABLE_SLOTS
 from aoi_trace.commands.progress import say as progress_line
 from aoi_trace.commands.record import record
 from aoi_trace.commands.table import table_rows
@@ -49,7 +50,7 @@ class DemoResult:
 
 
 def run(
-    *, runs: str | Path = "runs", slots: int = 1_000_000, table_slots: int = 500_000, say: Callable[[str], None]
+    *, runs: str | Path = RUNS, slots: int = SLOTS, table_slots: int = TABLE_SLOTS, say: Callable[[str], None]
 ) -> DemoResult:
     """``aoi-trace demo``: each step's text goes to ``say`` as soon as it is done (the demo takes minutes)."""
     out_dir = Path(runs)

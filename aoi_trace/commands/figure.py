@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from aoi_trace.analysis import figures
+from aoi_trace.commands.args.figure import SEED, SLOTS, WAITS_A
 from aoi_trace.errors import ConfigError
 
 FigureKind = Literal["waits", "error-vs-p", "sweep"]
@@ -51,8 +52,8 @@ def run(
     kind: FigureKind,
     *,
     output: str | Path,
-    slots: int = 200_000,
-    seed: int = 1,
+    slots: int = SLOTS,
+    seed: int = SEED,
     results: str | Path | None = None,
     x: str | None = None,
     y: str | None = None,
@@ -60,7 +61,7 @@ def run(
     theory: bool = True,
     say: Callable[[str], None] = _quiet,
     channel: str | None = None,
-    A: float = 1.0,
+    A: float = WAITS_A,
 ) -> FigureResult:
     """``aoi-trace figure KIND``: ``slots`` and ``seed`` for error-vs-p's simulated points; ``results``,
     ``x``, ``y``, ``hue`` and ``theory`` for a sweep's; ``say`` gets a line before each simulated point;

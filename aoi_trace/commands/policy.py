@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from aoi_trace.commands.args.policy import COUNT
 from aoi_trace.config import RunConfig
 from aoi_trace.control import lq_cost
 from aoi_trace.policies import table_spec
@@ -46,7 +47,7 @@ class PolicyResult:
         return "\n".join(lines)
 
 
-def run(cfg: RunConfig, *, count: int = 50) -> PolicyResult:
+def run(cfg: RunConfig, *, count: int = COUNT) -> PolicyResult:
     """``aoi-trace policy``: ``count`` rows of the wait table."""
     cost = None
     if cfg.cost_terms is not None:  # --objective control

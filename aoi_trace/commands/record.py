@@ -17,6 +17,7 @@ from typing import Any
 
 from aoi_trace import __version__
 from aoi_trace.block import Block
+from aoi_trace.commands.args.record import COMPRESSION, SEED, SLOTS
 from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.commands.progress import wanted
 from aoi_trace.commands.signals import stop_on_signals
@@ -174,10 +175,10 @@ def run(
     cfg: RunConfig,
     *,
     output: str | Path,
-    slots: int = 1_000_000,
-    seed: int = 0,
+    slots: int = SLOTS,
+    seed: int = SEED,
     slot_ns: int = DEFAULT_SLOT_NS,
-    compression: str = "zstd",  # zstd, zstd:LEVEL, lz4 or none
+    compression: str = COMPRESSION,  # zstd, zstd:LEVEL, lz4 or none
     no_noise: bool = False,
     force: bool = False,
     quiet: bool = False,

@@ -352,6 +352,7 @@ def replay_log(
     force: bool = False,
     progress: bool = False,
     objective: str | None = None,
+    validate_crc: bool = True,
 ) -> ReplayResult:
     """Replay a recorded log under another policy and/or gain, and record the result.
 
@@ -377,6 +378,8 @@ def replay_log(
         the log's (``error`` if it names none).
     force, progress :
         As for ``record``.
+    validate_crc : bool
+        Check each chunk's CRC (False reads a damaged log's chunks as they are).
     """
 
     source, out = Path(source), Path(out)
@@ -386,7 +389,7 @@ def replay_log(
             raise ConfigError(f"the output {out} is the log being replayed; write the replay to another file")
     except OSError:
         pass
-    with open_log(source) as log:
+    with open_log(source, validate_crc=validate_crc) as log:
         notes = list(log.warnings)
         cfg, fresh, more = replay_config(
             log, policy=policy, K=K, max_wait=max_wait, channel=channel, objective=objective
@@ -490,6 +493,7 @@ def run(
     force: bool = False,
     progress: bool = False,
     objective: str | None = None,
+    validate_crc: bool = True,
 ) -> ReplayResult:
     """``aoi-trace replay``: :func:`replay_log` with ``--K`` parsed, the Python warnings it raised
     among the result's warnings, and ``seconds`` the whole command's."""
@@ -507,6 +511,7 @@ def run(
             force=force,
             progress=progress,
             objective=objective,
+            validate_crc=validate_crc,
         )
     notes = res.warnings + [str(w.message) for w in caught]
     return replace(res, warnings=notes, seconds=time.perf_counter() - t0)

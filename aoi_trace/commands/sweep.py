@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from aoi_trace.commands.args.sweep import DEFAULT_TIMEOUT
 from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.commands.signals import sigterm_as_interrupt
 from aoi_trace.commands.sweep_grid import (
@@ -57,7 +58,6 @@ from aoi_trace.commands.sweep_grid import (
 from aoi_trace.config import DEFAULTS, MATRIX_KEYS
 from aoi_trace.errors import ClusterError, ConfigError, RecordError
 
-DEFAULT_TIMEOUT = 10.0  # seconds to reach a scheduler (and to see its first worker)
 FLUSH_SECONDS = 1.0  # rewrite the Parquet file at most this often while results arrive, and
 FLUSH_SHARE = 20  # ... no sooner than this many times the last rewrite's duration after it: each rewrite
 # holds every row so far, so a fixed row count or period would make a long sweep's rewrites quadratic

@@ -10,6 +10,7 @@ from typing import Any
 
 from aoi_trace.analysis.paper import TABLE1_SLOTS, ErrorOf, Table1Row, format_table1, table1
 from aoi_trace.analysis.report import Interval, analyze_log
+from aoi_trace.commands.args.table import SEED, SLOTS
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
@@ -57,7 +58,7 @@ def table_rows(slots: int, seed: int, say: Say = _quiet) -> list[Table1Row]:
         return table1(recorded_error(Path(tmp), slots=slots, seed=seed, say=say))
 
 
-def run(*, slots: int = TABLE1_SLOTS, seed: int = 1, say: Say = _quiet) -> TableResult:
+def run(*, slots: int = SLOTS, seed: int = SEED, say: Say = _quiet) -> TableResult:
     """``aoi-trace table``; ``say`` gets a line before each simulated cell."""
     if slots < 1000:
         raise ConfigError(f"--slots must be >= 1000, got {slots}")

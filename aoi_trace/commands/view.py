@@ -477,6 +477,7 @@ def run(
     web_port: int = 0,
     force: bool = False,
     progress: bool = False,
+    validate_crc: bool = True,
 ) -> ViewResult:
     """``aoi-trace view``: stream ``file`` to one target (none given: see :func:`default_target`).
 
@@ -488,7 +489,7 @@ def run(
         web_port=web_port, force=force,
     )  # fmt: skip
     points = DEFAULT_MAX_POINTS if max_points is None else max_points
-    result, _ = view_log(file, target, slots=window, max_points=points, progress=progress)
+    result, _ = view_log(file, target, slots=window, max_points=points, progress=progress, validate_crc=validate_crc)
     return replace(result, bind=target.bind, named=save is not None)
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Literal, cast, get_args
 
 import lz4.frame
 import numpy as np
@@ -23,51 +22,18 @@ import zstandard
 from mcap.opcode import Opcode
 from numpy.typing import NDArray
 
-from aoi_trace.errors import ConfigError, LogError
+from aoi_trace.errors import LogError
 
+from .compression import COMPRESSIONS, ZSTD_LEVEL, ZSTD_LEVELS, Compression, parse_compression
 from .records import MESSAGE_HEADER, MESSAGE_HEADER_SIZE, MESSAGE_MIN_BODY, RECORD_HEADER_SIZE, record_view
 from .walk import ChunkInfo, LogFile, Scan, crc32, walk_records
 
-Compression = Literal["zstd", "lz4", "none"]
-COMPRESSIONS: tuple[str, ...] = get_args(Compression)
 #: The Chunk record's compression field for each choice ("" is uncompressed).
 CHUNK_COMPRESSION_NAME: dict[str, str] = {"zstd": "zstd", "lz4": "lz4", "none": ""}
-# The recorder's default zstd level. Level 1 compresses the recorder's chunks 1.9-2.3x faster than
-# zstandard's default of 3 (the level mcap's Writer uses) for chunks 0.3 % larger (d = 1 and d = 4,
-# benchmarks/bench_record.py); level -1 was 2.3-3.1x faster but 4 % larger. ``zstd:LEVEL`` chooses.
-ZSTD_LEVEL = 1
-ZSTD_LEVELS = range(-(1 << 17), zstandard.MAX_COMPRESSION_LEVEL + 1)  # zstd's own range (0 means 3)
 
 _LOOSE_BATCH = 1 << 16  # messages outside chunks per records buffer
 
 _local = threading.local()
-
-
-def parse_compression(spec: str) -> tuple[Compression, int]:
-    """``zstd``, ``zstd:LEVEL``, ``lz4`` or ``none`` as (compression, zstd level).
-
-    The level is :data:`ZSTD_LEVEL` unless given; it means nothing but for zstd.
-
-    Raises
-    ------
-    ConfigError
-        Anything else, in one sentence.
-    """
-    name, sep, level_text = str(spec).partition(":")
-    if name not in COMPRESSIONS or (sep and name != "zstd"):
-        raise ConfigError(f"compression must be zstd, zstd:LEVEL, lz4 or none, got {spec!r}")
-    if not sep:
-        return cast(Compression, name), ZSTD_LEVEL
-    try:
-        level = int(level_text, 10)
-    except ValueError:
-        level = None
-    if level is None or level not in ZSTD_LEVELS:
-        raise ConfigError(
-            f"zstd:LEVEL takes an integer level from {ZSTD_LEVELS[0]} (fastest) to {ZSTD_LEVELS[-1]} "
-            f"(smallest), got {level_text!r}"
-        )
-    return "zstd", level
 
 
 def _zstd_compressor(level: int) -> zstandard.ZstdCompressor:

@@ -16,6 +16,8 @@ import numpy as np
 from google.protobuf import descriptor_pb2
 from numpy.typing import NDArray
 
+from aoi_trace.defaults import DEFAULT_SLOT_NS
+
 PACKAGE = "aoi_trace"
 SCHEMA_ENCODING = "protobuf"
 MESSAGE_ENCODING = "protobuf"
@@ -42,7 +44,6 @@ EVENT_TOPICS: tuple[str, ...] = (TOPIC_SAMPLE, TOPIC_DEPARTURE)
 CONFIG_METADATA_NAME = "aoi_trace.config"
 #: The name of the Metadata record ``aoi-trace recover`` adds: what it kept and dropped, from which file.
 RECOVERY_METADATA_NAME = "aoi_trace.recovery"
-DEFAULT_SLOT_NS = 1_000_000  # 1 ms slots, unless the configuration says otherwise
 
 
 @dataclass(frozen=True)

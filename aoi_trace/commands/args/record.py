@@ -1,0 +1,105 @@
+"""``aoi-trace record``: its flags and its run (:mod:`aoi_trace.commands.record`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from aoi_trace.commands.args.common import (
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    Load,
+    Subparsers,
+    add_force,
+    add_model_flags,
+    add_output_format,
+    add_quiet,
+    count,
+    print_json,
+    seed,
+)
+from aoi_trace.defaults import DEFAULT_SLOT_NS
+from aoi_trace.errors import ConfigError
+from aoi_trace.recorders.mcaplog.compression import ZSTD_LEVEL, parse_compression
+
+SLOTS = 1_000_000
+SEED = 0
+COMPRESSION = "zstd"
+
+
+def compression(text: str) -> str:
+    """The ``--compression`` type: zstd, zstd:LEVEL, lz4 or none (checked here, parsed by the writer)."""
+    try:
+        parse_compression(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def add(sub: Subparsers) -> None:
+    p = sub.add_parser(
+        "record",
+        help="simulate the loop and record every slot to an MCAP log",
+        description="Simulate the closed loop (plant, sampler, channel, estimator, controller) and record "
+        "every slot to MCAP: /plant/state, /estimator/estimate, /sampler/sample, /channel/departure and "
+        "/plant/noise, protobuf-encoded, with the configuration as the aoi_trace.config metadata. The file "
+        "is written as FILE.partial and renamed when complete; Ctrl-C or SIGTERM stops early with a valid "
+        "log of the slots done. The same seed and flags give a byte-identical file.",
+    )
+    add_model_flags(p)
+    p.add_argument("-o", "--output", required=True, metavar="FILE.mcap", help="the log to write")
+    p.add_argument("--slots", type=count(0), default=SLOTS, help=f"number of slots to simulate (default {SLOTS})")
+    p.add_argument("--seed", type=seed, default=SEED, help=f"random seed (default {SEED})")
+    p.add_argument(
+        "--slot-ns",
+        type=int,
+        default=DEFAULT_SLOT_NS,
+        help=f"slot length in ns: log_time = slot × NS (default {DEFAULT_SLOT_NS / 1e6:g} ms)",
+    )
+    p.add_argument(
+        "--compression",
+        type=compression,
+        default=COMPRESSION,
+        metavar="{zstd,zstd:LEVEL,lz4,none}",
+        help=f"chunk compression (default {COMPRESSION}, at level {ZSTD_LEVEL}; zstd:3 is zstandard's default level)",
+    )
+    p.add_argument("--no-noise", action="store_true", help="do not record /plant/noise")
+    add_force(p)
+    add_quiet(p)
+    add_output_format(p, "print the summary as one JSON object")
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="stream the run live to Rerun: the native viewer where a display exists, else the web viewer on "
+        "127.0.0.1 (the URL is printed; it serves until Ctrl-C after the run)",
+    )
+
+
+def invoke(args: argparse.Namespace, load: Load) -> int:
+    record = load("record")
+    res = record.run(
+        load("model_config").model_config(args),
+        output=args.output,
+        slots=args.slots,
+        seed=args.seed,
+        slot_ns=args.slot_ns,
+        compression=args.compression,
+        no_noise=args.no_noise,
+        force=args.force,
+        quiet=args.quiet,
+        view=args.view,
+        on_url=lambda url: print(f"open {url}", flush=True),
+    )
+    if args.json:
+        print_json(res.to_json())
+    elif not args.quiet:
+        print(res.text())
+    record.serve(res)
+    if res.interrupted:
+        print(
+            f"aoi-trace: {res.interrupted}: stopped after {res.slots:,} of {res.slots_requested:,} slots; "
+            f"{res.path} is a complete log of those",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    return EXIT_OK
