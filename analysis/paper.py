@@ -21,7 +21,6 @@ PAPER_TABLE1: dict[float, tuple[float, float]] = {
     0.4: (4.0, 4.0),
     0.8: (1.5, 1.5),
 }
-TABLE1_SLOTS = 2_000_000
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from aoi_trace.analysis.paper import TABLE1_SLOTS, ErrorOf, Table1Row, format_table1, table1
+from aoi_trace.analysis.paper import ErrorOf, Table1Row, format_table1, table1
 from aoi_trace.analysis.report import Interval, analyze_log
 from aoi_trace.commands.args.table import SEED, SLOTS
 from aoi_trace.commands.record import record
@@ -22,7 +22,7 @@ def _quiet(_message: str) -> None:
     pass
 
 
-def recorded_error(tmp: Path, *, slots: int = TABLE1_SLOTS, seed: int = 1, say: Say = _quiet) -> ErrorOf:
+def recorded_error(tmp: Path, *, slots: int = SLOTS, seed: int = SEED, say: Say = _quiet) -> ErrorOf:
     """Table 1's simulated cells: record each run to an MCAP log in ``tmp``, analyze the file, delete it."""
 
     def error_of(cfg: RunConfig, label: str) -> Interval:
