@@ -93,8 +93,8 @@ def add_quiet(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
 
 
-def add_no_crc(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--no-crc", action="store_true", help="skip the chunk CRC checks")
+def add_no_crc(p: argparse.ArgumentParser, help: str = "skip the chunk CRC checks") -> None:
+    p.add_argument("--no-crc", action="store_true", help=help)
 
 
 _COUNT = r"[0-9]+(_[0-9]+)*([eE]\+?[0-9]{1,2})?"  # 1000000, 1_000_000, 1e6

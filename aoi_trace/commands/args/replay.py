@@ -12,6 +12,7 @@ from aoi_trace.commands.args.common import (
     Load,
     Subparsers,
     add_force,
+    add_no_crc,
     add_output_format,
     add_quiet,
     print_json,
@@ -53,11 +54,7 @@ def add(sub: Subparsers) -> None:
     add_force(p)
     add_quiet(p)
     add_output_format(p, "print the summary as one JSON object")
-    p.add_argument(
-        "--no-crc",
-        action="store_true",
-        help="skip the chunk CRC checks: replay what a damaged log holds, with a warning",
-    )
+    add_no_crc(p, "skip the chunk CRC checks: replay what a damaged log holds, with a warning")
 
 
 def invoke(args: argparse.Namespace, load: Load) -> int:

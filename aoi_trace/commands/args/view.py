@@ -12,6 +12,7 @@ from aoi_trace.commands.args.common import (
     Load,
     Subparsers,
     add_force,
+    add_no_crc,
     add_output_format,
     port,
     print_json,
@@ -79,11 +80,7 @@ def add(sub: Subparsers) -> None:
     p.add_argument("--web-port", type=port, default=0, metavar="PORT", help="with --serve: web port (default: free)")
     add_force(p, "overwrite an existing .rrd")
     add_output_format(p, "print what was sent as one JSON object")
-    p.add_argument(
-        "--no-crc",
-        action="store_true",
-        help="skip the chunk CRC checks: show what a damaged log holds, with a warning",
-    )
+    add_no_crc(p, "skip the chunk CRC checks: show what a damaged log holds, with a warning")
     p.add_argument(
         "--age",
         action="store_true",
