@@ -64,7 +64,9 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
     kind = args.figure
     if kind == "waits":
         if args.A is not None and args.channel is None:
-            raise ConfigError("figure waits --A sets the A of --channel's figure; give --channel SPEC with it")
+            raise ConfigError(
+                "figure waits --A applies only with --channel (the paper's Fig. 2 is for A = 1); give --channel SPEC"
+            )
         A = WAITS_A if args.A is None else args.A
         res = figure.run(kind, output=args.output, channel=args.channel, A=A)
     elif kind == "error-vs-p":
