@@ -194,7 +194,7 @@ def test_d1_both_objectives_give_the_same_policy(A: float, channel: str, Q: floa
 
 
 def test_objective_error_is_todays_theory_unchanged() -> None:
-    """--objective error: the same tables and waits as without it (and README's printed optimum)."""
+    """--objective error: the same tables and waits as without it, and the optimum's E[f(Δ)] to ten digits."""
     values = {"A": 0.9, "channel": "geometric:p=0.2", "policy": "optimal"}
     plain, error = RunConfig.build(values), RunConfig.build({**values, "objective": "error"})
     np.testing.assert_array_equal(plain.policy.waits, error.policy.waits)

@@ -3,7 +3,6 @@ derivation (closed forms, tables, a second method), never against what the code 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import re
@@ -25,7 +24,6 @@ from aoi_trace.analysis.figures import error_vs_p_point
 from aoi_trace.analysis.metrics import BatchMeans, LogMetrics, t_quantile_975
 from aoi_trace.analysis.paper import PAPER_TABLE1
 from aoi_trace.analysis.report import analyze_log
-from aoi_trace.block import Block
 from aoi_trace.commands import demo
 from aoi_trace.commands.cli import main
 from aoi_trace.commands.parser import build_parser
@@ -156,7 +154,7 @@ def test_meas_floors_and_threshold_ceils_the_same_beta() -> None:
 
 
 def test_paper_meas_column_is_floored_meas_up_to_simulation_noise() -> None:
-    """What the paper's MEAS column is (README, Table 1): floored MEAS, estimated by simulation.
+    """What the paper's MEAS column is (docs/theory.md §MEAS, Table 1): floored MEAS, estimated by simulation.
 
     - p >= 0.2 reproduce the floored waits exactly (to the printed digits), and neither the ceiling nor
       continuous waits do (p = 0.4: 3.931 against the paper's 4; p = 0.2: the ceiling gives 8.728);
@@ -176,14 +174,6 @@ def test_paper_meas_column_is_floored_meas_up_to_simulation_noise() -> None:
     assert round(meas_e_delta(0.2, "ceil"), 2) != 8.70
     for p in (0.01, 0.05):
         assert PAPER_TABLE1[p][1] < meas_e_delta(p, "continuous")
-
-
-def test_readme_table1_paragraph_quotes_the_derived_values() -> None:
-    """The README's explanation of Table 1 quotes the closed-form values, not numbers copied from output."""
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    for p in (0.01, 0.4):
-        assert f"{meas_e_delta(p, 'continuous'):.4f}" in readme
-    assert f"{meas_e_delta(0.2, 'ceil'):.4f}" in readme
 
 
 # --------------------------------------------------------------------------- 2. a run whose error diverges
@@ -451,21 +441,3 @@ def test_estimate_and_control_are_exactly_zero_until_a_sample_after_slot_0_arriv
     assert np.any(block.x_hat[informed] != 0.0)
     # the state is untouched: x is the plant driven by the noise alone until then, and X̂ = X - e after
     np.testing.assert_allclose(block.x[1], block.w[0], rtol=0, atol=0)
-
-
-def test_readme_lists_the_block_fields_as_they_are() -> None:
-    readme = (ROOT / "README.md").read_text()
-    listed = re.search(r"the simulator's Block: ([a-z_, ]+)", readme)
-    assert listed is not None
-    assert [f.strip() for f in listed.group(1).split(",")] == [f.name for f in dataclasses.fields(Block)]
-
-
-def test_readme_info_example_is_the_log_the_record_example_wrote() -> None:
-    readme = (ROOT / "README.md").read_text()
-    rec = re.search(
-        r"\$ aoi-trace record .*--slots (\d+) .*-o run\.mcap\nrecorded ([\d,]+) slots, ([\d,]+) packets", readme
-    )
-    info = re.search(r"\$ aoi-trace info run\.mcap\n.*\n  slots +([\d,]+) .*\n  packets +([\d,]+) departures", readme)
-    assert rec and info
-    assert int(rec.group(1)) == int(rec.group(2).replace(",", "")) == int(info.group(1).replace(",", ""))
-    assert rec.group(3) == info.group(2)
