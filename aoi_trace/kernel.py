@@ -13,11 +13,11 @@ block) and the drive ``w_prev[m] = W[m-1]``:
 
 Compiled once per installation (numba's file cache, ``cache=True``); numba is imported only when
 a block is first simulated, so the commands that never simulate do not pay for it. Loading it
-and the cached loop still costs a process 0.3-0.6 s (numba's typing and lowering registries), more
-than a short run takes: so the first blocks of a process, up to ``INTERPRET_WORK`` (about 0.1 s
-of interpreted loop), run :func:`slot_loop` uncompiled. The results are the same to the bit: the
-same IEEE operations in the same order (no fast-math, so no reassociation or fused multiply-add),
-which ``tests/test_startup.py`` checks.
+and the cached loop still costs a process more than a short run takes (numba's typing and
+lowering registries; docs/performance.md): so the first blocks of a process, up to
+``INTERPRET_WORK`` work units of interpreted loop, run :func:`slot_loop` uncompiled. The results
+are the same to the bit: the same IEEE operations in the same order (no fast-math, so no
+reassociation or fused multiply-add), which ``tests/test_startup.py`` checks.
 """
 
 from __future__ import annotations
@@ -106,8 +106,8 @@ def slot_loop(
     return x[1:], x_hat, u, aoi, z[n].copy(), e[n].copy()
 
 
-# Work units of one slot of the interpreted loop: about 0.4 µs each here (4 µs a slot at d = 1,
-# 36 µs at d = q = 4). A process interprets blocks until it has done this much, about 0.1 s.
+# Work units of one slot of the interpreted loop (their cost: docs/performance.md §Start-up and imports).
+# A process interprets blocks until it has done this much, less than loading numba would cost.
 INTERPRET_WORK = 250_000
 _interpreted_work = 0
 
@@ -131,7 +131,7 @@ _Result = tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatA
 
 @functools.cache
 def _compiled() -> Callable[..., _Result]:
-    import numba  # imported here: 0.3-0.6 s, paid only by a process that simulates past INTERPRET_WORK
+    import numba  # imported here: slow to load, paid only by a process that simulates past INTERPRET_WORK
 
     try:
         return numba.njit(cache=True, nogil=True, boundscheck=False)(slot_loop)

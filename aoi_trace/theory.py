@@ -228,7 +228,7 @@ def renewal_terms(law: PairLaw, f_scaled: FloatArray, *, growth: float, max_wait
 #: Multiply-adds up to which H is a direct correlation; past it (long supports near the
 #: finiteness boundary, where the direct sum takes minutes) an FFT one, O(n log n). Both are
 #: accurate to about 1e-12 relative on these positive tables (tests/test_robustness.py).
-_DIRECT_CORRELATION_MAX = 1 << 28  # about 0.2 s here; scipy.signal alone costs 0.8 s to import
+_DIRECT_CORRELATION_MAX = 1 << 28  # less than importing scipy.signal costs (docs/performance.md)
 
 
 def _correlate_valid(a: FloatArray, v: FloatArray) -> FloatArray:

@@ -3,11 +3,11 @@
 record and analyze allocate and free about a mebibyte per chunk, hundreds of times a second, on
 several threads. glibc's malloc hands freed memory at the top of a heap back to the OS once more
 than a few MiB are free (its trim threshold follows the mmap threshold, 128 KiB to 32 MiB), so the
-next chunk's buffers fault their pages in again. A page fault is not free: on the shared virtual
-machines of CI, touching fresh memory ran at 244 MB/s against 8 GB/s for memory already touched,
-and a 4·10⁶-slot record took 20,000-34,000 faults and 1.2-1.6 s of system time; with
-:func:`keep_freed_memory` it takes a few hundred faults and 0.6 s (``benchmarks/bench_record.py``
-and ``benchmarks/bench_analyze.py`` apply it as the command line does).
+next chunk's buffers fault their pages in again. A page fault is not free: touching fresh memory
+is much slower than touching memory already touched, and a long record takes tens of thousands of
+faults; with :func:`keep_freed_memory` it takes a few hundred (the figures: docs/performance.md
+§Memory; ``benchmarks/bench_record.py`` and ``benchmarks/bench_analyze.py`` apply it as the
+command line does).
 
 Freed memory stays with the process up to :data:`TRIM_THRESHOLD_BYTES` (64 MiB) per heap, which
 keeps the peak memory of a 10⁸-slot record or analyze flat (their buffers are a few chunks and a

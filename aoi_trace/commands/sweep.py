@@ -222,7 +222,7 @@ class SweepResult:
 
 def _import_distributed() -> Any:
     try:
-        # imported here: distributed takes about 3 s and pyarrow 1 s, and are the optional extra
+        # imported here: distributed and pyarrow are slow to import (docs/performance.md), and are the optional extra
         import distributed
         import pyarrow  # noqa: F401  (Parquet)
     except ImportError as exc:
@@ -309,7 +309,7 @@ def dask_client(
         n = workers or available_cores()
         # Dask starts worker processes with MALLOC_TRIM_THRESHOLD_ set, which turns off glibc's
         # dynamic mmap threshold: every large numpy temporary is then mapped and unmapped afresh,
-        # which makes a task here about 1.5x slower. The thread limits stay.
+        # which makes a task slower (docs/performance.md §Memory). The thread limits stay.
         environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
         environ.pop("MALLOC_TRIM_THRESHOLD_", None)
         with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
