@@ -8,11 +8,10 @@ alignment), the default stamp, and the per-message decoder the fast path falls b
 
 Why rosbags (and not Foxglove's mcap-ros2-support)
 --------------------------------------------------
-Measured on one 2-core machine, 2·10⁵ messages of a custom type (``std_msgs/Header header``,
-``float64 value``), decoding each payload and reading its ``header.stamp``: rosbags 0.11.9
-(``Typestore.deserialize_cdr``) 284 k messages/s, mcap-ros2-support 0.6.0 (its ``DecoderFactory``)
-174 k messages/s, rosbags 1.6× faster; again in ``benchmarks/bench_age.py --libraries``, on a
-loaded machine, 104 k against 54 k messages/s, 1.9×. rosbags also parses ``ros2idl`` schemas
+Decoding each payload of a custom type and reading its ``header.stamp``, rosbags
+(``Typestore.deserialize_cdr``) was faster than mcap-ros2-support (its ``DecoderFactory``): the
+figures are in docs/performance.md, and ``benchmarks/bench_age.py --libraries`` measures them
+again. rosbags also parses ``ros2idl`` schemas
 (which rosbag2 writes for IDL-defined types; mcap-ros2-support reads only ``ros2msg``) and ROS 1
 messages, ships its own typed rosbag2 writer (which the tests use), and type-checks under mypy
 --strict.
@@ -183,7 +182,7 @@ class RosTypes:
 
 
 def _typestore(types: Typesdict) -> Typestore:
-    # rosbags' type system takes 0.15 s to import; only ROS bags need it
+    # rosbags' type system is slow to import (docs/performance.md); only ROS bags need it
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.EMPTY)
@@ -213,7 +212,7 @@ def _normalize(name: str) -> str:
 
 def ros_types(name: str, encoding: str, text: str, where: str) -> RosTypes:
     """Parse a ``ros2msg``, ``ros2idl`` or ``ros1msg`` schema (and what it depends on); LogError if it does not."""
-    # rosbags' type system takes 0.15 s to import; only ROS bags need it
+    # rosbags' type system is slow to import (docs/performance.md); only ROS bags need it
     from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
     typename = _normalize(name)

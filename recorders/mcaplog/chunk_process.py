@@ -3,9 +3,9 @@
 The reader's own work on a chunk (gathering its messages, the caller's metrics) is numpy on
 arrays of a few thousand values: it holds the GIL most of the time, so a decompressing *thread*
 beside it gained nothing here (every hand-over of the GIL between two threads waits for the other
-virtual CPU; measured: a 4·10⁶-slot analyze as fast with threads as serially, 2.2-2.4 s). A
-forked child has no GIL to share: it decompresses chunk k+1 .. k+4 into a ring of shared memory
-while the reader decodes chunk k (1.6-2.1 s for the same analyze). :func:`loaded_chunks` falls
+virtual CPU; measured: an analyze as fast with threads as serially). A forked child has no GIL
+to share: it decompresses chunk k+1 .. k+4 into a ring of shared memory while the reader decodes
+chunk k (faster: docs/performance.md §The MCAP log). :func:`loaded_chunks` falls
 back to reading in this process where a fork is not safe or not worth it.
 
 Protocol: the child takes a free ring slot (one byte on the *free* pipe), loads the chunk as the
@@ -33,8 +33,8 @@ from aoi_trace.errors import LogError
 from .chunks import load_chunk
 from .walk import ChunkInfo, LogFile
 
-#: Logs with fewer bytes of records than this are read in this process: a fork and the copies on
-#: write after it cost 10-45 ms here (more in a larger process), the child saves about 1.4 ms per MB.
+#: Logs with fewer bytes of records than this are read in this process: below it, a fork and the copies
+#: on write after it cost more than the child saves (docs/performance.md §The MCAP log).
 MIN_RECORDS_BYTES = 64 << 20
 #: Ring slots: chunks decompressed ahead of the reader.
 RING_SLOTS = 4

@@ -32,9 +32,10 @@ Compression = Literal["zstd", "lz4", "none"]
 COMPRESSIONS: tuple[str, ...] = get_args(Compression)
 #: The Chunk record's compression field for each choice ("" is uncompressed).
 CHUNK_COMPRESSION_NAME: dict[str, str] = {"zstd": "zstd", "lz4": "lz4", "none": ""}
-# The recorder's default zstd level. Level 1 compresses the recorder's chunks 1.9-2.3x faster than
-# zstandard's default of 3 (the level mcap's Writer uses) for chunks 0.3 % larger (d = 1 and d = 4,
-# benchmarks/bench_record.py); level -1 was 2.3-3.1x faster but 4 % larger. ``zstd:LEVEL`` chooses.
+# The recorder's default zstd level. Level 1 compresses the recorder's chunks faster than zstandard's
+# default of 3 (the level mcap's Writer uses) for chunks 0.3 % larger (d = 1 and d = 4,
+# benchmarks/bench_record.py); level -1 was faster still but 4 % larger (docs/performance.md).
+# ``zstd:LEVEL`` chooses.
 ZSTD_LEVEL = 1
 ZSTD_LEVELS = range(-(1 << 17), zstandard.MAX_COMPRESSION_LEVEL + 1)  # zstd's own range (0 means 3)
 

@@ -155,8 +155,8 @@ def _protobuf_decoder(schema: Schema, topic: str) -> Decoder:
     try:
         decode = DecoderFactory().decoder_for(sc.MESSAGE_ENCODING, named)
         assert decode is not None  # a protobuf channel with a protobuf schema, checked by the caller
-        # The factory's class, parsed by its FromString: 1.5x faster than the factory's decoder
-        # (which makes an empty message and then parses into it), 6.7 against 10.1 ms per 5,830 messages.
+        # The factory's class, parsed by its FromString: faster than the factory's decoder (which makes
+        # an empty message and then parses into it; docs/performance.md §The MCAP log).
         cls = type(decode(b""))
         desc = cls.DESCRIPTOR
     except DecodeError:

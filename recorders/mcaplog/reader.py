@@ -502,7 +502,7 @@ class LogReader:
             pandas is not installed, or the log cannot be read.
         """
         try:
-            import pandas as pd  # heavy (0.5 to 0.8 s to import), and only to_pandas needs it
+            import pandas as pd  # heavy to import (docs/performance.md), and only to_pandas needs it
         except ImportError:
             raise LogError("to_pandas needs pandas (pip install pandas)") from None
         blocks = list(self.blocks())

@@ -5,18 +5,17 @@ The records are the ``mcap`` package's classes (``mcap.records``: one dataclass 
 reads are bounds-checked: ``mcap``'s own stream returns short reads without a word, and a log is
 input like any other, so a length that runs past its record is a :class:`Malformed` sentence here.
 
-Three records are not parsed by their ``read``, for the fast path's sake (figures from
-``benchmarks/bench_reader.py``, which prints them: its 2,000,000-slot log, 344 chunks of 1 MiB, on
-which the fast path reads everything in about 0.45 s):
+Three records are not parsed by their ``read``, for the fast path's sake (the figures, from
+``benchmarks/bench_reader.py``, which prints them: docs/performance.md §The MCAP log):
 
 - Chunk: ``Chunk.read`` reads the compressed records to learn the 40 bytes of header before them:
-  18 ms for the 344 chunks and the whole file read at open, against 1.5 ms for the headers
-  alone. The walk reads the header only (:func:`read_chunk_header`, ``Chunk.read``'s fields in
-  its order); a chunk's data is read when, and in the worker thread where, it is decoded.
+  the whole file read at open, many times the cost of reading the headers alone. The walk reads
+  the header only (:func:`read_chunk_header`, ``Chunk.read``'s fields in its order); a chunk's
+  data is read when, and in the worker thread where, it is decoded.
 - MessageIndex: ``MessageIndex.read`` builds a list of (log_time, offset) tuples, one Python step
-  per message: 10 ms for one chunk's 18,435 pairs (3.4 s for the log, 8x its whole read), against
-  0.004 ms for the numpy view of the same bytes that the reader and :func:`.chunks.read_index`
-  take. The walk reads its 6-byte head only (:func:`message_index_head`).
+  per message: several times the log's whole read, against next to nothing for the numpy view of
+  the same bytes that the reader and :func:`.chunks.read_index` take. The walk reads its 6-byte
+  head only (:func:`message_index_head`).
 - Message: a chunk holds thousands; their headers are one numpy dtype, :data:`MESSAGE_HEADER`,
   gathered for all messages of a chunk at once, and the recorder's whole records are
   :class:`MessageLayout` (a numpy structured dtype of header and payload).

@@ -52,8 +52,8 @@ _MAX_UNCOMPRESSED_CHUNK = 1 << 32  # a larger claimed size is corruption, not da
 _PREAD: Callable[[int, int, int], bytes] | None = getattr(os, "pread", None)
 _CRC_READ = 8 << 20
 
-# CRC-32 (zlib's polynomial, as MCAP's CRCs are) by ISA-L: 13.7 GB/s here against zlib's 2.0, which
-# on a record's 700 MB of chunk records is 0.3 s of the 2 s run (and as much on every CRC-checked read).
+# CRC-32 (zlib's polynomial, as MCAP's CRCs are) by ISA-L: several times zlib's speed, which matters
+# on every CRC-checked read of a long log (docs/performance.md §The MCAP log).
 crc32 = isal_zlib.crc32
 _HEAD = struct.Struct("<BQ")
 

@@ -94,7 +94,7 @@ def envelope(times: IntArray, values: FloatArray, max_points: int) -> tuple[IntA
 
 def age_blueprint(topics: Sequence[str]) -> rrb.Blueprint:
     """One time-series view per topic (saw-tooth and receptions), the figures of each beside it."""
-    import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
+    import rerun.blueprint as rrb  # heavy to import (docs/performance.md): imported only when a view is made
 
     unbounded = rrb.TimeRangeBoundary.infinite
     rows = [
@@ -123,7 +123,7 @@ def send_age(
     rec: rr.RecordingStream, series: Sequence[AgeSeries], *, max_points: int | None = DEFAULT_MAX_POINTS
 ) -> dict[str, int]:
     """Send each topic's saw-tooth, receptions and figures; return the rows sent per entity."""
-    import rerun as rr  # heavy (about 1 s): imported only when a view is made
+    import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
 
     limit = DEFAULT_MAX_POINTS if max_points is None else max_points
     rows: dict[str, int] = {}

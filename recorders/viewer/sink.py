@@ -153,7 +153,7 @@ VIEWS: tuple[ViewSpec, ...] = (
 
 def whole_window() -> list[rrb.VisibleTimeRange]:
     """Show every slot sent (the default follows the time cursor), on both timelines."""
-    import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
+    import rerun.blueprint as rrb  # heavy to import (docs/performance.md): imported only when a view is made
 
     unbounded = rrb.TimeRangeBoundary.infinite
     return [rrb.VisibleTimeRange(t, start=unbounded(), end=unbounded()) for t in (TIMELINE_SLOT, TIMELINE_TIME)]
@@ -161,7 +161,7 @@ def whole_window() -> list[rrb.VisibleTimeRange]:
 
 def time_series_view(spec: ViewSpec) -> rrb.TimeSeriesView:
     """The Rerun view of one :class:`ViewSpec`, its x axis over every slot sent."""
-    import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
+    import rerun.blueprint as rrb  # heavy to import (docs/performance.md): imported only when a view is made
 
     unbounded = rrb.TimeRangeBoundary.infinite
     return rrb.TimeSeriesView(
@@ -177,14 +177,14 @@ def time_series_view(spec: ViewSpec) -> rrb.TimeSeriesView:
 
 def config_view() -> rrb.TextDocumentView:
     """The configuration document, beside the plots."""
-    import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
+    import rerun.blueprint as rrb  # heavy to import (docs/performance.md): imported only when a view is made
 
     return rrb.TextDocumentView(name="Configuration", origin=ENTITY_CONFIG)
 
 
 def default_blueprint(views: Sequence[ViewSpec] = VIEWS) -> rrb.Blueprint:
     """The default layout: the time-series views stacked on the left, the configuration on the right."""
-    import rerun.blueprint as rrb  # heavy (about 1 s): imported only when a view is made
+    import rerun.blueprint as rrb  # heavy to import (docs/performance.md): imported only when a view is made
 
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -198,7 +198,7 @@ def default_blueprint(views: Sequence[ViewSpec] = VIEWS) -> rrb.Blueprint:
 
 
 def _archetype(style: LineStyle | PointStyle) -> Any:
-    import rerun as rr  # heavy (about 1 s): imported only when a view is made
+    import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
 
     if isinstance(style, LineStyle):
         # MinMax: when the viewer itself aggregates (zoomed out), spikes stay drawn too.
@@ -452,7 +452,7 @@ class RerunSink:
 
     # ----------------------------------------------------------------- static part
     def _log_static(self, config: dict[str, Any] | None, source: str, why: str | None) -> None:
-        import rerun as rr  # heavy (about 1 s): imported only when a view is made
+        import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
 
         self.rec.send_recording_name(source)
         for entity, style in styles(self.d, cost=self.weights is not None).items():
@@ -479,7 +479,7 @@ class RerunSink:
 
     # ----------------------------------------------------------------- columns
     def _send(self, entity: str, slots: IntArray, values: FloatArray) -> None:
-        import rerun as rr  # heavy (about 1 s): imported only when a view is made
+        import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
 
         if slots.size == 0:
             return
