@@ -27,7 +27,7 @@ FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
 
 
 def _pyplot() -> Any:
-    # imported here: matplotlib takes about 1 s, and only the figures need it
+    # imported here: matplotlib is slow to import (docs/performance.md), and only the figures need it
     import matplotlib
 
     matplotlib.use("Agg")

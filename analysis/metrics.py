@@ -83,7 +83,7 @@ class BatchMeans:
         """Append per-slot values given as one row per series, shape (k, n).
 
         The layout analyze builds: every sum runs along a contiguous row (summing the columns of
-        an (n, k) array strides across it, 2 to 5 times slower here).
+        an (n, k) array strides across it, several times slower; docs/performance.md).
         """
         n = rows.shape[1]
         self.total += rows.sum(axis=1)
