@@ -220,7 +220,10 @@ def run(example: Example, cwd: Path) -> None:
     shown = "\n".join(example.expected)
     got = "\n".join(printed)
     assert proc.returncode == status, f"{where}\nexit status {proc.returncode}, the page expects {status}:\n{got}"
-    assert output_matches(example.expected, printed), f"{where}\nthe page shows:\n{shown}\nit printed:\n{got}"
+    lone = (s for s in example.expected if s.strip() != "..." and not any(line_matches(s, p) for p in printed))
+    unmatched = next(lone, None)
+    hint = f"\nno printed line matches the shown line:\n{unmatched}" if unmatched is not None else ""
+    assert output_matches(example.expected, printed), f"{where}{hint}\nthe page shows:\n{shown}\nit printed:\n{got}"
 
 
 def _ids(pages: list[Path]) -> list[str]:
