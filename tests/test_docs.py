@@ -16,9 +16,12 @@ How a page runs
     ``sample_logs`` and ``scripts`` to the repository's folders, so that earlier examples may
     create files that later ones use. ``aoi-trace`` is the console script installed next to
     ``sys.executable``; stdout and stderr are read together, unbuffered, as a terminal shows them
-    (no progress bars: the output is a pipe). A fence whose info string holds ``slow:`` (e.g.
-    ```` ```console slow: a 2,000,000-slot table, about a minute ````) is run by
-    ``test_slow_page_examples`` (marked ``slow``) instead; at most five fences may be.
+    (no progress bars: the output is a pipe). A fence whose info string holds ``slow:`` and a reason
+    (e.g. ```` ```console slow: a local Dask cluster, about a minute ````) makes its page a slow one:
+    the whole page, in order (its later examples may need the slow one's files), is run by
+    ``test_slow_page_examples``, marked ``slow``, instead of ``test_page_examples``; at most five
+    fences may be slow. ``make test`` runs the slow tests too, as it runs every test;
+    ``-m 'not slow'`` leaves them out.
 
 How output is compared
     - A line ``...`` (any indentation) stands for any number of lines, none included.
@@ -93,7 +96,7 @@ def examples(page: Path) -> list[Example]:
         body = lines[body_start:j]
         written = re.search(r"\bfile=(\S+)", info)
         if written:
-            found.append(Example(page.name, body_start, f"write {written.group(1)}", tuple(body), slow))
+            found.append(Example(page.name, body_start + 1, f"write {written.group(1)}", tuple(body), slow))
         elif any(b.startswith("$ " + p) for b in body for p in PROGRAMS):
             found.extend(_commands(page.name, body_start, body, slow))
         i = j + 1
@@ -290,3 +293,29 @@ def test_ellipsis_elides_any_number_of_lines() -> None:
     assert not output_matches(("a", "d"), ["a", "b", "d"])
     assert not output_matches(("a",), ["a", "b"])  # without "...", every printed line is shown
     assert output_matches(("a", "  ..."), ["a", "b"])
+
+
+def test_examples_are_read_from_the_fences(tmp_path: Path) -> None:
+    """Commands, continuation lines, shown output, files, slow fences and ``# exit N``, as a page holds them."""
+    page = tmp_path / "page.md"
+    page.write_text(
+        "text\n"
+        "```toml file=a.toml\nx = 1\n```\n"
+        "```console\n$ aoi-trace theory --A 0.9 \\\n    --policy optimal\nline one\n...\n"
+        "$ aoi-trace info x.mcap --check  # exit 1\n```\n"
+        "```\nno command here\n```\n"
+        "```console slow: a long run\n$ aoi-trace table\nT\n```\n"
+    )
+    found = examples(page)
+    assert [(e.line, e.command, e.expected, e.slow) for e in found] == [
+        (3, "write a.toml", ("x = 1",), None),
+        (6, "aoi-trace theory --A 0.9  --policy optimal", ("line one", "..."), None),
+        (10, "aoi-trace info x.mcap --check  # exit 1", (), None),
+        (16, "aoi-trace table", ("T",), "a long run"),
+    ]
+    argv, status, _ = argv_of(found[2].command)
+    assert argv[1:] == ["info", "x.mcap", "--check"] and status == 1
+    assert expected_status(found[1], None) == 0
+    assert expected_status(Example("p", 1, "x", ("aoi-trace: error: no",), None), None) == 2
+    with pytest.raises(AssertionError, match="not a command"):
+        argv_of("rm -rf x")
