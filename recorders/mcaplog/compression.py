@@ -10,7 +10,7 @@ from aoi_trace.errors import ConfigError
 
 Compression = Literal["zstd", "lz4", "none"]
 COMPRESSIONS: tuple[str, ...] = get_args(Compression)
-# The recorder's default zstd level. Level 1 compresses the recorder's chunks 1.9-2.3x faster than
+# The recorder's default zstd level. Level 1 compresses the recorder's chunks faster than
 # zstandard's default of 3 (the level mcap's Writer uses) for chunks 0.3 % larger (d = 1 and d = 4,
 # benchmarks/bench_record.py); level -1 was faster still but 4 % larger (docs/performance.md).
 # ``zstd:LEVEL`` chooses.
