@@ -12,8 +12,7 @@ from aoi_trace.analysis import figures
 from aoi_trace.analysis.paper import Table1Row, format_table1
 from aoi_trace.analysis.report import AnalyzeResult, analyze_log
 from aoi_trace.commands.progress import say as progress_line
-from aoi_trace.commands.record import record
-from aoi_trace.commands.table import table_rows
+from aoi_trace.commands.table import record_whole, table_rows
 from aoi_trace.commands.view import save_rrd
 from aoi_trace.config import RunConfig
 
@@ -62,7 +61,7 @@ def run(
     for policy in POLICIES:
         cfg = RunConfig.build({"A": 1.0, "channel": "geometric:p=0.1", "policy": policy})
         out = out_dir / f"{policy}.mcap"
-        record(cfg, out=out, slots=slots, seed=1, force=True)
+        record_whole(cfg, out=out, slots=slots, seed=1)  # Ctrl-C: the cut run is left as .partial, not analyzed
         row = analyze_log(out)
         say(row.text())
         rrd = save_rrd(out, out.with_suffix(".rrd"))

@@ -10,7 +10,7 @@ from typing import Any
 
 from aoi_trace.analysis.paper import TABLE1_SLOTS, ErrorOf, Table1Row, format_table1, table1
 from aoi_trace.analysis.report import Interval, analyze_log
-from aoi_trace.commands.record import record
+from aoi_trace.commands.record import partial_path, record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
 
@@ -21,13 +21,22 @@ def _quiet(_message: str) -> None:
     pass
 
 
+def record_whole(cfg: RunConfig, *, out: Path, slots: int, seed: int, with_noise: bool = True) -> None:
+    """Record ``slots`` slots to ``out``, or raise KeyboardInterrupt: a run that Ctrl-C (or SIGTERM)
+    cut short is no cell of a table and no demo run, so it is kept as ``out.partial`` and the command stops."""
+    res = record(cfg, out=out, slots=slots, seed=seed, with_noise=with_noise, force=True)
+    if res.interrupted:
+        out.replace(partial_path(out))
+        raise KeyboardInterrupt
+
+
 def recorded_error(tmp: Path, *, slots: int = TABLE1_SLOTS, seed: int = 1, say: Say = _quiet) -> ErrorOf:
     """Table 1's simulated cells: record each run to an MCAP log in ``tmp``, analyze the file, delete it."""
 
     def error_of(cfg: RunConfig, label: str) -> Interval:
         say(f"{label}: recording {slots:,} slots")
         out = tmp / "cell.mcap"
-        record(cfg, out=out, slots=slots, seed=seed, with_noise=False, force=True)
+        record_whole(cfg, out=out, slots=slots, seed=seed, with_noise=False)
         try:
             return analyze_log(out).time_avg_sq_error
         finally:
