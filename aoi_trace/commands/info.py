@@ -43,7 +43,9 @@ def _duration(seconds: float) -> str:
 
 def format_info(info: dict[str, Any]) -> str:
     """The text ``aoi-trace info`` prints for one log."""
-    state = "finished (summary and footer)" if info["finished"] else f"not finished: {info['damage'] or 'no footer'}"
+    state = "finished (summary and footer)"
+    if not info["finished"]:
+        state = f"{'truncated' if info['truncated'] else 'damaged'}: {info['damage'] or 'no footer'}"
     lines = [f"{info['path']}   {info['bytes']:,} bytes, written by {info['library'] or '?'}, {state}"]
 
     def row(label: str, text: str) -> None:
@@ -60,6 +62,11 @@ def format_info(info: dict[str, Any]) -> str:
         row("packets", f"{info['packets']:,} departures, {info['samples']:,} samples")
     if info["error"]:
         row("unreadable", info["error"])
+    if not info["aoi_trace_log"]:  # a ROS 2 bag or another tool's recording: its records, as mcap info shows them
+        span = info["log_time_ns"]
+        over = f" over {_duration((span[1] - span[0]) / 1e9)} of log time" if span else ""
+        profile = f", profile {info['profile']!r}" if info["profile"] else ""
+        row("messages", f"{info['messages']:,}{over}{profile} (not an aoi-trace log: no slots, no topic contract)")
     width = max((len(t["topic"]) for t in info["topics"]), default=0)
     for i, t in enumerate(info["topics"]):
         count = "?" if t["messages"] is None else f"{t['messages']:,}"
@@ -93,7 +100,7 @@ def format_info(info: dict[str, Any]) -> str:
         asked = config.get("slots")
         if isinstance(asked, int) and info["slots"] is not None and asked != info["slots"]:
             row("", f"(the run asked for {asked:,} slots; the log holds {info['slots']:,})")
-    else:
+    elif info["aoi_trace_log"]:
         row("config", "none (no aoi_trace.config metadata: analyze has no theory columns)")
     for w in info["warnings"]:
         row("warning", w)

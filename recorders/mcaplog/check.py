@@ -7,7 +7,9 @@ chunks (:func:`.chunks.load_chunk`), of the data section and of the summary, the
 the chunk and metadata indexes, the statistics and the message indexes against the messages, the
 order of the messages of each channel, and the topic contract (docs/log-format.md): the required
 topics and schemas, one message per slot per per-slot topic, contiguous slots,
-``log_time = slot × slot_ns``, the publish time and the sequence number.
+``log_time = slot × slot_ns``, the publish time and the sequence number. The topic contract is
+checked only in a file that claims to be an aoi-trace log (:meth:`.walk.Scan.claims_aoi_trace`);
+any other MCAP file, a ROS 2 bag for one, is checked as MCAP.
 """
 
 from __future__ import annotations
@@ -173,10 +175,14 @@ def _check(f: LogFile, progress: Progress | None) -> CheckResult:
     d = q = None
     fast = False
     contract_error: str | None = None
+    aoi_trace_log = scan.claims_aoi_trace()
+    if not aoi_trace_log:  # a ROS 2 bag, another tool's recording: checked as MCAP only
+        notes.append("not an aoi-trace log (no aoi_trace.config, no contract topic): the topic contract is not checked")
     try:
-        with open_log(f.path, validate_crc=False) as log:
-            d, q, fast = log.d, log.q, log.fast_path
-            notes.extend(w for w in log.warnings if "truncated" not in w)
+        if aoi_trace_log:
+            with open_log(f.path, validate_crc=False) as log:
+                d, q, fast = log.d, log.q, log.fast_path
+                notes.extend(w for w in log.warnings if "truncated" not in w)
     except LogError as exc:
         contract_error = about_the_log(exc, f.path)
         if scan.stop_reason and not scan.truncated:  # the walk's own problem, said above
@@ -225,7 +231,7 @@ def _check(f: LogFile, progress: Progress | None) -> CheckResult:
                 scan.channels[cid].topic, "are older than the message before them on their channel", steps < 0, at
             )
             last_per_channel[cid] = int(times[-1])
-        if contract_error is not None:
+        if contract_error is not None or not aoi_trace_log:
             return
         try:
             decoded = decoding.columns(buf, msgs)
@@ -288,9 +294,9 @@ def _check(f: LogFile, progress: Progress | None) -> CheckResult:
         problems.append(f"the topic contract: channel {cid}: {why}")
     if contract_error is not None:
         problems.append(f"the topic contract: {contract_error}")
-    elif damaged:
+    elif damaged and aoi_trace_log:
         notes.append("the slots of the topic contract are not checked across the damaged chunks")
-    else:
+    elif aoi_trace_log:
         problems.extend(f"the topic contract: {s}" for s in contract.sentences())
         try:
             with open_log(f.path) as log:

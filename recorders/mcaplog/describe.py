@@ -26,7 +26,9 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
 
     Container facts come from the record walk and the summary (or, without one, the message
     indexes); the slots, dimensions and warnings from the reader. A log the reader cannot read is
-    still described, with the reader's sentence under ``"error"``.
+    still described, with the reader's sentence under ``"error"``. A file that does not claim to be
+    an aoi-trace log (:meth:`.walk.Scan.claims_aoi_trace`; ``"aoi_trace_log"`` false) is described
+    by its records alone, as ``mcap info`` does, its slots null.
 
     Raises
     ------
@@ -49,24 +51,27 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
         "library": scan.library,
         "profile": scan.profile,
         "finished": scan.footer_offset is not None and not scan.truncated and not scan.stop_reason,
+        "truncated": scan.truncated,  # no footer and closing magic
         "damage": scan.stop_reason or None,
     }
     reader: dict[str, Any] = {"slots": None, "first_slot": None, "d": None, "q": None, "noise": None}
     warnings: list[str] = list(scan.notes)
     error = None
-    try:
-        with open_log(path) as log:
-            reader.update(slots=log.slots, d=log.d, q=log.q, noise=log.has_noise)
-            warnings = list(log.warnings)
-            if log.slots:
-                blocks = log.blocks()
-                first = next(blocks, None)
-                close = getattr(blocks, "close", None)
-                if close is not None:
-                    close()  # a generator: stops the reading threads
-                reader["first_slot"] = None if first is None else first.first_slot
-    except LogError as exc:
-        error = str(exc)
+    aoi_trace_log = scan.claims_aoi_trace()
+    if aoi_trace_log:  # any other MCAP file (a ROS 2 bag) is described by its records: it has no slots
+        try:
+            with open_log(path) as log:
+                reader.update(slots=log.slots, d=log.d, q=log.q, noise=log.has_noise)
+                warnings = list(log.warnings)
+                if log.slots:
+                    blocks = log.blocks()
+                    first = next(blocks, None)
+                    close = getattr(blocks, "close", None)
+                    if close is not None:
+                        close()  # a generator: stops the reading threads
+                    reader["first_slot"] = None if first is None else first.first_slot
+        except LogError as exc:
+            error = str(exc)
     times = [(c.start_time, c.end_time) for c in scan.chunks if c.uncompressed_size]
     start = min((t[0] for t in times), default=None)
     end = max((t[1] for t in times), default=None)
@@ -120,6 +125,7 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
             "unchunked_messages": len(scan.loose_messages),
             "metadata": [name for _, _, name, _ in scan.metadata],
             "attachments": scan.attachments,
+            "aoi_trace_log": aoi_trace_log,
             "config": config,
             "recovery": _recovery_of(scan),
             "warnings": warnings,

@@ -179,6 +179,12 @@ class Scan:
         """Channel id -> topic, of the channels on a contract topic."""
         return {cid: c.topic for cid, c in self.channels.items() if c.topic in sc.TOPIC_SCHEMAS}
 
+    def claims_aoi_trace(self) -> bool:
+        """Whether the file says it is an aoi-trace log, whose topic contract then applies: it has the
+        ``aoi_trace.config`` metadata, aoi-trace's library string, or a channel on a contract topic.
+        Any other MCAP file (a ROS 2 bag, a Foxglove recording) is described and checked as MCAP only."""
+        return self.config_raw is not None or self.library.startswith("aoi-trace/") or bool(self.contract_channels())
+
     def torn_index(self, chunk: ChunkInfo) -> bool:
         """Whether the file is cut inside the message indexes of this, its last, chunk."""
         return self.truncated and chunk is self.chunks[-1] and chunk.index_end == self.stop_offset
