@@ -157,6 +157,9 @@ class AgeResult:
         for t in self.topics:
             head = f"{t.topic:<{width}}   {t.schema} ({t.encoding})   {t.messages:,} message{'s' * (t.messages != 1)}"
             a = t.age
+            if t.messages == 0:
+                lines.append(f"{head}: nothing was received on it")
+                continue
             if a is None:
                 lines.append(f"{head}, no stamp ({t.reason})" if t.stamp is None else f"{head}, stamp {t.stamp}")
                 continue

@@ -225,6 +225,9 @@ class _Reader:
         self._drain(state, queue, 0)
         if done < len(loose):
             self._loose(state, loose[done:])
+        for cid, channel in scan.channels.items():  # a channel without messages (a dead sensor) is listed too
+            if cid not in state.handlers:
+                self._topic(channel, scan.schemas.get(channel.schema_id))
         self.chunks += len(scan.chunks)
         if scan.truncated:
             n = len(scan.chunks)
@@ -310,21 +313,26 @@ class _Reader:
         channel = state.scan.channels.get(cid)
         if channel is None:
             return None
-        topic = self.topics.get(channel.topic)
-        if topic is None:
-            selected = self.wanted is None or channel.topic in self.wanted
-            topic = self.topics[channel.topic] = TopicParts(channel.topic, selected)
         schema = state.scan.schemas.get(channel.schema_id)
-        name = schema.name if schema is not None else ""
-        if name not in topic.schemas:
-            topic.schemas.append(name)
-        if channel.message_encoding not in topic.encodings:
-            topic.encodings.append(channel.message_encoding)
+        topic = self._topic(channel, schema)
         handler = state.handlers[cid] = ChannelStamps(topic, channel.topic, str(state.path))
         if topic.selected:
             self._resolve(handler, channel, schema)
             handler.reserve(sum(c.message_indexes.get(cid, (0, 0))[1] for c in state.scan.chunks))
         return handler
+
+    def _topic(self, channel: Channel, schema: Schema | None) -> TopicParts:
+        """The topic of a channel, registered on its first channel, with the channel's schema and encoding."""
+        topic = self.topics.get(channel.topic)
+        if topic is None:
+            selected = self.wanted is None or channel.topic in self.wanted
+            topic = self.topics[channel.topic] = TopicParts(channel.topic, selected)
+        name = schema.name if schema is not None else ""
+        if name not in topic.schemas:
+            topic.schemas.append(name)
+        if channel.message_encoding not in topic.encodings:
+            topic.encodings.append(channel.message_encoding)
+        return topic
 
     def _resolve(self, handler: ChannelStamps, channel: Channel, schema: Schema | None) -> None:
         explicit = self.wanted is not None  # a topic asked for by name must have the stamp asked for
