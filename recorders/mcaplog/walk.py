@@ -317,7 +317,10 @@ def _looks_like(head: bytes) -> str:
     if head.startswith(b"SQLite f"):
         return "; it is an SQLite database (a rosbag2 .db3 bag: convert it with `ros2 bag convert` or rosbags-convert)"
     if head.startswith(b"#ROSBAG"):
-        return "; it is a ROS 1 bag (convert it to MCAP with `mcap convert`)"
+        return (
+            "; it is a ROS 1 bag (rosbags-convert, installed with rosbags, makes it a rosbag2 bag of MCAP: "
+            "rosbags-convert --src IN.bag --dst OUT_DIR --dst-storage mcap)"
+        )
     return ""
 
 
