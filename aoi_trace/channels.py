@@ -87,6 +87,8 @@ def _parse_kv(body: str, name: str) -> dict[str, str]:
         key, sep, value = part.partition("=")
         if not sep:
             raise ConfigError(f"{name}: expected key=value, got {part!r}")
+        if key.strip() in out:  # the second would silently win
+            raise ConfigError(f"{name}: {key.strip()} is given twice, in {body!r}")
         out[key.strip()] = value.strip()
     return out
 
@@ -137,6 +139,9 @@ def parse_channel(text: str, *, log_delays: LogDelays | None = None) -> Channel:
             weights = tuple(float(v) for v in kv.values())
         except ValueError as exc:
             raise ConfigError(f"pmf: expected integer=probability pairs, got {body!r}") from exc
+        if len(set(values)) < len(values):  # 1=… and 01=…: one value twice
+            twice = next(v for v in values if values.count(v) > 1)
+            raise ConfigError(f"pmf: the value {twice} is given twice, in {body!r}")
         return Explicit(values=values, weights=weights)
     if name not in _KEYS:
         known = ", ".join(sorted([*_KEYS, "pmf", "iid"]))

@@ -172,6 +172,9 @@ def parse_policy(text: str, terms: Renewal, pmf: Pmf) -> Policy:
     n = max(terms.max_y, int(pmf.support[-1]))
     y = np.arange(n + 1, dtype=np.float64)
     key, _, value = body.partition("=")
+    keys = [part.partition("=")[0].strip() for part in body.split(",")]
+    if name in ("constant", "threshold") and len(keys) > len(set(keys)):  # the second would silently win
+        raise ConfigError(f"policy {text!r}: {next(k for k in keys if keys.count(k) > 1)} is given twice")
     if name in ("zero-wait", "optimal", "meas") and body:
         raise ConfigError(f"policy {name!r} takes no parameters, got {text!r}")
     if name == "zero-wait":
