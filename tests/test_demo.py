@@ -10,6 +10,8 @@ from pathlib import Path
 
 from conftest import wait_for_size
 
+from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES
+from aoi_trace.commands.table import MIN_CELL_DEPARTURES, short_cells
 from aoi_trace.recorders.mcaplog.reader import open_log
 
 CLI = str(Path(sys.executable).parent / "aoi-trace")
@@ -39,3 +41,26 @@ def test_ctrl_c_during_a_run_stops_the_demo_and_leaves_the_cut_log_as_partial(tm
     assert sorted(p.name for p in runs.iterdir()) == ["zero-wait.mcap.partial"]
     with open_log(part) as log:  # what was recorded is kept, as a valid log of fewer slots than asked
         assert 0 < log.slots < 20_000_000
+
+
+def test_table_slots_too_few_for_an_interval_is_one_warning_line(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [CLI, "demo", "--runs", str(tmp_path / "runs"), "--slots", "2000", "--table-slots", "10"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    (line,) = [w for w in proc.stderr.splitlines() if "Table 1" in w]
+    assert line.startswith("aoi-trace: warning: 12 of Table 1's 12 simulated cells are too short")
+    assert "--table-slots" in line and "Traceback" not in proc.stderr
+
+
+def test_short_cells_names_the_fewest_and_is_silent_from_the_batch_rule_on() -> None:
+    need = MIN_FINAL_BATCHES * DEPARTURES_PER_BATCH
+    assert MIN_CELL_DEPARTURES == need
+    assert short_cells({"p = 0.5, meas": need, "p = 0.01, meas": need + 7}, 10_000) is None
+    text = short_cells({"p = 0.5, meas": 5 * need, "p = 0.01, meas": need // 4}, 10_000)
+    assert text is not None and text.startswith("1 of Table 1's 2 simulated cells")
+    assert f"the p = 0.01, meas cell has {need // 4:,} departures in 10,000 slots" in text
+    assert "about 40,000 slots would do" in text  # 4 times the slots for 4 times the departures

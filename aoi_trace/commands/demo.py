@@ -3,6 +3,7 @@ Table 1 and the figures."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,7 +13,7 @@ from aoi_trace.analysis import figures
 from aoi_trace.analysis.paper import Table1Row, format_table1
 from aoi_trace.analysis.report import AnalyzeResult, analyze_log
 from aoi_trace.commands.progress import say as progress_line
-from aoi_trace.commands.table import record_whole, table_rows
+from aoi_trace.commands.table import record_whole, short_cells, table_rows
 from aoi_trace.commands.view import save_rrd
 from aoi_trace.config import RunConfig
 
@@ -69,7 +70,11 @@ def run(
         logs.append(out)
         rows.append(row)
         rrds.append(rrd)
-    table = table_rows(table_slots, 1, progress_line)
+    departures: dict[str, int] = {}
+    table = table_rows(table_slots, 1, progress_line, departures)
+    short = short_cells(departures, table_slots)
+    if short is not None:  # on stderr, one line, as the simulator's warnings
+        warnings.warn(f"{short}: give a larger --table-slots", stacklevel=1)
     say(format_table1(table, slots=table_slots) + "\n")
     written = []
     makers: tuple[Callable[[Path], Path], ...] = (figures.figure_waits, figures.figure_error_vs_p)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES
 from aoi_trace.analysis.paper import TABLE1_SLOTS, ErrorOf, Table1Row, format_table1, table1
 from aoi_trace.analysis.report import Interval, analyze_log
 from aoi_trace.commands.record import partial_path, record
@@ -30,19 +32,53 @@ def record_whole(cfg: RunConfig, *, out: Path, slots: int, seed: int, with_noise
         raise KeyboardInterrupt
 
 
-def recorded_error(tmp: Path, *, slots: int = TABLE1_SLOTS, seed: int = 1, say: Say = _quiet) -> ErrorOf:
-    """Table 1's simulated cells: record each run to an MCAP log in ``tmp``, analyze the file, delete it."""
+def recorded_error(
+    tmp: Path,
+    *,
+    slots: int = TABLE1_SLOTS,
+    seed: int = 1,
+    say: Say = _quiet,
+    departures: dict[str, int] | None = None,
+) -> ErrorOf:
+    """Table 1's simulated cells: record each run to an MCAP log in ``tmp``, analyze the file, delete it.
+
+    ``departures``, if given, gets each cell's departure count under its label.
+    """
 
     def error_of(cfg: RunConfig, label: str) -> Interval:
         say(f"{label}: recording {slots:,} slots")
         out = tmp / "cell.mcap"
         record_whole(cfg, out=out, slots=slots, seed=seed, with_noise=False)
         try:
-            return analyze_log(out).time_avg_sq_error
+            row = analyze_log(out)
         finally:
             out.unlink()
+        if departures is not None:
+            departures[label] = row.packets
+        return row.time_avg_sq_error
 
     return error_of
+
+
+#: The departures a cell needs for its ± to mean anything: analyze's batch-means interval is made of at
+#: least MIN_FINAL_BATCHES batches, each of DEPARTURES_PER_BATCH departures (analysis/metrics.py).
+MIN_CELL_DEPARTURES = MIN_FINAL_BATCHES * DEPARTURES_PER_BATCH
+
+
+def short_cells(departures: dict[str, int], slots: int) -> str | None:
+    """The warning for cells too short for their intervals (None when every cell has MIN_CELL_DEPARTURES)."""
+    if not departures:
+        return None
+    label, fewest = min(departures.items(), key=lambda kv: kv[1])
+    if fewest >= MIN_CELL_DEPARTURES:
+        return None
+    short = sum(n < MIN_CELL_DEPARTURES for n in departures.values())
+    need = f"; about {math.ceil(slots * MIN_CELL_DEPARTURES / fewest):,} slots would do" if fewest else ""
+    return (
+        f"{short} of Table 1's {len(departures)} simulated cells are too short for their values and ± to mean "
+        f"anything: the {label} cell has {fewest:,} departures in {slots:,} slots, where an interval needs "
+        f"{MIN_CELL_DEPARTURES} ({MIN_FINAL_BATCHES} batches of {DEPARTURES_PER_BATCH}){need}"
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,10 +96,12 @@ class TableResult:
         return format_table1(self.rows, slots=self.slots)
 
 
-def table_rows(slots: int, seed: int, say: Say = _quiet) -> list[Table1Row]:
+def table_rows(
+    slots: int, seed: int, say: Say = _quiet, departures: dict[str, int] | None = None
+) -> list[Table1Row]:
     """Table 1 with its simulated cells recorded to (and analyzed from) logs in a temporary directory."""
     with tempfile.TemporaryDirectory(prefix="aoi-table1-") as tmp:
-        return table1(recorded_error(Path(tmp), slots=slots, seed=seed, say=say))
+        return table1(recorded_error(Path(tmp), slots=slots, seed=seed, say=say, departures=departures))
 
 
 def run(*, slots: int = TABLE1_SLOTS, seed: int = 1, say: Say = _quiet) -> TableResult:
