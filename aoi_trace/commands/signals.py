@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 
@@ -47,3 +47,31 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+@contextmanager
+def sigint_blocked() -> Iterator[Callable[[], None]]:
+    """Block SIGINT while worker processes are started, so that they inherit it blocked (Ctrl-C reaches the
+    whole terminal process group: the workers then ignore it and this process, the client, handles it).
+
+    Threads started meanwhile (a cluster's event loop, the threads that spawn its workers) keep the mask,
+    and each process they start inherits it. The context gives a function that unblocks SIGINT in this
+    thread (a Ctrl-C made while it was blocked is raised there, as KeyboardInterrupt); leaving the
+    context unblocks it too. Outside the main thread it does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: None
+        return
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    unblocked = False
+
+    def unblock() -> None:
+        nonlocal unblocked
+        if not unblocked:
+            unblocked = True
+            signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+    try:
+        yield unblock
+    finally:
+        unblock()

@@ -31,9 +31,11 @@ from __future__ import annotations
 import json
 import logging
 import math
+import multiprocessing.resource_tracker
 import os
 import time
 import uuid
+import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -43,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from aoi_trace.commands.progress import bar as progress_bar
-from aoi_trace.commands.signals import sigterm_as_interrupt
+from aoi_trace.commands.signals import sigint_blocked, sigterm_as_interrupt
 from aoi_trace.commands.sweep_grid import (
     CHECK_COLUMNS,
     METRIC_COLUMNS,
@@ -312,21 +314,28 @@ def dask_client(
         # which makes a task here about 1.5x slower. The thread limits stay.
         environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
         environ.pop("MALLOC_TRIM_THRESHOLD_", None)
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
-            cluster = distributed.LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,  # the simulation holds the GIL: one single-threaded process per core
-                host="127.0.0.1",
-                dashboard_address=None,
-                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},  # its HTTP server on a free port
-                silence_logs=logging.ERROR,
-            )
-        try:
-            with distributed.Client(cluster) as client:
-                yield client
-        finally:
-            cluster.close()
+        # The workers start with SIGINT blocked: a Ctrl-C in the terminal reaches them too, and would
+        # print a KeyboardInterrupt traceback from each; this process handles it (and cancels their tasks).
+        # multiprocessing's resource tracker is started first: starting it unblocks SIGINT in the thread
+        # that starts it, which would be the cluster's, whose threads start the workers.
+        multiprocessing.resource_tracker.ensure_running()
+        with sigint_blocked() as unblock:
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+                cluster = distributed.LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,  # the simulation holds the GIL: one single-threaded process per core
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},  # its HTTP server on a free port
+                    silence_logs=logging.ERROR,
+                )
+            try:
+                unblock()  # a Ctrl-C made while the cluster started is raised here, with the cluster to close
+                with distributed.Client(cluster) as client:
+                    yield client
+            finally:
+                cluster.close()
         return
     try:
         security = None if tls is None else _security(distributed, tls)
@@ -413,6 +422,9 @@ def run_sweep(
                     except Exception as exc:  # the task machinery failed (a worker died, say)
                         result = PointRow.failed(p, exc)
                     fut.release()
+                    if result.warnings:  # one line per point, through the command's warning line
+                        where = f"point {p.index} ({describe_point(p, sweep)}, seed {p.seed})"
+                        warnings.warn(f"{where}: {'; '.join(result.warnings)}", stacklevel=1)
                     rows.append(result.to_row())
                     ran.append(p.key)
                     failed += result.error is not None

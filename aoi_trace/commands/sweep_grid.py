@@ -13,6 +13,7 @@ import json
 import tempfile
 import time
 import tomllib
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -237,6 +238,7 @@ class PointRow:
     cpu_seconds: float | None = None
     worker: str | None = None
     finished: datetime | None = None
+    warnings: tuple[str, ...] = ()  # the point's Python warnings, for the client to print (not a column)
 
     @classmethod
     def failed(cls, point: Point, exc: BaseException) -> PointRow:
@@ -273,24 +275,31 @@ def run_point(point: Point, log_dir: str | None = None) -> PointRow:
     t0, c0 = time.perf_counter(), time.process_time()
     error = log = packets = None
     columns: dict[str, Any] = {}
-    try:
-        cfg = RunConfig.build(point.values, log_delays=logged_transmissions)
-        if log_dir is not None:
-            out = Path(log_dir) / point.log_name
-            record(cfg, out=out, slots=point.slots, seed=point.seed, force=True)
-            analysis = flat(analyze_log(out))
-            log = str(out)
-        else:
-            with tempfile.TemporaryDirectory(prefix="aoi-sweep-") as tmp:
-                out = Path(tmp) / point.log_name
-                # a log read once and deleted: no noise topic and no compression, which would cost
-                # CPU twice (and in extra threads, which compete with the other workers' tasks)
-                record(cfg, out=out, slots=point.slots, seed=point.seed, with_noise=False, compression=TEMP_COMPRESSION)
+    # The warnings go back with the row: on a worker they would reach its stderr raw, with a source line
+    # (one task at a time per worker process: the process-wide catch is the task's own).
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            cfg = RunConfig.build(point.values, log_delays=logged_transmissions)
+            if log_dir is not None:
+                out = Path(log_dir) / point.log_name
+                record(cfg, out=out, slots=point.slots, seed=point.seed, force=True)
                 analysis = flat(analyze_log(out))
-        packets = analysis["packets"]
-        columns = {col: analysis[col] for col in (*METRIC_COLUMNS, *CHECK_COLUMNS)}
-    except Exception as exc:  # a failed point is data, never the end of the sweep
-        error, log, packets, columns = error_text(exc), None, None, {}
+                log = str(out)
+            else:
+                with tempfile.TemporaryDirectory(prefix="aoi-sweep-") as tmp:
+                    out = Path(tmp) / point.log_name
+                    # a log read once and deleted: no noise topic and no compression, which would cost
+                    # CPU twice (and in extra threads, which compete with the other workers' tasks)
+                    record(
+                        cfg, out=out, slots=point.slots, seed=point.seed, with_noise=False,
+                        compression=TEMP_COMPRESSION,
+                    )  # fmt: skip
+                    analysis = flat(analyze_log(out))
+            packets = analysis["packets"]
+            columns = {col: analysis[col] for col in (*METRIC_COLUMNS, *CHECK_COLUMNS)}
+        except Exception as exc:  # a failed point is data, never the end of the sweep
+            error, log, packets, columns = error_text(exc), None, None, {}
     return PointRow(
         point=point.key,
         params=point.params,
@@ -304,6 +313,7 @@ def run_point(point: Point, log_dir: str | None = None) -> PointRow:
         cpu_seconds=time.process_time() - c0,  # of the worker process: well below seconds = an oversubscribed host
         worker=_worker_address(),
         finished=datetime.now(UTC),
+        warnings=tuple(dict.fromkeys(str(w.message) for w in caught)),
     )
 
 
