@@ -23,6 +23,7 @@ from aoi_trace.commands import (
     analyze,
     compare,
     demo,
+    encoding,
     figure,
     info,
     policy,
@@ -320,6 +321,7 @@ def _stdout_closed() -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    encoding.ascii_names_where_needed()  # Δ, Σ, ρ as Delta, Sigma, rho where stdout or stderr cannot encode them
     warnings.showwarning = _show_warning  # one line per warning, like the errors
     keep_freed_memory()
     args = build_parser().parse_args(argv)
