@@ -1,8 +1,9 @@
 """Record/replay/sweep/view jobs: SIGINT and SIGTERM as a request to stop, or as Ctrl-C.
 
 The jobs that own files, viewer processes and clusters use these so that a signal leaves no
-``.partial`` file and no process behind. Signal handlers can only be installed in a process's main
-thread; elsewhere (a Dask worker thread) both context managers do nothing.
+``.partial`` file and no process behind; :func:`sigint_blocked` lets the sweep's worker processes
+leave Ctrl-C to it. Signal handlers can only be installed in a process's main thread; elsewhere (a
+Dask worker thread) the context managers do nothing.
 """
 
 from __future__ import annotations
@@ -57,9 +58,10 @@ def sigint_blocked() -> Iterator[Callable[[], None]]:
     Threads started meanwhile (a cluster's event loop, the threads that spawn its workers) keep the mask,
     and each process they start inherits it. The context gives a function that unblocks SIGINT in this
     thread (a Ctrl-C made while it was blocked is raised there, as KeyboardInterrupt); leaving the
-    context unblocks it too. Outside the main thread it does nothing.
+    context unblocks it too. Outside the main thread, and where there are no signal masks (Windows), it
+    does nothing.
     """
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
         yield lambda: None
         return
     before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
