@@ -56,22 +56,28 @@ def sigint_blocked() -> Iterator[Callable[[], None]]:
     whole terminal process group: the workers then ignore it and this process, the client, handles it).
 
     Threads started meanwhile (a cluster's event loop, the threads that spawn its workers) keep the mask,
-    and each process they start inherits it. The context gives a function that unblocks SIGINT in this
-    thread (a Ctrl-C made while it was blocked is raised there, as KeyboardInterrupt); leaving the
-    context unblocks it too. Outside the main thread, and where there are no signal masks (Windows), it
-    does nothing.
+    and each process they start inherits it. A thread started before may still take the signal: it is
+    then only noted. The context gives a function that unblocks SIGINT and raises KeyboardInterrupt if
+    Ctrl-C came meanwhile; leaving the context does the same. Outside the main thread, and where there
+    are no signal masks (Windows), it does nothing.
     """
     if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
         yield lambda: None
         return
-    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    unblocked = False
+    came: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda signum, _frame: came.append(signum))
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    done = False
 
     def unblock() -> None:
-        nonlocal unblocked
-        if not unblocked:
-            unblocked = True
-            signal.pthread_sigmask(signal.SIG_SETMASK, before)
+        nonlocal done
+        if done:
+            return
+        done = True
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a SIGINT pending on this thread is noted here
+        signal.signal(signal.SIGINT, handler)
+        if came:
+            raise KeyboardInterrupt
 
     try:
         yield unblock
