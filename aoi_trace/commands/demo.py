@@ -3,6 +3,7 @@ Table 1 and the figures."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,8 +14,7 @@ from aoi_trace.analysis.paper import Table1Row, format_table1
 from aoi_trace.analysis.report import AnalyzeResult, analyze_log
 from aoi_trace.commands.args.demo import RUNS, SLOTS, TABLE_SLOTS
 from aoi_trace.commands.progress import say as progress_line
-from aoi_trace.commands.record import record
-from aoi_trace.commands.table import table_rows
+from aoi_trace.commands.table import record_whole, short_cells, table_rows
 from aoi_trace.commands.view import save_rrd
 from aoi_trace.config import RunConfig
 
@@ -63,7 +63,7 @@ def run(
     for policy in POLICIES:
         cfg = RunConfig.build({"A": 1.0, "channel": "geometric:p=0.1", "policy": policy})
         out = out_dir / f"{policy}.mcap"
-        record(cfg, out=out, slots=slots, seed=1, force=True)
+        record_whole(cfg, out=out, slots=slots, seed=1)  # Ctrl-C: the cut run is left as .partial, not analyzed
         row = analyze_log(out)
         say(row.text())
         rrd = save_rrd(out, out.with_suffix(".rrd"))
@@ -71,7 +71,11 @@ def run(
         logs.append(out)
         rows.append(row)
         rrds.append(rrd)
-    table = table_rows(table_slots, 1, progress_line)
+    departures: dict[str, int] = {}
+    table = table_rows(table_slots, 1, progress_line, departures)
+    short = short_cells(departures, table_slots)
+    if short is not None:  # on stderr, one line, as the simulator's warnings
+        warnings.warn(f"{short}: give a larger --table-slots", stacklevel=1)
     say(format_table1(table, slots=table_slots) + "\n")
     written = []
     makers: tuple[Callable[[Path], Path], ...] = (figures.figure_waits, figures.figure_error_vs_p)

@@ -179,6 +179,12 @@ class Scan:
         """Channel id -> topic, of the channels on a contract topic."""
         return {cid: c.topic for cid, c in self.channels.items() if c.topic in sc.TOPIC_SCHEMAS}
 
+    def claims_aoi_trace(self) -> bool:
+        """Whether the file says it is an aoi-trace log, whose topic contract then applies: it has the
+        ``aoi_trace.config`` metadata, aoi-trace's library string, or a channel on a contract topic.
+        Any other MCAP file (a ROS 2 bag, a Foxglove recording) is described and checked as MCAP only."""
+        return self.config_raw is not None or self.library.startswith("aoi-trace/") or bool(self.contract_channels())
+
     def torn_index(self, chunk: ChunkInfo) -> bool:
         """Whether the file is cut inside the message indexes of this, its last, chunk."""
         return self.truncated and chunk is self.chunks[-1] and chunk.index_end == self.stop_offset
@@ -311,7 +317,10 @@ def _looks_like(head: bytes) -> str:
     if head.startswith(b"SQLite f"):
         return "; it is an SQLite database (a rosbag2 .db3 bag: convert it with `ros2 bag convert` or rosbags-convert)"
     if head.startswith(b"#ROSBAG"):
-        return "; it is a ROS 1 bag (convert it to MCAP with `mcap convert`)"
+        return (
+            "; it is a ROS 1 bag (rosbags-convert, installed with rosbags, makes it a rosbag2 bag of MCAP: "
+            "rosbags-convert --src IN.bag --dst OUT_DIR --dst-storage mcap)"
+        )
     return ""
 
 
