@@ -28,6 +28,7 @@ from aoi_trace.recorders.bags.stamps import Recording, TopicStamps, read_stamps
 from aoi_trace.recorders.viewer import DEFAULT_MAX_POINTS
 from aoi_trace.recorders.viewer.age import AgeSeries, age_blueprint, send_age
 from aoi_trace.recorders.viewer.processes import LOCALHOST, ServedViewer
+from aoi_trace.recorders.viewer.sink import FLUSH_TIMEOUT
 
 CSV_COLUMNS = (
     "topic", "messages", "stamp", "mean_delay_s", "min_delay_s", "max_delay_s", "p50_delay_s", "p90_delay_s",
@@ -365,19 +366,18 @@ def view(
         )
         for t in shown
     ]
-    rec, viewer, url = open_recording(target, age_blueprint([s.topic for s in series]))
+    rec, viewer, url, rrd = open_recording(target, age_blueprint([s.topic for s in series]))
     try:
         rows = send_age(rec, series, max_points=DEFAULT_MAX_POINTS if max_points is None else max_points)
-        rec.flush(timeout_sec=120.0)
-        rec.disconnect()
-        if target.kind == "save" and target.path is not None:
-            target.path.with_name(target.path.name + ".partial").replace(target.path)
+        if rrd is not None:
+            rrd.write()  # complete: written as .partial and renamed
+        else:
+            rec.flush(timeout_sec=FLUSH_TIMEOUT)
+            rec.disconnect()
     except BaseException:
         rec.disconnect()
         if viewer is not None:
             viewer.stop()
-        if target.kind == "save" and target.path is not None:
-            target.path.with_name(target.path.name + ".partial").unlink(missing_ok=True)
         raise
     return AgeView(
         target=target.kind, path=target.path if target.kind == "save" else None, url=url,

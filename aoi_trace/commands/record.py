@@ -10,7 +10,7 @@ on disk at once, so a hard crash (SIGKILL) loses at most the chunk in flight.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,8 +25,12 @@ from aoi_trace.commands.view import ViewSession, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
-from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time, check_output_path
+from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time
+from aoi_trace.recorders.output import Output
+from aoi_trace.recorders.output import check_output as check_output_file
 from aoi_trace.simulator import simulate
+
+SAME = "the output {out} is also an input; write to another file"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,20 +79,11 @@ def log_config(cfg: RunConfig, *, seed: int, slots: int, slot_ns: int) -> dict[s
     }
 
 
-def partial_path(out: Path) -> Path:
-    return out.with_name(out.name + ".partial")
-
-
-def check_output(out: Path, *, force: bool) -> None:
-    """Refuse an output that exists (unless ``force``), is a directory, or whose directory is missing."""
-    check_output_path(out, force=force, example="run.mcap")
-    part = partial_path(out)
-    try:
-        taken = part.exists()
-    except OSError as exc:  # the name with .partial is too long
-        raise RecordError(f"cannot write {part}: {exc.strerror or exc}") from exc
-    if taken and not force:
-        raise RecordError(f"{part} exists (left by an interrupted record?); recover or remove it, or use --force")
+def check_output(out: Path, *, force: bool, inputs: Sequence[Path] = (), same: str = "") -> None:
+    """Refuse an output that exists (unless ``force``), is a directory, whose directory is missing, or
+    that is one of ``inputs`` (``same``: the sentence); an existing ``.partial`` of an interrupted
+    record is refused too (unless ``force``)."""
+    check_output_file(out, force=force, example="run.mcap", partial_of="record", inputs=inputs, same=same or SAME)
 
 
 def record(
@@ -105,19 +100,22 @@ def record(
     on_block: Callable[[Block], None] | None = None,
     blocks: Iterator[Block] | None = None,
     config_extra: dict[str, Any] | None = None,
+    keep_partial: bool = True,
 ) -> RecordResult:
     """Simulate ``slots`` slots (or consume ``blocks``) and record them to ``out``.
 
-    ``on_block`` sees every block after it is written (a live viewer, for example).
+    ``on_block`` sees every block after it is written (a live viewer, for example). On an error the
+    slots recorded are kept in ``OUT.partial``, unless ``keep_partial`` is False (the demo's logs).
     """
     check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")  # before any work
     check_output(out, force=force)
-    part = partial_path(out)
     config = {**log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), **(config_extra or {})}
     source = blocks if blocks is not None else simulate(cfg, slots=slots, seed=seed, record_noise=with_noise)
     bar = progress_bar(slots, "slot") if progress else None
     packets, t0 = 0, time.perf_counter()
-    with stop_on_signals() as stop:
+    # The .partial outlives an error (unless keep_partial is False): it holds what was recorded.
+    with Output(out, keep_partial=keep_partial, what="the log") as output, stop_on_signals() as stop:
+        part = output.partial
         with McapRecorder(
             part,
             config=config,
@@ -149,17 +147,16 @@ def record(
                     kept = f"{part} without its summary (aoi-trace recover {part} -o {out} makes it a valid log)"
                 message = str(exc).removesuffix("; the slots written before are kept")
                 done = writer.slots_written
+                if not keep_partial:
+                    output.discard()
+                    raise type(exc)(f"{message}; nothing is kept") from exc
                 if done == 0:  # nothing to keep: no empty log is left behind
-                    part.unlink(missing_ok=True)
+                    output.discard()
                     raise type(exc)(f"{message}; no slot was recorded") from exc
                 raise type(exc)(f"{message}; the {done:,} slots recorded before are kept in {kept}") from exc
             written = writer.slots_written
         if bar is not None:
             bar.close()
-    try:
-        part.replace(out)
-    except OSError as exc:
-        raise RecordError(f"cannot rename {part} to {out}: {exc.strerror or exc}; the log is kept as {part}") from exc
     return RecordResult(
         path=out,
         slots=written,

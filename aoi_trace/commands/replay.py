@@ -208,12 +208,8 @@ def replay_log(
     """
 
     source, out = Path(source), Path(out)
-    check_output(out, force=force)
-    try:
-        if out.resolve() == source.resolve():
-            raise ConfigError(f"the output {out} is the log being replayed; write the replay to another file")
-    except OSError:
-        pass
+    same = "the output {out} is the log being replayed; write the replay to another file"
+    check_output(out, force=force, inputs=[source], same=same)
     with open_log(source, validate_crc=validate_crc) as log:
         notes = list(log.warnings)
         cfg, fresh, more = replay_config(

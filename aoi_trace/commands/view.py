@@ -3,7 +3,7 @@
 The blocks of a log go through :class:`~aoi_trace.recorders.viewer.sink.RerunSink` into one of
 four targets:
 
-- ``save``: an ``.rrd`` file, written as ``OUT.rrd.partial`` and renamed when complete;
+- ``save``: an ``.rrd`` file, kept in memory and written as ``OUT.rrd.partial``, renamed, when complete;
 - ``spawn``: the native viewer (needs a display);
 - ``serve``: the web viewer and a gRPC server hosted by the Rerun binary on 127.0.0.1 (another
   address only when the user names one with ``--bind``); the process serves until Ctrl-C;
@@ -24,8 +24,9 @@ from urllib.parse import urlsplit
 from aoi_trace.analysis.report import lq_theory_of, theory_of
 from aoi_trace.block import Block
 from aoi_trace.commands.progress import bar as progress_bar
-from aoi_trace.errors import ConfigError, RecordError, ViewerError
+from aoi_trace.errors import ConfigError, ViewerError
 from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.output import check_output
 from aoi_trace.recorders.viewer import DEFAULT_MAX_POINTS
 from aoi_trace.recorders.viewer.processes import (
     LOCALHOST,
@@ -35,10 +36,9 @@ from aoi_trace.recorders.viewer.processes import (
     reachable,
     rerun_binary,
 )
-from aoi_trace.recorders.viewer.sink import APPLICATION_ID, RerunSink, default_blueprint
+from aoi_trace.recorders.viewer.sink import APPLICATION_ID, FLUSH_TIMEOUT, RerunSink, RrdFile, default_blueprint
 
 TargetKind = Literal["save", "spawn", "serve", "connect"]
-_FLUSH_TIMEOUT = 120.0
 
 
 # --------------------------------------------------------------------------- targets
@@ -165,33 +165,29 @@ class ViewResult:
         )
 
 
-def _partial(path: Path) -> Path:
-    return path.with_name(path.name + ".partial")
-
-
 def _check_rrd_output(path: Path, *, force: bool) -> None:
     if path.suffix != ".rrd":
         raise ConfigError(f"--save needs a file name ending in .rrd, got {str(path)!r}")
-    if not path.parent.is_dir():
-        raise RecordError(f"the output directory {str(path.parent)!r} does not exist")
-    if path.exists() and not force:
-        raise RecordError(f"{path} already exists; use --force to overwrite it")
+    check_output(path, force=force, example="run.rrd")
 
 
-def open_recording(target: Target, blueprint: Any) -> tuple[Any, ServedViewer | None, str | None]:
-    """A Rerun recording stream sent to ``target``: (stream, the served viewer or None, its URL or None).
+def open_recording(target: Target, blueprint: Any) -> tuple[Any, ServedViewer | None, str | None, RrdFile | None]:
+    """A Rerun recording stream sent to ``target``: (stream, the served viewer or None, its URL or None,
+    the ``.rrd`` to write when complete or None).
 
-    ``save`` writes ``PATH.partial`` (rename it when complete); ``blueprint`` is the default layout.
+    ``save`` checks the output at once and keeps the recording in memory until ``RrdFile.write()``;
+    ``blueprint`` is the default layout.
     """
     import rerun as rr  # imported here: rerun takes seconds to import, and only a view needs it
 
     rec = rr.RecordingStream(APPLICATION_ID)
     viewer: ServedViewer | None = None
     url: str | None = None
+    rrd: RrdFile | None = None
     if target.kind == "save":
         assert target.path is not None
         _check_rrd_output(target.path, force=target.force)
-        rec.save(_partial(target.path), default_blueprint=blueprint)
+        rrd = RrdFile(rec, target.path, blueprint)
     elif target.kind == "spawn":
         rr.spawn(recording=rec, executable_path=rerun_binary(), default_blueprint=blueprint)
     elif target.kind == "serve":
@@ -205,7 +201,7 @@ def open_recording(target: Target, blueprint: Any) -> tuple[Any, ServedViewer | 
         if not reachable(parts.hostname or LOCALHOST, port):
             raise ViewerError(f"no Rerun viewer is listening at {url} (start one with `rerun`, or use --spawn)")
         rec.connect_grpc(url, default_blueprint=blueprint)
-    return rec, viewer, url
+    return rec, viewer, url, rrd
 
 
 class ViewSession:
@@ -238,7 +234,7 @@ class ViewSession:
     ) -> None:
         self.target, self.max_points = target, max_points
         self._closed = False
-        self.rec, self.viewer, self.url = open_recording(target, default_blueprint())
+        self.rec, self.viewer, self.url, self.rrd = open_recording(target, default_blueprint())
         try:
             ef_theory, ed_theory, note = theory_of(config)
             lq_theory, lq_note = lq_theory_of(config)
@@ -260,13 +256,12 @@ class ViewSession:
         A served viewer keeps running: :meth:`wait` serves until Ctrl-C.
         """
         stats = self.sink.finish()
-        self.rec.flush(timeout_sec=_FLUSH_TIMEOUT)
-        self.rec.disconnect()  # a file gets its footer; a served viewer keeps what it was sent
         path = None
-        if self.target.kind == "save":
-            assert self.target.path is not None
-            path = self.target.path
-            _partial(path).replace(path)
+        if self.rrd is not None:
+            path = self.rrd.write()  # complete: written as .partial and renamed
+        else:
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
+            self.rec.disconnect()  # a served viewer keeps what it was sent
         return ViewResult(
             target=self.target.kind,
             path=path,
@@ -290,7 +285,7 @@ class ViewSession:
         self.add(block)
 
     def close(self) -> None:
-        """Stop everything (idempotent); an unfinished ``.rrd`` is removed."""
+        """Stop everything (idempotent); an unfinished ``.rrd`` was never written."""
         if self._closed:
             return
         self._closed = True
@@ -299,8 +294,6 @@ class ViewSession:
         finally:
             if self.viewer is not None:
                 self.viewer.stop()
-            if self.target.kind == "save" and self.target.path is not None:
-                _partial(self.target.path).unlink(missing_ok=True)
 
 
 # --------------------------------------------------------------------------- from a log

@@ -21,6 +21,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, Header, Metadata, MetadataIndex, Schema, Statistics
 
 from aoi_trace.errors import LogError, RecordError
+from aoi_trace.recorders.output import Output, OutputError, check_output, os_reason, partial_path, same_file
 
 from . import schema as sc
 from .chunks import Messages, index_mismatch, load_chunk, loose_batches, messages_of, read_index, walk_messages
@@ -29,7 +30,9 @@ from .reader import RECORDER_LIBRARY_PREFIX, open_log
 from .records import MAGIC, Malformed, message_index_records, record_bytes
 from .summary import summary_section
 from .walk import ChunkInfo, LogFile, Progress, Scan, about_the_log, crc32, plural, scan_file
-from .writer import McapRecorder, check_output_path
+from .writer import McapRecorder
+
+SAME = "the output {out} is the input; recover never modifies its input"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,7 +77,7 @@ class _Out:
         except FileExistsError:
             raise RecordError(f"{path} already exists; use --force to overwrite it") from None
         except OSError as exc:
-            raise RecordError(f"cannot create {path}: {exc.strerror or exc}") from None
+            raise RecordError(f"cannot create {path}: {os_reason(exc)}") from None
         self.offset = 0
         self.crc = 0
         self.chunk_indexes: list[ChunkIndex] = []
@@ -88,7 +91,7 @@ class _Out:
         try:
             self.fh.write(data)
         except OSError as exc:
-            raise RecordError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise RecordError(f"cannot write {self.path}: {os_reason(exc)}") from None
         self.offset += len(data)
         if data_section:
             self.crc = crc32(data, self.crc)
@@ -98,7 +101,7 @@ class _Out:
         try:
             self.fh.close()
         except OSError as exc:
-            raise RecordError(f"cannot write {self.path}: {exc.strerror or exc}") from None
+            raise RecordError(f"cannot write {self.path}: {os_reason(exc)}") from None
 
 
 def recover(
@@ -132,22 +135,17 @@ def recover(
     try:
         part = _output_paths(src, dst, force)
         scan = scan_file(f, strict=False)
-        out = _Out(part, force)
-        try:
-            kept, dropped = _copy(f, scan, out, progress)
+        with Output(dst, partial=part):  # renamed once read back whole; removed on any error or interrupt
+            out = _Out(part, force)
+            try:
+                kept, dropped = _copy(f, scan, out, progress)
+            except BaseException:
+                out.fh.close()
+                raise
             out.close()
-        except BaseException:
-            out.fh.close()
-            part.unlink(missing_ok=True)
-            raise
+            slots, first, reencoded = _verify(src, part, dropped)
     finally:
         f.close()
-    try:
-        slots, first, reencoded = _verify(src, part, dropped)
-        part.replace(dst)
-    except BaseException:
-        part.unlink(missing_ok=True)
-        raise
     return RecoverResult(
         path=dst,
         slots=slots,
@@ -160,23 +158,14 @@ def recover(
     )
 
 
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        return a.exists() and b.exists() and a.samefile(b)
-    except OSError:
-        return False
-
-
 def _output_paths(src: Path, dst: Path, force: bool) -> Path:
     """Check the output and choose the name it is written under (never the input's)."""
-    if _same_file(src, dst):
-        raise RecordError(f"the output {dst} is the input; recover never modifies its input")
-    check_output_path(dst, force=force, example="fixed.mcap")
-    part = dst.with_name(dst.name + ".partial")
-    if _same_file(src, part):  # recover run.mcap.partial -o run.mcap
+    check_output(dst, force=force, example="fixed.mcap", inputs=[src], same=SAME)
+    part = partial_path(dst)
+    if same_file(src, part):  # recover run.mcap.partial -o run.mcap
         part = dst.with_name(dst.name + ".recover.partial")
     if part.exists() and not force:
-        raise RecordError(f"{part} exists (left by an interrupted recover?); remove it, or use --force")
+        raise OutputError(f"{part} exists (left by an interrupted recover?); remove it, or use --force")
     return part
 
 
@@ -426,7 +415,7 @@ def _reencode(src: Path, part: Path, dropped: list[str], why: str) -> tuple[int,
                     rec.write(block)
             slots = log.slots
     except OSError as exc:
-        raise RecordError(f"cannot write {body}: {exc.strerror or exc}") from None
+        raise RecordError(f"cannot write {body}: {os_reason(exc)}") from None
     finally:
         body.unlink(missing_ok=True)
     dropped.append(

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 import aoi_trace
 from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError, RecordError
+from aoi_trace.recorders.output import check_output, os_reason
 
 from . import schema as sc
 from .chunks import CHUNK_COMPRESSION_NAME, Compression, compress_chunk, crc32, parse_compression
@@ -70,20 +71,8 @@ def check_log_time(slots: int, slot_ns: int, *, context: str = "", hint: str = "
 
 def check_output_path(out: Path, *, force: bool, example: str) -> None:
     """Refuse, in one sentence, an output path that names no file or a directory, lies in a missing
-    directory, or exists (unless ``force``). ``example`` is a file name the sentence can suggest."""
-    if out.name in ("", ".", ".."):
-        raise RecordError(f"the output {str(out)!r} names no file; give a path such as {example}")
-    try:
-        if out.is_dir():
-            raise RecordError(f"the output {out} is a directory; give a file path such as {out / example}")
-        if not out.parent.is_dir():
-            raise RecordError(f"the output directory {str(out.parent)!r} does not exist")
-        if out.exists() and not force:
-            raise RecordError(f"{out} already exists; use --force to overwrite it")
-    except RecordError:
-        raise
-    except OSError as exc:  # a name too long, a component that is a file
-        raise RecordError(f"cannot write {out}: {exc.strerror or exc}") from None
+    directory, or exists (unless ``force``): :func:`aoi_trace.recorders.output.check_output`."""
+    check_output(out, force=force, example=example)
 
 
 def _json_config(config: Mapping[str, object]) -> dict[str, str]:
@@ -241,7 +230,7 @@ class McapRecorder:
         except FileExistsError:
             raise RecordError(f"{self._path} already exists; refusing to overwrite it") from None
         except OSError as exc:
-            raise RecordError(f"cannot create {self._path}: {exc.strerror or exc}") from exc
+            raise RecordError(f"cannot create {self._path}: {os_reason(exc)}") from exc
 
         start = MAGIC + record_bytes(Header(profile=PROFILE, library=LIBRARY), *self._schemas, *self._channels)
         meta = record_bytes(Metadata(name=sc.CONFIG_METADATA_NAME, metadata=metadata))

@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -46,6 +47,7 @@ from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import FTable
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
+from aoi_trace.recorders.output import Output
 
 from . import DEFAULT_MAX_POINTS  # rows per series above which a window is decimated
 
@@ -54,6 +56,7 @@ if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
 APPLICATION_ID = "aoi-trace"
+FLUSH_TIMEOUT = 120.0  # seconds a recording may take to encode what was logged
 
 TIMELINE_SLOT = "slot"
 TIMELINE_TIME = "time"
@@ -538,6 +541,32 @@ class RerunSink:
         return self.stats
 
 
+
+class RrdFile:
+    """A recording saved to an ``.rrd`` file: Rerun's binary stream keeps the encoded bytes in memory,
+    and :meth:`write` puts them into the file through the output rule (:class:`~aoi_trace.recorders.output.Output`)
+    once the recording is complete.
+
+    Rerun's own file sink (``RecordingStream.save``) reports no failed write to Python: on a full
+    disk it hung. The stream is read once, at the end: each read of it is a stream of its own
+    (a header and a footer), so pieces read along the way do not make one file.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, path: Path, blueprint: rrb.Blueprint | None) -> None:
+        self.path = path
+        self._rec = rec
+        self._stream = rec.binary_stream()
+        if blueprint is not None:  # what save(default_blueprint=...) stores: the default layout
+            rec.send_blueprint(blueprint, make_active=False, make_default=True)
+
+    def write(self) -> Path:
+        """Encode what was logged, close the recording and write the file (``OUT.partial``, renamed)."""
+        data = self._stream.read(flush=True, flush_timeout_sec=FLUSH_TIMEOUT) or b""
+        self._rec.disconnect()
+        with Output(self.path) as out:
+            out.write(data)
+        return self.path
+
 __all__ = [
     "APPLICATION_ID",
     "AOI_COLOR",
@@ -562,6 +591,7 @@ __all__ = [
     "LineStyle",
     "PointStyle",
     "RerunSink",
+    "RrdFile",
     "SinkStats",
     "ViewSpec",
     "bucket_slots",
