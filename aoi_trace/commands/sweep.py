@@ -56,7 +56,8 @@ from aoi_trace.commands.sweep_grid import (
     run_point,
 )
 from aoi_trace.config import DEFAULTS, MATRIX_KEYS
-from aoi_trace.errors import ClusterError, ConfigError, RecordError
+from aoi_trace.errors import ClusterError, ConfigError
+from aoi_trace.recorders.output import Output, check_output
 
 FLUSH_SECONDS = 1.0  # rewrite the Parquet file at most this often while results arrive, and
 FLUSH_SHARE = 20  # ... no sooner than this many times the last rewrite's duration after it: each rewrite
@@ -168,13 +169,47 @@ def read_results(path: Path) -> list[dict[str, Any]]:
 
 
 def write_results(path: Path, rows: list[dict[str, Any]], order: dict[str, int]) -> None:
-    """Rewrite ``path`` atomically: a partial file, then a rename."""
-    part = path.with_name(path.name + ".partial")
+    """Rewrite ``path`` atomically: ``PATH.partial``, then a rename (the output rule, :class:`Output`)."""
+    frame = results_frame(rows, order)
+    with Output(path) as out:
+        frame.to_parquet(out.partial, index=False)
+
+
+def _key_fields(key: str) -> dict[str, Any]:
     try:
-        results_frame(rows, order).to_parquet(part, index=False)
-        part.replace(path)
-    except OSError as exc:
-        raise RecordError(f"cannot write {path}: {exc.strerror or exc}") from exc
+        fields = json.loads(key)
+    except (TypeError, ValueError):
+        return {}
+    return fields if isinstance(fields, dict) else {}
+
+
+def _difference(foreign: list[dict[str, Any]], sweep: Sweep) -> str:
+    """What sets rows that are no point of ``sweep`` apart from its design, for a sentence."""
+    ours = [_key_fields(p.key) for p in sweep.points]
+    for name in ("slots", "seed", *DEFAULTS):
+        values = {json.dumps(f.get(name), sort_keys=True) for f in ours}
+        theirs = [f.get(name) for f in map(_key_fields, (r["point"] for r in foreign)) if name in f]
+        other = next((v for v in theirs if json.dumps(v, sort_keys=True) not in values), None)
+        if other is None:
+            continue
+        if name == "slots":
+            return f"slots {other:,} there, {sweep.slots:,} in {sweep.path}"
+        if name == "seed":
+            return f"seed {other} there, seeds {list(sweep.seeds)} in {sweep.path}"
+        return f"{name} = {json.dumps(other)} there, which no point of {sweep.path} has"
+    return f"points that {sweep.path} does not have"
+
+
+def check_design(rows: list[dict[str, Any]], sweep: Sweep, output: Path) -> None:
+    """Refuse to resume into results that hold rows of another design (not points of ``sweep``)."""
+    keys = {p.key for p in sweep.points}
+    foreign = [r for r in rows if r.get("point") not in keys]
+    if foreign:
+        n = len(foreign)
+        raise ConfigError(
+            f"{output} holds {n:,} row{'s' * (n != 1)} of another sweep design ({_difference(foreign, sweep)}); "
+            "write these results to another file with -o, or use --force to replace it"
+        )
 
 
 # ---------------------------------------------------------------------------- running on Dask
@@ -495,8 +530,8 @@ def _prepare(
     sweep_file: str | Path, output: Path, *, workers: int | None, limit: int | None, timeout: float, force: bool
 ) -> tuple[Sweep, set[str]]:
     sweep = load_sweep(sweep_file)
-    if not output.parent.is_dir():
-        raise ConfigError(f"the output directory {str(output.parent)!r} does not exist")
+    same = "the output {out} is the sweep description; write the results to another file"
+    check_output(output, force=True, example="results.parquet", inputs=[sweep_file], same=same)  # it may exist
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     if limit is not None and limit < 1:
@@ -505,6 +540,7 @@ def _prepare(
         raise ConfigError(f"--timeout must be > 0 seconds, got {timeout}")
     _import_distributed()
     existing = [] if force else read_results(output)
+    check_design(existing, sweep, output)
     return sweep, {r["point"] for r in existing if r.get("error") is None}
 
 
