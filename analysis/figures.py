@@ -15,6 +15,7 @@ from aoi_trace.channels import Iid
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
 from aoi_trace.recorders.log_delays import run_config
+from aoi_trace.recorders.output import Output, check_output
 from aoi_trace.simulator import simulate
 from aoi_trace.theory import ef_delta
 
@@ -37,10 +38,17 @@ def _pyplot() -> Any:
 
 
 def check_figure_path(out: Path) -> None:
+    """Refuse, before any work, a figure file of another format or one that cannot be written (one is replaced)."""
     if out.suffix.lower() not in FIGURE_SUFFIXES:
         raise ConfigError(f"the figure file must end in {', '.join(FIGURE_SUFFIXES)}, got {out.name!r}")
-    if not out.parent.is_dir():
-        raise ConfigError(f"the output directory {str(out.parent)!r} does not exist")
+    check_output(out, force=True, example="figure.png")
+
+
+def save_figure(fig: Any, out: Path, **options: Any) -> None:
+    """Save ``fig`` in the format of ``out``'s suffix, through the output rule: ``OUT.partial``, renamed
+    when complete, removed on an error (a full disk, a read-only directory) or an interrupt."""
+    with Output(out) as file:
+        fig.savefig(file.open(), format=out.suffix[1:].lower(), **options)
 
 
 def figure_waits(
@@ -87,7 +95,7 @@ def figure_waits(
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
-    fig.savefig(out)
+    save_figure(fig, out)
     plt.close(fig)
     return out
 
@@ -121,7 +129,7 @@ def _figure_waits_of(out: Path, spec: str, *, A: float, y_max: int) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out)
+    save_figure(fig, out)
     plt.close(fig)
     return out
 
@@ -247,7 +255,7 @@ def figure_error_vs_p(
         "(markers offset sideways, 95 % intervals)"
     )
     fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
-    fig.savefig(out)
+    save_figure(fig, out)
     plt.close(fig)
     return out
 
@@ -332,6 +340,6 @@ def figure_sweep(df: Any, out: Path, *, x: str, y: str, hue: str | None = None, 
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out, dpi=150)
+    save_figure(fig, out, dpi=150)
     plt.close(fig)
     return fig

@@ -1,6 +1,8 @@
 """Write a realistic ROS 2 bag (rosbag2, MCAP storage, zstd) for the README's "Your own logs".
 
-usage: python scripts/make_ros2_bag.py OUT_DIR [--seconds S] [--seed N]
+usage: python scripts/make_ros2_bag.py OUT_DIR [--seconds S] [--seed N] [--force]
+
+OUT_DIR must not exist; --force replaces a bag this script wrote there, and nothing else.
 
 A small robot, recorded over a Wi-Fi link, by rosbags' rosbag2 writer (the same library that
 ``aoi-trace age`` decodes with):
@@ -18,12 +20,11 @@ same seed gives the same messages and times (the file also names the rosbags ver
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
 import numpy as np
-from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 T0 = 1_767_225_600_000_000_000  # 2026-01-01 00:00:00 UTC, ns
@@ -42,33 +43,96 @@ def wifi_delays(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.where(bad, burst, good).astype(np.int64)
 
 
+class Refused(Exception):
+    """OUT_DIR cannot be written: the sentence says why."""
+
+
+def bag_files(out: Path) -> list[Path] | None:
+    """The files of a bag this script writes in ``out`` (``metadata.yaml`` and ``OUT.mcap``, either
+    missing after an interrupted run), or None when ``out`` holds anything else."""
+    ours = {"metadata.yaml", f"{out.name}.mcap"}
+    entries = list(out.iterdir())
+    if any(e.name not in ours or e.is_symlink() or not e.is_file() for e in entries):
+        return None
+    return entries
+
+
+def remove_bag(out: Path) -> None:
+    """Remove a bag this script wrote: its own files, then the directory (never anything else)."""
+    for f in bag_files(out) or ():
+        f.unlink()
+    out.rmdir()
+
+
+def clear_output(out: Path, *, force: bool) -> None:
+    """Refuse an existing ``out`` without ``force``; with it, remove only a bag this script wrote."""
+    if not out.exists() and not out.is_symlink():
+        return
+    if not force:
+        raise Refused(f"{out} exists; use --force to replace it (only a bag this script wrote is removed)")
+    if out.is_symlink() or not out.is_dir():
+        raise Refused(f"{out} is a file, not a bag directory; nothing was removed: give another OUT_DIR")
+    files = bag_files(out)
+    if files is None:
+        other = sorted(e.name for e in out.iterdir() if e.name not in ("metadata.yaml", f"{out.name}.mcap"))
+        raise Refused(
+            f"{out} is not a bag this script writes (it holds {other[0]!r}); nothing was removed: give another OUT_DIR"
+        )
+    remove_bag(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("out", metavar="OUT_DIR", help="the bag directory to write (replaced if it exists)")
+    ap.add_argument("out", metavar="OUT_DIR", help="the bag directory to write (it must not exist)")
     ap.add_argument("--seconds", type=int, default=60, help="recording length (default 60)")
     ap.add_argument("--seed", type=int, default=2026, help="random seed (default 2026)")
+    ap.add_argument("--force", action="store_true", help="replace OUT_DIR if it holds a bag this script wrote")
     args = ap.parse_args(argv)
     out = Path(args.out)
-    if out.exists():
-        shutil.rmtree(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        clear_output(out, force=args.force)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        return write_bag(out, seconds=args.seconds, seed=args.seed)
+    except Refused as exc:
+        print(f"make_ros2_bag.py: error: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, WriterError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        print(f"make_ros2_bag.py: error: cannot write {out}: {reason}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"make_ros2_bag.py: interrupted; {out} was not written", file=sys.stderr)
+        return 130
+
+
+def write_bag(out: Path, *, seconds: int, seed: int) -> int:
+    """Write the bag into ``out`` (which must not exist); on any failure or interrupt, remove what was written."""
+    try:
+        return _write_bag(out, seconds=seconds, seed=seed)
+    except BaseException:
+        if out.is_dir() and bag_files(out) is not None:  # the writer created it: everything in it is ours
+            remove_bag(out)
+        raise
+
+
+def _write_bag(out: Path, *, seconds: int, seed: int) -> int:
     store = get_typestore(Stores.ROS2_JAZZY)
     store.register(get_types_from_msg("std_msgs/Header header\nfloat64 speed\n", WHEEL))
     Time, Header = store.types["builtin_interfaces/msg/Time"], store.types["std_msgs/msg/Header"]
     Wheel, Imu, String = store.types[WHEEL], store.types["sensor_msgs/msg/Imu"], store.types["std_msgs/msg/String"]
     Quaternion, Vector3 = store.types["geometry_msgs/msg/Quaternion"], store.types["geometry_msgs/msg/Vector3"]
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(seed)
 
     def header(g: int, frame: str) -> object:
         return Header(stamp=Time(sec=g // 10**9, nanosec=g % 10**9), frame_id=frame)
 
     rows: list[tuple[int, str, bytes]] = []  # (log time, topic, payload)
-    n = 100 * args.seconds
+    n = 100 * seconds
     g = T0 + 10_000_000 * np.arange(n, dtype=np.int64) + rng.integers(-50_000, 50_000, size=n)  # jittered 100 Hz
     for gi, ri, k in zip(g, g + wifi_delays(rng, n), range(n), strict=True):
         msg = Wheel(header=header(int(gi), "base_link"), speed=1.5 + 0.3 * np.sin(k / 50))
         rows.append((int(ri), "/wheel/speed", bytes(store.serialize_cdr(msg, WHEEL))))
-    m = 200 * args.seconds
+    m = 200 * seconds
     gi_imu = T0 + 5_000_000 * np.arange(m, dtype=np.int64)
     zero = np.zeros(9)
     for gi, ri in zip(gi_imu, gi_imu + rng.integers(200_000, 1_000_000, size=m), strict=True):
@@ -82,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             linear_acceleration_covariance=zero,
         )
         rows.append((int(ri), "/imu/data", bytes(store.serialize_cdr(imu, "sensor_msgs/msg/Imu"))))
-    for s in range(args.seconds):
+    for s in range(seconds):
         status = String(data=f"ok: battery {100 - s / 10:.1f} %")
         rows.append(
             (T0 + s * 10**9 + 300_000, "/diagnostics/status", bytes(store.serialize_cdr(status, "std_msgs/msg/String")))
@@ -101,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     files = sorted(out.glob("*.mcap"))
     size = sum(f.stat().st_size for f in files)
     listing = ", ".join(f"{t} {c:,}" for t, c in counts.items())
-    print(f"wrote {out} (rosbag2, MCAP, zstd; {size / 1e6:.1f} MB): {listing} messages over {args.seconds} s")
+    print(f"wrote {out} (rosbag2, MCAP, zstd; {size / 1e6:.1f} MB): {listing} messages over {seconds} s")
     return 0
 
 

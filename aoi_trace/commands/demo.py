@@ -17,6 +17,7 @@ from aoi_trace.commands.record import record
 from aoi_trace.commands.table import table_rows
 from aoi_trace.commands.view import save_rrd
 from aoi_trace.config import RunConfig
+from aoi_trace.recorders.output import output_directory
 
 POLICIES = ("zero-wait", "meas", "optimal")
 FIGURES = ("waits", "error-vs-p")
@@ -53,8 +54,7 @@ def run(
     *, runs: str | Path = RUNS, slots: int = SLOTS, table_slots: int = TABLE_SLOTS, say: Callable[[str], None]
 ) -> DemoResult:
     """``aoi-trace demo``: each step's text goes to ``say`` as soon as it is done (the demo takes minutes)."""
-    out_dir = Path(runs)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = output_directory(runs)  # created, or refused in one sentence before any work
     replaced = [p.name for p in demo_files(out_dir) if p.exists()]
     if replaced:  # record and view keep an existing file unless --force: the demo says what it replaces
         say(f"replacing the earlier demo's {', '.join(replaced)} in {out_dir}/ (--runs DIR writes elsewhere)")
@@ -63,7 +63,7 @@ def run(
     for policy in POLICIES:
         cfg = RunConfig.build({"A": 1.0, "channel": "geometric:p=0.1", "policy": policy})
         out = out_dir / f"{policy}.mcap"
-        record(cfg, out=out, slots=slots, seed=1, force=True)
+        record(cfg, out=out, slots=slots, seed=1, force=True, keep_partial=False)  # a demo log is made again
         row = analyze_log(out)
         say(row.text())
         rrd = save_rrd(out, out.with_suffix(".rrd"))
