@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import errno
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO
@@ -99,9 +100,13 @@ def check_output(
         raise OutputError(f"cannot write {out}: {os_reason(exc)}") from None
 
 
-def output_directory(path: PathLike) -> Path:
-    """Create the directory ``path`` (and its parents) for a command's outputs, or refuse in one sentence."""
+@contextmanager
+def output_directory(path: PathLike) -> Iterator[Path]:
+    """A directory for a command's outputs: created (with its parents) or refused in one sentence
+    before any work; if the block fails, the directories it created are removed again when they
+    are still empty (the files in them follow the rule of :class:`Output`)."""
     path = Path(path)
+    created = [p for p in (path, *path.parents) if not p.exists()]
     try:
         if path.exists() and not path.is_dir():
             raise OutputError(f"the output directory {path} is a file; give a directory")
@@ -112,7 +117,15 @@ def output_directory(path: PathLike) -> Path:
         raise
     except OSError as exc:
         raise OutputError(f"cannot write in the directory {path}: {os_reason(exc)}") from None
-    return path
+    try:
+        yield path
+    except BaseException:
+        for d in created:  # the deepest first; one that holds a file stays
+            try:
+                d.rmdir()
+            except OSError:
+                break
+        raise
 
 
 class Output:

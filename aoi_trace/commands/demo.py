@@ -54,30 +54,30 @@ def run(
     *, runs: str | Path = RUNS, slots: int = SLOTS, table_slots: int = TABLE_SLOTS, say: Callable[[str], None]
 ) -> DemoResult:
     """``aoi-trace demo``: each step's text goes to ``say`` as soon as it is done (the demo takes minutes)."""
-    out_dir = output_directory(runs)  # created, or refused in one sentence before any work
-    replaced = [p.name for p in demo_files(out_dir) if p.exists()]
-    if replaced:  # record and view keep an existing file unless --force: the demo says what it replaces
-        say(f"replacing the earlier demo's {', '.join(replaced)} in {out_dir}/ (--runs DIR writes elsewhere)")
-    say(f"The paper's case A = 1, Σ = 1, geometric:p=0.1, {slots:,} slots per policy, logs in {out_dir}/\n")
-    logs, rows, rrds = [], [], []
-    for policy in POLICIES:
-        cfg = RunConfig.build({"A": 1.0, "channel": "geometric:p=0.1", "policy": policy})
-        out = out_dir / f"{policy}.mcap"
-        record(cfg, out=out, slots=slots, seed=1, force=True, keep_partial=False)  # a demo log is made again
-        row = analyze_log(out)
-        say(row.text())
-        rrd = save_rrd(out, out.with_suffix(".rrd"))
-        say(f"  Rerun recording: {rrd} (open it with: rerun {rrd})\n")
-        logs.append(out)
-        rows.append(row)
-        rrds.append(rrd)
-    table = table_rows(table_slots, 1, progress_line)
-    say(format_table1(table, slots=table_slots) + "\n")
-    written = []
-    makers: tuple[Callable[[Path], Path], ...] = (figures.figure_waits, figures.figure_error_vs_p)
-    for name, make in zip(FIGURES, makers, strict=True):
-        path = out_dir / f"{name}.png"
-        make(path)
-        say(f"wrote {path}")
-        written.append(path)
-    return DemoResult(runs=out_dir, logs=logs, rows=rows, rrds=rrds, table=table, figures=written)
+    with output_directory(runs) as out_dir:  # created, or refused in one sentence before any work
+        replaced = [p.name for p in demo_files(out_dir) if p.exists()]
+        if replaced:  # record and view keep an existing file unless --force: the demo says what it replaces
+            say(f"replacing the earlier demo's {', '.join(replaced)} in {out_dir}/ (--runs DIR writes elsewhere)")
+        say(f"The paper's case A = 1, Σ = 1, geometric:p=0.1, {slots:,} slots per policy, logs in {out_dir}/\n")
+        logs, rows, rrds = [], [], []
+        for policy in POLICIES:
+            cfg = RunConfig.build({"A": 1.0, "channel": "geometric:p=0.1", "policy": policy})
+            out = out_dir / f"{policy}.mcap"
+            record(cfg, out=out, slots=slots, seed=1, force=True, keep_partial=False)  # a demo log is made again
+            row = analyze_log(out)
+            say(row.text())
+            rrd = save_rrd(out, out.with_suffix(".rrd"))
+            say(f"  Rerun recording: {rrd} (open it with: rerun {rrd})\n")
+            logs.append(out)
+            rows.append(row)
+            rrds.append(rrd)
+        table = table_rows(table_slots, 1, progress_line)
+        say(format_table1(table, slots=table_slots) + "\n")
+        written = []
+        makers: tuple[Callable[[Path], Path], ...] = (figures.figure_waits, figures.figure_error_vs_p)
+        for name, make in zip(FIGURES, makers, strict=True):
+            path = out_dir / f"{name}.png"
+            make(path)
+            say(f"wrote {path}")
+            written.append(path)
+        return DemoResult(runs=out_dir, logs=logs, rows=rows, rrds=rrds, table=table, figures=written)

@@ -31,6 +31,7 @@ from aoi_trace.recorders.output import check_output as check_output_file
 from aoi_trace.simulator import simulate
 
 SAME = "the output {out} is also an input; write to another file"
+KEPT = "; the slots written before are kept"  # the writer's words, which record replaces by what it kept
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -116,16 +117,21 @@ def record(
     # The .partial outlives an error (unless keep_partial is False): it holds what was recorded.
     with Output(out, keep_partial=keep_partial, what="the log") as output, stop_on_signals() as stop:
         part = output.partial
-        with McapRecorder(
-            part,
-            config=config,
-            d=cfg.system.d,
-            q=cfg.system.q,
-            with_noise=with_noise,
-            slot_ns=slot_ns,
-            compression=compression,
-            overwrite=force,
-        ) as writer:
+        try:
+            recorder = McapRecorder(
+                part,
+                config=config,
+                d=cfg.system.d,
+                q=cfg.system.q,
+                with_noise=with_noise,
+                slot_ns=slot_ns,
+                compression=compression,
+                overwrite=force,
+            )
+        except RecordError as exc:  # not even the header was written: nothing to keep
+            output.discard()
+            raise type(exc)(f"{str(exc).removesuffix(KEPT)}; no slot was recorded") from exc
+        with recorder as writer:
             try:
                 for block in source:
                     writer.write(block)
@@ -145,7 +151,7 @@ def record(
                     kept = f"{part}, a complete log of them"
                 except RecordError:
                     kept = f"{part} without its summary (aoi-trace recover {part} -o {out} makes it a valid log)"
-                message = str(exc).removesuffix("; the slots written before are kept")
+                message = str(exc).removesuffix(KEPT)
                 done = writer.slots_written
                 if not keep_partial:
                     output.discard()

@@ -12,6 +12,7 @@ read.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from dataclasses import dataclass
@@ -140,7 +141,8 @@ def recover(
             try:
                 kept, dropped = _copy(f, scan, out, progress)
             except BaseException:
-                out.fh.close()
+                with contextlib.suppress(OSError):  # a full disk fails the flush too: the first error is the one
+                    out.fh.close()
                 raise
             out.close()
             slots, first, reencoded = _verify(src, part, dropped)

@@ -555,7 +555,9 @@ class RrdFile:
     def __init__(self, rec: rr.RecordingStream, path: Path, blueprint: rrb.Blueprint | None) -> None:
         self.path = path
         self._rec = rec
-        self._stream = rec.binary_stream()
+        import rerun  # imported here: rerun takes seconds to import, and only a view needs it
+
+        self._stream = rerun.binary_stream(recording=rec)
         if blueprint is not None:  # what save(default_blueprint=...) stores: the default layout
             rec.send_blueprint(blueprint, make_active=False, make_default=True)
 
