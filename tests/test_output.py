@@ -242,7 +242,7 @@ def test_every_writer_on_a_full_disk_is_one_sentence_and_leaves_no_file(tmp_path
     assert proc.returncode == 2, proc.stderr
     one_sentence(proc.stderr)
     assert "File too large" in proc.stderr
-    assert sorted(p.relative_to(out) for p in out.rglob("*")) == sorted(p.relative_to(out) for p in given if p.parent == out)
+    assert sorted(out.rglob("*")) == sorted(p for p in given if p.parent == out)  # the inputs only
     assert {p: p.read_bytes() for p in given} == before
 
 
