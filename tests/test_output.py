@@ -21,6 +21,7 @@ from typing import Any
 
 import pytest
 
+from aoi_trace.commands import view
 from aoi_trace.commands.cli import main
 from aoi_trace.errors import AoiTraceError, RecordError
 from aoi_trace.recorders.output import Output, OutputError, check_output, output_directory, partial_path
@@ -267,3 +268,20 @@ def test_every_writer_into_a_read_only_directory_is_one_sentence(tmp_path: Path,
     one_sentence(proc.stderr)
     assert "Read-only file system" in proc.stderr
     assert list(ro.iterdir()) == []  # outside the namespace: nothing was written to the directory
+
+
+def test_an_interrupted_view_save_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C (or SIGTERM, which the command turns into it) in the middle of a log: no .rrd, no .partial."""
+    seen = []
+    real_add = view.ViewSession.add
+
+    def add_then_interrupt(self: view.ViewSession, block: Any) -> None:
+        seen.append(block.first_slot)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+        real_add(self, block)
+
+    monkeypatch.setattr(view.ViewSession, "add", add_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        view.view_log(LOG, view.Target(kind="save", path=tmp_path / "v.rrd"))
+    assert len(seen) == 2 and list(tmp_path.iterdir()) == []
