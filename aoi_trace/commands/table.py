@@ -13,9 +13,10 @@ from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES
 from aoi_trace.analysis.paper import ErrorOf, Table1Row, format_table1, table1
 from aoi_trace.analysis.report import Interval, analyze_log
 from aoi_trace.commands.args.table import SEED, SLOTS
-from aoi_trace.commands.record import partial_path, record
+from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
+from aoi_trace.recorders.output import partial_path
 
 Say = Callable[[str], None]
 
@@ -24,10 +25,12 @@ def _quiet(_message: str) -> None:
     pass
 
 
-def record_whole(cfg: RunConfig, *, out: Path, slots: int, seed: int, with_noise: bool = True) -> None:
+def record_whole(
+    cfg: RunConfig, *, out: Path, slots: int, seed: int, with_noise: bool = True, keep_partial: bool = True
+) -> None:
     """Record ``slots`` slots to ``out``, or raise KeyboardInterrupt: a run that Ctrl-C (or SIGTERM)
     cut short is no cell of a table and no demo run, so it is kept as ``out.partial`` and the command stops."""
-    res = record(cfg, out=out, slots=slots, seed=seed, with_noise=with_noise, force=True)
+    res = record(cfg, out=out, slots=slots, seed=seed, with_noise=with_noise, force=True, keep_partial=keep_partial)
     if res.interrupted:
         out.replace(partial_path(out))
         raise KeyboardInterrupt
