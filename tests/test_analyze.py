@@ -7,8 +7,8 @@ import math
 from pathlib import Path
 
 import pytest
+from logs import json_config, write_other
 from mcap.writer import CompressionType
-from test_mcap_reader import json_config, write_other
 
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.commands.cli import main

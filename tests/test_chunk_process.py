@@ -8,7 +8,7 @@ import threading
 from pathlib import Path
 
 import pytest
-from test_mcap_reader import _chunk_offsets, _patched, assert_blocks_equal, read_all, small_chunk_log
+from logs import assert_blocks_equal, chunk_offsets, patched, read_all, small_chunk_log
 
 from aoi_trace.errors import LogError
 from aoi_trace.recorders.mcaplog import chunk_process
@@ -21,7 +21,7 @@ pytestmark = pytest.mark.skipif(not chunk_process._fork_is_safe(), reason="no fo
 @pytest.fixture(scope="module")
 def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = small_chunk_log(tmp_path_factory.mktemp("chunks") / "many.mcap", slots=5_000)
-    assert len(_chunk_offsets(path)) >= 8 * chunk_process.RING_SLOTS
+    assert len(chunk_offsets(path)) >= 8 * chunk_process.RING_SLOTS
     return path
 
 
@@ -62,10 +62,10 @@ def test_blocks_read_through_the_child_are_the_blocks_read_here(log: Path, monke
 def test_a_damaged_chunk_is_the_same_error_as_read_here(
     log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    start, _ = _chunk_offsets(log)[17]
+    start, _ = chunk_offsets(log)[17]
     crc_at = start + 9 + 24
     stored = struct.unpack_from("<I", log.read_bytes(), crc_at)[0]
-    path = _patched(log, tmp_path / "crc.mcap", crc_at, struct.pack("<I", stored ^ 0x5A5A))
+    path = patched(log, tmp_path / "crc.mcap", crc_at, struct.pack("<I", stored ^ 0x5A5A))
     with pytest.raises(LogError) as child:
         read_all(path)
     in_process(monkeypatch)

@@ -16,9 +16,9 @@ import lz4.frame
 import numpy as np
 import pytest
 import zstandard
+from logs import assert_blocks_equal, read_all, sim_blocks, small_chunk_log
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
-from test_mcap_reader import assert_blocks_equal, read_all, sim_blocks, small_chunk_log
 
 import aoi_trace.recorders.mcaplog.writer as mcap_writer
 from aoi_trace.errors import ConfigError

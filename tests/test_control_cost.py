@@ -16,9 +16,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from logs import CASES, read_rrd
 from numpy.typing import NDArray
-from test_mcap_reader import CASES
-from test_view import read_rrd
 
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.channels import parse_channel

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_mcap_reader import assert_blocks_equal, read_all
+from logs import assert_blocks_equal, read_all
 
 import aoi_trace.kernel
 from aoi_trace.commands.cli import main

@@ -17,10 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from mcap.opcode import Opcode
-from mcap.reader import make_reader
-from mcap.writer import CompressionType
-from test_mcap_reader import (
+from logs import (
     SAMPLE_LOGS,
     SLOT_NS,
     assert_blocks_equal,
@@ -31,6 +28,9 @@ from test_mcap_reader import (
     small_chunk_log,
     write_other,
 )
+from mcap.opcode import Opcode
+from mcap.reader import make_reader
+from mcap.writer import CompressionType
 
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog import schema as sc

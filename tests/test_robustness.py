@@ -36,10 +36,7 @@ import pytest
 from conftest import ef_delta_brute, wait_for_size
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
-from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
-from mcap_protobuf.decoder import DecoderFactory
-from test_mcap_reader import (
+from logs import (
     SAMPLE_LOGS,
     SLOT_NS,
     assert_blocks_equal,
@@ -49,6 +46,9 @@ from test_mcap_reader import (
     sim_blocks,
     small_chunk_log,
 )
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap_protobuf.decoder import DecoderFactory
 
 from aoi_trace.commands.cli import build_parser, main
 from aoi_trace.commands.record import log_config, record

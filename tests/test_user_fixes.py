@@ -42,7 +42,7 @@ FOOTER_OPCODE = 0x02
 
 
 # --------------------------------------------------------------------------- 9. tests that pin what they protect
-def _chunk_offsets(data: bytes) -> list[int]:
+def chunk_offsets(data: bytes) -> list[int]:
     """File offsets of the Chunk records' opcodes, by a plain walk over the records (MCAP spec)."""
     pos, out = 8, []
     while pos + 9 <= len(data):
@@ -66,7 +66,7 @@ def test_chunk_that_decompresses_to_fewer_bytes_than_declared_names_the_mismatch
     cfg = RunConfig.build({"A": 0.9, "channel": "geometric:p=0.3", "policy": "zero-wait"})
     record(cfg, out=log, slots=20_000, seed=3, compression=compression)
     data = bytearray(log.read_bytes())
-    chunk = _chunk_offsets(bytes(data))[0]
+    chunk = chunk_offsets(bytes(data))[0]
     # Chunk body: start_time u64, end_time u64, uncompressed_size u64, crc u32, ...
     size_at = chunk + 9 + 16
     (declared,) = struct.unpack_from("<Q", data, size_at)

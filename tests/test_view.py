@@ -16,11 +16,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 import pytest
 from conftest import f_by_powers
+from logs import CASES, json_config, read_rrd, write_other
 from rerun.chunk import RrdReader
-from test_mcap_reader import CASES, json_config, write_other
 
 from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import log_config, record
@@ -44,35 +43,6 @@ def run_cli(capsys, *argv):
     code = main(list(argv))
     out, err = capsys.readouterr()
     return code, out, err
-
-
-def read_rrd(path: Path) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, list[dict[str, list]]]]:
-    """The recording read back by Rerun's chunk reader: series rows per entity (sorted by slot), static rows."""
-    parts: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-    static: dict[str, list[dict[str, list]]] = {}
-    for chunk in RrdReader(path).stream():
-        rb = chunk.to_record_batch()
-        names = [n for n in rb.schema.names if not n.startswith("rerun.")]
-        if chunk.is_static:
-            static.setdefault(chunk.entity_path, []).extend(
-                {n: rb.column(n)[i].as_py() for n in names} for i in range(rb.num_rows)
-            )
-        elif "Scalars:scalars" in names:
-            scalars = rb.column("Scalars:scalars")
-            assert all(len(v) == 1 for v in scalars.to_pylist()), "one scalar per row"
-            parts.setdefault(chunk.entity_path, []).append(
-                (
-                    np.asarray(rb.column("slot")),
-                    np.asarray(rb.column("time").cast(pa.int64())),
-                    np.asarray(scalars.flatten()),
-                )
-            )
-    series = {}
-    for entity, chunks in parts.items():
-        slot, t, v = (np.concatenate(c) for c in zip(*chunks, strict=True))
-        order = np.argsort(slot, kind="stable")
-        series[entity] = {"slot": slot[order], "time": t[order], "value": v[order]}
-    return series, static
 
 
 def log_tables(path: Path):
