@@ -7,7 +7,8 @@ sample goes next. Loops are numbered from 1. Pure functions and frozen dataclass
 
 Schedule specs follow the channel grammar: ``round-robin``, ``cyclic:2,1,3,1`` (one period of loop
 numbers), ``random:1=0.5,2=0.3,3=0.2`` (loop = probability, normalised; loops not named get 0),
-``max-age`` and ``max-error``.
+``max-age``, ``max-error`` and ``optimal`` (``optimal:idle=false`` forbids idling; the table comes
+from :mod:`aoi_trace.network.optimal`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from aoi_trace.channels import Channel, Markov, Trace, parse_channel
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System, as_matrix
 
-ScheduleKind = Literal["round-robin", "cyclic", "random", "max-age", "max-error"]
+ScheduleKind = Literal["round-robin", "cyclic", "random", "max-age", "max-error", "optimal"]
 SCHEDULE_KINDS: tuple[ScheduleKind, ...] = get_args(ScheduleKind)
 #: the single-loop keys a ``[[loop]]`` table takes, besides ``channel``, ``name`` and ``weight``
 SYSTEM_KEYS = ("A", "B", "sigma", "K", "Q", "R")
@@ -38,16 +39,19 @@ class Schedule:
     Attributes
     ----------
     kind : ScheduleKind
-        ``round-robin``, ``cyclic``, ``random``, ``max-age`` or ``max-error``.
+        ``round-robin``, ``cyclic``, ``random``, ``max-age``, ``max-error`` or ``optimal``.
     period : tuple of int
         ``cyclic``: one period of loop numbers (from 1).
     probabilities : tuple of (int, float)
         ``random``: (loop number, probability) pairs, in the order given, summing to 1.
+    idle : bool
+        ``optimal``: whether the channel may idle one slot (``optimal:idle=false`` forbids it).
     """
 
     kind: ScheduleKind
     period: tuple[int, ...] = ()
     probabilities: tuple[tuple[int, float], ...] = ()
+    idle: bool = True
 
     @property
     def spec(self) -> str:
@@ -56,6 +60,8 @@ class Schedule:
             return "cyclic:" + ",".join(str(i) for i in self.period)
         if self.kind == "random":
             return "random:" + ",".join(f"{i}={p!r}" for i, p in self.probabilities)
+        if self.kind == "optimal" and not self.idle:
+            return "optimal:idle=false"
         return self.kind
 
     def cyclic_period(self, loops: int) -> tuple[int, ...]:
@@ -89,6 +95,8 @@ def parse_schedule(text: str) -> Schedule:
         if sep and body.strip():
             raise ConfigError(f"{name}: takes no parameters, got {body.strip()!r}")
         return Schedule(kind=name)
+    if name == "optimal":
+        return Schedule(kind="optimal", idle=_idle_flag(body) if sep else True)
     parts = [part.strip() for part in body.split(",")]
     if not body.strip() or any(not part for part in parts):
         want = (
@@ -118,6 +126,15 @@ def parse_schedule(text: str) -> Schedule:
     if total <= 0.0:
         raise ConfigError("random: the probabilities sum to 0; at least one loop needs a positive probability")
     return Schedule(kind="random", probabilities=tuple((i, p / total) for i, p in pairs.items()))
+
+
+def _idle_flag(body: str) -> bool:
+    """``idle=true`` or ``idle=false``, the one parameter of ``optimal``."""
+    key, eq, value = body.strip().partition("=")
+    flag = value.strip().lower()
+    if key.strip().lower() != "idle" or not eq or flag not in ("true", "false"):
+        raise ConfigError(f"optimal: the one parameter is idle=true or idle=false, got {body.strip()!r}")
+    return flag == "true"
 
 
 def _loop_number(text: str, name: str) -> int:

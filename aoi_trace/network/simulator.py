@@ -14,7 +14,9 @@ stream's k-th delay whatever the schedule.
 
 Decisions: ``max-age`` serves the largest Δ_i, ``max-error`` the largest ``weight_i · f_i(Δ_i)`` (or
 ``f_{W_i}`` for the control objective); ties go to the loop served least recently, never-served
-loops first by number.
+loops first by number. ``optimal`` looks the ages up in its decision table
+(:class:`aoi_trace.network.optimal.DecisionTable`, ages past its cap clipped) and may idle the
+channel one slot, after which it decides again.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from aoi_trace.errors import ConfigError, SimulationError
 from aoi_trace.kernel import Carry, run_slots
 from aoi_trace.model import FTable, noise_factor, spectral_radius
 from aoi_trace.network.model import Loop, Network
+from aoi_trace.network.optimal import IDLE, DecisionTable, optimal_schedule
 
 BLOCK_SLOTS = 1 << 16
 DELAY_BATCH = 1024
@@ -259,6 +262,9 @@ class NetworkSimulator:
     block_slots : int
     record_noise : bool
         Whether the loops' blocks carry W.
+    table : DecisionTable, optional
+        ``optimal``: the decision table to follow; computed by
+        :func:`aoi_trace.network.optimal.optimal_schedule` (for ``objective``) when not given.
     """
 
     def __init__(
@@ -270,6 +276,7 @@ class NetworkSimulator:
         objective: Objective | str = "error",
         block_slots: int = BLOCK_SLOTS,
         record_noise: bool = True,
+        table: DecisionTable | None = None,
     ) -> None:
         if slots < 1:
             raise ConfigError(f"slots must be >= 1, got {slots}")
@@ -315,12 +322,22 @@ class NetworkSimulator:
                         )
                     W = loop.system.lq_cost().W
                 self._f.append(FTable(loop.system.A, loop.system.Sigma, weight=W))
+        self._table: DecisionTable | None = None
+        if sched.kind == "optimal":
+            if table is None:
+                table = optimal_schedule(network, idle=sched.idle, objective=self.objective).table
+            if table.loops != n_loops:
+                raise ConfigError(f"the decision table is for {table.loops} loops, but the network has {n_loops}")
+            if not sched.idle and bool(np.any(table.action == IDLE)):
+                raise ConfigError("the decision table idles the channel, but the schedule is optimal:idle=false")
+            self._table = table
         self._free = 0  # the slot the channel frees next
         self._decided = 0  # decisions taken
         self._last_generated = [0] * n_loops  # T_i: the generation slot of loop i's newest sample (0: X[0])
         self._last_decision = [-1] * n_loops  # the decision that last served loop i (-1: never)
         self._decisions: list[tuple[IntArray, IntArray, IntArray]] = []  # (slot, loop from 1, Y) not yet in a block
         self._mean_y = min(loop.channel.mean for loop in network.loops)
+        self._idle_until = 0  # where the decisions one at a time left the channel free
 
     def __iter__(self) -> Iterator[NetworkBlock]:
         for s0 in range(0, self.slots, self.block_slots):
@@ -347,24 +364,36 @@ class NetworkSimulator:
                 best, best_key = i, key
         return best
 
-    def _decide_by_state(self, until: int) -> tuple[IntArray, IntArray]:
-        """``max-age`` and ``max-error``: decisions one at a time until the channel frees at or after ``until``.
+    def _decide_by_state(self, until: int) -> tuple[IntArray, IntArray, IntArray]:
+        """``max-age``, ``max-error``, ``optimal``: one decision at a time until the channel frees at ``until`` or on.
 
-        Returns the loops chosen (from 0) and their delays; the ages and last decisions are updated
-        as they go, and :meth:`_decide_until` updates them again to the same values.
+        Returns the loops chosen (from 0), their delays and the slots their samples are generated
+        (an idle slot of ``optimal`` sends nothing); the ages and last decisions are updated as they
+        go, and :meth:`_decide_until` updates them again to the same values. ``self._free`` is left
+        for :meth:`_decide_until` to set.
         """
         chosen: list[int] = []
         delays: list[int] = []
+        slots: list[int] = []
         free, decided = self._free, self._decided
         while free < until:
-            i = self._pick(free)
+            if self._table is not None:
+                pick = self._table.decide([free - g for g in self._last_generated])
+                if pick == IDLE:
+                    free += 1
+                    continue
+                i = pick - 1
+            else:
+                i = self._pick(free)
             y = self._delays[i].next()
             chosen.append(i)
             delays.append(y)
+            slots.append(free)
             self._last_generated[i], self._last_decision[i] = free, decided
             decided += 1
             free += max(y, 1)
-        return np.array(chosen, dtype=np.int64), np.array(delays, dtype=np.int64)
+        self._idle_until = free
+        return tuple(np.array(v, dtype=np.int64) for v in (chosen, delays, slots))  # type: ignore[return-value]
 
     def _decide_until(self, until: int) -> None:
         """Put packets on the channel until it frees at or after slot ``until``."""
@@ -378,7 +407,7 @@ class NetworkSimulator:
             elif self._choice is not None:
                 chosen = self._choice.take(batch)
             else:
-                chosen, y = self._decide_by_state(until)
+                chosen, y, generated = self._decide_by_state(until)
             if self._period or self._choice is not None:
                 y = np.empty(chosen.size, dtype=np.int64)
                 for i in range(n_loops):
@@ -386,8 +415,9 @@ class NetworkSimulator:
                     y[mine] = self._delays[i].take(int(np.count_nonzero(mine)))
             if np.any(y < 1):
                 raise ConfigError("a transmission time below 1 slot was drawn; Y >= 1 is required")
-            departed = self._free + np.cumsum(y)
-            generated = departed - y
+            if self._period or self._choice is not None:
+                generated = self._free + np.cumsum(y) - y
+            departed = generated + y
             for i in range(n_loops):
                 mine = chosen == i
                 if np.any(mine):
@@ -396,7 +426,7 @@ class NetworkSimulator:
                     self._last_decision[i] = self._decided + int(np.flatnonzero(mine)[-1])
             self._decisions.append((generated, chosen + 1, y))
             self._decided += chosen.size
-            self._free = int(departed[-1])
+            self._free = int(departed[-1]) if self._period or self._choice is not None else self._idle_until
 
     def _block(self, s0: int, s1: int) -> NetworkBlock:
         self._decide_until(s1)
@@ -419,10 +449,17 @@ def simulate_network(
     objective: Objective | str = "error",
     block_slots: int = BLOCK_SLOTS,
     record_noise: bool = True,
+    table: DecisionTable | None = None,
 ) -> Iterator[NetworkBlock]:
     """Simulate the network for ``slots`` slots from ``seed`` (see :class:`NetworkSimulator`)."""
     return iter(
         NetworkSimulator(
-            network, slots=slots, seed=seed, objective=objective, block_slots=block_slots, record_noise=record_noise
+            network,
+            slots=slots,
+            seed=seed,
+            objective=objective,
+            block_slots=block_slots,
+            record_noise=record_noise,
+            table=table,
         )
     )
