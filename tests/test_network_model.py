@@ -47,8 +47,11 @@ def test_the_periods_and_probabilities_of_a_schedule() -> None:
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("fifo", r"unknown schedule 'fifo' in 'fifo' \(known: round-robin, cyclic, random, max-age, max-error, "
-                 r"optimal\)"),
+        (
+            "fifo",
+            r"unknown schedule 'fifo' in 'fifo' \(known: round-robin, cyclic, random, max-age, max-error, "
+            r"optimal, index\)",
+        ),
         ("round-robin:1", "round-robin: takes no parameters, got '1'"),
         ("cyclic:", "cyclic: expected loop numbers"),
         ("cyclic:1,,2", "cyclic: expected loop numbers"),

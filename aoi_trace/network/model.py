@@ -7,8 +7,9 @@ sample goes next. Loops are numbered from 1. Pure functions and frozen dataclass
 
 Schedule specs follow the channel grammar: ``round-robin``, ``cyclic:2,1,3,1`` (one period of loop
 numbers), ``random:1=0.5,2=0.3,3=0.2`` (loop = probability, normalised; loops not named get 0),
-``max-age``, ``max-error`` and ``optimal`` (``optimal:idle=false`` forbids idling; the table comes
-from :mod:`aoi_trace.network.optimal`).
+``max-age``, ``max-error``, ``optimal`` (``optimal:idle=false`` forbids idling; the table comes
+from :mod:`aoi_trace.network.optimal`) and ``index`` (the largest Whittle-type index of
+:mod:`aoi_trace.network.index`; ``index:idle=false`` never idles).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from aoi_trace.channels import Channel, Markov, Trace, parse_channel
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System, as_matrix
 
-ScheduleKind = Literal["round-robin", "cyclic", "random", "max-age", "max-error", "optimal"]
+ScheduleKind = Literal["round-robin", "cyclic", "random", "max-age", "max-error", "optimal", "index"]
 SCHEDULE_KINDS: tuple[ScheduleKind, ...] = get_args(ScheduleKind)
 #: the single-loop keys a ``[[loop]]`` table takes, besides ``channel``, ``name`` and ``weight``
 SYSTEM_KEYS = ("A", "B", "sigma", "K", "Q", "R")
@@ -39,13 +40,13 @@ class Schedule:
     Attributes
     ----------
     kind : ScheduleKind
-        ``round-robin``, ``cyclic``, ``random``, ``max-age``, ``max-error`` or ``optimal``.
+        ``round-robin``, ``cyclic``, ``random``, ``max-age``, ``max-error``, ``optimal`` or ``index``.
     period : tuple of int
         ``cyclic``: one period of loop numbers (from 1).
     probabilities : tuple of (int, float)
         ``random``: (loop number, probability) pairs, in the order given, summing to 1.
     idle : bool
-        ``optimal``: whether the channel may idle one slot (``optimal:idle=false`` forbids it).
+        ``optimal``, ``index``: whether the channel may idle one slot (``idle=false`` forbids it).
     """
 
     kind: ScheduleKind
@@ -60,8 +61,8 @@ class Schedule:
             return "cyclic:" + ",".join(str(i) for i in self.period)
         if self.kind == "random":
             return "random:" + ",".join(f"{i}={p!r}" for i, p in self.probabilities)
-        if self.kind == "optimal" and not self.idle:
-            return "optimal:idle=false"
+        if self.kind in ("optimal", "index") and not self.idle:
+            return f"{self.kind}:idle=false"
         return self.kind
 
     def cyclic_period(self, loops: int) -> tuple[int, ...]:
@@ -95,8 +96,8 @@ def parse_schedule(text: str) -> Schedule:
         if sep and body.strip():
             raise ConfigError(f"{name}: takes no parameters, got {body.strip()!r}")
         return Schedule(kind=name)
-    if name == "optimal":
-        return Schedule(kind="optimal", idle=_idle_flag(body) if sep else True)
+    if name in ("optimal", "index"):
+        return Schedule(kind=name, idle=_idle_flag(body, name) if sep else True)
     parts = [part.strip() for part in body.split(",")]
     if not body.strip() or any(not part for part in parts):
         want = (
@@ -128,12 +129,12 @@ def parse_schedule(text: str) -> Schedule:
     return Schedule(kind="random", probabilities=tuple((i, p / total) for i, p in pairs.items()))
 
 
-def _idle_flag(body: str) -> bool:
-    """``idle=true`` or ``idle=false``, the one parameter of ``optimal``."""
+def _idle_flag(body: str, name: str) -> bool:
+    """``idle=true`` or ``idle=false``, the one parameter of ``optimal`` and ``index``."""
     key, eq, value = body.strip().partition("=")
     flag = value.strip().lower()
     if key.strip().lower() != "idle" or not eq or flag not in ("true", "false"):
-        raise ConfigError(f"optimal: the one parameter is idle=true or idle=false, got {body.strip()!r}")
+        raise ConfigError(f"{name}: the one parameter is idle=true or idle=false, got {body.strip()!r}")
     return flag == "true"
 
 

@@ -16,7 +16,9 @@ Decisions: ``max-age`` serves the largest Δ_i, ``max-error`` the largest ``weig
 ``f_{W_i}`` for the control objective); ties go to the loop served least recently, never-served
 loops first by number. ``optimal`` looks the ages up in its decision table
 (:class:`aoi_trace.network.optimal.DecisionTable`, ages past its cap clipped) and may idle the
-channel one slot, after which it decides again.
+channel one slot, after which it decides again. ``index`` serves the largest index
+(:mod:`aoi_trace.network.index`) at the loops' ages, ties as above, and idles one slot when every
+index is below 0 (unless ``index:idle=false``).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError, SimulationError
 from aoi_trace.kernel import Carry, run_slots
 from aoi_trace.model import FTable, noise_factor, spectral_radius
+from aoi_trace.network.index import LoopIndex, network_index
 from aoi_trace.network.model import Loop, Network
 from aoi_trace.network.optimal import IDLE, DecisionTable, optimal_schedule
 
@@ -331,6 +334,9 @@ class NetworkSimulator:
             if not sched.idle and bool(np.any(table.action == IDLE)):
                 raise ConfigError("the decision table idles the channel, but the schedule is optimal:idle=false")
             self._table = table
+        self._index: tuple[LoopIndex, ...] = ()
+        if sched.kind == "index":
+            self._index = network_index(network, objective=self.objective)
         self._free = 0  # the slot the channel frees next
         self._decided = 0  # decisions taken
         self._last_generated = [0] * n_loops  # T_i: the generation slot of loop i's newest sample (0: X[0])
@@ -344,13 +350,15 @@ class NetworkSimulator:
             yield self._block(s0, min(s0 + self.block_slots, self.slots))
 
     def _pick(self, slot: int) -> int:
-        """The loop (from 0) ``max-age`` or ``max-error`` serves when the channel frees at ``slot``."""
+        """The loop (from 0) ``max-age``, ``max-error`` or ``index`` serves when the channel frees at ``slot``."""
         loops = self.network.loops
         last = self._last_decision
         best, best_key = 0, (-math.inf, False, 0)
         for i, generated in enumerate(self._last_generated):
             age = slot - generated
-            if self._f:
+            if self._index:
+                value = self._index[i].at(age)
+            elif self._f:
                 table = self._f[i]
                 if age >= table.values.size:
                     table(np.array([age], dtype=np.int64))  # extends the table
@@ -365,7 +373,7 @@ class NetworkSimulator:
         return best
 
     def _decide_by_state(self, until: int) -> tuple[IntArray, IntArray, IntArray]:
-        """``max-age``, ``max-error``, ``optimal``: one decision at a time until the channel frees at ``until`` or on.
+        """The schedules that look at the ages: one decision at a time until the channel frees at ``until`` or on.
 
         Returns the loops chosen (from 0), their delays and the slots their samples are generated
         (an idle slot of ``optimal`` sends nothing); the ages and last decisions are updated as they
@@ -385,6 +393,9 @@ class NetworkSimulator:
                 i = pick - 1
             else:
                 i = self._pick(free)
+                if self._index and self.network.schedule.idle and self._index[i].at(free - self._last_generated[i]) < 0:
+                    free += 1  # every index below 0: waiting beats sending, even with free airtime
+                    continue
             y = self._delays[i].next()
             chosen.append(i)
             delays.append(y)

@@ -1,0 +1,93 @@
+"""A lower bound on the weighted total any schedule of a network can reach, for any N (DESIGN §11).
+
+docs/theory.md §The lower bound. Relax "one packet in flight on the channel" to "the loops'
+packets occupy the channel at most all of the time on average", each loop keeping one packet in
+flight of its own and any waits. The Lagrangian of that constraint separates into single-loop
+problems with a charge λ per slot of airtime::
+
+    bound = max_{λ ≥ 0}  Σ_i G_i(λ) − λ,    G_i(λ) = min_g [w_i J_i(g) + λ u_i(g)],
+
+u_i = E[Y_i]/E[g(Y_i) + Y_i'] the share of the channel loop i uses. For i.i.d. delays and a
+nondecreasing f the minimising g is a threshold on the age (send once the age reaches t; the
+single-loop theory's threshold policies, :func:`aoi_trace.network.index.threshold_figures`), so
+G_i is a minimum over t of lines in λ: concave, and so is the bound. λ* is where Σ_i u_i crosses 1
+(λ = 0 alone gives the trivial bound: every loop zero-wait, as if it had the channel to itself).
+For one loop λ* = 0 and the bound is the single-loop optimum. Pure functions, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from aoi_trace.control import Objective, parse_objective
+from aoi_trace.network.index import index_top, loop_thresholds
+from aoi_trace.network.model import Network
+
+BISECTIONS = 200
+
+
+@dataclass(frozen=True, kw_only=True)
+class LowerBound:
+    """The Lagrangian lower bound and where it is attained.
+
+    Attributes
+    ----------
+    value : float
+        ``Σ_i G_i(λ*) − λ*`` (plus the weighted tr(P_iΣ_i) for the control objective).
+    lam : float
+        λ*, the charge per slot of airtime.
+    usage : float
+        Σ_i u_i at λ* (≈ 1 when the channel constraint binds; ≤ 1 when λ* = 0).
+    thresholds : tuple of int
+        Each loop's age threshold at λ*.
+    """
+
+    value: float
+    lam: float
+    usage: float
+    thresholds: tuple[int, ...]
+
+
+def lower_bound(network: Network, *, objective: Objective | str = "error", top: int | None = None) -> LowerBound:
+    """The lower bound of the module docstring, thresholds t = 0 .. ``top`` + 1 (default: the index's ages)."""
+    obj = parse_objective(objective)
+    t_top = 4 * index_top(network) if top is None else int(top)
+    costs, shares, offset = [], [], 0.0
+    for loop in network.loops:
+        J, u, _ = loop_thresholds(loop, top=t_top, objective=obj)
+        w = loop.weight
+        costs.append(w * J if w > 0.0 else np.zeros_like(J))
+        shares.append(u)
+        if obj == "control" and w > 0.0:
+            offset += w * loop.system.lq_cost().offset
+    C, U = np.stack(costs), np.stack(shares)
+
+    def at(lam: float) -> tuple[float, float, np.ndarray]:
+        lagr = C + lam * U
+        best = np.argmin(lagr, axis=1)
+        rows = np.arange(C.shape[0])
+        return math.fsum(lagr[rows, best].tolist()) - lam, float(U[rows, best].sum()), best
+
+    value, usage, best = at(0.0)
+    lam = 0.0
+    if usage > 1.0:
+        lo, hi = 0.0, 1.0
+        while at(hi)[1] > 1.0:
+            lo, hi = hi, 2.0 * hi
+            if hi > 1e300:
+                break
+        for _ in range(BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            if at(mid)[1] > 1.0:
+                lo = mid
+            else:
+                hi = mid
+            if hi - lo <= 1e-13 * hi:
+                break
+        # every λ gives a valid bound: keep the larger of the two ends of the last bracket
+        (v_lo, u_lo, b_lo), (v_hi, u_hi, b_hi) = at(lo), at(hi)
+        value, usage, best, lam = (v_lo, u_lo, b_lo, lo) if v_lo >= v_hi else (v_hi, u_hi, b_hi, hi)
+    return LowerBound(value=value + offset, lam=lam, usage=usage, thresholds=tuple(int(t) for t in best))
