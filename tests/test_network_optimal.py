@@ -17,6 +17,7 @@ import pytest
 from scipy.optimize import linprog
 
 from aoi_trace.channels import parse_channel
+from aoi_trace.control import cost_renewal
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System
 from aoi_trace.network.model import Loop, Network, parse_schedule
@@ -310,3 +311,22 @@ def test_the_simulator_computes_the_table_itself_when_not_given() -> None:
     b = list(simulate_network(net, slots=3000, seed=1, record_noise=False, table=table))
     np.testing.assert_array_equal(np.concatenate([x.decisions.loop for x in a]),
                                   np.concatenate([x.decisions.loop for x in b]))  # fmt: skip
+
+
+def test_the_control_objective_for_one_loop_is_the_single_loop_cost_optimum() -> None:
+    loop = Loop(system=System.build(A=1.05, sigma=1.0, Q=2.0, R=0.5), channel=parse_channel("geometric:p=0.3"),
+                name="x")  # fmt: skip
+    net = Network.build([loop], "optimal")
+    res = optimal_schedule(net, objective="control", rtol=1e-5)
+    terms = cost_renewal(loop.system, loop.channel, 60)
+    want = loop.system.lq_cost().offset + ef_delta(terms, single_loop_optimum(terms).waits)
+    assert res.objective == "control"
+    assert abs(res.value - want) <= 1e-5 * want
+    assert res.loops[0].lower <= want * (1 + 1e-7)
+
+
+def test_the_control_objective_needs_every_loops_lqr_weights() -> None:
+    net = Network.build([_loop(0.9, "geometric:p=0.5"), Loop(system=System.build(A=0.9, K=0.5), channel=parse_channel(
+        "geometric:p=0.5"), name="k")], "optimal")  # fmt: skip
+    with pytest.raises(ConfigError, match="loop 2 gives K"):
+        optimal_schedule(net, objective="control")
