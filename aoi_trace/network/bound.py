@@ -1,6 +1,6 @@
 """A lower bound on the weighted total any schedule of a network can reach, for any N (DESIGN §11).
 
-docs/theory.md §The lower bound. Relax "one packet in flight on the channel" to "the loops'
+docs/theory.md §Optimal schedules. Relax "one packet in flight on the channel" to "the loops'
 packets occupy the channel at most all of the time on average", each loop keeping one packet in
 flight of its own and any waits. The Lagrangian of that constraint separates into single-loop
 problems with a charge λ per slot of airtime::

@@ -1,6 +1,6 @@
 """A Whittle-type index for each loop of a network, from its own f_i and delay law (DESIGN §11).
 
-docs/theory.md §The index policy. Relax the channel to a charge λ per slot of airtime: loop i alone
+docs/theory.md §Optimal schedules. Relax the channel to a charge λ per slot of airtime: loop i alone
 then minimises ``w_i J_i(g) + λ u_i(g)`` over its waits g, ``u_i = E[Y]/E[g(Y) + Y']`` its share
 of the channel. Its threshold policies "send as soon as the age reaches t" (wait ``max(0, t − y)``
 after a delivery of delay y) have, for i.i.d. delays (H(m) = E[F(m + Y')])::

@@ -1,6 +1,6 @@
 """The optimal age-based schedule of a network: a semi-Markov decision process solved on a bracketed age grid.
 
-DESIGN §11 and docs/theory.md §The optimal schedule. State at each free channel: the loops' ages
+DESIGN §11 and docs/theory.md §Optimal schedules. State at each free channel: the loops' ages
 (Δ_1, …, Δ_N) at that slot. Action: send loop k (its delay Y ~ p_k; every age grows by Y, then
 Δ_k := Y) or idle one slot (every age grows by 1). Cost of the action: Σ_i w_i Σ_{t<Y} f_i(Δ_i + t),
 the slots it takes; the average cost per slot is minimised.
