@@ -4,8 +4,7 @@ DESIGN §10 and docs/theory.md §Many loops on one channel. Core layer: pure fun
 
 - :mod:`aoi_trace.network.model`: loops, networks and schedule specs (``round-robin``,
   ``cyclic:2,1,3,1``, ``random:1=0.5,2=0.5``, ``max-age``, ``max-error``, ``optimal``, ``index``), and a
-  network from a
-  parsed TOML description;
+  network from a parsed TOML description;
 - :mod:`aoi_trace.network.theory`: each loop's exact E[f(Δ_i)], E[Δ_i] and LQ cost;
 - :mod:`aoi_trace.network.simulator`: the N loops slot by slot, one packet in flight;
 - :mod:`aoi_trace.network.optimal`: the optimal age-based schedule (an SMDP on a bracketed age grid);
