@@ -44,6 +44,7 @@ DEFAULT_RTOL = 1e-3
 #: Schweitzer's η as a fraction of the shortest expected sojourn (< 1 keeps a self-loop: aperiodic)
 ETA = 0.9
 MAX_SWEEPS = 200_000
+GATHER = 1 << 22  # values gathered at once by one action's expectation
 IDLE = 0  # the action "idle one slot" in a decision table; loop k is k (from 1)
 
 
@@ -216,7 +217,7 @@ class CappedModel:
                 tail = law.tail * (Fc[C] + (ages - C) * fcap[C]) + fcap[C] * law.tail_mean
                 row.append(np.asarray(inner + tail - Fc[ages], dtype=np.float64))
             self.phi.append(row)
-        self._shift = [np.minimum(np.arange(C) + y, C - 1) for y in range(C)]  # index after growing by y
+        self._shift = np.minimum(np.arange(C)[None, :] + np.arange(C)[:, None], C - 1)  # [y, a−1]: a + y, capped
 
     @property
     def states(self) -> int:
@@ -239,29 +240,53 @@ class CappedModel:
         return out
 
     def expected_next(self, h: FloatArray, k: int) -> FloatArray:
-        """E[h(next state)] after sending loop k, broadcast to the full grid (it does not depend on Δ_k)."""
+        """E[h(next state)] after sending loop k, broadcast to the full grid (it does not depend on Δ_k).
+
+        Delay y: the slice of h at Δ_k = y, every other age grown by y (clipped at the cap); the
+        delays are taken in chunks of at most ``GATHER`` gathered values.
+        """
         law, C, N = self.laws[k], self.C, self.N
         corner = float(h[(C - 1,) * N])
         if N == 1:
             out = law.prob @ h[: C - 1] + law.tail * corner
             return np.full((C,), out)
         acc = np.full((C,) * (N - 1), law.tail * corner)
-        for y in np.flatnonzero(law.prob) + 1:
-            sl = np.take(h, y - 1, axis=k)
-            idx = self._shift[y]
-            acc += law.prob[y - 1] * sl[np.ix_(*([idx] * (N - 1)))]
+        ys = np.flatnonzero(law.prob) + 1
+        step = max(1, GATHER // C ** (N - 1))
+        for at in range(0, ys.size, step):
+            chunk = ys[at : at + step]
+            n = chunk.size
+            sl = np.moveaxis(np.take(h, chunk - 1, axis=k), k, 0)  # (n, C, …, C): the other N − 1 ages
+            index: list[IntArray] = [np.arange(n).reshape((n,) + (1,) * (N - 1))]
+            for j in range(N - 1):
+                shape = [n] + [1] * (N - 1)
+                shape[j + 1] = C
+                index.append(self._shift[chunk].reshape(shape))
+            acc += np.tensordot(law.prob[chunk - 1], sl[tuple(index)], axes=1)
         return np.expand_dims(acc, axis=k)
 
     def idle_next(self, h: FloatArray) -> FloatArray:
-        idx = self._shift[1]
-        return np.asarray(h[np.ix_(*([idx] * self.N))], dtype=np.float64)
+        """h after one idle slot: every age grown by 1, clipped at the cap."""
+        out = h
+        for axis in range(self.N):
+            out = np.concatenate(
+                (out[(slice(None),) * axis + (slice(1, None),)], out[(slice(None),) * axis + (slice(-1, None),)]),
+                axis=axis,
+            )
+        return np.asarray(out, dtype=np.float64)
 
     def q_values(self, h: FloatArray, cost: list[FloatArray]) -> list[FloatArray]:
         """Each action's transformed one-step value ``(c + η (E h' − h)) / τ`` (the module docstring)."""
         nexts = [self.expected_next(h, k) for k in range(self.N)]
         if self.idle:
             nexts.append(self.idle_next(h))
-        return [(c + self.eta * (nx - h)) / t for c, nx, t in zip(cost, nexts, self.tau.tolist(), strict=True)]
+        out = []
+        for c, nx, t in zip(cost, nexts, self.tau.tolist(), strict=True):
+            q = nx - h  # a fresh full-grid array (nx may be broadcast along one axis)
+            q *= self.eta / t
+            q += c / t if t != 1.0 else c
+            out.append(q)
+        return out
 
 
 @dataclass(frozen=True)
