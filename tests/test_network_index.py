@@ -124,3 +124,20 @@ def test_a_few_hundred_loops_get_their_indices() -> None:
     idx = network_index(net, top=200)
     assert len(idx) == 300
     assert all(ix.values.size == 201 and np.all(np.isfinite(ix.values)) for ix in idx)
+
+
+def test_a_network_of_hundreds_of_loops_runs_under_the_index_and_follows_it() -> None:
+    loops = [
+        _loop(0.5 + 0.6 * (i % 7) / 7, ["geometric:p=0.5", "pmf:1=0.5,2=0.5"][i % 2], 1.0 + i % 3) for i in range(300)
+    ]
+    net = Network.build(loops, "index:idle=false")
+    idx = network_index(net)
+    blocks = list(simulate_network(net, slots=3000, seed=4, record_noise=False))
+    slots = np.concatenate([b.decisions.slot for b in blocks]).tolist()
+    chosen = np.concatenate([b.decisions.loop for b in blocks]).tolist()
+    last = [0] * 300
+    for s, k in zip(slots, chosen, strict=True):
+        values = [idx[i].at(s - last[i]) for i in range(300)]
+        assert values[k - 1] == max(values)
+        last[k - 1] = s
+    assert len(set(chosen)) > 10

@@ -36,7 +36,7 @@ from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError, SimulationError
 from aoi_trace.kernel import Carry, run_slots
 from aoi_trace.model import FTable, noise_factor, spectral_radius
-from aoi_trace.network.index import LoopIndex, network_index
+from aoi_trace.network.index import network_index
 from aoi_trace.network.model import Loop, Network
 from aoi_trace.network.optimal import IDLE, DecisionTable, optimal_schedule
 
@@ -334,9 +334,9 @@ class NetworkSimulator:
             if not sched.idle and bool(np.any(table.action == IDLE)):
                 raise ConfigError("the decision table idles the channel, but the schedule is optimal:idle=false")
             self._table = table
-        self._index: tuple[LoopIndex, ...] = ()
+        self._index = np.zeros((0, 0))  # index: λ_i(a) on rows i, ages 0 .. top (network_index)
         if sched.kind == "index":
-            self._index = network_index(network, objective=self.objective)
+            self._index = np.stack([ix.values for ix in network_index(network, objective=self.objective)])
         self._free = 0  # the slot the channel frees next
         self._decided = 0  # decisions taken
         self._last_generated = [0] * n_loops  # T_i: the generation slot of loop i's newest sample (0: X[0])
@@ -350,15 +350,15 @@ class NetworkSimulator:
             yield self._block(s0, min(s0 + self.block_slots, self.slots))
 
     def _pick(self, slot: int) -> int:
-        """The loop (from 0) ``max-age``, ``max-error`` or ``index`` serves when the channel frees at ``slot``."""
+        """The loop (from 0) ``max-age`` or ``max-error`` serves when the channel frees at ``slot``."""
+        if self._index.size:
+            return self._pick_index(slot)
         loops = self.network.loops
         last = self._last_decision
         best, best_key = 0, (-math.inf, False, 0)
         for i, generated in enumerate(self._last_generated):
             age = slot - generated
-            if self._index:
-                value = self._index[i].at(age)
-            elif self._f:
+            if self._f:
                 table = self._f[i]
                 if age >= table.values.size:
                     table(np.array([age], dtype=np.int64))  # extends the table
@@ -371,6 +371,21 @@ class NetworkSimulator:
             if key > best_key:
                 best, best_key = i, key
         return best
+
+    def _index_at(self, i: int, slot: int) -> float:
+        """Loop i's (from 0) index at its age at ``slot``; ages past the table read as its last."""
+        return float(self._index[i, min(slot - self._last_generated[i], self._index.shape[1] - 1)])
+
+    def _pick_index(self, slot: int) -> int:
+        """``index``: the loop (from 0) of largest index at its age, ties as :meth:`_pick`, in O(N) numpy."""
+        ages = np.minimum(slot - np.asarray(self._last_generated), self._index.shape[1] - 1)
+        values = self._index[np.arange(ages.size), ages]
+        tied = np.flatnonzero(values == values.max())
+        if tied.size == 1:
+            return int(tied[0])
+        last = np.asarray(self._last_decision)[tied]
+        never = tied[last < 0]
+        return int(never[0]) if never.size else int(tied[np.argmin(last)])
 
     def _decide_by_state(self, until: int) -> tuple[IntArray, IntArray, IntArray]:
         """The schedules that look at the ages: one decision at a time until the channel frees at ``until`` or on.
@@ -393,7 +408,7 @@ class NetworkSimulator:
                 i = pick - 1
             else:
                 i = self._pick(free)
-                if self._index and self.network.schedule.idle and self._index[i].at(free - self._last_generated[i]) < 0:
+                if self._index.size and self.network.schedule.idle and self._index_at(i, free) < 0:
                     free += 1  # every index below 0: waiting beats sending, even with free airtime
                     continue
             y = self._delays[i].next()
