@@ -16,8 +16,9 @@ import pytest
 from aoi_trace.channels import parse_channel
 from aoi_trace.model import System
 from aoi_trace.network.bound import lower_bound
-from aoi_trace.network.index import loop_index, network_index, threshold_figures
+from aoi_trace.network.index import index_table, loop_index, network_index, threshold_figures
 from aoi_trace.network.model import Loop, Network, parse_schedule
+from aoi_trace.network.optimal import optimal_schedule, table_value
 from aoi_trace.network.simulator import simulate_network
 from aoi_trace.network.theory import network_theory
 from aoi_trace.policies import optimal as single_loop_optimum
@@ -141,3 +142,31 @@ def test_a_network_of_hundreds_of_loops_runs_under_the_index_and_follows_it() ->
         assert values[k - 1] == max(values)
         last[k - 1] = s
     assert len(set(chosen)) > 10
+
+
+def test_the_index_policys_grid_value_matches_its_run_and_lies_between_the_optimum_and_round_robin() -> None:
+    net = Network.build(
+        [_loop(1.1, "pmf:1=0.7,3=0.3"), _loop(0.8, "geometric:p=0.5", 2.0), _loop(0.95, "deterministic:y=2")],
+        "index",
+    )
+    tv = table_value(net, lambda cap: index_table(net, cap), rtol=1e-3)
+    assert abs(tv.upper - tv.lower) <= 1e-3 * tv.upper
+    opt = optimal_schedule(net, rtol=1e-3)
+    rr = network_theory(net.with_schedule("round-robin")).ef_delta
+    assert rr is not None
+    assert lower_bound(net).value <= opt.lower <= tv.upper * (1 + 1e-3) and tv.upper < rr
+    blocks = list(simulate_network(net, slots=200_000, seed=8, record_noise=False))
+    series = sum(
+        lp.weight * np.concatenate([np.sum((b.loops[i].x - b.loops[i].x_hat) ** 2, axis=1) for b in blocks])[1000:]
+        for i, lp in enumerate(net.loops)
+    )
+    means = np.asarray(series)[: series.size // 40 * 40].reshape(40, -1).mean(axis=1)
+    assert abs(float(means.mean()) - tv.upper) <= 4 * float(means.std(ddof=1)) / math.sqrt(40)
+
+
+def test_the_optimal_tables_grid_value_is_the_optimal_bracket() -> None:
+    net = Network.build([_loop(1.08, "pmf:1=0.5,2=0.3,4=0.2"), _loop(0.9, "geometric:p=0.6")], "optimal")
+    opt = optimal_schedule(net, rtol=1e-4)
+    tv = table_value(net, lambda cap: opt.table, rtol=1e-4, cap=opt.cap)
+    assert opt.lower <= tv.upper * (1 + 1e-5)
+    assert tv.upper == pytest.approx(opt.upper, rel=2e-4)

@@ -32,6 +32,7 @@ from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import excited_spectral_radius, f_table
 from aoi_trace.network.model import Loop, Network
+from aoi_trace.network.optimal import IDLE, DecisionTable
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -126,3 +127,21 @@ def network_index(
     """Every loop's index table (:func:`loop_index`) on ages 0 .. ``top`` (default :func:`index_top`)."""
     t = index_top(network) if top is None else int(top)
     return tuple(loop_index(loop, top=t, objective=objective) for loop in network.loops)
+
+
+def index_table(
+    network: Network, cap: int, *, idle: bool = True, objective: Objective | str = "error"
+) -> DecisionTable:
+    """The index policy as a decision table on ages 1..``cap`` (largest index; idle when all are below 0).
+
+    Ties go to the lowest loop number (the simulator breaks them by least recent service instead;
+    with real-valued indices they occur only between identical loops).
+    """
+    idx = network_index(network, objective=objective, top=max(cap, index_top(network)))
+    N = network.size
+    grids = np.meshgrid(*([np.arange(1, cap + 1)] * N), indexing="ij")
+    values = np.stack([ix.values[g] for ix, g in zip(idx, grids, strict=True)])
+    action = np.argmax(values, axis=0) + 1
+    if idle:
+        action = np.where(values.max(axis=0) < 0, IDLE, action)
+    return DecisionTable(cap=cap, action=np.asarray(action, dtype=np.int64))

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -451,3 +451,54 @@ def optimal_schedule(
         idle=idle,
         objective=obj,
     )
+
+
+@dataclass(frozen=True, kw_only=True)
+class TableValue:
+    """A schedule's value from its decision table on two grids: caps C and 2C, f saturated at each.
+
+    ``lower`` is the capped (smaller) cost on the grid of cap C, ``upper`` the cost on the grid of
+    cap 2C (each the top of its Odoni bracket); they agree to ``rtol``.
+    """
+
+    lower: float
+    upper: float
+    cap: int
+    states: int
+
+
+def table_value(
+    network: Network,
+    table_at: Callable[[int], DecisionTable],
+    *,
+    idle: bool = True,
+    objective: Objective | str = "error",
+    rtol: float = DEFAULT_RTOL,
+    cap: int | None = None,
+    state_limit: int = STATE_LIMIT,
+) -> TableValue:
+    """The average weighted cost of the schedule whose decisions at cap C are ``table_at(C)`` (ages clipped).
+
+    The cap doubles until the values on the grids of caps C and 2C agree to ``rtol``; ConfigError
+    past ``state_limit`` states. :func:`aoi_trace.network.index.index_table` gives the index policy's tables.
+    """
+    obj = parse_objective(objective)
+    N = network.size
+    C = initial_cap(network) if cap is None else int(cap)
+    weights = [loop.weight for loop in network.loops]
+    laws = [(p.support, p.prob) for p in (loop.channel.pmf() for loop in network.loops)]
+    previous: CappedSolution | None = None
+    while True:
+        if (2 * C) ** N > state_limit:
+            raise ConfigError(
+                _states_sentence((2 * C) ** N, f"{N} loops, ages capped at {2 * C} to evaluate a schedule")
+            )
+        f, offsets = _tables(network, obj, 2 * C)
+        fw = [w * fi if w > 0.0 else np.zeros_like(fi) for w, fi in zip(weights, f, strict=True)]
+        small = previous or evaluate_capped(CappedModel(fw, laws, C, idle), table_at(C), rtol=rtol / 10)
+        large = evaluate_capped(CappedModel(fw, laws, 2 * C, idle), table_at(2 * C), rtol=rtol / 10)
+        if abs(large.high - small.high) <= rtol * max(abs(large.high), 1e-300):
+            const = math.fsum(w * o for w, o in zip(weights, offsets, strict=True) if w > 0.0)
+            return TableValue(lower=small.high + const, upper=large.high + const, cap=C, states=(2 * C) ** N)
+        previous = large
+        C *= 2
