@@ -420,7 +420,7 @@ def optimal_schedule(
         f, offsets = _tables(network, obj, 2 * C)
         fw = [w * fi if w > 0.0 else np.zeros_like(fi) for w, fi in zip(weights, f, strict=True)]
         small = CappedModel(fw, laws, C, idle)
-        sol = solve_capped(small, rtol=inner, h0=None if h0 is None else h0)
+        sol = solve_capped(small, rtol=inner, h0=h0)
         table = DecisionTable(cap=C, action=sol.action)
         large = CappedModel(fw, laws, 2 * C, idle)
         up = evaluate_capped(large, table, rtol=inner, h0=_prolong(sol.h, 2 * C))
