@@ -12,7 +12,7 @@ This is the one place where the core layer reaches up the layers (the README's L
 recorders ← analysis ← commands): the package root is core, and its table names objects of every
 layer. They are imported by name through :func:`importlib.import_module` when a user asks for
 one, never by an import statement, so no module of the package depends on them and the layers
-still import one way (tests/test_layers.py checks that every entry names an existing attribute).
+still import one way (tests/project/test_layers.py checks that every entry names an existing attribute).
 """
 
 from importlib import import_module as _import_module

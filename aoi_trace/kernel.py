@@ -17,7 +17,7 @@ and the cached loop still costs a process more than a short run takes (numba's t
 lowering registries; docs/performance.md): so the first blocks of a process, up to
 ``INTERPRET_WORK`` work units of interpreted loop, run :func:`slot_loop` uncompiled. The results
 are the same to the bit: the same IEEE operations in the same order (no fast-math, so no
-reassociation or fused multiply-add), which ``tests/test_startup.py`` checks.
+reassociation or fused multiply-add), which ``tests/cli/test_startup.py`` checks.
 """
 
 from __future__ import annotations

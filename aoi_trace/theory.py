@@ -227,7 +227,7 @@ def renewal_terms(law: PairLaw, f_scaled: FloatArray, *, growth: float, max_wait
 
 #: Multiply-adds up to which H is a direct correlation; past it (long supports near the
 #: finiteness boundary, where the direct sum takes minutes) an FFT one, O(n log n). Both are
-#: accurate to about 1e-12 relative on these positive tables (tests/test_robustness.py).
+#: accurate to about 1e-12 relative on these positive tables (tests/core/test_theory.py).
 _DIRECT_CORRELATION_MAX = 1 << 28  # less than importing scipy.signal costs (docs/performance.md)
 
 

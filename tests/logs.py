@@ -24,7 +24,7 @@ from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.recorders.mcaplog.writer import McapRecorder
 from aoi_trace.simulator import concat_blocks, simulate
 
-SAMPLE_LOGS = sorted((Path(__file__).resolve().parent.parent / "sample_logs").glob("*.mcap"))
+SAMPLE_LOGS = sorted((Path(__file__).resolve().parents[1] / "sample_logs").glob("*.mcap"))
 
 
 SLOT_NS = 1_000_000
