@@ -1,12 +1,20 @@
-"""The RunConfig of the model flags: ``--config FILE.toml`` and ``--A`` ... ``--objective`` (flags win)."""
+"""The RunConfig of the model flags (``--config FILE.toml`` and ``--A`` ... ``--objective``, flags win), and the
+NetworkConfig of ``--loops``/``--config`` with ``[[loop]]`` tables and ``--schedule`` (DESIGN §10)."""
 
 from __future__ import annotations
 
 import argparse
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from aoi_trace.commands.args.common import MODEL_KEYS
 from aoi_trace.config import RunConfig, load_toml
+from aoi_trace.control import Objective, parse_objective
+from aoi_trace.errors import ConfigError
+from aoi_trace.network.model import LOOP_KEYS, NETWORK_KEYS, Network, read_network
+from aoi_trace.network.search import SearchResult, parse_search, run_search
 from aoi_trace.recorders.log_delays import run_config
 
 
@@ -19,3 +27,105 @@ def model_config(args: argparse.Namespace) -> RunConfig:
         if flag is not None:
             values[key] = flag
     return run_config(values)
+
+
+#: keys a network file may hold: the network's (:data:`aoi_trace.network.model.NETWORK_KEYS`) and ``objective``
+NETWORK_FILE_KEYS = (*NETWORK_KEYS, "objective")
+_NO_WAITS = "each loop samples when the channel serves it, and waits belong to the schedule"
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkConfig:
+    """A network read from ``--loops``/``--config`` with its schedule resolved (a search run), and the objective.
+
+    ``search`` is what a ``best-cyclic``/``best-random`` schedule found (``network.schedule`` is then its result).
+    """
+
+    network: Network
+    objective: Objective
+    search: SearchResult | None = None
+
+
+def _read_toml(path: str, flag: str) -> dict[str, Any]:
+    try:
+        with Path(path).open("rb") as fh:
+            return tomllib.load(fh)
+    except OSError as exc:
+        raise ConfigError(f"cannot read the {flag} file {path!r}: {exc.strerror or exc}") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"the {flag} file {path!r} is not valid TOML: {exc}") from exc
+
+
+def network_config(args: argparse.Namespace) -> NetworkConfig | None:
+    """The network of ``--loops FILE.toml`` or of a ``--config`` file with ``[[loop]]`` tables; None for one loop.
+
+    A key given in both files is refused, naming it; ``--schedule`` overrides the file's ``schedule``
+    (a search spec is run here, :mod:`aoi_trace.network.search`), ``--objective`` its ``objective``.
+    ``--policy``/``--max-wait`` and the one-loop model flags are refused in a sentence.
+    """
+    loops_path: str | None = getattr(args, "loops", None)
+    schedule_flag: str | None = getattr(args, "schedule", None)
+    config = _read_toml(args.config, "--config") if args.config else {}
+    if loops_path is not None:
+        loops = _read_toml(loops_path, "--loops")
+        if "loop" not in loops:
+            raise ConfigError(f"the --loops file {loops_path!r} has no [[loop]] tables (a network needs one per loop)")
+        both = sorted(set(config) & set(loops))
+        if both:
+            raise ConfigError(
+                f"{both[0]} is given both in --loops {loops_path} and in --config {args.config}; give it in one of them"
+            )
+        data = {**config, **loops}
+    elif "loop" in config:
+        data = config
+    else:
+        if schedule_flag is not None:
+            raise ConfigError(
+                "--schedule needs a network of loops: --loops FILE.toml, or a --config file with [[loop]] tables"
+            )
+        return None
+    for key in ("policy", "max_wait"):
+        flag = "--" + key.replace("_", "-")
+        if vars(args).get(key) is not None:
+            raise ConfigError(f"{flag} does not apply to a network of loops: {_NO_WAITS}")
+        if key in data:
+            raise ConfigError(f"the network file gives {key}, which does not apply to a network of loops: {_NO_WAITS}")
+    for key in MODEL_KEYS:
+        if key not in ("policy", "max_wait", "objective") and vars(args).get(key) is not None:
+            raise ConfigError(
+                f"--{key} does not apply to a network of loops: give {key} in each [[loop]] table, or once at the top "
+                "level of the network file"
+            )
+    unknown = sorted(set(data) - set(NETWORK_FILE_KEYS))
+    if unknown:
+        key = unknown[0]
+        if key in LOOP_KEYS:
+            raise ConfigError(f"{key} at the top level of a network file: give it in each [[loop]] table")
+        raise ConfigError(f"unknown key {key!r} in the network file (known: {', '.join(NETWORK_FILE_KEYS)})")
+    data = dict(data)
+    in_file = data.pop("objective", "error")
+    objective = parse_objective(args.objective if args.objective is not None else in_file)
+    spec = data.pop("schedule", "round-robin")
+    if schedule_flag is not None:
+        spec = schedule_flag
+    if not isinstance(spec, str):
+        raise ConfigError(f"schedule must be a string such as round-robin or cyclic:1,2, not {spec!r}")
+    network = read_network(data)
+    if objective == "control":
+        for number, loop in enumerate(network.loops, start=1):
+            if not loop.system.is_lqr:
+                ranks = (
+                    "max-error with --objective control serves the loop of largest cost f_W(Δ), which needs every "
+                    "loop's LQR weights"
+                    if spec.strip().lower() == "max-error"
+                    else "the control cost needs every loop's LQR weights"
+                )
+                raise ConfigError(
+                    f"{ranks}: loop {number} gives K, so no Q and R say which cost it minimizes; give Q and R in its "
+                    "[[loop]] instead"
+                )
+    search = parse_search(spec)
+    if search is None:
+        return NetworkConfig(network=network.with_schedule(spec), objective=objective)
+    found = run_search(network, search, objective)
+    return NetworkConfig(network=network.with_schedule(found.schedule), objective=objective, search=found)

@@ -1,4 +1,8 @@
-"""Model/theory: ``aoi-trace policy``, the wait table g(y) of a sampling policy (the paper's Fig. 2 as numbers)."""
+"""Model/theory: ``aoi-trace policy``, the wait table g(y) of a sampling policy (the paper's Fig. 2 as numbers).
+
+Of a network (``--loops``), its schedule as a spec that ``--schedule`` takes back: the one a
+``best-cyclic``/``best-random`` search found, or the fixed schedule itself.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +11,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from aoi_trace.commands.args.policy import COUNT
+from aoi_trace.commands.model_config import NetworkConfig
+from aoi_trace.commands.theory import search_json, search_line
 from aoi_trace.config import RunConfig
 from aoi_trace.control import lq_cost
+from aoi_trace.network.search import SearchResult
+from aoi_trace.network.theory import network_theory
 from aoi_trace.policies import table_spec
 
 
@@ -63,4 +71,58 @@ def run(cfg: RunConfig, *, count: int = COUNT) -> PolicyResult:
         table=table_spec(cfg.policy.waits),
         objective=cfg.objective,
         lq_cost=cost,
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class SchedulePolicyResult:
+    """A network's schedule as a spec (``--schedule`` of it gives the same theory), found by a search or given."""
+
+    schedule: str
+    objective: str
+    ef_delta: float | None  # the weighted total Σ weight_i J_i (None: infinite, or no closed form)
+    lq_cost: float | None  # --objective control: Σ weight_i cost_i
+    reason: str = ""  # max-error: why there is no total
+    search: SearchResult | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """``policy --json`` of a network: the schedule spec, the search that found it, the weighted total."""
+        total: dict[str, Any] | None = None
+        if not self.reason:
+            total = {"ef_delta": self.ef_delta, **({"lq_cost": self.lq_cost} if self.objective == "control" else {})}
+        return {
+            "schedule": self.schedule,
+            "objective": self.objective,
+            "total": total,
+            "search": search_json(self.search),
+            **({"reason": self.reason} if self.reason else {}),
+        }
+
+    def text(self) -> str:
+        lines = [f"schedule  {self.schedule}", *search_line(self.search)]
+        if self.reason:
+            lines.append(f"total     none: {self.reason}")
+            return "\n".join(lines)
+        ef = "infinite" if self.ef_delta is None else f"{self.ef_delta:.10g}"
+        lines.append(f"total     E[f(Δ)] = {ef}   (Σ weight_i J_i)")
+        if self.objective == "control":
+            cost = "infinite" if self.lq_cost is None else f"{self.lq_cost:.10g}"
+            lines.append(f"total     cost = {cost}   (Σ weight_i cost_i, the weighted LQ cost)")
+        return "\n".join(lines)
+
+
+def _finite(x: float | None) -> float | None:
+    return x if x is not None and math.isfinite(x) else None
+
+
+def run_network(cfg: NetworkConfig) -> SchedulePolicyResult:
+    """``aoi-trace policy`` of a network: its schedule (a search's result) as a spec, and the weighted total."""
+    th = network_theory(cfg.network)
+    return SchedulePolicyResult(
+        schedule=cfg.network.schedule.spec,
+        objective=cfg.objective,
+        ef_delta=_finite(th.ef_delta),
+        lq_cost=_finite(th.lq_cost),
+        reason=th.reason,
+        search=cfg.search,
     )

@@ -75,6 +75,26 @@ def add_model_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--objective", choices=OBJECTIVES, help=OBJECTIVE_HELP)
 
 
+SCHEDULE_HELP = (
+    "a network's schedule, which loop the channel serves each time it frees (overrides the file's schedule): "
+    "round-robin | cyclic:2,1,3,1 (one period of loop numbers) | random:1=0.5,2=0.3,3=0.2 (loop = probability) | "
+    "max-age | max-error | best-cyclic:period=P (the best cyclic schedule of period <= P) | best-random (the best "
+    "probabilities) (default the file's, else round-robin)"
+)
+
+
+def add_network_flags(p: argparse.ArgumentParser) -> None:
+    """``--loops FILE.toml`` (a network's ``[[loop]]`` tables, beside the other flags) and ``--schedule SPEC``."""
+    g = p.add_argument_group("network (many loops on one channel: docs/many-loops.md)")
+    g.add_argument(
+        "--loops",
+        metavar="FILE.toml",
+        help="TOML file of [[loop]] tables (each with A, and B, sigma, K or Q/R, channel, name, weight) and a "
+        "schedule; a --config file with [[loop]] tables is read the same way",
+    )
+    g.add_argument("--schedule", metavar="SPEC", help=SCHEDULE_HELP)
+
+
 def add_output_format(p: argparse.ArgumentParser, json_help: str, csv_help: str | None = None) -> None:
     """``--json`` (one JSON object on stdout); with ``csv_help``, also ``--csv``, and the two exclusive."""
     if csv_help is None:
