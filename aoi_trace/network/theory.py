@@ -199,7 +199,7 @@ def open_loop_error(A: Matrix, Sigma: Matrix, W: Matrix | None = None) -> float:
     k = U.shape[1]
     if k == 0:
         return 0.0
-    if excited_spectral_radius(A, Sigma) >= 1.0:
+    if excited_spectral_radius(A, Sigma) >= 1.0 - 1e-12:  # an eigenvalue 1 comes out as 0.9999999999999997
         return math.inf
     A_r, S_r = U.T @ A @ U, U.T @ Sigma @ U
     W_r = np.eye(k) if W is None else U.T @ W @ U
