@@ -46,14 +46,15 @@ class NetworkConfig:
     search: SearchResult | None = None
 
 
-def _read_toml(path: str, flag: str) -> dict[str, Any]:
+def _read_toml(path: str, what: str) -> dict[str, Any]:
+    """A TOML file's table; ``what`` names it in the errors (``config file``, as :func:`load_toml` says)."""
     try:
         with Path(path).open("rb") as fh:
             return tomllib.load(fh)
     except OSError as exc:
-        raise ConfigError(f"cannot read the {flag} file {path!r}: {exc.strerror or exc}") from exc
+        raise ConfigError(f"cannot read the {what} {path!r}: {exc.strerror or exc}") from exc
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"the {flag} file {path!r} is not valid TOML: {exc}") from exc
+        raise ConfigError(f"the {what} {path!r} is not valid TOML: {exc}") from exc
 
 
 def network_config(args: argparse.Namespace) -> NetworkConfig | None:
@@ -65,9 +66,9 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
     """
     loops_path: str | None = getattr(args, "loops", None)
     schedule_flag: str | None = getattr(args, "schedule", None)
-    config = _read_toml(args.config, "--config") if args.config else {}
+    config = _read_toml(args.config, "config file") if args.config else {}
     if loops_path is not None:
-        loops = _read_toml(loops_path, "--loops")
+        loops = _read_toml(loops_path, "--loops file")
         if "loop" not in loops:
             raise ConfigError(f"the --loops file {loops_path!r} has no [[loop]] tables (a network needs one per loop)")
         both = sorted(set(config) & set(loops))
