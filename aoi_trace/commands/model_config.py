@@ -60,12 +60,14 @@ def _read_toml(path: str, what: str) -> dict[str, Any]:
 def network_config(args: argparse.Namespace) -> NetworkConfig | None:
     """The network of ``--loops FILE.toml`` or of a ``--config`` file with ``[[loop]]`` tables; None for one loop.
 
+    For the commands with :func:`aoi_trace.commands.args.common.add_network_flags` (theory, policy).
+
     A key given in both files is refused, naming it; ``--schedule`` overrides the file's ``schedule``
     (a search spec is run here, :mod:`aoi_trace.network.search`), ``--objective`` its ``objective``.
     ``--policy``/``--max-wait`` and the one-loop model flags are refused in a sentence.
     """
-    loops_path: str | None = getattr(args, "loops", None)
-    schedule_flag: str | None = getattr(args, "schedule", None)
+    loops_path: str | None = args.loops
+    schedule_flag: str | None = args.schedule
     config = _read_toml(args.config, "config file") if args.config else {}
     if loops_path is not None:
         loops = _read_toml(loops_path, "--loops file")
@@ -87,12 +89,12 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
         return None
     for key in ("policy", "max_wait"):
         flag = "--" + key.replace("_", "-")
-        if vars(args).get(key) is not None:
+        if vars(args)[key] is not None:
             raise ConfigError(f"{flag} does not apply to a network of loops: {_NO_WAITS}")
         if key in data:
             raise ConfigError(f"the network file gives {key}, which does not apply to a network of loops: {_NO_WAITS}")
     for key in MODEL_KEYS:
-        if key not in ("policy", "max_wait", "objective") and vars(args).get(key) is not None:
+        if key not in ("policy", "max_wait", "objective") and vars(args)[key] is not None:
             raise ConfigError(
                 f"--{key} does not apply to a network of loops: give {key} in each [[loop]] table, or once at the top "
                 "level of the network file"
