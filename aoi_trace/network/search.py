@@ -30,6 +30,7 @@ from typing import Literal
 
 import numpy as np
 
+from aoi_trace.control import Objective
 from aoi_trace.errors import ConfigError
 from aoi_trace.network.model import Loop, Network, Schedule, parse_schedule
 from aoi_trace.network.theory import Lift, _cyclic, _randomized, growth_moment, open_loop_error
@@ -100,19 +101,19 @@ class SearchResult:
     search: Search
     schedule: Schedule
     total: float
-    objective: str
+    objective: Objective
     candidates: int
     kkt_residual: float | None = None
 
 
-class Objective:
+class WeightedTotal:
     """The weighted total of a network's loops under a cyclic period or randomized probabilities.
 
     One :class:`~aoi_trace.network.theory.Lift` per loop, kept, so that each channel's moment
     E[M^Y] is computed once for the whole search.
     """
 
-    def __init__(self, loops: tuple[Loop, ...], objective: str) -> None:
+    def __init__(self, loops: tuple[Loop, ...], objective: Objective) -> None:
         self.loops = loops
         self.channels = [lp.channel for lp in loops]
         self.weights = [lp.weight for lp in loops]
@@ -210,7 +211,7 @@ def _least_rotation(word: tuple[int, ...]) -> tuple[int, ...]:
     return min(word[k:] + word[:k] for k in range(len(word)))
 
 
-def best_cyclic(network: Network, period: int, objective: str = "error") -> SearchResult:
+def best_cyclic(network: Network, period: int, objective: Objective = "error") -> SearchResult:
     """The cyclic schedule of period <= ``period`` with the least weighted total (the module docstring)."""
     n = network.size
     count = lyndon_count(n, period)
@@ -220,7 +221,7 @@ def best_cyclic(network: Network, period: int, objective: str = "error") -> Sear
             f"{search.spec} would compare {count:,} cyclic periods of {n} loops (the sequences of length <= {period} "
             f"up to rotation), more than {MAX_CANDIDATES:,}; give a shorter period"
         )
-    total = Objective(network.loops, objective)
+    total = WeightedTotal(network.loops, objective)
     best: tuple[float, int, tuple[int, ...]] | None = None
     for word in lyndon_words(n, period):
         if len(word) > 2 and _least_rotation(word[::-1]) < word:
@@ -247,7 +248,7 @@ def _random_spec(pi: np.ndarray) -> Schedule:
     return parse_schedule("random:" + ",".join(parts))
 
 
-def kkt_residual(total: Objective, pi: tuple[float, ...], step: float = 1e-6) -> float:
+def kkt_residual(total: WeightedTotal, pi: tuple[float, ...], step: float = 1e-6) -> float:
     """The KKT residual of ``pi`` on the simplex, relative to the total (the module docstring).
 
     The total is taken as a function of π/Σπ; its partial derivatives g_j (central differences,
@@ -275,13 +276,13 @@ def kkt_residual(total: Objective, pi: tuple[float, ...], step: float = 1e-6) ->
     return worst / max(abs(f0), 1e-300)
 
 
-def best_random(network: Network, objective: str = "error") -> SearchResult:
+def best_random(network: Network, objective: Objective = "error") -> SearchResult:
     """The randomized probabilities with the least weighted total, by SLSQP on the simplex (the module docstring)."""
     import scipy.optimize  # imported here: scipy costs time at start-up, and only this search needs it
 
     n = network.size
     search = Search(kind="best-random")
-    total = Objective(network.loops, objective)
+    total = WeightedTotal(network.loops, objective)
     upper = np.ones(n)
     rows: list[np.ndarray] = []  # Σ_{j≠i} π_j E[r_i^{Y_j}] <= 1, one row per unstable loop of positive weight
     for i, lp in enumerate(network.loops):
@@ -365,7 +366,7 @@ def best_random(network: Network, objective: str = "error") -> SearchResult:
     )  # fmt: skip
 
 
-def run_search(network: Network, search: Search, objective: str = "error") -> SearchResult:
+def run_search(network: Network, search: Search, objective: Objective = "error") -> SearchResult:
     """Run ``search`` on the network's loops (the network's own schedule is ignored)."""
     if search.kind == "best-cyclic":
         return best_cyclic(network, search.period, objective)
