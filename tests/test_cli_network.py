@@ -217,3 +217,12 @@ def test_bad_network_input_is_one_sentence_and_exit_2(capsys, cell: Path, files:
 def test_schedule_without_a_network_is_refused(capsys) -> None:
     code, _, err = run(capsys, "theory", "--schedule", "round-robin")
     assert code == 2 and "--schedule needs a network of loops" in err
+
+
+def test_a_left_out_loop_with_an_eigenvalue_one_has_an_infinite_error_not_a_crash(capsys, tmp_path: Path) -> None:
+    # ρ_exc of [[1, 0.2], [0, 0.7]] comes out as 0.9999999999999997: the open-loop Lyapunov solve is singular
+    path = tmp_path / "marginal.toml"
+    path.write_text('[[loop]]\nA = 0.5\n[[loop]]\nA = [[1.0, 0.2], [0.0, 0.7]]\n')
+    rep = _json(capsys, "theory", "--loops", str(path), "--schedule", "cyclic:1")
+    assert rep["loops"][1]["ef_delta"] is None and rep["loops"][1]["finite"] is False
+    assert "loop 2 is never served by the schedule cyclic:1: it has an infinite error" in rep["loops"][1]["note"]

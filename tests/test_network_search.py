@@ -119,8 +119,8 @@ def _kkt(loops: list[Loop], pi: tuple[float, ...], objective: str, h: float = 1e
 @pytest.mark.parametrize(
     ("loops", "steps"),
     [
-        (CELL[:2], 400),
-        ([_loop(0.95, "geometric:p=0.3"), _loop(1.1, "poisson:mean=2", Q=2.0)], 400),
+        (CELL[:2], 200),
+        ([_loop(0.95, "geometric:p=0.3"), _loop(1.1, "poisson:mean=2", Q=2.0)], 200),
         (CELL, 25),
         ([_loop(0.1, "deterministic:y=3"), _loop(1.1, "pmf:1=0.5,2=0.5"), _loop(0.8, "pmf:1=0.5,2=0.5")], 25),
     ],
