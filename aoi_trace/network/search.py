@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
+from decimal import Decimal
 from typing import Literal
 
 import numpy as np
@@ -38,7 +39,7 @@ from aoi_trace.network.theory import Lift, _cyclic, _randomized, growth_moment, 
 SearchKind = Literal["best-cyclic", "best-random"]
 SEARCH_KINDS: tuple[SearchKind, ...] = ("best-cyclic", "best-random")
 MAX_CANDIDATES = 10**6  # cyclic periods compared at most
-RANDOM_DIGITS = 12  # significant digits of the printed probabilities (best-random)
+RANDOM_DIGITS = 12  # decimals of the printed probabilities (best-random)
 FTOL = 1e-13  # SLSQP's goal on the total, scaled to 1 at the start
 KKT_TOL = 1e-6  # the KKT residual accepted, relative to the total
 PI_SERVED = 1e-12  # a loop of probability at most this counts as never served (its J tends to the open-loop one)
@@ -243,9 +244,17 @@ def best_cyclic(network: Network, period: int, objective: Objective = "error") -
 
 # ------------------------------------------------------------------ best-random
 def _random_spec(pi: np.ndarray) -> Schedule:
-    """The randomized schedule of ``pi`` rounded to :data:`RANDOM_DIGITS` digits, loops of probability 0 left out."""
-    parts = [f"{j}={p:.{RANDOM_DIGITS}g}" for j, p in enumerate(pi.tolist(), start=1) if p > 0.0]
-    return parse_schedule("random:" + ",".join(parts))
+    """The randomized schedule of ``pi`` to :data:`RANDOM_DIGITS` decimals, loops of probability 0 left out.
+
+    The largest probability takes what makes the decimals sum to exactly 1, so that the spec, which
+    ``parse_schedule`` normalises, usually prints as these short decimals.
+    """
+    quantum = Decimal(1).scaleb(-RANDOM_DIGITS)
+    digits = {j: Decimal(repr(p)).quantize(quantum) for j, p in enumerate(pi.tolist(), start=1)}
+    digits = {j: d for j, d in digits.items() if d > 0}
+    largest = max(digits, key=lambda j: digits[j])
+    digits[largest] += 1 - sum(digits.values())
+    return parse_schedule("random:" + ",".join(f"{j}={d.normalize()}" for j, d in sorted(digits.items())))
 
 
 def kkt_residual(total: WeightedTotal, pi: tuple[float, ...], step: float = 1e-6) -> float:
