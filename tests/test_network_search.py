@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 
 import pytest
 
 from aoi_trace.channels import parse_channel
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System
-from aoi_trace.network.model import Loop, Network
+from aoi_trace.network.model import Loop, Network, parse_schedule
 from aoi_trace.network.search import (
     KKT_TOL,
     MAX_CANDIDATES,
@@ -188,3 +189,10 @@ def test_a_bad_search_spec_is_one_sentence(text: str, message: str) -> None:
         parse_search(text)
     assert parse_search("round-robin") is None
     assert parse_search("best-cyclic:period=6") is not None
+
+
+def test_best_random_prints_twelve_decimals_that_parse_back_to_the_schedule_it_evaluated() -> None:
+    found = best_random(Network.build(CELL, "round-robin"))
+    assert re.fullmatch(r"random:([123]=0\.[0-9]{1,12},?)+", found.schedule.spec), found.schedule.spec
+    assert parse_schedule(found.schedule.spec) == found.schedule
+    assert math.fsum(p for _, p in found.schedule.probabilities) == 1.0
