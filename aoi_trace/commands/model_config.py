@@ -9,12 +9,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from aoi_trace.commands.args.common import MODEL_KEYS
+from aoi_trace.commands.args.common import MODEL_KEYS, warn
 from aoi_trace.config import RunConfig, load_toml
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError
 from aoi_trace.network.model import LOOP_KEYS, NETWORK_KEYS, Network, read_network
-from aoi_trace.network.search import SearchResult, parse_search, run_search
+from aoi_trace.network.search import KKT_TOL, SearchResult, parse_search, run_search
 from aoi_trace.recorders.log_delays import run_config
 
 
@@ -131,4 +131,9 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
     if search is None:
         return NetworkConfig(network=network.with_schedule(spec), objective=objective)
     found = run_search(network, search, objective)
+    if found.kkt_residual is not None and found.kkt_residual > KKT_TOL:
+        warn(
+            f"best-random: the KKT residual {found.kkt_residual:.2g} is above {KKT_TOL:g}: the probabilities found "
+            "may not be the optimum to the stated tolerance"
+        )
     return NetworkConfig(network=network.with_schedule(found.schedule), objective=objective, search=found)

@@ -234,7 +234,7 @@ def best_cyclic(network: Network, period: int, objective: Objective = "error") -
     if not math.isfinite(best[0]):
         raise ConfigError(
             f"{search.spec}: every cyclic schedule of period <= {period} leaves a weighted loop's "
-            f"{'cost' if objective == 'control' else 'error'} infinite (see theory under round-robin for which)"
+            f"{'cost' if objective == 'control' else 'error'} infinite (theory under any of them says which, and why)"
         )
     schedule = parse_schedule("cyclic:" + ",".join(str(i) for i in best[2]))
     return SearchResult(
@@ -324,7 +324,7 @@ def best_random(network: Network, objective: Objective = "error") -> SearchResul
     c[-1] = -1.0
     a_ub = [np.append(row, 1.0) for row in rows]
     a_ub += [np.append(-np.eye(n)[j], 1.0) for j in range(n) if free[j]]
-    lp = scipy.optimize.linprog(
+    central = scipy.optimize.linprog(
         c,
         A_ub=np.array(a_ub),
         b_ub=np.array([1.0] * len(rows) + [0.0] * int(free.sum())),
@@ -333,12 +333,12 @@ def best_random(network: Network, objective: Objective = "error") -> SearchResul
         bounds=[(0.0, float(u)) for u in upper] + [(None, 1.0)],
         method="highs",
     )
-    if lp.status != 0 or lp.x[-1] <= 1e-12:
+    if central.status != 0 or central.x[-1] <= 1e-12:
         raise ConfigError(
             "best-random: no randomized schedule keeps every weighted loop's error finite (an unstable loop would "
             "need more of the channel than the others leave it)"
         )
-    start = np.clip(lp.x[:n], 0.0, None)
+    start = np.clip(central.x[:n], 0.0, None)
     start /= start.sum()
     scale = total.random(tuple(start.tolist()))
     penalty = 1e6  # outside the finite region: above any total the search keeps (scaled to 1 at the start)
