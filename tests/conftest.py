@@ -1,4 +1,5 @@
-"""Shared helpers for the tests: independent, plain implementations to check the fast paths against."""
+"""Shared helpers for the tests: independent, plain implementations to check the fast paths against, and the
+small logs several test modules read (the fixtures `small` and `logs`)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
+from logs import SAMPLE_LOGS, plain_log, small_chunk_log
 
 
 def wait_for_size(path: Path, size: int, timeout: float) -> None:
@@ -41,3 +44,19 @@ def ef_delta_brute(A, Sigma, support, prob, waits) -> float:
         for y2, py2 in zip(support, prob, strict=True):
             num += py * py2 * sum(f[j] for j in range(y, y + g + y2))
     return num / den
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    tmp = tmp_path_factory.mktemp("logs")
+    return {
+        "sample": SAMPLE_LOGS[0],  # 2 chunks of 1 MiB, the recorder's default
+        "small": small_chunk_log(tmp / "small.mcap", slots=3_000),  # 8 KiB chunks: dozens
+        "plain": plain_log(tmp / "plain.mcap"),
+    }
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A recorder log of 3,000 slots in 8 KiB chunks (dozens of chunks)."""
+    return small_chunk_log(tmp_path_factory.mktemp("small") / "small.mcap", slots=3_000)

@@ -4,19 +4,27 @@ other writers, damaged copies, and the readers' results compared field by field.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from rerun.chunk import RrdReader
+from rosbags.typesys import Stores, get_typestore
 
-from aoi_trace.block import Block
+from aoi_trace.block import Block, Departures, Samples
+from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import log_config
 from aoi_trace.config import RunConfig
 from aoi_trace.recorders.mcaplog import schema as sc
@@ -280,3 +288,211 @@ def read_rrd(path: Path) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, li
         order = np.argsort(slot, kind="stable")
         series[entity] = {"slot": slot[order], "time": t[order], "value": v[order]}
     return series, static
+
+
+# --------------------------------------------------------------------------- 1. a closed pipe
+CLI = str(Path(sys.executable).parent / "aoi-trace")
+
+
+MS = 1_000_000
+
+
+RERUN = Path(sys.executable).parent / "rerun"
+
+
+# --------------------------------------------------------------------------- crashes
+RUN_FLAGS = ["--A", "0.9", "--channel", "geometric:p=0.2", "--policy", "optimal", "--seed", "11"]
+
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+
+
+T0 = 1_700_000_000_000_000_000  # ns since the epoch: stamps as a real robot's clock gives them
+
+
+def chunk_table(path: Path) -> list[tuple[int, int, int]]:
+    """(start offset, end of the Chunk record, slots up to and including it) per chunk, by mcap."""
+    s = summary_of(path)
+    return [
+        (ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, ci.message_end_time // SLOT_NS + 1)
+        for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    ]
+
+
+def complete_chunks(path: Path) -> list[tuple[int, int]]:
+    """(end of the Chunk record, slots up to and including that chunk), by the mcap package."""
+    with path.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    return [
+        (ci.chunk_start_offset + ci.chunk_length, ci.message_end_time // SLOT_NS + 1)
+        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    ]
+
+
+def data_end(path: Path) -> int:
+    with path.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    ci = max(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    return ci.chunk_start_offset + ci.chunk_length + ci.message_index_length
+
+
+def one_sentence(err: str) -> None:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("aoi-trace: error: "), err
+    assert "Traceback" not in err
+
+
+def plain_log(path: Path) -> Path:
+    """Uncompressed 32 KiB chunks (a flipped byte is then always the CRC's to find), each with departures."""
+    cfg = run_config(2)  # Poisson(4) delays: a departure every few slots
+    with McapRecorder(
+        path,
+        config=log_config(cfg, seed=7, slots=4_000, slot_ns=SLOT_NS),
+        d=2,
+        q=1,
+        with_noise=True,
+        compression="none",
+        chunk_size_bytes=32 << 10,
+    ) as rec:
+        for b in sim_blocks(2, True, 4_000, 1_000):
+            rec.write(b)
+    with open_log(path) as log:
+        blocks = list(log.blocks())
+    # (a block without departures trips analyze: see test_analyze_a_log_with_a_chunk_without_departures)
+    assert len(blocks) > 15 and all(len(b.departures) for b in blocks)
+    return path
+
+
+def reference(tmp_path: Path, slots: int) -> Any:
+    """The same run, uninterrupted, for ``slots`` slots (a longer run starts with the same slots)."""
+    path = tmp_path / f"reference-{slots}.mcap"
+    if not path.exists():
+        assert main(["record", *RUN_FLAGS, "--slots", str(slots), "-o", str(path), "--quiet"]) == 0
+    return read_all(path)
+
+
+def summary_of(path: Path) -> Any:
+    with path.open("rb") as fh:
+        s = make_reader(fh).get_summary()
+    assert s is not None
+    return s
+
+
+JS_DIR = Path(__file__).resolve().parent / "js"
+
+
+# --------------------------------------------------------------------------- synthetic data
+@dataclass
+class Run:
+    """A synthetic recording: its blocks and its dimensions."""
+
+    blocks: list[Block]
+    d: int
+    q: int
+    with_noise: bool
+
+    @property
+    def slots(self) -> int:
+        return sum(len(b) for b in self.blocks)
+
+
+def make_run(sizes: Sequence[int], d: int, q: int, *, with_noise: bool, seed: int = 0, first: int = 0) -> Run:
+    """Blocks of the given sizes with random columns and a sample/departure sequence.
+
+    Events follow docs/theory.md §Slot conventions (waits 0..3, transmissions 1..4), so a
+    departure and the next sample often share a slot.
+    """
+    rng = np.random.default_rng(seed)
+    n = int(sum(sizes))
+    end = first + n
+    samples: list[tuple[int, int, int, int]] = []
+    departures: list[tuple[int, int, int, int]] = []
+    prev_departure, prev_y, k = first, 0, 1
+    while True:
+        g = int(rng.integers(0, 4))
+        s = prev_departure + g
+        if s >= end:
+            break
+        y = int(rng.integers(1, 5))
+        samples.append((k, s, g, prev_y))
+        if s + y < end:
+            departures.append((k, s, s + y, y))
+        prev_departure, prev_y, k = s + y, y, k + 1
+    smp = np.array(samples, dtype=np.int64).reshape(-1, 4)
+    dep = np.array(departures, dtype=np.int64).reshape(-1, 4)
+
+    slot = np.arange(first, end, dtype=np.int64)
+    x = rng.normal(size=(n, d))
+    u = rng.normal(size=(n, q))
+    x_hat = rng.normal(size=(n, d))
+    aoi = rng.integers(0, 50, size=n).astype(np.int64)
+    w = rng.normal(size=(n, d)) if with_noise else None
+
+    blocks = []
+    lo = 0
+    for size in sizes:
+        hi = lo + size
+        a, b = first + lo, first + hi
+        si = (smp[:, 1] >= a) & (smp[:, 1] < b)
+        di = (dep[:, 2] >= a) & (dep[:, 2] < b)
+        blocks.append(
+            Block(
+                slot=slot[lo:hi],
+                x=x[lo:hi],
+                u=u[lo:hi],
+                x_hat=x_hat[lo:hi],
+                aoi=aoi[lo:hi],
+                w=None if w is None else w[lo:hi],
+                samples=Samples(
+                    packet=smp[si, 0],
+                    slot=smp[si, 1],
+                    wait=smp[si, 2],
+                    prev_transmission=smp[si, 3],
+                ),
+                departures=Departures(
+                    packet=dep[di, 0],
+                    generated_slot=dep[di, 1],
+                    slot=dep[di, 2],
+                    transmission=dep[di, 3],
+                ),
+            )
+        )
+        lo = hi
+    return Run(blocks, d, q, with_noise)
+
+
+# --------------------------------------------------------------------------- Rerun
+def rerun_env(home: Path) -> dict[str, str]:
+    # A private config/data home: no banner state or analytics files in the user's home.
+    env = dict(os.environ)
+    env.update(
+        HOME=str(home),
+        XDG_CONFIG_HOME=str(home / "config"),
+        XDG_DATA_HOME=str(home / "data"),
+        XDG_CACHE_HOME=str(home / "cache"),
+    )
+    return env
+
+
+# --------------------------------------------------------------------------- node reader
+def node_reader_ready() -> str | None:
+    """Install tests/js's node modules once if needed; a reason to skip, or None."""
+    node, npm = shutil.which("node"), shutil.which("npm")
+    if node is None or npm is None:
+        return "node and npm are needed for the @mcap/core reader check, and are not on PATH"
+    if (JS_DIR / "node_modules" / "@mcap" / "core").is_dir():
+        return None
+    try:
+        subprocess.run(
+            [npm, "ci", "--prefix", str(JS_DIR), "--no-audit", "--no-fund"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=True,
+        )
+    except subprocess.TimeoutExpired:
+        return "npm ci --prefix tests/js timed out"
+    except subprocess.CalledProcessError as exc:
+        pytest.fail(f"npm ci --prefix tests/js failed:\n{exc.stderr}")
+    return None

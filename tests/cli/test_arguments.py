@@ -3,15 +3,10 @@
 from __future__ import annotations
 
 import pytest
+from logs import one_sentence
 
 from aoi_trace.commands.cli import main
 from aoi_trace.commands.parser import build_parser
-
-
-def one_sentence(err: str) -> None:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("aoi-trace: error: "), err
-    assert "Traceback" not in err
 
 
 def test_a_matrix_flag_past_the_integer_digit_limit_is_one_sentence(capsys: pytest.CaptureFixture[str]) -> None:

@@ -5,13 +5,9 @@ from __future__ import annotations
 import shlex
 import signal
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
-
-# --------------------------------------------------------------------------- 1. a closed pipe
-CLI = str(Path(sys.executable).parent / "aoi-trace")
+from logs import CLI
 
 
 @pytest.mark.parametrize(

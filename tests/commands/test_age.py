@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from logs import MS, T0
 from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
 from numpy.typing import NDArray
@@ -35,8 +36,6 @@ from aoi_trace.recorders.bags.stamps import read_stamps
 from aoi_trace.recorders.log_delays import logged_transmissions
 
 READING = "demo_msgs/msg/Reading"
-T0 = 1_700_000_000_000_000_000  # ns since the epoch: stamps as a real robot's clock gives them
-MS = 1_000_000
 
 
 def typestore() -> Typestore:

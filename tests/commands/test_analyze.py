@@ -5,12 +5,12 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from geometric_closed_forms import zero_wait_e_delta
 from logs import (
+    CLI,
     json_config,
     write_other,
 )
@@ -218,10 +218,6 @@ def test_analyze_a_log_with_a_chunk_without_departures(tmp_path: Path) -> None:
 def _finite_by_closed_form(a: float, p: float) -> bool:
     """Geometric(p) delays, scalar A = a: J < ∞ iff E[a^(2Y)] < ∞ iff (1-p) a² < 1 (docs/theory.md §Finiteness)."""
     return (1.0 - p) * a * a < 1.0
-
-
-# --------------------------------------------------------------------------- 1. a closed pipe
-CLI = str(Path(sys.executable).parent / "aoi-trace")
 
 
 def test_analyze_of_a_diverging_run_gives_no_interval_and_no_theorem_1_verdict(tmp_path: Path) -> None:

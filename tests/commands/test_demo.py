@@ -5,17 +5,15 @@ from __future__ import annotations
 
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 from conftest import wait_for_size
+from logs import CLI
 
 from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES
 from aoi_trace.commands import demo
 from aoi_trace.commands.table import MIN_CELL_DEPARTURES, short_cells
 from aoi_trace.recorders.mcaplog.reader import open_log
-
-CLI = str(Path(sys.executable).parent / "aoi-trace")
 
 
 def test_ctrl_c_during_a_run_stops_the_demo_and_leaves_the_cut_log_as_partial(tmp_path: Path) -> None:

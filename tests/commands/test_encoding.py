@@ -5,14 +5,11 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
+from logs import CLI
 
 from aoi_trace.commands.encoding import ascii_text
-
-CLI = str(Path(sys.executable).parent / "aoi-trace")
 
 
 def _run(encoding: str, *argv: str) -> subprocess.CompletedProcess[bytes]:

@@ -6,27 +6,26 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
-from typing import Any
 
 import pytest
 from logs import (
     SAMPLE_LOGS,
     SLOT_NS,
-    small_chunk_log,
+    STORE,
+    T0,
+    chunk_table,
+    summary_of,
 )
 from mcap.reader import make_reader
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as BagWriter
-from rosbags.typesys import Stores, get_typestore
 
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog import schema as sc
 from aoi_trace.recorders.mcaplog.doctor import describe
 
-STORE = get_typestore(Stores.ROS2_JAZZY)
-T0 = 1_700_000_000_000_000_000
 COUNTS = {"/chatter": 30, "/temperature": 12, "/quiet": 0}  # /quiet: a connection that never published
 
 
@@ -97,28 +96,6 @@ def test_a_file_that_claims_to_be_an_aoi_trace_log_gets_the_topic_contract(
     info = json.loads(out)
     assert code == 1 and info["aoi_trace_log"] is True
     assert any("/plant/state" in p for p in info["problems"]) and "/plant/state" in info["error"]
-
-
-def summary_of(path: Path) -> Any:
-    with path.open("rb") as fh:
-        s = make_reader(fh).get_summary()
-    assert s is not None
-    return s
-
-
-def chunk_table(path: Path) -> list[tuple[int, int, int]]:
-    """(start offset, end of the Chunk record, slots up to and including it) per chunk, by mcap."""
-    s = summary_of(path)
-    return [
-        (ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, ci.message_end_time // SLOT_NS + 1)
-        for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    ]
-
-
-@pytest.fixture(scope="module")
-def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A recorder log of 3,000 slots in 8 KiB chunks (dozens of chunks)."""
-    return small_chunk_log(tmp_path_factory.mktemp("small") / "small.mcap", slots=3_000)
 
 
 # --------------------------------------------------------------------------- info

@@ -15,10 +15,10 @@ import threading
 from pathlib import Path
 
 import pytest
+from logs import CLI
 
 from aoi_trace.recorders.mcaplog.reader import open_log
 
-CLI = str(Path(sys.executable).parent / "aoi-trace")
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_logs" / "d1_meas.mcap"
 ENV = {**os.environ, "COLUMNS": "100"}
 BAR_DONE = re.compile(r"100%\|")

@@ -19,9 +19,17 @@ import numpy as np
 import pytest
 from conftest import wait_for_size
 from logs import (
+    CLI,
+    JS_DIR,
+    RUN_FLAGS,
     SAMPLE_LOGS,
     assert_blocks_equal,
+    data_end,
+    node_reader_ready,
+    one_sentence,
     read_all,
+    reference,
+    rerun_env,
 )
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
@@ -36,7 +44,6 @@ from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.simulator import simulate
 
 ROOT = Path(__file__).resolve().parents[2]
-CLI = str(Path(sys.executable).parent / "aoi-trace")
 SAMPLES = ROOT / "sample_logs"
 
 
@@ -309,11 +316,9 @@ def test_progress_bar_only_on_a_terminal(tmp_path):
 
 @pytest.mark.parametrize("name", ["d1_meas.mcap", "d2_optimal.mcap"])
 def test_sample_logs_open_in_the_node_reader_and_rerun_importer(tmp_path, name):
-    from test_mcap_writer import JS_DIR, _node_reader_ready, _rerun_env
-
     path = SAMPLES / name
     counts = dict(decode_all(path)["counts"])
-    reason = _node_reader_ready()
+    reason = node_reader_ready()
     if reason:
         pytest.skip(reason)
     proc = subprocess.run(
@@ -330,7 +335,7 @@ def test_sample_logs_open_in_the_node_reader_and_rerun_importer(tmp_path, name):
         capture_output=True,
         text=True,
         timeout=300,
-        env=_rerun_env(tmp_path / "home"),
+        env=rerun_env(tmp_path / "home"),
     )
     assert proc.returncode == 0, proc.stderr
     assert rrd.stat().st_size > 10_000
@@ -364,31 +369,6 @@ def test_record_view_serves_the_live_run_on_loopback_and_stops_on_ctrl_c(tmp_pat
     assert proc.returncode in (0, 130), err
     assert "Traceback" not in err
     assert decode_all(out)["counts"]["/plant/state"] == 50_000
-
-
-def one_sentence(err: str) -> None:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("aoi-trace: error: "), err
-    assert "Traceback" not in err
-
-
-def data_end(path: Path) -> int:
-    with path.open("rb") as fh:
-        summary = make_reader(fh).get_summary()
-    ci = max(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    return ci.chunk_start_offset + ci.chunk_length + ci.message_index_length
-
-
-# --------------------------------------------------------------------------- crashes
-RUN_FLAGS = ["--A", "0.9", "--channel", "geometric:p=0.2", "--policy", "optimal", "--seed", "11"]
-
-
-def reference(tmp_path: Path, slots: int) -> Any:
-    """The same run, uninterrupted, for ``slots`` slots (a longer run starts with the same slots)."""
-    path = tmp_path / f"reference-{slots}.mcap"
-    if not path.exists():
-        assert main(["record", *RUN_FLAGS, "--slots", str(slots), "-o", str(path), "--quiet"]) == 0
-    return read_all(path)
 
 
 def _limited(limit: int) -> Any:

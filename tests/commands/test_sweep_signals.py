@@ -7,17 +7,15 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from logs import CLI
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
 psutil = pytest.importorskip("psutil")
-
-CLI = str(Path(sys.executable).parent / "aoi-trace")
 
 
 def _env() -> dict[str, str]:

@@ -5,13 +5,11 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 from conftest import wait_for_size
-
-CLI = str(Path(sys.executable).parent / "aoi-trace")
+from logs import CLI
 
 
 def _first_cell(tmp: Path, timeout: float) -> Path:

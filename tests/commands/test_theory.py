@@ -4,15 +4,12 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 from geometric_closed_forms import meas_beta, meas_e_delta
+from logs import CLI
 
 from aoi_trace.commands.cli import main
-
-CLI = str(Path(sys.executable).parent / "aoi-trace")
 
 
 def run(capsys, *argv):

@@ -12,6 +12,7 @@ import pytest
 from conftest import ef_delta_brute, f_by_powers
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
+from logs import one_sentence
 
 from aoi_trace.channels import Explicit, Geometric, NegBin, Poisson, Uniform, parse_channel
 from aoi_trace.commands.cli import main
@@ -297,12 +298,6 @@ def test_f_table_overflows_to_inf_never_raises() -> None:
     for A in (np.array([[1e308]]), np.diag([1e308, 0.5])):
         f = f_table(A, np.eye(A.shape[0]), 5)
         assert f[0] == 0 and f[1] == A.shape[0] and np.all(np.isposinf(f[2:]))
-
-
-def one_sentence(err: str) -> None:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("aoi-trace: error: "), err
-    assert "Traceback" not in err
 
 
 # --------------------------------------------------------------------------- theory

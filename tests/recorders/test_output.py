@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from logs import CLI, one_sentence
 
 from aoi_trace.commands import view
 from aoi_trace.commands.cli import main
@@ -27,15 +28,8 @@ from aoi_trace.errors import AoiTraceError, RecordError
 from aoi_trace.recorders.output import Output, OutputError, check_output, output_directory, partial_path
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = str(Path(sys.executable).parent / "aoi-trace")
 LOG = ROOT / "sample_logs" / "d1_optimal.mcap"
 LIMIT = 1000  # bytes: less than any output's first write (an MCAP header, an .rrd, a PNG, a Parquet file)
-
-
-def one_sentence(err: str) -> None:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("aoi-trace: error: "), err
-    assert "Traceback" not in err
 
 
 # --------------------------------------------------------------------------- the helper's refusals

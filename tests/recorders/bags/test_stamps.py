@@ -15,21 +15,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from logs import MS, STORE, T0
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as BagWriter
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import get_types_from_msg
 
 from aoi_trace.commands.cli import main
 from aoi_trace.errors import ConfigError
 from aoi_trace.recorders.bags.stamps import read_stamps
 
-STORE = get_typestore(Stores.ROS2_JAZZY)
 STORE.register(get_types_from_msg("float64 t_s\n", "demo_msgs/msg/Seconds"))  # at a fixed offset: the fast path
 STORE.register(get_types_from_msg("string id\nfloat64 t_s\n", "demo_msgs/msg/TaggedSeconds"))  # decoded one by one
-T0 = 1_700_000_000_000_000_000
-MS = 1_000_000
 
 
 def write_bag(path: Path, rows: list[tuple[str, str, int, object]]) -> Path:

@@ -12,35 +12,20 @@ import pytest
 from logs import (
     SAMPLE_LOGS,
     SLOT_NS,
+    chunk_table,
     json_config,
     sim_blocks,
     small_chunk_log,
+    summary_of,
     write_other,
 )
 from mcap.opcode import Opcode
-from mcap.reader import make_reader
 
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog import schema as sc
 from aoi_trace.recorders.mcaplog.doctor import check
 from aoi_trace.recorders.mcaplog.walk import LogFile, scan_file
 from aoi_trace.simulator import concat_blocks
-
-
-def summary_of(path: Path) -> Any:
-    with path.open("rb") as fh:
-        s = make_reader(fh).get_summary()
-    assert s is not None
-    return s
-
-
-def chunk_table(path: Path) -> list[tuple[int, int, int]]:
-    """(start offset, end of the Chunk record, slots up to and including it) per chunk, by mcap."""
-    s = summary_of(path)
-    return [
-        (ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, ci.message_end_time // SLOT_NS + 1)
-        for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    ]
 
 
 def records(path: Path) -> Any:
@@ -57,12 +42,6 @@ def patched(src: Path, dst: Path, at: int, value: bytes) -> Path:
     data[at : at + len(value)] = value
     dst.write_bytes(bytes(data))
     return dst
-
-
-@pytest.fixture(scope="module")
-def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A recorder log of 3,000 slots in 8 KiB chunks (dozens of chunks)."""
-    return small_chunk_log(tmp_path_factory.mktemp("small") / "small.mcap", slots=3_000)
 
 
 # --------------------------------------------------------------------------- --check, damage

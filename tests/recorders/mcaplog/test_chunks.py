@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import struct
 import subprocess
-import sys
 import zlib
 from pathlib import Path
 
@@ -17,7 +16,7 @@ import lz4.frame
 import numpy as np
 import pytest
 import zstandard
-from logs import assert_blocks_equal, read_all, sim_blocks, small_chunk_log
+from logs import CLI, assert_blocks_equal, read_all, sim_blocks, small_chunk_log
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
 
@@ -29,8 +28,6 @@ from aoi_trace.recorders.mcaplog.chunks import ZSTD_LEVEL, crc32, parse_compress
 from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.recorders.mcaplog.writer import Compression
 from aoi_trace.simulator import concat_blocks
-
-CLI = str(Path(sys.executable).parent / "aoi-trace")
 
 
 def chunks(path: Path) -> list[Chunk]:

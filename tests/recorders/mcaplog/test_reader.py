@@ -26,8 +26,11 @@ from logs import (
     SLOT_NS,
     assert_blocks_equal,
     chunk_offsets,
+    complete_chunks,
     json_config,
+    one_sentence,
     patched,
+    plain_log,
     prefix,
     read_all,
     run_config,
@@ -40,13 +43,12 @@ from mcap.writer import CompressionType, Writer
 
 from aoi_trace.block import Block
 from aoi_trace.commands.cli import main
-from aoi_trace.commands.record import log_config, record
+from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError, LogError
 from aoi_trace.recorders.mcaplog import schema as sc
 from aoi_trace.recorders.mcaplog.doctor import check, recover
 from aoi_trace.recorders.mcaplog.reader import open_log
-from aoi_trace.recorders.mcaplog.writer import McapRecorder
 from aoi_trace.simulator import concat_blocks, simulate
 
 
@@ -625,44 +627,6 @@ def test_sample_logs_read_on_the_fast_path_and_match_a_resimulation(sample: Path
     )
     want = concat_blocks(list(simulate(cfg, slots=config["slots"], seed=config["seed"], record_noise=has_noise)))
     assert_blocks_equal(got, want)
-
-
-def one_sentence(err: str) -> None:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("aoi-trace: error: "), err
-    assert "Traceback" not in err
-
-
-def complete_chunks(path: Path) -> list[tuple[int, int]]:
-    """(end of the Chunk record, slots up to and including that chunk), by the mcap package."""
-    with path.open("rb") as fh:
-        summary = make_reader(fh).get_summary()
-    assert summary is not None
-    return [
-        (ci.chunk_start_offset + ci.chunk_length, ci.message_end_time // SLOT_NS + 1)
-        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    ]
-
-
-def plain_log(path: Path) -> Path:
-    """Uncompressed 32 KiB chunks (a flipped byte is then always the CRC's to find), each with departures."""
-    cfg = run_config(2)  # Poisson(4) delays: a departure every few slots
-    with McapRecorder(
-        path,
-        config=log_config(cfg, seed=7, slots=4_000, slot_ns=SLOT_NS),
-        d=2,
-        q=1,
-        with_noise=True,
-        compression="none",
-        chunk_size_bytes=32 << 10,
-    ) as rec:
-        for b in sim_blocks(2, True, 4_000, 1_000):
-            rec.write(b)
-    with open_log(path) as log:
-        blocks = list(log.blocks())
-    # (a block without departures trips analyze: see test_analyze_a_log_with_a_chunk_without_departures)
-    assert len(blocks) > 15 and all(len(b.departures) for b in blocks)
-    return path
 
 
 # --------------------------------------------------------------------------- byte flips

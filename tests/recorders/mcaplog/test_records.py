@@ -7,56 +7,12 @@ from pathlib import Path
 
 import pytest
 from logs import (
-    SAMPLE_LOGS,
-    SLOT_NS,
-    run_config,
-    sim_blocks,
-    small_chunk_log,
+    one_sentence,
 )
 from mcap.reader import make_reader
 
 from aoi_trace.commands.cli import main
-from aoi_trace.commands.record import log_config
 from aoi_trace.recorders.mcaplog.doctor import check
-from aoi_trace.recorders.mcaplog.reader import open_log
-from aoi_trace.recorders.mcaplog.writer import McapRecorder
-
-
-def one_sentence(err: str) -> None:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("aoi-trace: error: "), err
-    assert "Traceback" not in err
-
-
-@pytest.fixture(scope="module")
-def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    tmp = tmp_path_factory.mktemp("logs")
-    return {
-        "sample": SAMPLE_LOGS[0],  # 2 chunks of 1 MiB, the recorder's default
-        "small": small_chunk_log(tmp / "small.mcap", slots=3_000),  # 8 KiB chunks: dozens
-        "plain": plain_log(tmp / "plain.mcap"),
-    }
-
-
-def plain_log(path: Path) -> Path:
-    """Uncompressed 32 KiB chunks (a flipped byte is then always the CRC's to find), each with departures."""
-    cfg = run_config(2)  # Poisson(4) delays: a departure every few slots
-    with McapRecorder(
-        path,
-        config=log_config(cfg, seed=7, slots=4_000, slot_ns=SLOT_NS),
-        d=2,
-        q=1,
-        with_noise=True,
-        compression="none",
-        chunk_size_bytes=32 << 10,
-    ) as rec:
-        for b in sim_blocks(2, True, 4_000, 1_000):
-            rec.write(b)
-    with open_log(path) as log:
-        blocks = list(log.blocks())
-    # (a block without departures trips analyze: see test_analyze_a_log_with_a_chunk_without_departures)
-    assert len(blocks) > 15 and all(len(b.departures) for b in blocks)
-    return path
 
 
 # --------------------------------------------------------------------------- length fields

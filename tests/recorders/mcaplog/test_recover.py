@@ -9,24 +9,31 @@ import re
 import signal
 import struct
 import subprocess
-import sys
 from collections import Counter
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 from conftest import wait_for_size
 from logs import (
-    SAMPLE_LOGS,
+    CLI,
+    JS_DIR,
+    RERUN,
+    RUN_FLAGS,
     SLOT_NS,
     assert_blocks_equal,
+    chunk_table,
+    complete_chunks,
+    data_end,
     json_config,
+    node_reader_ready,
+    one_sentence,
     prefix,
     read_all,
-    run_config,
+    reference,
+    rerun_env,
     sim_blocks,
-    small_chunk_log,
+    summary_of,
     write_other,
 )
 from mcap.reader import make_reader
@@ -35,29 +42,10 @@ from mcap.writer import CompressionType
 from mcap_protobuf.decoder import DecoderFactory
 
 from aoi_trace.commands.cli import main
-from aoi_trace.commands.record import log_config
 from aoi_trace.errors import LogError
 from aoi_trace.recorders.mcaplog import schema as sc
 from aoi_trace.recorders.mcaplog.doctor import RECOVERY_METADATA_NAME, check, describe, recover
-from aoi_trace.recorders.mcaplog.reader import open_log
-from aoi_trace.recorders.mcaplog.writer import McapRecorder
 from aoi_trace.simulator import concat_blocks
-
-
-def summary_of(path: Path) -> Any:
-    with path.open("rb") as fh:
-        s = make_reader(fh).get_summary()
-    assert s is not None
-    return s
-
-
-def chunk_table(path: Path) -> list[tuple[int, int, int]]:
-    """(start offset, end of the Chunk record, slots up to and including it) per chunk, by mcap."""
-    s = summary_of(path)
-    return [
-        (ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, ci.message_end_time // SLOT_NS + 1)
-        for ci in sorted(s.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    ]
 
 
 def patched(src: Path, dst: Path, at: int, value: bytes) -> Path:
@@ -69,12 +57,6 @@ def patched(src: Path, dst: Path, at: int, value: bytes) -> Path:
 
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-@pytest.fixture(scope="module")
-def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A recorder log of 3,000 slots in 8 KiB chunks (dozens of chunks)."""
-    return small_chunk_log(tmp_path_factory.mktemp("small") / "small.mcap", slots=3_000)
 
 
 # --------------------------------------------------------------------------- --check, damage
@@ -214,71 +196,10 @@ def test_a_broken_record_length_in_a_finished_file(small: Path, tmp_path: Path) 
     assert_blocks_equal(read_all(res.path), prefix(read_all(small), res.slots))
 
 
-CLI = str(Path(sys.executable).parent / "aoi-trace")
-
-
-RERUN = Path(sys.executable).parent / "rerun"
-
-
-def one_sentence(err: str) -> None:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("aoi-trace: error: "), err
-    assert "Traceback" not in err
-
-
-def complete_chunks(path: Path) -> list[tuple[int, int]]:
-    """(end of the Chunk record, slots up to and including that chunk), by the mcap package."""
-    with path.open("rb") as fh:
-        summary = make_reader(fh).get_summary()
-    assert summary is not None
-    return [
-        (ci.chunk_start_offset + ci.chunk_length, ci.message_end_time // SLOT_NS + 1)
-        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    ]
-
-
-def data_end(path: Path) -> int:
-    with path.open("rb") as fh:
-        summary = make_reader(fh).get_summary()
-    ci = max(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-    return ci.chunk_start_offset + ci.chunk_length + ci.message_index_length
-
-
 def expected_slots(path: Path, cut: int) -> int:
     """Slots a cut at ``cut`` leaves recoverable: those of the chunks whose record is whole."""
     done = [slots for end, slots in complete_chunks(path) if end <= cut]
     return max(done, default=0)
-
-
-@pytest.fixture(scope="module")
-def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    tmp = tmp_path_factory.mktemp("logs")
-    return {
-        "sample": SAMPLE_LOGS[0],  # 2 chunks of 1 MiB, the recorder's default
-        "small": small_chunk_log(tmp / "small.mcap", slots=3_000),  # 8 KiB chunks: dozens
-        "plain": plain_log(tmp / "plain.mcap"),
-    }
-
-
-def plain_log(path: Path) -> Path:
-    """Uncompressed 32 KiB chunks (a flipped byte is then always the CRC's to find), each with departures."""
-    cfg = run_config(2)  # Poisson(4) delays: a departure every few slots
-    with McapRecorder(
-        path,
-        config=log_config(cfg, seed=7, slots=4_000, slot_ns=SLOT_NS),
-        d=2,
-        q=1,
-        with_noise=True,
-        compression="none",
-        chunk_size_bytes=32 << 10,
-    ) as rec:
-        for b in sim_blocks(2, True, 4_000, 1_000):
-            rec.write(b)
-    with open_log(path) as log:
-        blocks = list(log.blocks())
-    # (a block without departures trips analyze: see test_analyze_a_log_with_a_chunk_without_departures)
-    assert len(blocks) > 15 and all(len(b.departures) for b in blocks)
-    return path
 
 
 # --------------------------------------------------------------------------- three readers
@@ -296,37 +217,6 @@ def mcap_python_counts(path: Path) -> Counter[str]:
     return counts
 
 
-# --------------------------------------------------------------------------- not a log
-@pytest.fixture(scope="module")
-def rrd(tmp_path_factory: pytest.TempPathFactory) -> Path | None:
-    """A Rerun recording of a sample log, by `rerun mcap convert`."""
-    if not RERUN.exists():
-        return None
-    from test_mcap_writer import _rerun_env
-
-    tmp = tmp_path_factory.mktemp("rrd")
-    out = tmp / "d2.rrd"
-    proc = subprocess.run(
-        [str(RERUN), "mcap", "convert", str(SAMPLE_LOGS[-1]), "-o", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env=_rerun_env(tmp / "home"),
-    )
-    assert proc.returncode == 0, proc.stderr
-    return out
-
-
-# --------------------------------------------------------------------------- crashes
-RUN_FLAGS = ["--A", "0.9", "--channel", "geometric:p=0.2", "--policy", "optimal", "--seed", "11"]
-
-
-def reference(tmp_path: Path, slots: int) -> Any:
-    """The same run, uninterrupted, for ``slots`` slots (a longer run starts with the same slots)."""
-    path = tmp_path / f"reference-{slots}.mcap"
-    if not path.exists():
-        assert main(["record", *RUN_FLAGS, "--slots", str(slots), "-o", str(path), "--quiet"]) == 0
-    return read_all(path)
 
 
 # --------------------------------------------------------------------------- cuts
@@ -387,8 +277,6 @@ def test_cut_logs_through_the_console_script(logs: dict[str, Path], tmp_path: Pa
 
 
 def test_recovered_logs_open_in_three_independent_readers(logs: dict[str, Path], tmp_path: Path) -> None:
-    from test_mcap_writer import JS_DIR, _node_reader_ready, _rerun_env
-
     src = logs["small"]
     data = src.read_bytes()
     ends = complete_chunks(src)
@@ -403,8 +291,8 @@ def test_recovered_logs_open_in_three_independent_readers(logs: dict[str, Path],
         cut.write_bytes(data[:at])
         res = recover(cut, tmp_path / f"{name}.mcap")
         fixed[name] = (res.path, res.slots)
-    node = _node_reader_ready()
-    env = _rerun_env(tmp_path / "home")
+    node = node_reader_ready()
+    env = rerun_env(tmp_path / "home")
     for name, (path, slots) in fixed.items():
         block = read_all(path)
         want = {

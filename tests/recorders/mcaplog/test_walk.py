@@ -14,9 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from logs import (
-    SAMPLE_LOGS,
-)
+from logs import CLI, RERUN, SAMPLE_LOGS, one_sentence, rerun_env
 from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_typestore
 
@@ -47,26 +45,12 @@ def test_a_ros1_bag_is_told_an_installed_converter_whose_command_works(
     assert row["topic"] == "/chatter" and row["messages"] == 5
 
 
-CLI = str(Path(sys.executable).parent / "aoi-trace")
-
-
-RERUN = Path(sys.executable).parent / "rerun"
-
-
-def one_sentence(err: str) -> None:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("aoi-trace: error: "), err
-    assert "Traceback" not in err
-
-
 # --------------------------------------------------------------------------- not a log
 @pytest.fixture(scope="module")
 def rrd(tmp_path_factory: pytest.TempPathFactory) -> Path | None:
     """A Rerun recording of a sample log, by `rerun mcap convert`."""
     if not RERUN.exists():
         return None
-    from test_mcap_writer import _rerun_env
-
     tmp = tmp_path_factory.mktemp("rrd")
     out = tmp / "d2.rrd"
     proc = subprocess.run(
@@ -74,7 +58,7 @@ def rrd(tmp_path_factory: pytest.TempPathFactory) -> Path | None:
         capture_output=True,
         text=True,
         timeout=300,
-        env=_rerun_env(tmp / "home"),
+        env=rerun_env(tmp / "home"),
     )
     assert proc.returncode == 0, proc.stderr
     return out

@@ -7,16 +7,13 @@ messages come from a plain per-slot loop over them, the oracle the vectorised wr
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import struct
 import subprocess
 import sys
 import textwrap
 import zlib
 from collections import Counter
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +21,7 @@ import lz4.frame
 import numpy as np
 import pytest
 import zstandard
+from logs import JS_DIR, Run, make_run, node_reader_ready, rerun_env
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import (
     Channel,
@@ -39,93 +37,12 @@ from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
 import aoi_trace
-from aoi_trace.block import Block, Departures, Samples
+from aoi_trace.block import Block, Samples
 from aoi_trace.errors import ConfigError, RecordError
 from aoi_trace.recorders.mcaplog import schema as sc
 from aoi_trace.recorders.mcaplog.writer import McapRecorder
 
 SLOT_NS = 1_000_000
-JS_DIR = Path(__file__).resolve().parents[2] / "js"
-
-
-# --------------------------------------------------------------------------- synthetic data
-@dataclass
-class Run:
-    """A synthetic recording: its blocks and its dimensions."""
-
-    blocks: list[Block]
-    d: int
-    q: int
-    with_noise: bool
-
-    @property
-    def slots(self) -> int:
-        return sum(len(b) for b in self.blocks)
-
-
-def make_run(sizes: Sequence[int], d: int, q: int, *, with_noise: bool, seed: int = 0, first: int = 0) -> Run:
-    """Blocks of the given sizes with random columns and a sample/departure sequence.
-
-    Events follow docs/theory.md §Slot conventions (waits 0..3, transmissions 1..4), so a
-    departure and the next sample often share a slot.
-    """
-    rng = np.random.default_rng(seed)
-    n = int(sum(sizes))
-    end = first + n
-    samples: list[tuple[int, int, int, int]] = []
-    departures: list[tuple[int, int, int, int]] = []
-    prev_departure, prev_y, k = first, 0, 1
-    while True:
-        g = int(rng.integers(0, 4))
-        s = prev_departure + g
-        if s >= end:
-            break
-        y = int(rng.integers(1, 5))
-        samples.append((k, s, g, prev_y))
-        if s + y < end:
-            departures.append((k, s, s + y, y))
-        prev_departure, prev_y, k = s + y, y, k + 1
-    smp = np.array(samples, dtype=np.int64).reshape(-1, 4)
-    dep = np.array(departures, dtype=np.int64).reshape(-1, 4)
-
-    slot = np.arange(first, end, dtype=np.int64)
-    x = rng.normal(size=(n, d))
-    u = rng.normal(size=(n, q))
-    x_hat = rng.normal(size=(n, d))
-    aoi = rng.integers(0, 50, size=n).astype(np.int64)
-    w = rng.normal(size=(n, d)) if with_noise else None
-
-    blocks = []
-    lo = 0
-    for size in sizes:
-        hi = lo + size
-        a, b = first + lo, first + hi
-        si = (smp[:, 1] >= a) & (smp[:, 1] < b)
-        di = (dep[:, 2] >= a) & (dep[:, 2] < b)
-        blocks.append(
-            Block(
-                slot=slot[lo:hi],
-                x=x[lo:hi],
-                u=u[lo:hi],
-                x_hat=x_hat[lo:hi],
-                aoi=aoi[lo:hi],
-                w=None if w is None else w[lo:hi],
-                samples=Samples(
-                    packet=smp[si, 0],
-                    slot=smp[si, 1],
-                    wait=smp[si, 2],
-                    prev_transmission=smp[si, 3],
-                ),
-                departures=Departures(
-                    packet=dep[di, 0],
-                    generated_slot=dep[di, 1],
-                    slot=dep[di, 2],
-                    transmission=dep[di, 3],
-                ),
-            )
-        )
-        lo = hi
-    return Run(blocks, d, q, with_noise)
 
 
 Expected = tuple[str, int, int, int, dict[str, Any]]  # topic, log, publish, sequence, fields
@@ -612,7 +529,7 @@ def test_file_size_limit_keeps_the_chunks_written_before(tmp_path: Path) -> None
         f"""
         import resource, sys
         sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r})
-        from test_mcap_writer import make_run
+        from logs import make_run
         from aoi_trace.errors import RecordError
         from aoi_trace.recorders.mcaplog.writer import McapRecorder
         run = make_run([20_000] * 5, 1, 1, with_noise=True, seed=3)
@@ -667,19 +584,6 @@ def test_config_metadata_round_trips_as_json(tmp_path: Path) -> None:
         assert sum(isinstance(r, Metadata) for r in StreamReader(f).records) == 1
 
 
-# --------------------------------------------------------------------------- Rerun
-def _rerun_env(home: Path) -> dict[str, str]:
-    # A private config/data home: no banner state or analytics files in the user's home.
-    env = dict(os.environ)
-    env.update(
-        HOME=str(home),
-        XDG_CONFIG_HOME=str(home / "config"),
-        XDG_DATA_HOME=str(home / "data"),
-        XDG_CACHE_HOME=str(home / "cache"),
-    )
-    return env
-
-
 def test_rerun_mcap_importer_keeps_the_values(tmp_path: Path) -> None:
     rerun = Path(sys.executable).parent / "rerun"
     if not rerun.exists():
@@ -689,7 +593,7 @@ def test_rerun_mcap_importer_keeps_the_values(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     record(path, run, chunk_size_bytes=8 << 10)
     rrd = tmp_path / "run.rrd"
-    env = _rerun_env(tmp_path / "home")
+    env = rerun_env(tmp_path / "home")
     subprocess.run([str(rerun), "analytics", "disable"], env=env, capture_output=True, timeout=60, check=False)
     proc = subprocess.run(
         [
@@ -729,32 +633,9 @@ def test_rerun_mcap_importer_keeps_the_values(tmp_path: Path) -> None:
         assert sorted(got[topic], key=lambda r: r[0]) == expected[topic], topic
 
 
-# --------------------------------------------------------------------------- node reader
-def _node_reader_ready() -> str | None:
-    """Install tests/js's node modules once if needed; a reason to skip, or None."""
-    node, npm = shutil.which("node"), shutil.which("npm")
-    if node is None or npm is None:
-        return "node and npm are needed for the @mcap/core reader check, and are not on PATH"
-    if (JS_DIR / "node_modules" / "@mcap" / "core").is_dir():
-        return None
-    try:
-        subprocess.run(
-            [npm, "ci", "--prefix", str(JS_DIR), "--no-audit", "--no-fund"],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            check=True,
-        )
-    except subprocess.TimeoutExpired:
-        return "npm ci --prefix tests/js timed out"
-    except subprocess.CalledProcessError as exc:
-        pytest.fail(f"npm ci --prefix tests/js failed:\n{exc.stderr}")
-    return None
-
-
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
 def test_node_mcap_core_reader(tmp_path: Path, compression: str) -> None:
-    reason = _node_reader_ready()
+    reason = node_reader_ready()
     if reason:
         pytest.skip(reason)
     run = make_run([250, 500, 250], 2, 3, with_noise=True, seed=21)
