@@ -231,13 +231,15 @@ class ViewSession:
         window: tuple[int, int],
         max_points: int | None,
         source: str,
+        log: Path | None = None,
     ) -> None:
+        """``log``: the viewed log's path, where a trace: channel's delay file is looked for beside it."""
         self.target, self.max_points = target, max_points
         self._closed = False
         self.rec, self.viewer, self.url, self.rrd = open_recording(target, default_blueprint())
         try:
-            ef_theory, ed_theory, note = theory_of(config)
-            lq_theory, lq_note = lq_theory_of(config)
+            ef_theory, ed_theory, note = theory_of(config, log=log)
+            lq_theory, lq_note = lq_theory_of(config, log=log)
             self.sink = RerunSink(
                 self.rec, config=config, d=d, window=window, max_points=max_points, source=source,
                 ef_theory=ef_theory, ed_theory=ed_theory, theory_note=note, lq_theory=lq_theory, lq_note=lq_note,
@@ -334,7 +336,7 @@ def view_log(
             raise ConfigError(f"{path} has no slots to view")
         window = _window(slots[0], slots[1], first.first_slot, first.first_slot + log.slots, path)
         session = ViewSession(
-            target, config=log.config, d=log.d, window=window, max_points=max_points, source=path.name
+            target, config=log.config, d=log.d, window=window, max_points=max_points, source=path.name, log=path
         )
         bar = progress_bar(window[1] - window[0], "slot") if progress else None
         try:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from logs import read_rrd
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as BagWriter
 from rosbags.typesys import Stores, get_typestore
@@ -30,6 +31,7 @@ from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
 from aoi_trace.recorders.log_delays import channel_of, run_config
 from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.viewer.sink import ENTITY_THEORY
 from aoi_trace.theory import ef_delta
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -230,6 +232,21 @@ def test_analyze_from_another_directory_finds_the_delays_beside_the_log(
     assert code == 0, err
     code, out, err = cli(capsys, "compare", str(log), str(log), "--json")
     assert code == 0 and json.loads(out)["first"]["ef_delta_theory"] == pytest.approx(here.ef_delta_theory), err
+
+
+def test_view_from_another_directory_draws_the_theory_of_the_delays_beside_the_log(
+    tmp_path: Path, chdir: None, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = _record_trace_log(tmp_path / "a", DELAYS)
+    want = analyze_log(log).ef_delta_theory
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    os.chdir(elsewhere)
+    code, _, err = cli(capsys, "view", str(log), "--save", "v.rrd")
+    assert code == 0, err
+    series, _ = read_rrd(elsewhere / "v.rrd")
+    theory = series[ENTITY_THEORY]["value"]
+    assert len(theory) > 0 and np.all(theory == pytest.approx(want))
 
 
 def test_a_changed_delay_file_of_the_same_name_is_refused_by_its_digest(
