@@ -62,12 +62,12 @@ from aoi_trace.recorders.mcaplog.chunks import Messages, load_chunk, messages_of
 from aoi_trace.recorders.mcaplog.records import RECORD_HEADER_SIZE, Malformed
 from aoi_trace.recorders.mcaplog.walk import ChunkInfo, LogFile, Scan, scan_file
 
+from .catalog import DEFAULT_ROS_DISTRO, check_distro
 from .fast import (
     COUNT_PLAN,
     HEADER_PLAN,
     ChannelRecords,
     ChannelStamps,
-    IntArray,
     Others,
     Plan,
     TopicParts,
@@ -75,66 +75,14 @@ from .fast import (
     indexed_records,
 )
 from .fields import PUBLISH_TIME, NoStamp, ProtoTypes, StampField, proto_descriptor, split_path
+from .recording import Recording, TopicStamps
 from .ros import ROS_ENCODINGS, RosTypes, ros_types
+from .ros1 import ROS1_MAGIC, read_ros1
+from .sqlite import METADATA, SQLITE_MAGIC, read_db3
 
 _LOOSE_BATCH = 1 << 16  # messages outside chunks handled per batch
 _WORKERS = max(1, min(4, os.cpu_count() or 1))  # threads that load chunks
 _AHEAD = 2 * _WORKERS  # chunks loaded ahead of the one being read (memory: O(chunk))
-
-
-# --------------------------------------------------------------------------- results
-@dataclass(frozen=True, kw_only=True)
-class TopicStamps:
-    """One topic of a recording: what it holds and, when selected and stamped, its times.
-
-    Attributes
-    ----------
-    topic : str
-    schema : str
-        The schema name (``demo_msgs/msg/Reading``); several, joined by ``, ``, for a topic whose
-        channels differ.
-    encoding : str
-        The message encoding (``cdr``, ``ros1``, ``protobuf``, ``json``).
-    messages : int
-        Messages on the topic in the recording.
-    stamp : str or None
-        The stamp used (``header.stamp``, ``publish_time``, ...); None when the topic has none or
-        was not selected.
-    reason : str
-        Why there is no stamp ("" when there is one).
-    generation_ns : (messages,) int64
-        g_i, the stamp of each message in file order (empty when there is no stamp).
-    reception_ns : (messages,) int64
-        r_i, the log time of each message in file order (empty when there is no stamp).
-    decoded : int
-        Messages whose stamp was decoded one by one (the others took the fast path).
-    """
-
-    topic: str
-    schema: str
-    encoding: str
-    messages: int
-    stamp: str | None
-    reason: str
-    generation_ns: IntArray = field(repr=False)
-    reception_ns: IntArray = field(repr=False)
-    decoded: int = 0
-
-
-@dataclass(frozen=True, kw_only=True)
-class Recording:
-    """What :func:`read_stamps` read: every topic, in order of first appearance, and the warnings."""
-
-    paths: tuple[Path, ...]
-    topics: tuple[TopicStamps, ...]
-    warnings: tuple[str, ...]
-    chunks: int
-
-    def topic(self, name: str) -> TopicStamps:
-        for t in self.topics:
-            if t.topic == name:
-                return t
-        raise KeyError(name)
 
 
 # --------------------------------------------------------------------------- one pass over a recording
@@ -441,12 +389,53 @@ def recording_files(paths: Iterable[str | os.PathLike[str]]) -> tuple[Path, ...]
     return tuple(out)
 
 
+def _format_of(path: Path) -> str:
+    """``mcap``, ``db3`` or ``ros1``: what a path holds (a directory by its metadata.yaml or its files)."""
+    if path.is_dir():
+        info = path / METADATA
+        if info.is_file():
+            text = info.read_text(encoding="utf-8", errors="replace")
+            return "db3" if "storage_identifier: sqlite3" in text else "mcap"
+        kinds = {
+            kind for f in path.iterdir() if f.is_file() for kind, ends in _ENDINGS.items() if f.name.endswith(ends)
+        }
+        if len(kinds) > 1:
+            names = ", ".join(sorted(kinds))
+            raise LogError(f"{path} holds bags of {len(kinds)} formats ({names}): give the files of one")
+        return kinds.pop() if kinds else "mcap"
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(16)
+    except OSError:
+        return "mcap"  # the MCAP reader says why it cannot be opened
+    if head == SQLITE_MAGIC or path.name.endswith(".db3.zstd"):
+        return "db3"
+    if head.startswith(ROS1_MAGIC):
+        return "ros1"
+    return "mcap"
+
+
+_ENDINGS = {"mcap": (".mcap",), "db3": (".db3", ".db3.zstd"), "ros1": (".bag",)}
+
+
+def recording_format(paths: Sequence[Path]) -> str:
+    """The format of a recording's paths (all one format): ``mcap``, ``db3`` (rosbag2 SQLite3) or ``ros1``."""
+    kinds = {p: _format_of(p) for p in paths}
+    found = sorted(set(kinds.values()))
+    if len(found) > 1:
+        names = ", ".join(found)
+        raise LogError(f"{_name(tuple(paths))} are bags of {len(found)} formats ({names}), not one recording")
+    return found[0] if found else "mcap"
+
+
 def read_stamps(
     paths: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
     *,
     topics: Sequence[str] | None = None,
     stamp: str | None = None,
     validate_crc: bool = True,
+    ros_distro: str = DEFAULT_ROS_DISTRO,
+    msg_dir: str | os.PathLike[str] | None = None,
 ) -> Recording:
     """Read a recording's topics and, for each selected topic with a stamp, its (g_i, r_i) in file order.
 
@@ -462,9 +451,21 @@ def read_stamps(
         A field path (``header.stamp``) or ``publish_time``; default: see the module docstring.
     validate_crc : bool
         Check each chunk's CRC where the writer stored one.
+    ros_distro : str
+        A rosbag2 ``.db3`` bag without message definitions: the ROS 2 distribution whose type store
+        has its types (:mod:`.catalog`).
+    msg_dir : path, optional
+        A directory of ``.msg`` files, for custom types a ``.db3`` bag does not define.
     """
     if isinstance(paths, str | os.PathLike):
         paths = [paths]
+    check_distro(ros_distro)
+    given = [Path(p) for p in paths]
+    kind = recording_format(given)
+    if kind == "db3":
+        return read_db3(given, topics=topics, stamp=stamp, ros_distro=ros_distro, msg_dir=msg_dir)
+    if kind == "ros1":
+        return read_ros1(given, topics=topics, stamp=stamp)
     files = recording_files(paths)
     if stamp is not None and stamp != PUBLISH_TIME:
         split_path(stamp)
@@ -475,4 +476,12 @@ def read_stamps(
     return reader.result(files)
 
 
-__all__ = ["PUBLISH_TIME", "Recording", "StampField", "TopicStamps", "read_stamps", "recording_files"]
+__all__ = [
+    "PUBLISH_TIME",
+    "Recording",
+    "StampField",
+    "TopicStamps",
+    "read_stamps",
+    "recording_files",
+    "recording_format",
+]
