@@ -27,3 +27,7 @@ DEFAULT_SLOT_NS = 1_000_000  # 1 ms slots, unless the configuration says otherwi
 
 Objective = Literal["error", "control"]
 OBJECTIVES: tuple[Objective, ...] = get_args(Objective)
+
+#: The ROS 2 distributions whose standard message types a rosbag2 ``.db3`` bag is read with (``--ros-distro``).
+ROS_DISTROS = ("foxy", "galactic", "humble", "iron", "jazzy", "kilted")
+DEFAULT_ROS_DISTRO = "humble"  # the long-term release whose bags are SQLite3 by default

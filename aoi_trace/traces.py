@@ -99,12 +99,18 @@ def read_delays(path: Path, slot_ns: int | None) -> IntArray:
     return np.asarray(delays, dtype=np.int64)
 
 
+#: The first bytes of the other bags a log reader reads: rosbag2's SQLite3 storage, ROS 1.
+BAG_MAGICS = (MCAP_MAGIC, b"SQLite format 3\x00", b"#ROSBAG V")
+
+
 def _is_mcap(path: Path) -> bool:
-    if path.suffix.lower() == ".mcap" or path.is_dir():  # a directory: a rosbag2 bag's .mcap files
+    """Whether ``path`` is a log or bag (MCAP, rosbag2 .db3, ROS 1), not a delay file."""
+    if path.suffix.lower() in (".mcap", ".db3", ".bag") or path.is_dir():  # a directory: a rosbag2 bag
         return True
     try:
         with path.open("rb") as fh:
-            return fh.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+            head = fh.read(16)
+            return any(head.startswith(magic) for magic in BAG_MAGICS)
     except OSError:
         return False  # read_delays says why
 

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from aoi_trace.analysis.age import Age, age, ef_delta, slotted_events
 from aoi_trace.commands.view import open_recording, target_of
 from aoi_trace.config import parse_matrix
+from aoi_trace.defaults import DEFAULT_ROS_DISTRO
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import FTable, System
 from aoi_trace.recorders.bags.stamps import Recording, TopicStamps, read_stamps
@@ -231,6 +232,8 @@ def run(
     sigma: str | float | None = None,
     slot_ns: int | None = None,
     validate_crc: bool = True,
+    ros_distro: str = DEFAULT_ROS_DISTRO,
+    msg_dir: str | os.PathLike[str] | None = None,
 ) -> AgeResult:
     """``aoi-trace age LOG.mcap [LOG2.mcap …]``: every topic's delays and age (one recording).
 
@@ -244,10 +247,14 @@ def run(
         The stamp field (``header.stamp``, any path) or ``publish_time``.
     A, sigma, slot_ns : optional
         A plant, for E[f(Δ)] of the slotted age (``--A``, ``--sigma``, ``--slot-ns``).
+    ros_distro, msg_dir : optional
+        The types of a rosbag2 ``.db3`` bag that does not define them (``--ros-distro``, ``--msg-dir``).
     """
     plant = Plant.build(A, sigma, slot_ns)
     f = None if plant is None else FTable(plant.A, plant.Sigma)
-    rec = read_stamps(files, topics=topics, stamp=stamp, validate_crc=validate_crc)
+    rec = read_stamps(
+        files, topics=topics, stamp=stamp, validate_crc=validate_crc, ros_distro=ros_distro, msg_dir=msg_dir
+    )
     selected = [t for t in rec.topics if topics is None or t.topic in topics]
     if topics is not None:
         selected.sort(key=lambda t: list(topics).index(t.topic))
@@ -344,13 +351,15 @@ def view(
     web_port: int = 0,
     force: bool = False,
     validate_crc: bool = True,
+    ros_distro: str = DEFAULT_ROS_DISTRO,
+    msg_dir: str | os.PathLike[str] | None = None,
 ) -> AgeView:
     """``aoi-trace view LOG.mcap --age``: each stamped topic's AoI saw-tooth in Rerun, the figures beside it."""
     target = target_of(
         file, save=save, spawn=spawn, serve=serve, connect=connect, bind=bind, grpc_port=grpc_port,
         web_port=web_port, force=force,
     )  # fmt: skip
-    res = run([file], topics=topics, stamp=stamp, validate_crc=validate_crc)
+    res = run([file], topics=topics, stamp=stamp, validate_crc=validate_crc, ros_distro=ros_distro, msg_dir=msg_dir)
     shown = [t for t in res.topics if t.age is not None]
     if not shown:
         reasons = "; ".join(f"{t.topic}: {t.reason}" for t in res.topics) or "it has no topics"

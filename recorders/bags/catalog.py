@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.arrays import IntArray
+from aoi_trace.defaults import DEFAULT_ROS_DISTRO, ROS_DISTROS
 from aoi_trace.errors import ConfigError, LogError
 
 from .fields import PUBLISH_TIME, NoStamp, StampDecoder, StampField
@@ -35,9 +36,6 @@ from .ros import RosTypes, ros_types
 if TYPE_CHECKING:
     from rosbags.interfaces.typing import Typesdict
 
-#: ``--ros-distro``'s names (rosbags' type stores of ROS 2).
-ROS_DISTROS = ("foxy", "galactic", "humble", "iron", "jazzy", "kilted")
-DEFAULT_ROS_DISTRO = "humble"
 #: The encapsulation header of little-endian CDR (00 01), as a <u2.
 ENCAP_CDR_LE = 0x0100
 CDR_HEADER = 4  # bytes before a CDR payload's first field

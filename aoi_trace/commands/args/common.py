@@ -15,7 +15,7 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import Any, NoReturn, TypeAlias
 
-from aoi_trace.defaults import DEFAULT_MAX_WAIT, DEFAULTS, OBJECTIVES
+from aoi_trace.defaults import DEFAULT_MAX_WAIT, DEFAULT_ROS_DISTRO, DEFAULTS, OBJECTIVES, ROS_DISTROS
 
 EXIT_OK, EXIT_USAGE, EXIT_INTERRUPTED = 0, 2, 130  # success; bad input or a refused request; Ctrl-C or SIGTERM
 #: The model flags' keys: every key of a ``--config`` file, in the order of :data:`aoi_trace.defaults.DEFAULTS`.
@@ -95,6 +95,23 @@ def add_quiet(p: argparse.ArgumentParser) -> None:
 
 def add_no_crc(p: argparse.ArgumentParser, help: str = "skip the chunk CRC checks") -> None:
     p.add_argument("--no-crc", action="store_true", help=help)
+
+
+def add_bag_types(p: argparse.ArgumentParser, prefix: str = "") -> None:
+    """``--ros-distro`` and ``--msg-dir``: the message types of a rosbag2 .db3 bag that does not define them."""
+    p.add_argument(
+        "--ros-distro",
+        choices=ROS_DISTROS,
+        default=DEFAULT_ROS_DISTRO,
+        metavar="NAME",
+        help=f"{prefix}a rosbag2 .db3 bag without message definitions (before Iron): the ROS 2 distribution whose "
+        f"standard types it holds, one of {', '.join(ROS_DISTROS)} (default {DEFAULT_ROS_DISTRO})",
+    )
+    p.add_argument(
+        "--msg-dir",
+        metavar="DIR",
+        help=f"{prefix}the .msg files of custom types a .db3 bag does not define (DIR/<package>/msg/<Type>.msg)",
+    )
 
 
 _COUNT = r"[0-9]+(_[0-9]+)*([eE]\+?[0-9]{1,2})?"  # 1000000, 1_000_000, 1e6

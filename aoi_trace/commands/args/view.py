@@ -11,6 +11,7 @@ from aoi_trace.commands.args.common import (
     EXIT_OK,
     Load,
     Subparsers,
+    add_bag_types,
     add_force,
     add_no_crc,
     add_output_format,
@@ -89,6 +90,7 @@ def add(sub: Subparsers) -> None:
     )
     p.add_argument("--topic", action="append", metavar="T", help="with --age: a topic to show (repeat; default all)")
     p.add_argument("--stamp", metavar="FIELD", help="with --age: the stamp field (default header.stamp or stamp)")
+    add_bag_types(p, "with --age: ")
 
 
 def invoke(args: argparse.Namespace, load: Load) -> int:
@@ -102,7 +104,8 @@ def _view_age(args: argparse.Namespace, load: Load) -> int:
     res = load("age").view(
         args.file, topics=args.topic, stamp=args.stamp, save=args.save, spawn=args.spawn, serve=args.serve,
         connect=args.connect, max_points=args.max_points, bind=args.bind, grpc_port=args.grpc_port,
-        web_port=args.web_port, force=args.force, validate_crc=not args.no_crc,
+        web_port=args.web_port, force=args.force, validate_crc=not args.no_crc, ros_distro=args.ros_distro,
+        msg_dir=args.msg_dir,
     )  # fmt: skip
     for w in res.warnings:
         warn(w)
