@@ -10,9 +10,10 @@ Two kinds of log:
 
 - a log of this toolkit: the transmission times Y_k of its ``/channel/departure`` topic, in
   packet order;
-- any other MCAP log (a ROS 2 bag, ...), with ``topic=T[,stamp=FIELD],slot_ns=NS``: the delays of
-  that topic, Y_k = max(1, ceil((r_k − g_k)/slot_ns)) in reception order, with g_k its stamp and
-  r_k its log time (docs/theory.md §The age of foreign logs; the stamp as in
+- any other MCAP log (a ROS 2 bag, ...), a rosbag2 ``.db3`` bag or a ROS 1 bag, with
+  ``topic=T[,stamp=FIELD],slot_ns=NS``: the delays of that topic,
+  Y_k = max(1, ceil((r_k − g_k)/slot_ns)) in reception order, with g_k its stamp and r_k its log time
+  (docs/theory.md §The age of foreign logs; the stamp as in
   :func:`aoi_trace.recorders.bags.stamps.read_stamps`).
 """
 
@@ -30,7 +31,7 @@ from aoi_trace.arrays import IntArray
 from aoi_trace.channels import Channel, ChannelWarning, Trace, channel_sha256, parse_channel, trace
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
-from aoi_trace.recorders.bags.stamps import read_stamps
+from aoi_trace.recorders.bags.stamps import read_stamps, recording_format
 from aoi_trace.recorders.mcaplog.reader import open_log
 
 
@@ -47,6 +48,13 @@ def logged_transmissions(path: Path, params: Mapping[str, str] | None = None) ->
                 "delays are counted in"
             )
         return topic_delays(path, topic=params["topic"], stamp=params.get("stamp"), slot_ns=int(params["slot_ns"]))
+    kind = recording_format([path])
+    if kind != "mcap":
+        what = "a rosbag2 .db3 bag" if kind == "db3" else "a ROS 1 bag"
+        raise ConfigError(
+            f"trace: {path} is {what}, which has no departures: name the topic whose delays to take, with "
+            "topic=T,slot_ns=NS"
+        )
     with open_log(path) as log:
         parts = [(b.departures.packet, b.departures.transmission) for b in log.blocks()]
     if not parts or sum(p.size for p, _ in parts) == 0:

@@ -12,6 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from aoi_trace.commands.progress import byte_progress
+from aoi_trace.defaults import DEFAULT_ROS_DISTRO
+from aoi_trace.recorders.bags.info import describe_bag, is_bag
 from aoi_trace.recorders.mcaplog.doctor import check as check_log
 from aoi_trace.recorders.mcaplog.doctor import describe
 
@@ -100,6 +102,26 @@ def format_info(info: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def format_bag_info(info: dict[str, Any]) -> str:
+    """The text ``aoi-trace info`` prints for a rosbag2 .db3 bag or a ROS 1 bag."""
+    files = info["files"]
+    more = f" in {len(files)} files" if len(files) > 1 else ""
+    lines = [f"{info['path']}   {info['format']}, {info['bytes']:,} bytes{more}, {info['messages']:,} messages"]
+    width = max((len(t["topic"]) for t in info["topics"]), default=0)
+    for i, t in enumerate(info["topics"]):
+        stamp = f"stamp {t['stamp']}" if t["stamp"] else f"no stamp ({t['reason']})"
+        label = "topics" if i == 0 else ""
+        what = f"{t['messages']:>12,}  {t['message_encoding']:<5} {t['type']}"
+        lines.append(f"  {label:<12} {t['topic']:<{width}}  {what}   {stamp}")
+    if not info["topics"]:
+        lines.append(f"  {'topics':<12} none")
+    if info["chunks"] is not None:
+        lines.append(f"  {'chunks':<12} {info['chunks']:,}")
+    for w in info["warnings"]:
+        lines.append(f"  {'warning':<12} {w}")
+    return "\n".join(lines)
+
+
 @dataclass(frozen=True, kw_only=True)
 class InfoResult:
     """``aoi-trace info``: one description per log (with ``--check``, its problems and notes)."""
@@ -119,7 +141,7 @@ class InfoResult:
     def text(self) -> str:
         out = []
         for info in self.rows:
-            text = format_info(info)
+            text = format_bag_info(info) if "bag_format" in info else format_info(info)
             if self.checked:
                 problems = info["problems"]
                 verdict = "sound: no problems found" if not problems else f"{len(problems)} problem(s):"
@@ -130,10 +152,27 @@ class InfoResult:
         return "\n\n".join(out)
 
 
-def run(files: Sequence[str | Path], *, check: bool = False) -> InfoResult:
-    """Describe each log; with ``check``, validate it too (:func:`aoi_trace.recorders.mcaplog.doctor.check`)."""
+def run(
+    files: Sequence[str | Path],
+    *,
+    check: bool = False,
+    ros_distro: str = DEFAULT_ROS_DISTRO,
+    msg_dir: str | Path | None = None,
+) -> InfoResult:
+    """Describe each log; with ``check``, validate it too (:func:`aoi_trace.recorders.mcaplog.doctor.check`).
+
+    A rosbag2 ``.db3`` bag or a ROS 1 bag is described by :func:`aoi_trace.recorders.bags.info.describe_bag`
+    (read whole: with ``check``, that every message reads is the check).
+    """
     rows = []
     for path in files:
+        if is_bag(path):
+            info = describe_bag(path, ros_distro=ros_distro, msg_dir=msg_dir)
+            if check:
+                info["problems"] = []
+                info["notes"] = ["a bag's check is that every message reads (the record checks are MCAP's)"]
+            rows.append(info)
+            continue
         info = describe(path)
         if check:
             with byte_progress(f"check {Path(path).name}") as progress:

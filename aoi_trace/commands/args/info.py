@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from aoi_trace.commands.args.common import Load, Subparsers, add_output_format, show
+from aoi_trace.commands.args.common import Load, Subparsers, add_bag_types, add_output_format, show
 
 
 def add(sub: Subparsers) -> None:
@@ -22,10 +22,11 @@ def add(sub: Subparsers) -> None:
     p.add_argument("files", nargs="+", metavar="FILE.mcap", help="one or more logs")
     add_output_format(p, "one JSON object (a list for several files)")
     p.add_argument("--check", action="store_true", help="validate the log; list every problem, exit 1 if any")
+    add_bag_types(p, "a .db3 bag (which info also reads, as ROS 1 bags: topics, types, counts, stamps): ")
 
 
 def invoke(args: argparse.Namespace, load: Load) -> int:
-    res = load("info").run(args.files, check=args.check)
+    res = load("info").run(args.files, check=args.check, ros_distro=args.ros_distro, msg_dir=args.msg_dir)
     show(res, args.json)
     code: int = res.exit_code
     return code
