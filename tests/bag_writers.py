@@ -55,7 +55,9 @@ def mixed_rows(n: int, seed: int = 5) -> list[Row]:
     rng = np.random.default_rng(seed)
     g = T0 + 10 * MS * np.arange(n, dtype=np.int64) + rng.integers(-MS // 10, MS // 10, size=n)
     r = g + rng.integers(MS, 40 * MS, size=n)
-    rows: list[Row] = [("/reading", READING, int(ri), int(gi), float(i)) for i, (gi, ri) in enumerate(zip(g, r))]
+    rows: list[Row] = [
+        ("/reading", READING, int(ri), int(gi), float(i)) for i, (gi, ri) in enumerate(zip(g, r, strict=True))
+    ]
     m = n // 4
     gt = T0 + 40 * MS * np.arange(m, dtype=np.int64)
     rows += [("/tagged", TAGGED, int(gi + 2 * MS + i * 1000), int(gi), float(i)) for i, gi in enumerate(gt)]
