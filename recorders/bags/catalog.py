@@ -61,6 +61,7 @@ def _distro_types(name: str) -> Typesdict:
 
 def _msg_dir_types(directory: Path) -> Typesdict:
     """The types of the ``.msg`` files under ``directory`` (``<package>/msg/<Type>.msg``)."""
+    # rosbags' type system is slow to import (docs/performance.md); only ROS bags need it
     from rosbags.typesys import get_types_from_msg
 
     if not directory.is_dir():

@@ -133,8 +133,8 @@ class _File:
         """The record at ``pos``: its header fields, its data's position and length, the next record's position."""
         (hlen,) = struct.unpack("<I", self.read(pos, 4))
         if hlen > _MAX_HEADER:
-            raise LogError(f"{self.path} has a record at byte {pos:,} whose header claims {hlen:,} bytes")
-        header = _fields(self.read(pos + 4, hlen), f"{self.path} at byte {pos:,}")
+            raise LogError(f"the ROS 1 bag {self.path} has a record at byte {pos:,} whose header claims {hlen:,} bytes")
+        header = _fields(self.read(pos + 4, hlen), f"the ROS 1 bag {self.path} at byte {pos:,}")
         (dlen,) = struct.unpack("<I", self.read(pos + 4 + hlen, 4))
         data = pos + 8 + hlen
         if data + dlen > self.size:
@@ -182,7 +182,7 @@ class _Ros1Reader:
             except _Cut:
                 cut = pos
                 break
-            where = f"{f.path} at byte {pos:,}"
+            where = f"the ROS 1 bag {f.path} at byte {pos:,}"
             op = _op(header, where)
             if op == _OP_CHUNK:
                 size = _u32(header, "size", where)
@@ -241,7 +241,7 @@ class _Ros1Reader:
 
     # chunks
     def _chunk(self, f: _File, chunk: _Chunk, conns: dict[int, _Connection]) -> None:
-        where = f"{f.path}: chunk {chunk.number} (at byte {chunk.pos:,})"
+        where = f"the ROS 1 bag {f.path}: chunk {chunk.number} (at byte {chunk.pos:,})"
         try:
             raw = f.read(chunk.data, chunk.length)
         except _Cut:

@@ -309,9 +309,9 @@ def _looks_like(head: bytes) -> str:
     if head and not head.strip(b"\x00"):
         return "; the file starts with zero bytes"
     if head.startswith(b"SQLite f"):
-        return "; it is an SQLite database (a rosbag2 .db3 bag: convert it with `ros2 bag convert` or rosbags-convert)"
+        return "; it is an SQLite database (a rosbag2 .db3 bag, which `aoi-trace age`, `info` and `view --age` read)"
     if head.startswith(b"#ROSBAG"):
-        return "; it is a ROS 1 bag (convert it to MCAP with `mcap convert`)"
+        return "; it is a ROS 1 bag, which `aoi-trace age`, `info` and `view --age` read"
     return ""
 
 
