@@ -1,6 +1,11 @@
 """Write a realistic ROS 2 bag (rosbag2, MCAP storage, zstd) for the README's "Your own logs".
 
-usage: python scripts/make_ros2_bag.py OUT_DIR [--seconds S] [--seed N]
+usage: python scripts/make_ros2_bag.py OUT_DIR [--seconds S] [--seed N] [--storage mcap|sqlite3|ros1]
+
+``--storage`` picks the format of the same messages: rosbag2 with MCAP storage (the default,
+zstd chunks), rosbag2 with SQLite3 storage (``OUT_DIR/OUT_DIR.db3``, Humble's default), or a ROS 1
+bag (``OUT_DIR/OUT_DIR.bag``, lz4 chunks; the messages converted by rosbags, a ``seq`` of 0 in
+each Header).
 
 A small robot, recorded over a Wi-Fi link, by rosbags' rosbag2 writer (the same library that
 ``aoi-trace age`` decodes with):
@@ -23,6 +28,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -47,6 +53,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("out", metavar="OUT_DIR", help="the bag directory to write (replaced if it exists)")
     ap.add_argument("--seconds", type=int, default=60, help="recording length (default 60)")
     ap.add_argument("--seed", type=int, default=2026, help="random seed (default 2026)")
+    ap.add_argument(
+        "--storage",
+        choices=("mcap", "sqlite3", "ros1"),
+        default="mcap",
+        help="rosbag2 with MCAP (default) or SQLite3 storage, or a ROS 1 bag",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out)
     if out.exists():
@@ -89,19 +101,46 @@ def main(argv: list[str] | None = None) -> int:
         )
     rows.sort(key=lambda row: row[0])  # a recorder writes in reception order
 
-    writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     types = {"/wheel/speed": WHEEL, "/imu/data": "sensor_msgs/msg/Imu", "/diagnostics/status": "std_msgs/msg/String"}
     counts = dict.fromkeys(types, 0)
+    if args.storage == "ros1":
+        return write_ros1(out, rows, types, store, args.seconds)
+    sqlite = args.storage == "sqlite3"
+    writer = Writer(out, version=9, storage_plugin=StoragePlugin.SQLITE3 if sqlite else StoragePlugin.MCAP)
+    if not sqlite:  # rosbags' SQLite3 storage has no storage-side compression
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     with writer:
         conns = {t: writer.add_connection(t, msgtype, typestore=store) for t, msgtype in types.items()}
         for log_time, topic, data in rows:
             writer.write(conns[topic], log_time, data)
             counts[topic] += 1
-    files = sorted(out.glob("*.mcap"))
+    files = sorted(out.glob("*.db3" if sqlite else "*.mcap"))
     size = sum(f.stat().st_size for f in files)
     listing = ", ".join(f"{t} {c:,}" for t, c in counts.items())
-    print(f"wrote {out} (rosbag2, MCAP, zstd; {size / 1e6:.1f} MB): {listing} messages over {args.seconds} s")
+    kind = "SQLite3" if sqlite else "MCAP, zstd"
+    print(f"wrote {out} (rosbag2, {kind}; {size / 1e6:.1f} MB): {listing} messages over {args.seconds} s")
+    return 0
+
+
+def write_ros1(
+    out: Path, rows: list[tuple[int, str, bytes]], types: dict[str, str], store: object, seconds: int
+) -> int:
+    """The same messages as a ROS 1 bag, ``OUT_DIR/OUT_DIR.bag`` (lz4 chunks), converted from CDR by rosbags."""
+    ros1 = get_typestore(Stores.ROS1_NOETIC)  # its std_msgs/Header has the seq of ROS 1
+    ros1.register(get_types_from_msg("std_msgs/Header header\nfloat64 speed\n", WHEEL))
+    out.mkdir(parents=True)
+    path = out / f"{out.name}.bag"
+    writer = Ros1Writer(path)
+    writer.set_compression(Ros1Writer.CompressionFormat.LZ4)
+    counts = dict.fromkeys(types, 0)
+    with writer:
+        conns = {t: writer.add_connection(t, msgtype, typestore=ros1) for t, msgtype in types.items()}
+        for log_time, topic, data in rows:
+            writer.write(conns[topic], log_time, bytes(store.cdr_to_ros1(data, types[topic])))  # type: ignore[attr-defined]
+            counts[topic] += 1
+    listing = ", ".join(f"{t} {c:,}" for t, c in counts.items())
+    size = path.stat().st_size
+    print(f"wrote {path} (ROS 1 bag, lz4; {size / 1e6:.1f} MB): {listing} messages over {seconds} s")
     return 0
 
 

@@ -64,7 +64,7 @@ def test_db3_gives_the_figures_of_the_same_messages_as_mcap(
     mcap = age_json(capsys, str(bags["mcap"]))
     for target in (bags["db3"], db3_of(bags["db3"])):  # the directory, and its .db3 alone
         assert age_json(capsys, str(target)) == mcap  # to the bit, schema and encoding included
-    assert [t["topic"] for t in mcap] == list(dict.fromkeys(row[0] for row in rows))  # by first appearance
+    assert [t["topic"] for t in mcap] == list(dict.fromkeys(row[0] for row in rows))  # by connection
     assert {t["topic"]: t["messages"] for t in mcap} == {"/status": 20, "/reading": 2000, "/tagged": 500}
     for argv in (["--csv"], ["--A", "0.9", "--slot-ns", "1000000", "--json"]):
         a, b = cli(capsys, "age", str(bags["mcap"]), *argv), cli(capsys, "age", str(bags["db3"]), *argv)
@@ -110,7 +110,7 @@ def test_topic_ids_not_in_metadata_order_still_read_every_message(bags: dict[str
     db.close()
     assert ids == sorted(ids, reverse=True) and min(ids) > len(ids)  # no longer 1.. in metadata order
     a, b = read_stamps(bags["db3"]), read_stamps(bag)
-    assert [(t.topic, t.messages) for t in b.topics] == [(t.topic, t.messages) for t in a.topics]
+    assert {t.topic: t.messages for t in b.topics} == {t.topic: t.messages for t in a.topics}
     for t in a.topics:
         np.testing.assert_array_equal(b.topic(t.topic).generation_ns, t.generation_ns)
         np.testing.assert_array_equal(b.topic(t.topic).reception_ns, t.reception_ns)

@@ -268,15 +268,15 @@ class _Ros1Reader:
         """A chunk's messages through its index records, topic by topic, as arrays."""
         buf = np.frombuffer(data, dtype=np.uint8)
         by_topic: dict[str, list[tuple[int, NDArray[np.int64]]]] = {}
-        for conn, entries in chunk.index:
+        for conn, entries in sorted(chunk.index, key=lambda e: e[0]):  # by connection id, as MCAP channels are
             topic = self._register(conns[conn] if conn in conns else _known(self.conns[conn], conn), where)
             offs = np.frombuffer(entries, dtype="<u4").reshape(-1, 3)[:, 2].astype(np.int64)
             by_topic.setdefault(topic.name, []).append((conn, offs))
 
         def first(name: str) -> int:
-            return min((int(o.min()) for _, o in by_topic[name] if o.size), default=len(data))
+            return min(c for c, _ in by_topic[name])
 
-        for name in sorted(by_topic, key=first):  # the topics in the order of their first message
+        for name in sorted(by_topic, key=first):  # by connection id, as an MCAP reader takes channels
             parts = by_topic[name]
             offs = np.concatenate([o for _, o in parts])
             cids = np.concatenate([np.full(o.size, c, dtype=np.int64) for c, o in parts])
@@ -360,7 +360,9 @@ class _Ros1Reader:
                 times.append(_time(time))
                 payloads.append(payload)
             pos = nxt
-        for name, (times, payloads) in rows.items():
+        first = {t.name: min(c for c, tt in self.conns.items() if tt is t) for t in self.topics.values()}
+        for name in sorted(rows, key=first.__getitem__):  # by connection id, as an MCAP reader takes channels
+            times, payloads = rows[name]
             self._batch(self.topics[name], times, payloads, where)
 
     def _batch(self, topic: TopicBuilder, times: list[int], payloads: list[bytes], where: str) -> None:

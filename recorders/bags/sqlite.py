@@ -192,16 +192,14 @@ class _Db3Reader:
             int(tid): (str(name), str(typename), str(fmt))
             for tid, name, typename, fmt in db.execute("SELECT id, name, type, serialization_format FROM topics")
         }
-        counts = db.execute("SELECT topic_id, COUNT(*), MIN(id) FROM messages GROUP BY topic_id").fetchall()
-        order = sorted(counts, key=lambda row: int(row[2]))
-        stray = [(int(t), int(n)) for t, n, _ in order if int(t) not in by_id]
+        counts = db.execute("SELECT topic_id, COUNT(*), 0 FROM messages GROUP BY topic_id").fetchall()
+        stray = [(int(t), int(n)) for t, n, _ in counts if int(t) not in by_id]
         for tid, n in stray:
             self.warnings.append(
                 f"{path}: {n:,} message(s) are on topic id {tid}, which its topics table does not define"
             )
-        seen = [int(t) for t, _, _ in order if int(t) in by_id]
         count = {int(t): int(n) for t, n, _ in counts}
-        for tid in [*seen, *sorted(set(by_id) - set(seen))]:  # first appearance; topics without messages last
+        for tid in sorted(by_id):  # in the order the recorder registered them, as its MCAP channels are
             name, typename, fmt = by_id[tid]
             topic = self._topic(name, typename, fmt, definitions, str(path))
             n = count.get(tid, 0)
