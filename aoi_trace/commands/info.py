@@ -108,10 +108,11 @@ def format_bag_info(info: dict[str, Any]) -> str:
     more = f" in {len(files)} files" if len(files) > 1 else ""
     lines = [f"{info['path']}   {info['format']}, {info['bytes']:,} bytes{more}, {info['messages']:,} messages"]
     width = max((len(t["topic"]) for t in info["topics"]), default=0)
+    types = max((len(t["type"]) for t in info["topics"]), default=0)
     for i, t in enumerate(info["topics"]):
         stamp = f"stamp {t['stamp']}" if t["stamp"] else f"no stamp ({t['reason']})"
         label = "topics" if i == 0 else ""
-        what = f"{t['messages']:>12,}  {t['message_encoding']:<5} {t['type']}"
+        what = f"{t['messages']:>12,}  {t['message_encoding']:<5} {t['type']:<{types}}"
         lines.append(f"  {label:<12} {t['topic']:<{width}}  {what}   {stamp}")
     if not info["topics"]:
         lines.append(f"  {'topics':<12} none")
