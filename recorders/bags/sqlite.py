@@ -192,20 +192,21 @@ class _Db3Reader:
             int(tid): (str(name), str(typename), str(fmt))
             for tid, name, typename, fmt in db.execute("SELECT id, name, type, serialization_format FROM topics")
         }
-        counts = db.execute("SELECT topic_id, COUNT(*), 0 FROM messages GROUP BY topic_id").fetchall()
-        stray = [(int(t), int(n)) for t, n, _ in counts if int(t) not in by_id]
-        for tid, n in stray:
-            self.warnings.append(
-                f"{path}: {n:,} message(s) are on topic id {tid}, which its topics table does not define"
-            )
-        count = {int(t): int(n) for t, n, _ in counts}
-        for tid in sorted(by_id):  # in the order the recorder registered them, as its MCAP channels are
-            name, typename, fmt = by_id[tid]
-            topic = self._topic(name, typename, fmt, definitions, str(path))
+        topics = {tid: self._topic(*by_id[tid], definitions, str(path)) for tid in sorted(by_id)}  # as registered
+        counts = db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall()
+        for tid, n in counts:
+            if int(tid) not in by_id:
+                self.warnings.append(f"{path}: {n:,} message(s) are on topic id {tid}, which its topics table lacks")
+        count = {int(t): int(n) for t, n in counts}
+        for tid, topic in topics.items():
             n = count.get(tid, 0)
             topic.messages += n
             if topic.stamp is not None and n:
-                self._stamps(db, tid, topic, compression, str(path))
+                need = prefix_need(topic.stamp, CDR_HEADER)
+                if need is not None and compression != "message":
+                    self._heads(db, tid, n, need, topic, str(path))
+                else:
+                    self._stamps(db, tid, topic, compression, str(path))
 
     def _topic(
         self, name: str, typename: str, fmt: str, definitions: dict[str, tuple[str, str]], file: str
@@ -270,6 +271,35 @@ class _Db3Reader:
         for i in np.flatnonzero(~ok).tolist():
             payload = blobs[i] if whole else self._payload(db, int(ids[i]), file)
             g[i] = topic.decode_one(payload, int(r[i]), file)
+        topic.add(g, r)
+
+    def _heads(self, db: sqlite3.Connection, tid: int, n: int, need: int, topic: TopicBuilder, file: str) -> None:
+        """One topic's (g, r) of one file from one query of each message's first ``need`` bytes, as arrays.
+
+        SQLite joins the messages' first bytes (as hex; zeros for a message shorter than that, which
+        then fails the encapsulation check and is decoded alone) and their log times (as decimal
+        text) in the id order of its scan, so they reach Python as two strings that numpy reads
+        whole, with no Python step per message.
+        """
+        assert topic.stamp is not None
+        head = f"CASE WHEN length(data) >= {need} THEN substr(data, 1, {need}) ELSE zeroblob({need}) END"
+        query = f"SELECT group_concat(hex({head}), ''), group_concat(timestamp, ',') FROM messages WHERE topic_id = ?"
+        try:
+            heads_hex, times = db.execute(query, (tid,)).fetchone()
+        except sqlite3.Error as exc:
+            raise LogError(f"{file}: the messages of {topic.name} do not read ({exc})") from None
+        raw = bytes.fromhex(heads_hex or "")
+        r = np.fromstring(times or "", dtype=np.int64, sep=",")
+        if len(raw) != n * need or r.size != n:
+            raise LogError(f"{file}: the {n:,} messages of {topic.name} read as {r.size:,} (its table changed?)")
+        g, ok = prefix_stamps(
+            np.frombuffer(raw, dtype=np.uint8).reshape(n, need), topic.stamp, CDR_HEADER, ENCAP_CDR_LE
+        )
+        slow = np.flatnonzero(~ok)
+        if slow.size:
+            ids = [int(i) for (i,) in db.execute("SELECT id FROM messages WHERE topic_id = ? ORDER BY id", (tid,))]
+            for i in slow.tolist():
+                g[i] = topic.decode_one(self._payload(db, ids[i], file), int(r[i]), file)
         topic.add(g, r)
 
     def _payload(self, db: sqlite3.Connection, mid: int, file: str) -> bytes:
