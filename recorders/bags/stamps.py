@@ -1,4 +1,4 @@
-"""MCAP → read: the stamps of any MCAP topic, ROS 2 bags included — the generation and reception times.
+"""MCAP → read: the stamps of any topic of a recording (MCAP, rosbag2 SQLite3, ROS 1): generation and reception times.
 
 :func:`read_stamps` reads one recording (several files are one split recording, a rosbag2
 directory its ``.mcap`` files) and gives, for every topic, its schema and message count and, for
@@ -34,6 +34,12 @@ fixed offset). The reading thread registers the schema and channel records found
 decodes the messages whose stamp has no fixed offset, and puts the arrays together. A chunk
 loaded before its channels' first message was read is gathered by the plan the channel will
 have (found on a stand-in), or by the whole header when that is not known yet.
+
+Other formats
+-------------
+A rosbag2 bag with SQLite3 storage (a directory whose ``metadata.yaml`` names ``sqlite3``, or
+``.db3`` files) is read by :mod:`.sqlite`, a ROS 1 bag (``#ROSBAG V2.0``) by :mod:`.ros1`
+(:func:`recording_format` tells them apart by their first bytes; a recording is of one format).
 
 Bad input is a :class:`~aoi_trace.errors.LogError` (or, for a ``stamp`` that does not exist or is
 not a time, a :class:`~aoi_trace.errors.ConfigError`) of one sentence. A truncated file is read to
