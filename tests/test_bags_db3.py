@@ -274,3 +274,25 @@ def test_view_age_of_a_db3_bag_sends_what_the_mcap_one_does(
         doc = json.loads(out)
         sent.append((doc["topics"], doc["rows"]))
     assert sent[0] == sent[1] and sorted(sent[0][0]) == ["/reading", "/tagged"]
+
+
+def test_a_damaged_message_is_one_sentence_and_publish_time_is_refused(
+    bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = tmp_path / "cut_message"
+    shutil.copytree(bags["db3"], bag)
+    db = sqlite3.connect(db3_of(bag))
+    with db:
+        mid, stamp_time = db.execute(
+            "SELECT m.id, m.timestamp FROM messages m JOIN topics t ON m.topic_id = t.id "
+            "WHERE t.name = '/reading' ORDER BY m.id LIMIT 1 OFFSET 10"
+        ).fetchone()
+        db.execute("UPDATE messages SET data = substr(data, 1, 8) WHERE id = ?", (mid,))  # cut inside its stamp
+    db.close()
+    code, out, err = cli(capsys, "age", str(bag), "--topic", "/reading")
+    assert code == 2 and out == "" and err.count("\n") == 1
+    assert "/reading" in err and f"log time {stamp_time} ns" in err and "cannot be decoded" in err
+    explicit = age_json(capsys, str(bags["db3"]), "--stamp", "header.stamp", "--topic", "/reading")
+    assert explicit == [t for t in age_json(capsys, str(bags["db3"])) if t["topic"] == "/reading"]
+    code, out, err = cli(capsys, "age", str(bags["db3"]), "--stamp", "publish_time")
+    assert code == 2 and out == "" and "publish_time" in err and err.count("\n") == 1
