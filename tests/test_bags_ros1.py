@@ -160,3 +160,27 @@ def test_view_age_of_a_ros1_bag(
         doc = json.loads(out)
         sent.append((doc["topics"], doc["rows"]))
     assert sent[0] == sent[1]
+
+
+def test_a_message_header_in_another_field_order_is_parsed_alone(rows: list[Any], tmp_path: Path) -> None:
+    """A copy with one message record's header fields reordered (conn, op, time: same bytes, other places)."""
+    bag = write_ros1(tmp_path / "r.bag", rows)  # uncompressed chunks: the records are in the file as they are
+    data = bytearray(bag.read_bytes())
+    starts = [i for i in range(len(data)) if data[i : i + 4] == b"op=\x02"]
+    at = starts[len(starts) // 2] - 4  # the op field's length prefix: the header's first field
+    hlen = int.from_bytes(data[at - 4 : at], "little")
+    header, fields, pos = bytes(data[at : at + hlen]), [], 0
+    while pos < hlen:
+        n = int.from_bytes(header[pos : pos + 4], "little")
+        fields.append(header[pos : pos + 4 + n])
+        pos += 4 + n
+    names = [f[4:].split(b"=")[0] for f in fields]
+    assert names == [b"op", b"conn", b"time"]
+    data[at : at + hlen] = fields[1] + fields[0] + fields[2]
+    moved = tmp_path / "moved.bag"
+    moved.write_bytes(bytes(data))
+    a, b = read_stamps(bag), read_stamps(moved)
+    for t in a.topics:
+        np.testing.assert_array_equal(b.topic(t.topic).generation_ns, t.generation_ns)
+        np.testing.assert_array_equal(b.topic(t.topic).reception_ns, t.reception_ns)
+    assert sum(t.decoded for t in b.topics) == sum(t.decoded for t in a.topics) + 1  # that one, alone
