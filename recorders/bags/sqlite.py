@@ -33,6 +33,7 @@ import numpy as np
 import zstandard
 from ruamel.yaml import YAML
 
+from aoi_trace.arrays import IntArray
 from aoi_trace.errors import ConfigError, LogError
 
 from .catalog import (
@@ -276,20 +277,16 @@ class _Db3Reader:
     def _heads(self, db: sqlite3.Connection, tid: int, n: int, need: int, topic: TopicBuilder, file: str) -> None:
         """One topic's (g, r) of one file from one query of each message's first ``need`` bytes, as arrays.
 
-        SQLite joins the messages' first bytes (as hex; zeros for a message shorter than that, which
-        then fails the encapsulation check and is decoded alone) and their log times (as decimal
-        text) in the id order of its scan, so they reach Python as two strings that numpy reads
-        whole, with no Python step per message.
+        SQLite joins the messages' first bytes (as hex; when some message is shorter, a second query
+        pads each with zeros, so that one fails the encapsulation check and is decoded alone) and
+        their log times (as decimal text) in the id order of its scan, so they reach Python as two
+        strings that numpy reads whole, with no Python step per message.
         """
         assert topic.stamp is not None
-        head = f"CASE WHEN length(data) >= {need} THEN substr(data, 1, {need}) ELSE zeroblob({need}) END"
-        query = f"SELECT group_concat(hex({head}), ''), group_concat(timestamp, ',') FROM messages WHERE topic_id = ?"
-        try:
-            heads_hex, times = db.execute(query, (tid,)).fetchone()
-        except sqlite3.Error as exc:
-            raise LogError(f"{file}: the messages of {topic.name} do not read ({exc})") from None
-        raw = bytes.fromhex(heads_hex or "")
-        r = np.fromstring(times or "", dtype=np.int64, sep=",")
+        raw, r = self._query(db, tid, f"substr(data, 1, {need})", topic, file)
+        if len(raw) != n * need:  # some message is shorter: pad each to its row
+            padded = f"CASE WHEN length(data) >= {need} THEN substr(data, 1, {need}) ELSE zeroblob({need}) END"
+            raw, r = self._query(db, tid, padded, topic, file)
         if len(raw) != n * need or r.size != n:
             raise LogError(f"{file}: the {n:,} messages of {topic.name} read as {r.size:,} (its table changed?)")
         g, ok = prefix_stamps(
@@ -301,6 +298,17 @@ class _Db3Reader:
             for i in slow.tolist():
                 g[i] = topic.decode_one(self._payload(db, ids[i], file), int(r[i]), file)
         topic.add(g, r)
+
+    def _query(
+        self, db: sqlite3.Connection, tid: int, head: str, topic: TopicBuilder, file: str
+    ) -> tuple[bytes, IntArray]:
+        """The joined first bytes (``head``, an SQL expression) and the log times of a topic's messages."""
+        query = f"SELECT group_concat(hex({head}), ''), group_concat(timestamp, ',') FROM messages WHERE topic_id = ?"
+        try:
+            heads_hex, times = db.execute(query, (tid,)).fetchone()
+        except sqlite3.Error as exc:
+            raise LogError(f"{file}: the messages of {topic.name} do not read ({exc})") from None
+        return bytes.fromhex(heads_hex or ""), np.fromstring(times or "", dtype=np.int64, sep=",")
 
     def _payload(self, db: sqlite3.Connection, mid: int, file: str) -> bytes:
         row = db.execute("SELECT data FROM messages WHERE id = ?", (mid,)).fetchone()
