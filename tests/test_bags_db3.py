@@ -296,3 +296,18 @@ def test_a_damaged_message_is_one_sentence_and_publish_time_is_refused(
     assert explicit == [t for t in age_json(capsys, str(bags["db3"])) if t["topic"] == "/reading"]
     code, out, err = cli(capsys, "age", str(bags["db3"]), "--stamp", "publish_time")
     assert code == 2 and out == "" and "publish_time" in err and err.count("\n") == 1
+
+
+def test_messages_on_a_topic_id_the_table_lacks_are_warned_about(
+    bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = tmp_path / "stray"
+    shutil.copytree(bags["db3"], bag)
+    db = sqlite3.connect(db3_of(bag))
+    with db:
+        for k in range(3):
+            db.execute("INSERT INTO messages (topic_id, timestamp, data) VALUES (999, ?, x'00010000')", (k,))
+    db.close()
+    code, out, err = cli(capsys, "age", str(bag), "--json")
+    assert code == 0 and "3 message(s) are on topic id 999" in err
+    assert json.loads(out) == age_json(capsys, str(bags["db3"]))

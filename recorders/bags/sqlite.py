@@ -194,20 +194,34 @@ class _Db3Reader:
             for tid, name, typename, fmt in db.execute("SELECT id, name, type, serialization_format FROM topics")
         }
         topics = {tid: self._topic(*by_id[tid], definitions, str(path)) for tid in sorted(by_id)}  # as registered
-        counts = db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id").fetchall()
-        for tid, n in counts:
-            if int(tid) not in by_id:
-                self.warnings.append(f"{path}: {n:,} message(s) are on topic id {tid}, which its topics table lacks")
-        count = {int(t): int(n) for t, n in counts}
+        fast: dict[int, int] = {}  # the topics whose stamps one query of their first bytes reads, and the bytes
         for tid, topic in topics.items():
-            n = count.get(tid, 0)
-            topic.messages += n
-            if topic.stamp is not None and n:
-                need = prefix_need(topic.stamp, CDR_HEADER)
-                if need is not None and compression != "message":
-                    self._heads(db, tid, n, need, topic, str(path))
-                else:
+            need = None if topic.stamp is None or compression == "message" else prefix_need(topic.stamp, CDR_HEADER)
+            if need is not None:
+                fast[tid] = need
+        others = [tid for tid in topics if tid not in fast]
+        count: dict[int, int] = {}
+        if len(others) > 2:  # one grouped count rather than a scan of the table per topic
+            count = {int(t): int(n) for t, n in db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id")}
+        else:
+            for tid in others:
+                (count[tid],) = db.execute("SELECT COUNT(*) FROM messages WHERE topic_id = ?", (tid,)).fetchone()
+        for tid, topic in topics.items():
+            if tid in fast:
+                n = self._heads(db, tid, fast[tid], topic, str(path))
+            else:
+                n = count.get(tid, 0)
+                if topic.stamp is not None and n:
                     self._stamps(db, tid, topic, compression, str(path))
+            topic.messages += n
+            count[tid] = n
+        (total,) = db.execute("SELECT COUNT(*) FROM messages").fetchone()
+        if sum(count.get(tid, 0) for tid in topics) != total:
+            for tid, n in db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id"):
+                if int(tid) not in by_id:
+                    self.warnings.append(
+                        f"{path}: {n:,} message(s) are on topic id {tid}, which its topics table lacks"
+                    )
 
     def _topic(
         self, name: str, typename: str, fmt: str, definitions: dict[str, tuple[str, str]], file: str
@@ -274,7 +288,7 @@ class _Db3Reader:
             g[i] = topic.decode_one(payload, int(r[i]), file)
         topic.add(g, r)
 
-    def _heads(self, db: sqlite3.Connection, tid: int, n: int, need: int, topic: TopicBuilder, file: str) -> None:
+    def _heads(self, db: sqlite3.Connection, tid: int, need: int, topic: TopicBuilder, file: str) -> int:
         """One topic's (g, r) of one file from one query of each message's first ``need`` bytes, as arrays.
 
         SQLite joins the messages' first bytes (as hex; when some message is shorter, a second query
@@ -284,6 +298,9 @@ class _Db3Reader:
         """
         assert topic.stamp is not None
         raw, r = self._query(db, tid, f"substr(data, 1, {need})", topic, file)
+        n = int(r.size)
+        if n == 0:
+            return 0
         if len(raw) != n * need:  # some message is shorter: pad each to its row
             padded = f"CASE WHEN length(data) >= {need} THEN substr(data, 1, {need}) ELSE zeroblob({need}) END"
             raw, r = self._query(db, tid, padded, topic, file)
@@ -298,6 +315,7 @@ class _Db3Reader:
             for i in slow.tolist():
                 g[i] = topic.decode_one(self._payload(db, ids[i], file), int(r[i]), file)
         topic.add(g, r)
+        return n
 
     def _query(
         self, db: sqlite3.Connection, tid: int, head: str, topic: TopicBuilder, file: str
