@@ -150,8 +150,8 @@ def test_compressed_bags_read_as_the_uncompressed_one(
     code, out, err = cli(capsys, "age", str(storage) if mode == "file" else str(bag))
     if mode == "file":
         assert code == 2 and out == "" and "metadata.yaml" in err and err.count("\n") == 1
-    else:  # its payloads are zstd frames, not CDR: read without metadata.yaml, none is a stamp
-        assert code == 2 or "cannot be decoded" in err
+    else:  # its payloads are zstd frames, not CDR
+        assert code == 2 and out == "" and "zstd-compressed" in err and "metadata.yaml" in err and err.count("\n") == 1
 
 
 def test_a_custom_type_the_bag_does_not_define_needs_msg_dir(

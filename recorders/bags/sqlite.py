@@ -270,6 +270,8 @@ class _Db3Reader:
         r = np.array(times, dtype=np.int64)
         if compression == "message":
             blobs = [_unzstd(b, topic.name, file) for b in blobs]
+        elif blobs and blobs[0].startswith(_ZSTD_MAGIC):
+            raise LogError(_compressed(file, topic.name))
         n = len(blobs)
         if need is None:
             g = np.fromiter((topic.decode_one(b, int(t), file) for b, t in zip(blobs, times, strict=True)), np.int64, n)
@@ -310,6 +312,8 @@ class _Db3Reader:
             np.frombuffer(raw, dtype=np.uint8).reshape(n, need), topic.stamp, CDR_HEADER, ENCAP_CDR_LE
         )
         slow = np.flatnonzero(~ok)
+        if slow.size == n and raw.startswith(_ZSTD_MAGIC):
+            raise LogError(_compressed(file, topic.name))
         if slow.size:
             ids = [int(i) for (i,) in db.execute("SELECT id FROM messages WHERE topic_id = ? ORDER BY id", (tid,))]
             for i in slow.tolist():
@@ -340,6 +344,10 @@ def _columns(rows: list[tuple[Any, ...]]) -> tuple[Sequence[int], Sequence[int],
         return (), (), []
     ids, times, blobs = zip(*rows, strict=True)
     return ids, times, list(blobs)
+
+
+def _compressed(file: str, topic: str) -> str:
+    return f"{file}: the messages of {topic} are zstd-compressed; read the bag through its {METADATA}, which says so"
 
 
 def _unzstd(blob: bytes, topic: str, file: str) -> bytes:
