@@ -53,6 +53,10 @@ def bags(tmp_path: Path, rows: list[tuple[str, str, int, int, float]]) -> dict[s
     }
 
 
+def tmp_path_of(bags: dict[str, Path]) -> Path:
+    return bags["db3"].parent
+
+
 def db3_of(bag: Path) -> Path:
     (db,) = bag.glob("*.db3")
     return db
@@ -262,6 +266,10 @@ def test_info_lists_a_db3_bags_topics_types_counts_and_stamps(
     assert {t: n for t, (_, n, _) in listed.items()} == counts
     code, out, _ = cli(capsys, "info", str(bags["db3"]))
     assert code == 0 and "rosbag2 SQLite3 bag" in out and "stamp header.stamp" in out
+    code, out, _ = cli(capsys, "info", str(bags["db3"]), "--check", "--json")
+    assert code == 0 and json.loads(out)["problems"] == []
+    code, out, err = cli(capsys, "info", str(tmp_path_of(bags) / "missing.db3"))
+    assert code == 2 and out == "" and err.count("\n") == 1
 
 
 def test_view_age_of_a_db3_bag_sends_what_the_mcap_one_does(
