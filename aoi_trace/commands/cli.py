@@ -19,6 +19,7 @@ import warnings
 from collections.abc import Sequence
 from types import ModuleType
 
+from aoi_trace.commands import encoding
 from aoi_trace.commands.args.common import EXIT_INTERRUPTED, EXIT_USAGE, warn
 from aoi_trace.commands.memory import keep_freed_memory
 from aoi_trace.commands.parser import COMMANDS, build_parser
@@ -49,6 +50,7 @@ def _stdout_closed() -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    encoding.ascii_names_where_needed()  # Δ, Σ, ρ as Delta, Sigma, rho where stdout or stderr cannot encode them
     warnings.showwarning = _show_warning  # one line per warning, like the errors
     keep_freed_memory()
     args = build_parser().parse_args(argv)
