@@ -405,7 +405,11 @@ def recording_files(paths: Iterable[str | os.PathLike[str]]) -> tuple[Path, ...]
 
 def _format_of(path: Path) -> str:
     """``mcap``, ``db3`` or ``ros1``: what a path holds (a directory by its metadata.yaml or its files)."""
-    if path.is_dir():
+    try:
+        is_dir = path.is_dir()
+    except OSError:
+        return "mcap"  # the MCAP reader says why it cannot be opened
+    if is_dir:
         info = path / METADATA
         if info.is_file():
             text = info.read_text(encoding="utf-8", errors="replace")
