@@ -14,6 +14,7 @@ from typing import Any
 from aoi_trace.commands.progress import byte_progress
 from aoi_trace.defaults import DEFAULT_ROS_DISTRO
 from aoi_trace.recorders.bags.info import describe_bag, is_bag
+from aoi_trace.recorders.bags.stamps import recording_files
 from aoi_trace.recorders.mcaplog.doctor import check as check_log
 from aoi_trace.recorders.mcaplog.doctor import describe
 
@@ -181,10 +182,11 @@ def run(
                 info["notes"] = ["a bag's check is that every message reads (the record checks are MCAP's)"]
             rows.append(info)
             continue
-        info = describe(path)
-        if check:
-            with byte_progress(f"check {Path(path).name}") as progress:
-                result = check_log(path, progress=progress)
-            info["problems"], info["notes"] = result.problems, result.notes
-        rows.append(info)
+        for one in recording_files([path]):  # a rosbag2 directory: each of its .mcap files
+            info = describe(one)
+            if check:
+                with byte_progress(f"check {one.name}") as progress:
+                    result = check_log(one, progress=progress)
+                info["problems"], info["notes"] = result.problems, result.notes
+            rows.append(info)
     return InfoResult(rows=rows, checked=check)

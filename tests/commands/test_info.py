@@ -73,6 +73,19 @@ def test_a_valid_ros2_bag_is_described_and_sound(tmp_path: Path, capsys: pytest.
     assert "unreadable" not in out and f"{sum(COUNTS.values())} over " in out
 
 
+def test_a_ros2_bag_directory_is_its_mcap_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = write_bag(tmp_path / "bag")  # bag/bag.mcap and bag/metadata.yaml
+    code, out, err = cli(capsys, "info", "--check", "--json", str(bag.parent))
+    assert code == 0, err
+    info = json.loads(out)
+    assert info["path"] == str(bag) and info["problems"] == []
+    assert {t["topic"]: t["messages"] for t in info["topics"]} == COUNTS
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code, _, err = cli(capsys, "info", str(empty))
+    assert code == 2 and err.count("\n") == 1 and "without .mcap files" in err
+
+
 def test_a_cut_ros2_bag_is_still_checked_as_mcap(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bag = write_bag(tmp_path / "bag")
     bag.write_bytes(bag.read_bytes()[:-40])  # the footer and closing magic are gone
