@@ -8,7 +8,8 @@ STAMP := $(VENV)/.installed
 .PHONY: test demo lint bench clean
 
 # the runtime only (what `make demo` uses); the test extras (pytest, dask, playwright, ...) on top for `make test`
-$(RUNTIME_STAMP): pyproject.toml
+# aoi_trace/_kernel.c is compiled by the install (pyproject.toml's ext-modules): a change to it reinstalls
+$(RUNTIME_STAMP): pyproject.toml aoi_trace/_kernel.c
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e .

@@ -1,4 +1,4 @@
-"""Simulate: the simulator's per-slot loop, compiled with numba.
+"""Simulate: the simulator's per-slot loop, compiled ahead of time in C (numba where it was not built).
 
 For the slots m = 0 .. n-1 of a block, from the carries (the values at the slot before the
 block) and the drive ``w_prev[m] = W[m-1]``:
@@ -11,13 +11,17 @@ block) and the drive ``w_prev[m] = W[m-1]``:
 - ``x[m] = (A - BK) x[m-1] + BK e[m-1] + W[m-1]``: the plant under ``U = -K X̂ = -K (X - e)``;
 - ``x̂[m] = x[m] - e[m]`` and ``u[m] = -K x̂[m]``.
 
-Compiled once per installation (numba's file cache, ``cache=True``); numba is imported only when
-a block is first simulated, so the commands that never simulate do not pay for it. Loading it
-and the cached loop still costs a process more than a short run takes (numba's typing and
-lowering registries; docs/performance.md): so the first blocks of a process, up to
-``INTERPRET_WORK`` work units of interpreted loop, run :func:`slot_loop` uncompiled. The results
-are the same to the bit: the same IEEE operations in the same order (no fast-math, so no
-reassociation or fused multiply-add), which ``tests/test_startup.py`` checks.
+:func:`slot_loop` is the loop in Python. Three implementations run it, with the same results to the
+bit (the same IEEE operations in the same order: no fast-math, so no reassociation or fused
+multiply-add; ``tests/test_kernel_c.py`` and ``tests/test_startup.py`` check it):
+
+- ``aoi_trace/_kernel.c``, compiled when the package is installed (pyproject.toml's
+  ``ext-modules``, with ``-ffp-contract=off``): loaded with this module, in about a millisecond;
+- where it was not built (no C compiler at install), numba's compilation of :func:`slot_loop`,
+  cached per installation (``cache=True``). Loading numba and the cached loop costs a process more
+  than a short run takes (docs/performance.md), so numba is imported only when a block is first
+  simulated, and the first blocks of a process, up to ``INTERPRET_WORK`` work units, run
+  :func:`slot_loop` interpreted.
 """
 
 from __future__ import annotations
@@ -25,11 +29,18 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.arrays import BoolArray, FloatArray, IntArray
+
+compiled_c: ModuleType | None
+try:
+    from aoi_trace import _kernel as compiled_c  # the C loop; None: numba's compilation is used instead
+except ImportError:  # the package was installed without building it
+    compiled_c = None
 
 
 @dataclass
@@ -106,8 +117,41 @@ def slot_loop(
     return x[1:], x_hat, u, aoi, z[n].copy(), e[n].copy()
 
 
+_Result = tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatArray]
+
+
+def c_slot_loop(
+    A: FloatArray,
+    A_cl: FloatArray,
+    BK: FloatArray,
+    K: FloatArray,
+    w_prev: FloatArray,
+    restart_z: BoolArray,
+    departure: BoolArray,
+    departure_age: IntArray,
+    z0: FloatArray,
+    e0: FloatArray,
+    x0: FloatArray,
+    aoi0: int,
+) -> _Result:
+    """:func:`slot_loop` run by the C loop (``aoi_trace/_kernel.c``); C-contiguous arguments of its dtypes.
+
+    Raises ``RuntimeError`` if the C loop was not built (``compiled_c`` is None).
+    """
+    if compiled_c is None:
+        raise RuntimeError("aoi_trace._kernel was not built: the C loop is not available")
+    n, d = w_prev.shape
+    q = K.shape[0]
+    x, x_hat, u = np.empty((n, d)), np.empty((n, d)), np.empty((n, q))
+    aoi = np.empty(n, dtype=np.int64)
+    z, e = np.array(z0, dtype=np.float64), np.array(e0, dtype=np.float64)  # copies: the loop updates them
+    compiled_c.slot_loop(A, A_cl, BK, K, w_prev, restart_z, departure, departure_age, z, e, x0, aoi0, x, x_hat, u, aoi)
+    return x, x_hat, u, aoi, z, e
+
+
 # Work units of one slot of the interpreted loop (their cost: docs/performance.md §Start-up and imports).
-# A process interprets blocks until it has done this much, less than loading numba would cost.
+# Without the C loop, a process interprets blocks until it has done this much, less than loading numba
+# would cost.
 INTERPRET_WORK = 250_000
 _interpreted_work = 0
 
@@ -118,20 +162,20 @@ def slot_work(d: int, q: int) -> int:
 
 
 def load() -> None:
-    """Import numba and load the compiled loop now (a warm-up before timed or parallel work).
+    """Load the compiled loop now (a warm-up before timed or parallel work).
 
-    One call on a one-slot block loads it: the loop's argument types do not depend on d or q.
+    The C loop is loaded with this module; without it, numba is imported and its compilation of
+    the loop loaded, by one call on a one-slot block (the argument types do not depend on d or q).
     """
+    if compiled_c is not None:
+        return
     one, flag = np.zeros((1, 1)), np.zeros(1, dtype=np.bool_)
     _compiled()(one, one, one, one, one, flag, flag, np.zeros(0, dtype=np.int64), *np.zeros((3, 1)), 0)
 
 
-_Result = tuple[FloatArray, FloatArray, FloatArray, IntArray, FloatArray, FloatArray]
-
-
 @functools.cache
 def _compiled() -> Callable[..., _Result]:
-    import numba  # imported here: slow to load, paid only by a process that simulates past INTERPRET_WORK
+    import numba  # imported here: slow to load, paid only by a process without the C loop
 
     try:
         return numba.njit(cache=True, nogil=True, boundscheck=False)(slot_loop)
@@ -152,7 +196,7 @@ def run_slots(
 ) -> tuple[FloatArray, FloatArray, FloatArray, IntArray, Carry]:
     """:func:`slot_loop`, compiled: ``x, x̂, u, Δ`` of the block and the carry into the next one.
 
-    Arguments are made C-contiguous float64 / int64 / bool, so that one signature is compiled.
+    Arguments are made C-contiguous float64 / int64 / bool (for numba: so that one signature is compiled).
     """
 
     def f(a: NDArray[np.generic]) -> FloatArray:
@@ -168,6 +212,10 @@ def run_slots(
         f(carry.x),
         int(carry.aoi),
     )
+    if compiled_c is not None:
+        c_loop: Callable[..., _Result] = c_slot_loop
+        x, x_hat, u, aoi, z_end, e_end = c_loop(*args)
+        return x, x_hat, u, aoi, Carry(z=z_end, e=e_end, x=x[-1].copy(), aoi=int(aoi[-1]))
     global _interpreted_work
     work = w_prev.shape[0] * slot_work(w_prev.shape[1], K.shape[0])
     if _compiled.cache_info().currsize == 0 and _interpreted_work + work <= INTERPRET_WORK:

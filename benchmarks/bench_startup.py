@@ -1,21 +1,29 @@
-"""Start-up: what ``aoi-trace theory`` and ``aoi-trace record --slots 1000`` spend before their work.
+"""The speed a user sees: the commands run cold, as fresh processes, their fixed costs and marginal rates.
 
-usage: python benchmarks/bench_startup.py [--repeat R]
+usage: python benchmarks/bench_startup.py [--repeat R] [--lengths N1 N2] [--no-marginal]
 
 Every run is a fresh process, as a user's is. Bytecode is cached (in a temporary
 ``PYTHONPYCACHEPREFIX``, warmed by one run first) even where the environment says not to write it,
-so that the figures are those of an installed package. Prints, on this machine, best of
-``--repeat``:
+so that the figures are those of an installed package. Every figure is the median of ``--repeat``
+runs with their spread (smallest–largest), and the load average beside it (the machine is shared).
+Prints, on this machine:
 
-- the wall and CPU time of ``python -c pass`` (the interpreter alone), of ``aoi-trace theory`` and
-  of ``aoi-trace record --slots 1000``, the latter also with the slot loop compiled from the first
-  block (``INTERPRET_WORK = 0``: what every record paid before short runs were interpreted);
+- **fixed costs**: the wall and CPU time of ``python -c pass`` (the interpreter alone), of
+  ``python -c "import numpy"`` and ``python -c "import numpy, scipy.linalg"`` (the floors of
+  start-up), of ``aoi-trace --help``, ``aoi-trace theory`` (its ratio to numpy and scipy.linalg's
+  import) and ``aoi-trace record --slots 1000`` (its excess over numpy's import: start-up, imports
+  and loading the compiled loop); the latter also with the loop of numba's compilation (the
+  fallback where the C loop was not built) and, for that, its first blocks interpreted or not;
 - where the imports go (``python -X importtime``, self times summed per top-level package, so they
-  add up): the package's own modules, numpy, scipy (the DARE of the default LQR gain), protobuf,
-  mcap, numba and the rest;
-- in one process, the steps of a record: importing the commands, building the configuration,
-  the first 1,000-slot block interpreted, and, what a long run still pays once, importing numba
-  and loading its cached loop.
+  add up);
+- in one process, the steps of a record: importing the commands, building the configuration, the
+  first 1,000-slot block, and loading the compiled loop (nothing more with the C loop);
+- **marginal rates** (unless ``--no-marginal``), as the difference of two lengths N1 < N2
+  (4·10⁶ and 8·10⁶ slots by default; d = 1, A = 1, geometric:p=0.1, MEAS):
+  ``aoi-trace record`` against the one-core zstd-3 compression of the same chunk bytes (the difference
+  of the two logs' floors), and ``aoi-trace analyze`` against the one-core decompression of the
+  chunks, each ratio floor time ÷ command time (targets: record >= 1.5, analyze >= 0.6). The floor
+  is measured after each command run, on that run's log (``floors.py``), and the median kept.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import os
 import re
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -32,9 +41,19 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from floors import measure_floors
+
 PY = sys.executable
+CLI = [PY, "-m", "aoi_trace"]
 RECORD_FLAGS = ["record", "--slots", "1000", "--force", "--quiet"]
-COMPILED = "import aoi_trace.kernel as k, aoi_trace.commands.cli as c; k.INTERPRET_WORK = 0; exit(c.main())"
+CASE = ["--A", "1.0", "--channel", "geometric:p=0.1", "--policy", "meas", "--seed", "1"]
+# aoi-trace with the loop of numba's compilation (the C loop's fallback), interpreted or not for a short run
+NUMBA = "import aoi_trace.kernel as k, aoi_trace.commands.cli as c; k.compiled_c = None; exit(c.main())"
+NUMBA_COMPILED = (
+    "import aoi_trace.kernel as k, aoi_trace.commands.cli as c; k.compiled_c = None; k.INTERPRET_WORK = 0; "
+    "exit(c.main())"
+)
+NUMBA_NAME = "  the same, numba's loop from block 1"
 GROUPS = ("aoi_trace", "numpy", "scipy", "google", "mcap", "numba", "llvmlite", "zstandard", "lz4", "tqdm")
 
 STEPS = """
@@ -50,12 +69,17 @@ t2 = time.perf_counter()
 for _ in simulate(cfg, slots=1_000, seed=1):
     pass
 t3 = time.perf_counter()
-kernel.load()  # numba's import; its first call below loads the cached loop
+kernel.load()  # nothing with the C loop; numba's import and its cached loop without it
 for _ in simulate(cfg, slots=1_000, seed=1):
     pass
 t4 = time.perf_counter()
-print(t1 - t0, t2 - t1, t3 - t2, t4 - t3)
+print(t1 - t0, t2 - t1, t3 - t2, t4 - t3, kernel.compiled_c is not None)
 """
+
+
+def load_average() -> str:
+    """The 1-minute load average now (on a 2-core machine, above 2 means the runs shared their cores)."""
+    return f"load {os.getloadavg()[0]:.1f}"
 
 
 def environment(pycache: Path) -> dict[str, str]:
@@ -64,18 +88,40 @@ def environment(pycache: Path) -> dict[str, str]:
     return env
 
 
-def timed(cmd: list[str], env: dict[str, str], repeat: int) -> tuple[float, float]:
-    """Best wall and best CPU (user + system) seconds of ``cmd`` over ``repeat`` fresh processes."""
-    best_wall = best_cpu = float("inf")
-    for _ in range(repeat):
+class Runs:
+    """Wall and CPU seconds of fresh processes, with the load average at the end of each."""
+
+    def __init__(self) -> None:
+        self.wall: list[float] = []
+        self.cpu: list[float] = []
+        self.loads: list[float] = []
+
+    def run(self, cmd: list[str], env: dict[str, str]) -> None:
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t = time.perf_counter()
         subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
-        wall = time.perf_counter() - t
+        self.wall.append(time.perf_counter() - t)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-        best_wall, best_cpu = min(best_wall, wall), min(best_cpu, cpu)
-    return best_wall, best_cpu
+        self.cpu.append((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
+        self.loads.append(os.getloadavg()[0])
+
+    @property
+    def median(self) -> float:
+        return statistics.median(self.wall)
+
+    def describe(self) -> str:
+        return (
+            f"{self.median:6.3f} s wall ({min(self.wall):.3f}–{max(self.wall):.3f})  "
+            f"{statistics.median(self.cpu):6.3f} s CPU  load {statistics.median(self.loads):.1f}"
+        )
+
+
+def timed(cmd: list[str], env: dict[str, str], repeat: int) -> Runs:
+    """``repeat`` fresh processes of ``cmd``."""
+    runs = Runs()
+    for _ in range(repeat):
+        runs.run(cmd, env)
+    return runs
 
 
 def import_times(cmd: list[str], env: dict[str, str], repeat: int) -> dict[str, float]:
@@ -99,45 +145,111 @@ def breakdown(times: dict[str, float]) -> str:
     return f"imports {sum(times.values()) * 1e3:.0f} ms = " + " + ".join(parts) + " ms"
 
 
-def steps(env: dict[str, str], repeat: int) -> list[float]:
-    """Best of each step of :data:`STEPS` over ``repeat`` fresh processes."""
-    best = [float("inf")] * 4
+def steps(env: dict[str, str], repeat: int) -> tuple[list[float], bool]:
+    """Median of each step of :data:`STEPS` over ``repeat`` fresh processes, and whether the C loop ran."""
+    runs: list[list[float]] = [[], [], [], []]
+    c_loop = False
     for _ in range(repeat):
-        out = subprocess.run([PY, "-c", STEPS], env=env, check=True, capture_output=True, text=True).stdout
-        best = [min(b, float(v)) for b, v in zip(best, out.split(), strict=True)]
-    return best
+        out = subprocess.run([PY, "-c", STEPS], env=env, check=True, capture_output=True, text=True).stdout.split()
+        for r, v in zip(runs, out[:4], strict=True):
+            r.append(float(v))
+        c_loop = out[4] == "True"
+    return [statistics.median(r) for r in runs], c_loop
+
+
+def fixed_costs(env: dict[str, str], tmp: Path, repeat: int) -> None:
+    out = ["-o", str(tmp / "startup.mcap")]
+    runs = {
+        "python -c pass": [PY, "-c", "pass"],
+        'python -c "import numpy"': [PY, "-c", "import numpy"],
+        'python -c "import numpy, scipy.linalg"': [PY, "-c", "import numpy, scipy.linalg"],
+        "aoi-trace --help": [*CLI, "--help"],
+        "aoi-trace theory": [*CLI, "theory"],
+        "aoi-trace record --slots 1000": [*CLI, *RECORD_FLAGS, *out],
+        "  the same, numba's loop (first blocks interpreted)": [PY, "-c", NUMBA, *RECORD_FLAGS, *out],
+        NUMBA_NAME: [PY, "-c", NUMBA_COMPILED, *RECORD_FLAGS, *out],
+    }
+    for cmd in runs.values():  # write the bytecode cache and numba's, outside the timing
+        subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+    print(f"fixed costs: fresh processes, bytecode cached, median (spread) of {repeat}")
+    results = {}
+    for name, cmd in runs.items():
+        results[name] = timed(cmd, env, repeat)
+        print(f"  {name:52s} {results[name].describe()}")
+    numpy_s = results['python -c "import numpy"'].median
+    scipy_s = results['python -c "import numpy, scipy.linalg"'].median
+    print(
+        f"  theory: {results['aoi-trace theory'].median / scipy_s:.2f}x numpy and scipy.linalg's import (target "
+        f"<= 1.5); record's fixed cost beyond numpy's import: "
+        f"{results['aoi-trace record --slots 1000'].median - numpy_s:.3f} s (target < 0.4), with numba's loop "
+        f"from block 1 {results[NUMBA_NAME].median - numpy_s:.3f} s"
+    )
+    print(f"  aoi-trace theory:               {breakdown(import_times(['-m', 'aoi_trace', 'theory'], env, 3))}")
+    record_imports = import_times(["-m", "aoi_trace", *RECORD_FLAGS, *out], env, 3)
+    print(f"  aoi-trace record --slots 1000:  {breakdown(record_imports)}")
+    (t_import, t_config, t_first, t_load), c_loop = steps(env, repeat)
+    loop = "the C loop" if c_loop else "numba's loop (the C loop was not built)"
+    print(
+        f"  record's steps in one process ({loop}): import the commands {t_import:.3f} s, build the configuration "
+        f"(scipy's DARE) {t_config:.3f} s, first 1,000-slot block {t_first:.3f} s; loading the compiled loop and "
+        f"a second block {t_load:.3f} s"
+    )
+
+
+def marginal(env: dict[str, str], tmp: Path, lengths: tuple[int, int], repeat: int) -> None:
+    """record and analyze at two lengths, cold, against their floors on the same logs."""
+    short, long = lengths
+    print(f"marginal rates: t({long:,}) - t({short:,}) slots, cold, median of {repeat}; floors on the same logs")
+    record: dict[int, Runs] = {}
+    analyze: dict[int, Runs] = {}
+    compress: dict[int, list[float]] = {}
+    decompress: dict[int, list[float]] = {}
+    chunk_bytes: dict[int, int] = {}
+    for n in lengths:
+        log = tmp / f"marginal-{n}.mcap"
+        record[n], analyze[n], compress[n], decompress[n] = Runs(), Runs(), [], []
+        for _ in range(repeat):
+            record[n].run([*CLI, "record", *CASE, "--slots", str(n), "-o", str(log), "--force", "--quiet"], env)
+            floors = measure_floors(log, level=3, repeat=1)
+            compress[n].append(floors.compress_s)
+            decompress[n].append(floors.decompress_s)
+            chunk_bytes[n] = floors.uncompressed_bytes
+            analyze[n].run([*CLI, "analyze", str(log)], env)
+        print(
+            f"  {n:>11,} slots: record {record[n].describe()}; zstd-3 floor {statistics.median(compress[n]):.3f} s; "
+            f"analyze {analyze[n].describe()}; decompression floor {statistics.median(decompress[n]):.3f} s"
+        )
+    mb = (chunk_bytes[long] - chunk_bytes[short]) / 1e6
+    for name, runs, floor, target in (
+        ("record", record, compress, 1.5),
+        ("analyze", analyze, decompress, 0.6),
+    ):
+        t_cmd = runs[long].median - runs[short].median
+        t_floor = statistics.median(floor[long]) - statistics.median(floor[short])
+        fixed = runs[short].median - t_cmd * short / (long - short)
+        rate = (long - short) / t_cmd / 1e6
+        print(
+            f"  {name}: marginal {t_cmd:.3f} s per {long - short:,} slots ({rate:.2f} M slots/s, "
+            f"{mb / t_cmd:.0f} MB/s of chunk records), floor {t_floor:.3f} s: ratio {t_floor / t_cmd:.2f}x "
+            f"(target >= {target}); fixed cost (the line's intercept) {fixed:.2f} s"
+        )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
-    ap.add_argument("--repeat", type=int, default=5, help="fresh processes per figure, best kept (default 5)")
+    ap.add_argument("--repeat", type=int, default=5, help="fresh processes per start-up figure (default 5)")
+    ap.add_argument("--marginal-repeat", type=int, default=3, help="runs per length of the marginal rates (default 3)")
+    ap.add_argument("--lengths", type=int, nargs=2, default=(4_000_000, 8_000_000), metavar=("N1", "N2"))
+    ap.add_argument("--no-marginal", action="store_true", help="the fixed costs only")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-startup-"))
     try:
         env = environment(tmp / "pycache")
-        cli = [PY, "-m", "aoi_trace"]
-        out = ["-o", str(tmp / "startup.mcap")]
-        runs = {
-            "python -c pass": [PY, "-c", "pass"],
-            "aoi-trace theory": [*cli, "theory"],
-            "aoi-trace record --slots 1000": [*cli, *RECORD_FLAGS, *out],
-            "  the same, loop compiled from block 1": [PY, "-c", COMPILED, *RECORD_FLAGS, *out],
-        }
-        for cmd in runs.values():  # write the bytecode cache and numba's, outside the timing
-            subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
-        print(f"fresh processes, bytecode cached, best of {args.repeat}")
-        for name, cmd in runs.items():
-            wall, cpu = timed(cmd, env, args.repeat)
-            print(f"{name:40s} {wall:6.3f} s wall  {cpu:6.3f} s CPU")
-        print(f"aoi-trace theory:               {breakdown(import_times(['-m', 'aoi_trace', 'theory'], env, 3))}")
-        record_imports = import_times(["-m", "aoi_trace", *RECORD_FLAGS, *out], env, 3)
-        print(f"aoi-trace record --slots 1000:  {breakdown(record_imports)}")
-        t_import, t_config, t_first, t_numba = steps(env, args.repeat)
-        print(
-            f"record's steps in one process: import the commands {t_import:.3f} s, build the configuration "
-            f"(scipy's DARE) {t_config:.3f} s, first 1,000-slot block interpreted {t_first:.3f} s; "
-            f"what a long run pays once more: numba and its cached loop {t_numba:.3f} s"
-        )
+        print(f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, {load_average()} at the start")
+        fixed_costs(env, tmp, args.repeat)
+        if not args.no_marginal:
+            short, long = sorted(args.lengths)
+            marginal(env, tmp, (short, long), args.marginal_repeat)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -1,7 +1,8 @@
-"""The compiled recursions when numba's file cache cannot be written: the run goes on all the same.
+"""numba's compilation of the loop (the C loop's fallback) when its file cache cannot be written: the run goes on.
 
-Each test runs ``record`` in a fresh process that must compile the loop (about 2 s) and then
-cannot save it; the log must be the one the same run records in this process.
+Each test runs ``record`` in a fresh process without the C loop (as an install without a C compiler)
+that must compile the loop with numba (about 2 s) and then cannot save it; the log must be the one
+the same run records in this process.
 """
 
 from __future__ import annotations
@@ -20,8 +21,12 @@ from test_mcap_reader import assert_blocks_equal, read_all
 import aoi_trace.kernel
 from aoi_trace.commands.cli import main
 
-# aoi-trace in a process that compiles from its first block (short runs are interpreted otherwise)
-COMPILING = "import aoi_trace.kernel as k, aoi_trace.commands.cli as c; k.INTERPRET_WORK = 0; exit(c.main())"
+# aoi-trace in a process without the C loop that compiles with numba from its first block (short runs are
+# interpreted otherwise)
+COMPILING = (
+    "import aoi_trace.kernel as k, aoi_trace.commands.cli as c; k.compiled_c = None; k.INTERPRET_WORK = 0; "
+    "exit(c.main())"
+)
 CLI = [sys.executable, "-c", COMPILING]
 FLAGS = ["--A", "0.9", "--channel", "geometric:p=0.2", "--policy", "optimal", "--slots", "300", "--seed", "4"]
 

@@ -1,8 +1,10 @@
-"""Start-up: a short run interprets the slot loop instead of loading numba, and gets the same bits.
+"""Start-up without the C loop: a short run interprets the slot loop instead of loading numba, with the same bits.
 
-The interpreted :func:`aoi_trace.kernel.slot_loop` and its numba compilation do the same IEEE
-operations in the same order (no fast-math), so every output array must be equal to the bit;
-a log recorded through either path must be the same file.
+Where the C loop (aoi_trace/_kernel.c) was not built, numba compiles the loop; the interpreted
+:func:`aoi_trace.kernel.slot_loop` and its numba compilation do the same IEEE operations in the
+same order (no fast-math), so every output array must be equal to the bit; a log recorded through
+either path must be the same file, and the same as through the C loop (tests/test_kernel_c.py
+compares the C loop itself).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ def test_interpreted_loop_equals_the_compiled_one_to_the_bit(d: int, q: int) -> 
 PROBE = """
 import sys
 import aoi_trace.kernel as kernel
+kernel.compiled_c = None  # as an install without a C compiler
 from aoi_trace.config import RunConfig
 from aoi_trace.simulator import simulate
 slots = int(sys.argv[1])
@@ -55,27 +58,28 @@ print("numba" in sys.modules)
 
 
 @pytest.mark.parametrize(("slots", "numba_loaded"), [(1_000, False), (2_000_000, True)])
-def test_a_short_run_does_not_load_numba_and_a_long_one_does(slots: int, numba_loaded: bool) -> None:
+def test_without_the_c_loop_a_short_run_does_not_load_numba_and_a_long_one_does(slots: int, numba_loaded: bool) -> None:
     proc = subprocess.run([sys.executable, "-c", PROBE, str(slots)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == str(numba_loaded)
 
 
-# aoi-trace with the interpretation budget of its first argument
+# aoi-trace with the interpretation budget of its first argument, without the C loop if the budget is >= 0
 RECORD = (
-    "import sys, aoi_trace.kernel as k, aoi_trace.commands.cli as c; "
-    "k.INTERPRET_WORK = int(sys.argv.pop(1)); exit(c.main())"
+    "import sys, aoi_trace.kernel as k, aoi_trace.commands.cli as c; budget = int(sys.argv.pop(1))\n"
+    "if budget >= 0: k.compiled_c, k.INTERPRET_WORK = None, budget\n"
+    "exit(c.main())"
 )
 FLAGS = ["--A", "[[1.0, 0.1], [0.0, 0.95]]", "--channel", "geometric:p=0.3", "--policy", "meas", "--seed", "3"]
 
 
 def test_a_log_recorded_interpreted_is_the_compiled_one_byte_for_byte(tmp_path: Path) -> None:
     logs = {}
-    for budget in (kernel.INTERPRET_WORK, 0):
+    for budget in (kernel.INTERPRET_WORK, 0, -1):  # interpreted, numba, the C loop (where it was built)
         out = tmp_path / f"budget-{budget}.mcap"
         cmd = [sys.executable, "-c", RECORD, str(budget), "record", *FLAGS, "--slots", "1500"]
         proc = subprocess.run([*cmd, "-o", str(out), "--quiet"], capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, proc.stderr
         logs[budget] = out.read_bytes()
     assert 1500 * kernel.slot_work(2, 2) <= kernel.INTERPRET_WORK  # the first run was interpreted
-    assert logs[kernel.INTERPRET_WORK] == logs[0]
+    assert logs[kernel.INTERPRET_WORK] == logs[0] == logs[-1]
