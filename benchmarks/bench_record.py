@@ -13,8 +13,9 @@ Prints, on this machine:
   encoding included), measured on a slice of ``--baseline-slots`` and scaled, and the ratio;
 - the simulator alone against the per-slot oracle of the tests (on a slice, scaled) and against
   the time to draw the same normal variates with numpy (the floor), as ratios;
-- the one-time cost of the first simulated block in a process (a 1,000-slot block, interpreted)
-  and of loading numba and its cached loop (which longer runs pay once); the timed runs come after;
+- the one-time cost of the first simulated block in a process (a 1,000-slot block) and of loading
+  the compiled loop (nothing more for the C loop; numba and its cached loop without it), which
+  longer runs pay once; the timed runs come after;
 - the peak memory of a ``--memory-slots`` record (10^8 by default) from ``/usr/bin/time -v``.
 Targets: >= 1.5x the one-core zstd-3 floor; >= 10x the per-message path; the simulator within 5x
 of the floor; < 500 MB peak for 10^8 slots.
@@ -144,8 +145,9 @@ def main() -> None:
         t = time.perf_counter()
         kernel.load()
         print(
-            f"first simulated block in this process (1,000 slots, interpreted): {t_first:.3f} s; numba and its "
-            f"cached loop, which longer runs load: {time.perf_counter() - t:.2f} s"
+            f"first simulated block in this process (1,000 slots): {t_first:.3f} s; loading the compiled loop "
+            f"({'the C loop, loaded with the module' if kernel.compiled_c else 'numba and its cached loop'}), "
+            f"which longer runs pay: {time.perf_counter() - t:.2f} s"
         )
         for d in args.d:
             cfg = RunConfig.build(CASES[d])
