@@ -57,6 +57,26 @@ class Segment:
         return Segment(np.concatenate([a.buf, b.buf]), index, a.first_slot, b.end_slot)
 
 
+def ranks(rel: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Each event's position among the events of its slot (``rel`` in slot order)."""
+    return np.arange(rel.size, dtype=np.int64) - np.searchsorted(rel, rel, side="left")
+
+
+def add_records(
+    buf: NDArray[np.uint8],
+    index: dict[int, NDArray[np.uint64]],
+    layout: MessageLayout,
+    recs: NDArray[np.void],
+    offsets: NDArray[np.int64],
+    times: NDArray[np.uint64],
+) -> None:
+    """Scatter one channel's records into ``buf`` at ``offsets`` and index them as (log_time, offset) pairs."""
+    _scatter(buf, offsets, recs)
+    pairs = np.empty((offsets.size, 2), dtype=np.uint64)
+    pairs[:, 0] = times
+    pairs[:, 1] = offsets
+    index[layout.channel_id] = pairs
+
 
 class BlockPlan:
     """Byte layout of one block's messages, and their encoding slot range by slot range.
@@ -86,36 +106,55 @@ class BlockPlan:
             size += n_samples * lsa
         if self.departure_rel.size:
             size += np.bincount(self.departure_rel, minlength=n) * ldp
+        self.size = size  # bytes of each slot's messages
         self.slot_end = np.cumsum(size)
-        slot_start = self.slot_end - size
+        self._n_samples = n_samples
+        self.sizes = (ls, le, ln)
+        self.place(self.slot_end - size)
 
-        # Events of one slot follow each other; rank = position among the slot's events.
-        def ranks(rel: NDArray[np.int64]) -> NDArray[np.int64]:
-            return np.arange(rel.size, dtype=np.int64) - np.searchsorted(rel, rel, side="left")
-
+    def place(self, slot_start: NDArray[np.int64]) -> None:
+        """Put slot i's messages at byte ``slot_start[i]`` (block-relative): by default right after
+        slot i - 1's; a network plan puts each loop's messages of a slot after the previous loop's."""
+        ls, le, ln = self.sizes
+        lsa = self.layouts[sc.TOPIC_SAMPLE].size
+        ldp = self.layouts[sc.TOPIC_DEPARTURE].size
         events_start = slot_start + (ls + le)
         self.sample_off = events_start[self.sample_rel] + ranks(self.sample_rel) * lsa
         dep_start = events_start[self.departure_rel]
-        if n_samples is not None:
-            dep_start = dep_start + n_samples[self.departure_rel] * lsa
+        if self._n_samples is not None:
+            dep_start = dep_start + self._n_samples[self.departure_rel] * lsa
         self.departure_off = dep_start + ranks(self.departure_rel) * ldp
+        self.noise_off = slot_start + self.size - ln
         self.slot_start = slot_start
-        self.sizes = (ls, le, ln)
 
     def encode(self, start: int, stop: int, slot_ns: int) -> Segment:
         """Encode slots [start, stop) (block-relative) into one records buffer."""
-        b = self.block
-        L = self.layouts
-        ls, le, ln = self.sizes
         base = int(self.slot_start[start])
         total = int(self.slot_end[stop - 1]) - base
         buf = np.empty(total, dtype=np.uint8)
+        index: dict[int, NDArray[np.uint64]] = {}
+        self.fill(buf, index, start, stop, base, slot_ns)
+        return Segment(buf, index, self.first + start, self.first + stop)
+
+    def fill(
+        self,
+        buf: NDArray[np.uint8],
+        index: dict[int, NDArray[np.uint64]],
+        start: int,
+        stop: int,
+        base: int,
+        slot_ns: int,
+    ) -> None:
+        """Scatter the messages of slots [start, stop) into ``buf``, whose byte 0 is block byte ``base``,
+        and add their (log_time, offset) pairs to ``index`` by channel id."""
+        b = self.block
+        L = self.layouts
+        ls, le, ln = self.sizes
         n = stop - start
         slot = np.arange(self.first + start, self.first + stop, dtype=np.uint64)
         log_time = slot * np.uint64(slot_ns)
         seq = slot.astype(np.uint32)  # wraps modulo 2**32, as the contract says
         off = self.slot_start[start:stop] - base
-        index: dict[int, NDArray[np.uint64]] = {}
 
         def add(
             layout: MessageLayout,
@@ -123,11 +162,7 @@ class BlockPlan:
             offsets: NDArray[np.int64],
             times: NDArray[np.uint64],
         ) -> None:
-            _scatter(buf, offsets, recs)
-            pairs = np.empty((offsets.size, 2), dtype=np.uint64)
-            pairs[:, 0] = times
-            pairs[:, 1] = offsets
-            index[layout.channel_id] = pairs
+            add_records(buf, index, layout, recs, offsets, times)
 
         def per_slot(layout: MessageLayout) -> NDArray[np.void]:
             recs = layout.records(n)
@@ -172,9 +207,7 @@ class BlockPlan:
             lay = L[sc.TOPIC_NOISE]
             recs = per_slot(lay)
             recs["w"] = b.w[start:stop]
-            add(lay, recs, self.slot_end[start:stop] - base - ln, log_time)
-
-        return Segment(buf, index, self.first + start, self.first + stop)
+            add(lay, recs, self.noise_off[start:stop] - base, log_time)
 
 
-__all__ = ["BlockPlan", "Segment"]
+__all__ = ["BlockPlan", "Segment", "add_records", "ranks"]

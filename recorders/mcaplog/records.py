@@ -334,7 +334,7 @@ def message_layout(topic: str, channel_id: int, d: int, q: int) -> MessageLayout
     template = np.concatenate([head.view(np.uint8), payload_template])
     template.flags.writeable = False  # shared by every recorder and reader of these dimensions
     fields = []
-    for f in sc.TOPIC_SCHEMAS[topic].fields:
+    for f in sc.topic_schema(topic).fields:
         field_dtype, position = payload_fields[f.name][:2]
         fields.append((f.name, MESSAGE_HEADER_SIZE + position, field_dtype if f.repeated else np.dtype("<i8")))
     return MessageLayout(topic, channel_id, dtype, template, tuple(fields))

@@ -40,6 +40,12 @@ TOPICS: tuple[str, ...] = (TOPIC_STATE, TOPIC_ESTIMATE, TOPIC_SAMPLE, TOPIC_DEPA
 PER_SLOT_TOPICS: tuple[str, ...] = (TOPIC_STATE, TOPIC_ESTIMATE, TOPIC_NOISE)
 EVENT_TOPICS: tuple[str, ...] = (TOPIC_SAMPLE, TOPIC_DEPARTURE)
 
+#: A network log (DESIGN §10): loop i's topics are the contract topics under ``/loop/i`` (same
+#: schemas), and the channel's decisions are one topic of their own.
+LOOP_PREFIX = "/loop/"
+TOPIC_SCHEDULE = "/channel/schedule"
+SCHEMA_SCHEDULE = "aoi_trace.ScheduleDecision"
+
 #: The name of the one MCAP Metadata record holding the configuration (values are JSON texts).
 CONFIG_METADATA_NAME = "aoi_trace.config"
 #: The name of the Metadata record ``aoi-trace recover`` adds: what it kept and dropped, from which file.
@@ -127,6 +133,43 @@ TOPIC_SCHEMAS: dict[str, TopicSchema] = {
 }
 
 
+#: The network log's own topic: one message per packet put on the channel (``slot`` it freed and
+#: the sample was generated, the ``loop`` served, from 1, and the packet's ``transmission`` Y).
+NETWORK_SCHEMAS: dict[str, TopicSchema] = {
+    TOPIC_SCHEDULE: TopicSchema(
+        TOPIC_SCHEDULE, SCHEMA_SCHEDULE, (_scalar("slot", 1), _scalar("loop", 2), _scalar("transmission", 3))
+    ),
+}
+
+
+def loop_topic(loop: int, topic: str) -> str:
+    """Loop ``loop``'s (from 1) name of a contract topic: ``/loop/2/plant/state``."""
+    return f"{LOOP_PREFIX}{loop}{topic}"
+
+
+def split_loop_topic(topic: str) -> tuple[int, str] | None:
+    """(loop, contract topic) of a per-loop topic such as ``/loop/2/plant/state``; None for any other."""
+    if not topic.startswith(LOOP_PREFIX):
+        return None
+    number, sep, rest = topic[len(LOOP_PREFIX) :].partition("/")
+    base = "/" + rest
+    if not sep or not number.isdigit() or number != str(int(number)) or int(number) < 1 or base not in TOPIC_SCHEMAS:
+        return None
+    return int(number), base
+
+
+def topic_schema(topic: str) -> TopicSchema:
+    """The schema of a contract topic, a per-loop topic (its contract topic's) or ``/channel/schedule``."""
+    if topic in TOPIC_SCHEMAS:
+        return TOPIC_SCHEMAS[topic]
+    if topic in NETWORK_SCHEMAS:
+        return NETWORK_SCHEMAS[topic]
+    split = split_loop_topic(topic)
+    if split is None:
+        raise KeyError(topic)
+    return TOPIC_SCHEMAS[split[1]]
+
+
 def _json_name(name: str) -> str:
     # protoc fills json_name (lowerCamelCase) in every descriptor it emits; do the same so the
     # schema looks like one compiled from a .proto file to every consumer.
@@ -140,14 +183,14 @@ def file_descriptor_proto(topic: str) -> descriptor_pb2.FileDescriptorProto:
     Parameters
     ----------
     topic : str
-        One of :data:`TOPICS`.
+        One of :data:`TOPICS`, a per-loop topic or :data:`TOPIC_SCHEDULE`.
 
     Returns
     -------
     descriptor_pb2.FileDescriptorProto
         A proto3 file ``aoi_trace/<Message>.proto`` in package ``aoi_trace``.
     """
-    spec = TOPIC_SCHEMAS[topic]
+    spec = topic_schema(topic)
     fdp = descriptor_pb2.FileDescriptorProto(
         name=f"{PACKAGE}/{spec.message_name}.proto", package=PACKAGE, syntax="proto3"
     )
@@ -224,7 +267,7 @@ def payload_layout(topic: str, d: int, q: int) -> tuple[np.dtype, NDArray[np.uin
     template : (itemsize,) uint8
         One encoded message with every value zero: the constant bytes to start from.
     """
-    spec = TOPIC_SCHEMAS[topic]
+    spec = topic_schema(topic)
     names: list[str] = []
     formats: list[object] = []
     template = bytearray()
@@ -255,6 +298,8 @@ __all__ = [
     "CONFIG_METADATA_NAME",
     "DEFAULT_SLOT_NS",
     "EVENT_TOPICS",
+    "LOOP_PREFIX",
+    "NETWORK_SCHEMAS",
     "MESSAGE_ENCODING",
     "PACKAGE",
     "PER_SLOT_TOPICS",
@@ -264,18 +309,23 @@ __all__ = [
     "SCHEMA_ESTIMATE",
     "SCHEMA_NOISE",
     "SCHEMA_SAMPLE",
+    "SCHEMA_SCHEDULE",
     "SCHEMA_STATE",
     "TOPICS",
     "TOPIC_DEPARTURE",
     "TOPIC_ESTIMATE",
     "TOPIC_NOISE",
     "TOPIC_SAMPLE",
+    "TOPIC_SCHEDULE",
     "TOPIC_SCHEMAS",
     "TOPIC_STATE",
     "Field",
     "TopicSchema",
     "file_descriptor_proto",
+    "loop_topic",
     "payload_layout",
     "schema_data",
+    "split_loop_topic",
+    "topic_schema",
     "varint",
 ]

@@ -29,7 +29,7 @@ from collections.abc import Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from mcap.records import Channel, Chunk, ChunkIndex, Header, Metadata, MetadataIndex, Schema, Statistics
@@ -49,6 +49,14 @@ PROFILE = ""
 LIBRARY = f"aoi-trace/{aoi_trace.__version__}"
 
 _UINT64_LIMIT = 1 << 64
+
+
+class Plan(Protocol):
+    """The byte layout of a block's messages (:class:`.encode.BlockPlan`, or a network's), encoded range by range."""
+
+    slot_end: NDArray[np.int64]
+
+    def encode(self, start: int, stop: int, slot_ns: int) -> Segment: ...
 
 
 def compression_threads() -> int:
@@ -84,6 +92,12 @@ def check_output_path(out: Path, *, force: bool, example: str) -> None:
         raise
     except OSError as exc:  # a name too long, a component that is a file
         raise RecordError(f"cannot write {out}: {exc.strerror or exc}") from None
+
+
+def check_integer(name: str, value: object, low: int) -> None:
+    """Refuse a parameter that is not an integer >= ``low``."""
+    if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < low:
+        raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
 def _json_config(config: Mapping[str, object]) -> dict[str, str]:
@@ -191,24 +205,9 @@ class McapRecorder:
         overwrite: bool = False,
     ) -> None:
         for name, value, low in (("d", d, 1), ("q", q, 0), ("slot_ns", slot_ns, 1)):
-            if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < low:
-                raise ConfigError(f"{name} must be an integer >= {low}, got {value!r}")
-        name, level = parse_compression(compression)
-        if not isinstance(chunk_size_bytes, int | np.integer) or chunk_size_bytes < 1:
-            raise ConfigError(f"chunk_size_bytes must be a positive integer, got {chunk_size_bytes!r}")
-        metadata = _json_config(config)
-
-        self._path = Path(path)
-        self._d, self._q = int(d), int(q)
-        self._with_noise = bool(with_noise)
-        self._slot_ns = int(slot_ns)
-        self._compression: Compression = name
-        self._zstd_level = level
-        self._chunk_size = int(chunk_size_bytes)
-        self._threads = compression_threads()
-
-        topics = [t for t in sc.TOPICS if t != sc.TOPIC_NOISE or self._with_noise]
-        self._schemas = [
+            check_integer(name, value, low)
+        topics = [t for t in sc.TOPICS if t != sc.TOPIC_NOISE or with_noise]
+        schemas = [
             Schema(
                 id=i,
                 name=sc.TOPIC_SCHEMAS[t].schema_name,
@@ -217,11 +216,53 @@ class McapRecorder:
             )
             for i, t in enumerate(topics, start=1)
         ]
-        self._channels = [
+        channels = [
             Channel(id=i, topic=t, message_encoding=sc.MESSAGE_ENCODING, metadata={}, schema_id=i)
             for i, t in enumerate(topics, start=1)
         ]
+        self._d, self._q = int(d), int(q)
         self._layouts = {t: message_layout(t, i, self._d, self._q) for i, t in enumerate(topics, start=1)}
+        self._start(
+            path,
+            config=config,
+            with_noise=with_noise,
+            slot_ns=slot_ns,
+            compression=compression,
+            chunk_size_bytes=chunk_size_bytes,
+            overwrite=overwrite,
+            schemas=schemas,
+            channels=channels,
+        )
+
+    def _start(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        config: Mapping[str, object],
+        with_noise: bool,
+        slot_ns: int,
+        compression: str,
+        chunk_size_bytes: int,
+        overwrite: bool,
+        schemas: list[Schema],
+        channels: list[Channel],
+    ) -> None:
+        """Check the parameters and write the file's start: the part every log of the recorder shares."""
+        check_integer("slot_ns", slot_ns, 1)
+        name, level = parse_compression(compression)
+        if not isinstance(chunk_size_bytes, int | np.integer) or chunk_size_bytes < 1:
+            raise ConfigError(f"chunk_size_bytes must be a positive integer, got {chunk_size_bytes!r}")
+        metadata = _json_config(config)
+
+        self._path = Path(path)
+        self._with_noise = bool(with_noise)
+        self._slot_ns = int(slot_ns)
+        self._compression: Compression = name
+        self._zstd_level = level
+        self._chunk_size = int(chunk_size_bytes)
+        self._threads = compression_threads()
+        self._schemas = schemas
+        self._channels = channels
         self._message_counts = {c.id: 0 for c in self._channels}
         self._chunk_index_records = bytearray()
         self._chunk_count = 0
@@ -333,20 +374,25 @@ class McapRecorder:
         RecordError
             The file cannot be written, or the recorder is finished or failed before.
         """
+        self._check_writable()
+        n = self._validate(block)
+        if n == 0:
+            return
+        self._write_plan(BlockPlan(block, self._layouts, self._with_noise), n, int(block.slot[0]))
+
+    def _check_writable(self) -> None:
         if self._finished:
             raise RecordError(f"{self._path} is already finished; cannot write more slots")
         if self._failed:
             while self._in_flight:  # the writer thread's error, if it is not surfaced yet
                 self._reap_oldest()
             raise RecordError(f"{self._path} failed to write earlier; cannot write more slots")
-        n = self._validate(block)
-        if n == 0:
-            return
-        first = int(block.slot[0])
+
+    def _write_plan(self, plan: Plan, n: int, first: int) -> None:
+        """Encode the n slots from ``first`` of a plan into chunks (validated, continuing the file)."""
         if self._first_slot is None:
             self._first_slot = first
             self._committed_end_slot = first
-        plan = BlockPlan(block, self._layouts, self._with_noise)
         try:
             start = 0  # first slot (block-relative) not yet in a segment
             while start < n:
@@ -378,15 +424,18 @@ class McapRecorder:
         return self._committed_end_slot
 
     def _validate(self, block: Block) -> int:
+        return self._check_block(block, self._d, self._q, "block")
+
+    def _check_block(self, block: Block, d: int, q: int, what: str) -> int:
+        """Check a block of dimensions d, q against the recorder (``what`` names it in a sentence); its slots."""
         n = len(block)
-        d, q = self._d, self._q
         if block.slot.ndim != 1:
-            raise ConfigError("block.slot must be one-dimensional")
+            raise ConfigError(f"{what}.slot must be one-dimensional")
 
         def check_shape(name: str, arr: NDArray[Any] | None, shape: tuple[int, ...]) -> None:
             if arr is None or arr.shape != shape:
                 got = None if arr is None else arr.shape
-                raise ConfigError(f"block.{name} must have shape {shape} for d={d}, q={q}, got {got}")
+                raise ConfigError(f"{what}.{name} must have shape {shape} for d={d}, q={q}, got {got}")
 
         check_shape("x", block.x, (n, d))
         check_shape("u", block.u, (n, q))
@@ -394,7 +443,7 @@ class McapRecorder:
         check_shape("aoi", block.aoi, (n,))
         if self._with_noise:
             if block.w is None:
-                raise ConfigError("the recorder was opened with_noise, but block.w is None")
+                raise ConfigError(f"the recorder was opened with_noise, but {what}.w is None")
             check_shape("w", block.w, (n, d))
         for table, fields in (
             (block.samples, ("packet", "slot", "wait", "prev_transmission")),
@@ -414,21 +463,21 @@ class McapRecorder:
         first, last = int(block.slot[0]), int(block.slot[-1])
         expected = self._next_slot
         if expected is not None and first != expected:
-            raise ConfigError(f"block starts at slot {first}, but the previous block ended before slot {expected}")
+            raise ConfigError(f"{what} starts at slot {first}, but the previous block ended before slot {expected}")
         if first < 0:
             raise ConfigError(f"slots must be >= 0, got {first}")
         if last - first != n - 1 or (n > 1 and not bool(np.all(np.diff(block.slot) == 1))):
-            raise ConfigError(f"block slots {first}..{last} are not contiguous and increasing")
+            raise ConfigError(f"{what} slots {first}..{last} are not contiguous and increasing")
         check_log_time(last + 1, self._slot_ns, context=f"a block ending at slot {last}: ")
         if int(block.aoi.min()) < 0:
-            raise ConfigError("block.aoi has a negative value")
+            raise ConfigError(f"{what}.aoi has a negative value")
         for name, col in (("samples", block.samples.slot), ("departures", block.departures.slot)):
             if col.size == 0:
                 continue
             if int(col.min()) < first or int(col.max()) > last:
-                raise ConfigError(f"block.{name} has slots outside the block's {first}..{last}")
+                raise ConfigError(f"{what}.{name} has slots outside the block's {first}..{last}")
             if col.size > 1 and not bool(np.all(np.diff(col) >= 0)):
-                raise ConfigError(f"block.{name} are not in slot order")
+                raise ConfigError(f"{what}.{name} are not in slot order")
         return n
 
     def _queue_chunk(self, seg: Segment) -> None:
@@ -599,4 +648,13 @@ class McapRecorder:
             self._data_crc = crc32(data, self._data_crc)
 
 
-__all__ = ["LIBRARY", "PROFILE", "Compression", "McapRecorder", "check_log_time", "check_output_path"]
+__all__ = [
+    "LIBRARY",
+    "PROFILE",
+    "Compression",
+    "McapRecorder",
+    "Plan",
+    "check_integer",
+    "check_log_time",
+    "check_output_path",
+]
