@@ -96,7 +96,7 @@ class Decoder:
     def __init__(
         self, topic: str, encoding: str, parse: Callable[[bytes], Any], get: Callable[[Any, str], Any]
     ) -> None:
-        spec = sc.TOPIC_SCHEMAS[topic]
+        spec = sc.topic_schema(topic)
         self.topic = topic
         self.encoding = encoding
         self.parse = parse
@@ -165,7 +165,7 @@ def _protobuf_decoder(schema: Schema, topic: str) -> Decoder:
         if _circular(schema.data):
             raise LogError(f"the schema {schema.name!r} of {topic} has circular imports") from None
         raise LogError(f"the protobuf schema {schema.name!r} of {topic} cannot be loaded ({exc})") from None
-    for f in sc.TOPIC_SCHEMAS[topic].fields:
+    for f in sc.topic_schema(topic).fields:
         fd = desc.fields_by_name.get(f.name)
         if fd is None:
             raise LogError(
@@ -196,7 +196,7 @@ def _json_decoder(schema: Schema | None, topic: str) -> Decoder:
         except (ValueError, AttributeError):
             raise LogError(f"the JSON schema {schema.name!r} of {topic} is not a JSON object") from None
         if isinstance(props, dict):
-            for f in sc.TOPIC_SCHEMAS[topic].fields:
+            for f in sc.topic_schema(topic).fields:
                 if f.name not in props:
                     raise LogError(f"the JSON schema {schema.name!r} of {topic} has no property {f.name!r}")
     return Decoder(topic, "json", json.loads, _json_get)

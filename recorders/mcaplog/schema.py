@@ -170,6 +170,11 @@ def topic_schema(topic: str) -> TopicSchema:
     return TOPIC_SCHEMAS[split[1]]
 
 
+def is_contract_topic(topic: str) -> bool:
+    """Whether a topic is one of the contract's, a loop's (``/loop/N/...``) or ``/channel/schedule``."""
+    return topic in TOPIC_SCHEMAS or topic in NETWORK_SCHEMAS or split_loop_topic(topic) is not None
+
+
 def _json_name(name: str) -> str:
     # protoc fills json_name (lowerCamelCase) in every descriptor it emits; do the same so the
     # schema looks like one compiled from a .proto file to every consumer.
@@ -322,6 +327,7 @@ __all__ = [
     "Field",
     "TopicSchema",
     "file_descriptor_proto",
+    "is_contract_topic",
     "loop_topic",
     "payload_layout",
     "schema_data",

@@ -176,8 +176,8 @@ class Scan:
                 self.schemas.setdefault(s.id, s)
 
     def contract_channels(self) -> dict[int, str]:
-        """Channel id -> topic, of the channels on a contract topic."""
-        return {cid: c.topic for cid, c in self.channels.items() if c.topic in sc.TOPIC_SCHEMAS}
+        """Channel id -> topic, of the channels on a contract topic (a loop's too, in a network log)."""
+        return {cid: c.topic for cid, c in self.channels.items() if sc.is_contract_topic(c.topic)}
 
     def torn_index(self, chunk: ChunkInfo) -> bool:
         """Whether the file is cut inside the message indexes of this, its last, chunk."""
