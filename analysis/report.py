@@ -200,21 +200,69 @@ def analyze_log(
             if progress is not None:
                 progress(done, log.slots)
         notes = list(log.warnings) + notes
+    cfg, why = logged_run(config, weights, log=path)
+    exact = None
+    if cfg is not None:
+        ef = ef_delta(cfg.terms, cfg.policy.waits)
+        exact = Exact(ef_delta=ef, e_delta=e_delta(cfg.channel.pair_law(), cfg.policy.waits), finite=cfg.terms.finite)
+    lq_theory, why_lq = cost_theory_of(cfg, weights)
+    given = config or {}
+    return metrics_result(
+        str(path),
+        metrics,
+        notes=notes,
+        A=A,
+        Sigma=Sigma,
+        weights=weights,
+        exact=exact,
+        why=why,
+        lq_theory=lq_theory,
+        why_lq=why_lq,
+        channel=given.get("channel"),
+        policy=given.get("policy"),
+        seed=given.get("seed"),
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class Exact:
+    """The exact figures of a logged configuration: E[f(Δ)] (inf when infinite), E[Δ], and whether J is finite."""
+
+    ef_delta: float
+    e_delta: float | None
+    finite: bool
+
+
+def metrics_result(
+    path: str,
+    metrics: LogMetrics,
+    *,
+    notes: list[str],
+    A: NDArray[np.float64],
+    Sigma: NDArray[np.float64],
+    weights: LoggedWeights,
+    exact: Exact | None,
+    why: str | None,
+    lq_theory: float | None,
+    why_lq: str | None,
+    channel: str | None,
+    policy: str | None,
+    seed: int | None,
+) -> AnalyzeResult:
+    """One row of ``analyze`` from the metrics of one loop's blocks and its theory (``why`` there is none)."""
     report = metrics.report()
     sq, fa, aoi, diff = (Interval.of(e) for e in metrics.estimates())
     sq, fa, aoi = (nonnegative(i) for i in (sq, fa, aoi))  # ||e||², f(Δ), Δ: no negative end
     notes += report["warnings"]
     theorem1 = report["theorem1_consistent"]
-    cfg, why = logged_run(config, weights, log=path)
     ef_theory: float | None = None
     ed_theory: float | None = None
-    if cfg is None:
+    if exact is None:
         notes.append(str(why))
     else:
-        exact = ef_delta(cfg.terms, cfg.policy.waits)
-        ef_theory = exact if math.isfinite(exact) else None
-        ed_theory = e_delta(cfg.channel.pair_law(), cfg.policy.waits)
-        if not cfg.terms.finite:
+        ef_theory = exact.ef_delta if math.isfinite(exact.ef_delta) else None
+        ed_theory = exact.e_delta
+        if not exact.finite:
             # the averages grow with the log's length: an interval would claim a limit that does not exist
             sq, fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa, diff))
             theorem1 = None
@@ -223,10 +271,9 @@ def analyze_log(
                 "averages of ||x - x̂||² and f(Δ) do not converge, so they get no interval and Theorem 1 is not checked"
             )
     cost = metrics.cost_report()
-    lq_theory, why_lq = cost_theory_of(cfg, weights)
     if why_lq and why_lq != why:
         notes.append(why_lq)
-    infinite = weights.lq is not None and cfg is not None and lq_theory is None  # no converging average to check
+    infinite = weights.lq is not None and exact is not None and lq_theory is None  # no converging average to check
     corollary = None
     if is_orthogonal(A):
         # Corollary 1: f(j) = tr(Σ) j, so E[f(Δ)] = tr(Σ) E[Δ] and J = tr(Σ) E[Δ]
@@ -234,9 +281,9 @@ def analyze_log(
         corollary = bool(
             ef is not None and ed is not None and math.isclose(ef, float(np.trace(Sigma)) * ed, rel_tol=1e-9)
         )
-    given = config or {}
+    converges = exact is None or exact.finite
     return AnalyzeResult(
-        path=str(path),
+        path=path,
         slots=report["slots"],
         packets=report["packets"],
         time_avg_sq_error=sq,
@@ -252,12 +299,12 @@ def analyze_log(
         warnings=tuple(notes),
         ef_delta_theory=ef_theory,
         e_delta_theory=ed_theory,
-        channel=given.get("channel"),
-        policy=given.get("policy"),
-        seed=given.get("seed"),
+        channel=channel,
+        policy=policy,
+        seed=seed,
         corollary_consistent=corollary,
-        lq_cost=_cost_interval(cost["lq_cost"], converges=cfg is None or cfg.terms.finite),
-        lq_cost_from_aoi=_cost_interval(cost["lq_cost_from_aoi"], converges=cfg is None or cfg.terms.finite),
+        lq_cost=_cost_interval(cost["lq_cost"], converges=converges),
+        lq_cost_from_aoi=_cost_interval(cost["lq_cost_from_aoi"], converges=converges),
         lq_cost_theory=lq_theory,
         lq_cost_consistent=None if infinite else cost["lq_cost_consistent"],
     )

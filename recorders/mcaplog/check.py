@@ -37,6 +37,7 @@ from .chunks import (
 from .decoding import Columns, Decoder, decoder
 from .fast import fast_columns
 from .logconfig import slot_ns_of
+from .network_reader import is_network_log, open_network_log
 from .reader import open_log
 from .records import Malformed, MessageLayout, message_layout, opcode_name
 from .summary import read_summary
@@ -48,10 +49,23 @@ _SEQUENCE_MOD = 1 << 32
 class _Decoding:
     """Decodes the contract channels of one log's chunks into columns, for the header checks."""
 
-    def __init__(self, scan: Scan, d: int | None, q: int | None, fast: bool) -> None:
+    def __init__(
+        self,
+        scan: Scan,
+        d: int | None,
+        q: int | None,
+        fast: bool,
+        loop_dims: tuple[tuple[int, int], ...] | None = None,
+    ) -> None:
         self.scan = scan
         self.layouts: dict[int, MessageLayout] = {}
-        if fast and d is not None and q is not None:
+        if fast and loop_dims is not None:  # a network log: each loop's own dimensions
+            for cid, t in scan.contract_channels().items():
+                split = sc.split_loop_topic(t)
+                dims = (1, 0) if split is None else loop_dims[split[0] - 1] if split[0] <= len(loop_dims) else None
+                if dims is not None:
+                    self.layouts[cid] = message_layout(t, cid, *dims)
+        elif fast and d is not None and q is not None:
             self.layouts = {cid: message_layout(t, cid, d, q) for cid, t in scan.contract_channels().items()}
         self.decoders: dict[int, Decoder | None] = {}
         self.failed: dict[int, str] = {}
@@ -60,7 +74,7 @@ class _Decoding:
         if cid not in self.decoders:
             channel = self.scan.channels.get(cid)
             dec = None
-            if channel is not None and channel.topic in sc.TOPIC_SCHEMAS:
+            if channel is not None and sc.is_contract_topic(channel.topic):
                 try:
                     dec = decoder(channel, self.scan.schemas)
                 except LogError as exc:
@@ -173,16 +187,23 @@ def _check(f: LogFile, progress: Progress | None) -> CheckResult:
     d = q = None
     fast = False
     contract_error: str | None = None
+    network = is_network_log(scan)
+    loop_dims: tuple[tuple[int, int], ...] | None = None
     try:
-        with open_log(f.path, validate_crc=False) as log:
-            d, q, fast = log.d, log.q, log.fast_path
-            notes.extend(w for w in log.warnings if "truncated" not in w)
+        if network:  # the per-loop contract (docs/log-format.md §Network logs)
+            with open_network_log(f.path, validate_crc=False) as net:
+                loop_dims, fast = net.dims, net.fast_path
+                notes.extend(w for w in net.warnings if "truncated" not in w)
+        else:
+            with open_log(f.path, validate_crc=False) as log:
+                d, q, fast = log.d, log.q, log.fast_path
+                notes.extend(w for w in log.warnings if "truncated" not in w)
     except LogError as exc:
         contract_error = about_the_log(exc, f.path)
         if scan.stop_reason and not scan.truncated:  # the walk's own problem, said above
             contract_error = None
             notes.append("the topic contract is not checked: the reader stops at the damage too")
-    decoding = _Decoding(scan, d, q, fast)
+    decoding = _Decoding(scan, d, q, fast, loop_dims)
 
     # chunks: CRC, structure, indexes, times, order, the contract of every message
     damaged = bool(scan.stop_reason) and not scan.truncated  # the walk stopped inside a finished file
@@ -293,9 +314,14 @@ def _check(f: LogFile, progress: Progress | None) -> CheckResult:
     else:
         problems.extend(f"the topic contract: {s}" for s in contract.sentences())
         try:
-            with open_log(f.path) as log:
-                for _block in log.blocks():
-                    pass
+            if network:
+                with open_network_log(f.path) as net:
+                    for _network_block in net.blocks():
+                        pass
+            else:
+                with open_log(f.path) as log:
+                    for _block in log.blocks():
+                        pass
         except LogError as exc:
             problems.append(f"the topic contract: {about_the_log(exc, f.path)}")
 
@@ -321,6 +347,8 @@ def _contract_headers(
     tally: _Tally, topic: str, cols: Columns, msgs: Messages, mask: NDArray[np.bool_], slot_ns: int, where: str
 ) -> None:
     """log_time = slot × slot_ns, publish_time and sequence as docs/log-format.md §Time says, for one channel."""
+    split = sc.split_loop_topic(topic)
+    base = topic if split is None else split[1]  # a loop's topic follows its contract topic's rules
     slot = cols["slot"].astype(np.int64)
     log_time = msgs.log_time[mask]
     want = slot.astype(np.uint64) * np.uint64(slot_ns)
@@ -329,14 +357,14 @@ def _contract_headers(
         return f"slot {int(slot[i])} in {where}"
 
     tally.add(topic, f"have a log time that is not slot × {slot_ns:,} ns", (slot < 0) | (log_time != want), example)
-    if topic == sc.TOPIC_DEPARTURE:
+    if base == sc.TOPIC_DEPARTURE:
         publish = cols["generated_slot"].astype(np.uint64) * np.uint64(slot_ns)
         kind = "have a publish time that is not generated_slot × slot_ns"
     else:
         publish = log_time
         kind = "have a publish time that differs from the log time"
     tally.add(topic, kind, msgs.publish_time[mask] != publish, example)
-    key = "packet" if topic in sc.EVENT_TOPICS else "slot"
+    key = "packet" if base in sc.EVENT_TOPICS else "slot"
     sequence = (cols[key].astype(np.int64) % _SEQUENCE_MOD).astype(np.int64)
     kind = f"have a sequence number that is not the {key} (mod 2^32)"
     tally.add(topic, kind, msgs.sequence[mask] != sequence, example)

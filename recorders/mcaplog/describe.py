@@ -16,6 +16,7 @@ from aoi_trace.errors import LogError
 from . import schema as sc
 from .chunks import load_chunk, loose_batches, walk_messages
 from .logconfig import decode_values, slot_ns_of
+from .network_reader import is_network_log, open_network_log
 from .reader import open_log
 from .summary import Summary, read_summary
 from .walk import LogFile, Scan, scan_file
@@ -54,17 +55,32 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
     reader: dict[str, Any] = {"slots": None, "first_slot": None, "d": None, "q": None, "noise": None}
     warnings: list[str] = list(scan.notes)
     error = None
+    loops: list[dict[str, Any]] | None = None
     try:
-        with open_log(path) as log:
-            reader.update(slots=log.slots, d=log.d, q=log.q, noise=log.has_noise)
-            warnings = list(log.warnings)
-            if log.slots:
-                blocks = log.blocks()
-                first = next(blocks, None)
-                close = getattr(blocks, "close", None)
-                if close is not None:
-                    close()  # a generator: stops the reading threads
-                reader["first_slot"] = None if first is None else first.first_slot
+        if is_network_log(scan):  # every loop's dimensions (docs/log-format.md §Network logs)
+            with open_network_log(path) as net:
+                reader["slots"] = net.slots
+                loops = [
+                    {"loop": i, "d": d, "q": q, "noise": noise}
+                    for i, ((d, q), noise) in enumerate(zip(net.dims, net.has_noise, strict=True), start=1)
+                ]
+                warnings = list(net.warnings)
+                if net.slots:
+                    network_blocks = net.blocks()
+                    head = next(network_blocks, None)
+                    getattr(network_blocks, "close", lambda: None)()  # a generator: stops the reading threads
+                    reader["first_slot"] = None if head is None else int(head.slot[0])
+        else:
+            with open_log(path) as log:
+                reader.update(slots=log.slots, d=log.d, q=log.q, noise=log.has_noise)
+                warnings = list(log.warnings)
+                if log.slots:
+                    blocks = log.blocks()
+                    first = next(blocks, None)
+                    close = getattr(blocks, "close", None)
+                    if close is not None:
+                        close()  # a generator: stops the reading threads
+                    reader["first_slot"] = None if first is None else first.first_slot
     except LogError as exc:
         error = str(exc)
     times = [(c.start_time, c.end_time) for c in scan.chunks if c.uncompressed_size]
@@ -87,7 +103,9 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
                 "schema_encoding": None if schema is None else schema.encoding,
             }
         )
-        by_topic[ch.topic] = by_topic.get(ch.topic, 0) + (n or 0)
+        split = sc.split_loop_topic(ch.topic)
+        base = ch.topic if split is None else split[1]  # a network log: every loop's packets
+        by_topic[base] = by_topic.get(base, 0) + (n or 0)
     compressed = [c.data_length for c in scan.chunks]
     uncompressed = [c.uncompressed_size for c in scan.chunks]
     compressions: dict[str, int] = {}
@@ -106,6 +124,7 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
             "d": reader["d"],
             "q": reader["q"],
             "noise": reader["noise"],
+            **({} if loops is None else {"loops": loops}),
             "topics": topics,
             "messages": sum(v for v in counts.values() if v is not None),
             "chunks": {

@@ -203,7 +203,7 @@ class NetworkLogReader:
             if c.message_encoding != sc.MESSAGE_ENCODING or s is None or s.data != sc.schema_data(base):
                 return False
         self._layouts: dict[int, MessageLayout] = {}
-        for cid, (i, base) in self._topics.items():
+        for cid, (i, _) in self._topics.items():
             d, q = self.dims[i - 1] if i else (1, 0)
             self._layouts[cid] = message_layout(scan.channels[cid].topic, cid, d, q)
         if scan.truncated and self._chunks and not self._indexes_fit(self._chunks[-1]):
@@ -357,7 +357,8 @@ class NetworkLogReader:
                     if b.first_slot != head.first_slot or len(b) != len(head):
                         raise LogError(
                             f"{self.path} does not follow the topic contract: loop {number}'s slots "
-                            f"{b.first_slot}..{b.end_slot - 1} differ from loop 1's {head.first_slot}..{head.end_slot - 1}"
+                            f"{b.first_slot}..{b.end_slot - 1} differ from loop 1's "
+                            f"{head.first_slot}..{head.end_slot - 1}"
                         )
                 yield NetworkBlock(slot=head.slot, loops=loops, decisions=decisions.take(head.end_slot))
 

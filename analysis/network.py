@@ -1,0 +1,291 @@
+"""Analyze a network log: per loop what ``analyze`` gives for one loop, and the weighted total (DESIGN §10).
+
+:func:`analyze_network_log` reads a network log (:mod:`aoi_trace.recorders.mcaplog.network_reader`)
+once. Each loop's blocks go through the single-loop metrics (:class:`~aoi_trace.analysis.metrics.LogMetrics`:
+the error and E[f(Δ)] with their batch-means intervals, the renewal estimate, the AoI check,
+Theorem 1, the control cost with Q and R) and its row is the single-loop row
+(:func:`~aoi_trace.analysis.report.metrics_result`), with the exact theory of that loop under the
+logged schedule (:func:`aoi_trace.network.theory.network_theory`; none for ``max-error``, whose
+pattern of service is not fixed). An age-based schedule leaves Theorem 1 true loop by loop, so
+each loop's check is the single-loop one.
+
+The total is ``Σ_i weight_i · (per-slot value of loop i)`` averaged over the slots, with its own
+batch-means interval (the loops share the channel, so their averages are not independent; the
+interval of the sum of the series accounts for that), next to ``Σ_i weight_i J_i``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aoi_trace.analysis.metrics import BatchMeans, LoggedWeights, LogMetrics, logged_weights
+from aoi_trace.analysis.report import (
+    AnalyzeResult,
+    Exact,
+    Interval,
+    format_estimate,
+    format_row,
+    metrics_result,
+    nonnegative,
+)
+from aoi_trace.errors import AoiTraceError
+from aoi_trace.network.model import Loop, Network, build_loop
+from aoi_trace.network.theory import NetworkTheory, network_theory
+from aoi_trace.recorders.mcaplog.network_reader import open_network_log
+
+
+def logged_network(config: dict[str, Any] | None) -> tuple[Network | None, str | None]:
+    """The :class:`Network` of a network log's configuration (``loops`` and ``schedule``), or why there is none.
+
+    A loop whose logged K is the LQR gain of its logged Q and R is rebuilt from Q and R (as for one
+    loop), so that its control cost has a theory.
+    """
+    entries = (config or {}).get("loops")
+    schedule = (config or {}).get("schedule")
+    if not isinstance(entries, list) or not entries or not isinstance(schedule, str):
+        return None, "the log's configuration names no loops and schedule: no theory columns"
+    loops: list[Loop] = []
+    try:
+        for number, entry in enumerate(entries, start=1):
+            if not isinstance(entry, dict) or "A" not in entry or "Sigma" not in entry or "channel" not in entry:
+                return None, f"the log's configuration of loop {number} lacks A, Sigma or channel: no theory columns"
+            weights = logged_weights(entry)
+            gain = {"Q": entry["Q"], "R": entry["R"]} if weights.lq is not None else {"K": entry.get("K", 0)}
+            values = {"A": entry["A"], "sigma": entry["Sigma"], "channel": entry["channel"], **gain}
+            for key in ("B", "name", "weight"):
+                if key in entry:
+                    values[key] = entry[key]
+            loops.append(build_loop(values, number))
+        return Network.build(loops, schedule), None
+    except (AoiTraceError, KeyError, TypeError, ValueError) as exc:
+        return None, f"the theory of the logged network cannot be computed: {exc}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopResult:
+    """One loop's row: its number, name and weight, and the single-loop row of its blocks."""
+
+    loop: int
+    name: str
+    weight: float
+    result: AnalyzeResult
+
+    def to_json(self) -> dict[str, Any]:
+        """``loop``, ``name``, ``weight``, then every key of the single-loop ``analyze --json``."""
+        return {"loop": self.loop, "name": self.name, "weight": self.weight, **self.result.to_json()}
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkTotal:
+    """The weighted totals: ``Σ w_i ||x_i - x̂_i||²``, ``Σ w_i f_i(Δ_i)`` (and the cost) averaged, and the theory."""
+
+    time_avg_sq_error: Interval
+    ef_delta_empirical: Interval
+    ef_delta_theory: float | None
+    lq_cost: Interval | None = None
+    lq_cost_theory: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "time_avg_sq_error": self.time_avg_sq_error.to_json(),
+            "ef_delta_empirical": self.ef_delta_empirical.to_json(),
+            "ef_delta_theory": self.ef_delta_theory,
+            "lq_cost": None if self.lq_cost is None else self.lq_cost.to_json(),
+            "lq_cost_theory": self.lq_cost_theory,
+        }
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkAnalyzeResult:
+    """A network log's ``analyze``: one row per loop (the single-loop keys) and the weighted total."""
+
+    path: str
+    slots: int
+    schedule: str | None
+    seed: int | None
+    loops: tuple[LoopResult, ...]
+    total: NetworkTotal
+    warnings: tuple[str, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        """``analyze --json`` of a network log: ``loops`` (one object per loop) and ``total``."""
+        return {
+            "path": self.path,
+            "slots": self.slots,
+            "schedule": self.schedule,
+            "seed": self.seed,
+            "loops": [lr.to_json() for lr in self.loops],
+            "total": self.total.to_json(),
+            "warnings": list(self.warnings),
+        }
+
+    def text(self, *, warnings: bool = True) -> str:
+        """A readable report: each loop as one log's, then the total."""
+        lines = [f"{self.path}", f"  {len(self.loops)} loops, {self.slots:,} slots, schedule {self.schedule or '—'}"]
+        for lr in self.loops:
+            row = format_row(lr.result, warnings=warnings).splitlines()
+            lines.append(f"loop {lr.loop} ({lr.name}, weight {lr.weight:g})")
+            lines += row[1:]  # the path is said once, above
+        t = self.total
+        theory = "—" if t.ef_delta_theory is None else f"{t.ef_delta_theory:.6g}"
+        lines += [
+            "total (weighted)",
+            f"  time-average Σ w ||x - x̂||² {format_estimate(t.time_avg_sq_error)}",
+            f"  Σ w E[f(Δ)] empirical       {format_estimate(t.ef_delta_empirical)}",
+            f"  Σ w E[f(Δ)] theory          {theory}",
+        ]
+        if t.lq_cost is not None:
+            cost_theory = "—" if t.lq_cost_theory is None else f"{t.lq_cost_theory:.6g}"
+            lines += [
+                f"  cost Σ w (x'Qx + u'Ru)      {format_estimate(t.lq_cost)}",
+                f"  cost theory                 {cost_theory}",
+            ]
+        if warnings:
+            lines += [f"  warning: {w}" for w in self.warnings]
+        return "\n".join(lines)
+
+
+def _loop_inputs(entry: Any, d: int) -> tuple[np.ndarray, np.ndarray, LoggedWeights, list[str]]:
+    """A loop's A, Σ and LQR weights from its logged configuration (f(Δ) taken as Δ without A and Σ)."""
+    notes: list[str] = []
+    if not isinstance(entry, dict) or "A" not in entry or "Sigma" not in entry:
+        notes.append("the log's configuration of this loop has no A and Sigma: f(Δ) is taken as Δ (A = 1, Σ = 1)")
+        return np.eye(d), np.eye(d) / d, logged_weights(None), notes
+    A, Sigma = np.array(entry["A"], dtype=float), np.array(entry["Sigma"], dtype=float)
+    return A, Sigma, logged_weights(entry), notes
+
+
+def _weighted(values: list[tuple[float, float | None]]) -> float | None:
+    """``Σ w v`` over the loops of positive weight; None when one of them is unknown or infinite."""
+    out = []
+    for w, v in values:
+        if w <= 0.0:
+            continue
+        if v is None or not math.isfinite(v):
+            return None
+        out.append(w * v)
+    return math.fsum(out)
+
+
+def analyze_network_log(
+    path: str | Path, *, validate_crc: bool = True, progress: Callable[[int, int], None] | None = None
+) -> NetworkAnalyzeResult:
+    """Read a network log and compute each loop's row of ``analyze`` and the weighted total.
+
+    ``progress(slots_done, slots_total)``, if given, is called after each block.
+    """
+    with open_network_log(path, validate_crc=validate_crc) as log:
+        config = log.config or {}
+        entries = config.get("loops")
+        entries = entries if isinstance(entries, list) and len(entries) == log.loops else [None] * log.loops
+        inputs = [_loop_inputs(e, d) for e, (d, _) in zip(entries, log.dims, strict=True)]
+        metrics = [LogMetrics(A=A, Sigma=S, Q=w.Q, R=w.R, lq=w.lq) for A, S, w, _ in inputs]
+        weight = [
+            float(e["weight"]) if isinstance(e, dict) and isinstance(e.get("weight"), int | float) else 1.0
+            for e in entries
+        ]
+        with_cost = all(m.cost_series is not None for m in metrics)
+        total = BatchMeans(3 if with_cost else 2)  # Σ w ||e||², Σ w f(Δ)[, Σ w cost]
+        done = 0
+        for nb in log.blocks():
+            n = len(nb.slot)
+            rows = np.zeros((total.k, n))
+            for m, w, b in zip(metrics, weight, nb.loops, strict=True):
+                m.add(b)
+                if w > 0.0:
+                    e = b.x - b.x_hat
+                    rows[0] += w * np.einsum("ij,ij->i", e, e)
+                    rows[1] += w * m.f(b.aoi)
+                    if with_cost:
+                        assert m.Q is not None and m.R is not None
+                        rows[2] += w * (
+                            np.einsum("ij,jk,ik->i", b.x, m.Q, b.x) + np.einsum("ij,jk,ik->i", b.u, m.R, b.u)
+                        )
+            total.add_rows(rows)
+            done += n
+            if progress is not None:
+                progress(done, log.slots)
+        warnings = list(log.warnings)
+        slots = log.slots
+    network, why = logged_network(config)
+    theory: NetworkTheory | None = None
+    if network is not None:
+        if network.size != len(metrics):
+            network, why = None, f"the configuration has {network.size} loops, the log {len(metrics)}: no theory"
+        else:
+            theory = network_theory(network)
+            if theory.reason:
+                why = theory.reason
+    rows_out = []
+    for i, (m, (A, Sigma, w, notes)) in enumerate(zip(metrics, inputs, strict=True), start=1):
+        entry = entries[i - 1] if isinstance(entries[i - 1], dict) else {}
+        exact = None
+        lq_theory: float | None = None
+        why_lq = w.note
+        if theory is not None and theory.loops:
+            lt = theory.loops[i - 1]
+            exact = Exact(
+                ef_delta=lt.ef_delta, e_delta=lt.e_delta if math.isfinite(lt.e_delta) else None, finite=lt.finite
+            )
+            if lt.note:
+                notes.append(lt.note)
+            if w.lq is not None and lt.lq_cost is not None:
+                if math.isfinite(lt.lq_cost):
+                    lq_theory = lt.lq_cost
+                else:
+                    why_lq = "the control cost of the logged configuration is infinite (E[f_W(Δ)] diverges)"
+        result = metrics_result(
+            str(path),
+            m,
+            notes=notes,
+            A=A,
+            Sigma=Sigma,
+            weights=w,
+            exact=exact,
+            why=why,
+            lq_theory=lq_theory,
+            why_lq=why_lq,
+            channel=entry.get("channel") if isinstance(entry.get("channel"), str) else None,
+            policy=None,
+            seed=config.get("seed"),
+        )
+        name = entry.get("name") if isinstance(entry.get("name"), str) else f"loop {i}"
+        rows_out.append(LoopResult(loop=i, name=name, weight=weight[i - 1], result=result))
+    merges = max((m._merges() for m in metrics), default=0)  # the longest batches any loop needs
+    estimates = total.estimates(merges)
+    sq, fa = (nonnegative(Interval.of(e)) for e in estimates[:2])
+    finite = theory is None or not theory.loops or all(lt.finite for lt in theory.loops if lt.weight > 0.0)
+    if not finite:
+        sq, fa = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa))
+    cost = nonnegative(Interval.of(estimates[2])) if with_cost else None
+    totals = NetworkTotal(
+        time_avg_sq_error=sq,
+        ef_delta_empirical=fa,
+        ef_delta_theory=None
+        if theory is None or not theory.loops
+        else _weighted([(lt.weight, lt.ef_delta) for lt in theory.loops]),
+        lq_cost=cost,
+        lq_cost_theory=None
+        if theory is None or not theory.loops or not with_cost
+        else _weighted([(lt.weight, lt.lq_cost) for lt in theory.loops]),
+    )
+    schedule = config.get("schedule")
+    seed = config.get("seed")
+    return NetworkAnalyzeResult(
+        path=str(path),
+        slots=slots,
+        schedule=schedule if isinstance(schedule, str) else None,
+        seed=seed if isinstance(seed, int) and not isinstance(seed, bool) else None,
+        loops=tuple(rows_out),
+        total=totals,
+        warnings=tuple(warnings),
+    )
+
+
+__all__ = ["LoopResult", "NetworkAnalyzeResult", "NetworkTotal", "analyze_network_log", "logged_network"]
