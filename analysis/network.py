@@ -196,15 +196,15 @@ def analyze_network_log(
         for nb in log.blocks():
             n = len(nb.slot)
             rows = np.zeros((total.k, n))
-            for m, w, b in zip(metrics, weight, nb.loops, strict=True):
+            for m, wt, b in zip(metrics, weight, nb.loops, strict=True):
                 m.add(b)
-                if w > 0.0:
+                if wt > 0.0:
                     e = b.x - b.x_hat
-                    rows[0] += w * np.einsum("ij,ij->i", e, e)
-                    rows[1] += w * m.f(b.aoi)
+                    rows[0] += wt * np.einsum("ij,ij->i", e, e)
+                    rows[1] += wt * m.f(b.aoi)
                     if with_cost:
                         assert m.Q is not None and m.R is not None
-                        rows[2] += w * (
+                        rows[2] += wt * (
                             np.einsum("ij,jk,ik->i", b.x, m.Q, b.x) + np.einsum("ij,jk,ik->i", b.u, m.R, b.u)
                         )
             total.add_rows(rows)
@@ -217,7 +217,7 @@ def analyze_network_log(
     theory: NetworkTheory | None = None
     if network is not None:
         if network.size != len(metrics):
-            network, why = None, f"the configuration has {network.size} loops, the log {len(metrics)}: no theory"
+            why = f"the configuration has {network.size} loops, the log {len(metrics)}: no theory columns"
         else:
             theory = network_theory(network)
             if theory.reason:
@@ -255,7 +255,7 @@ def analyze_network_log(
             policy=None,
             seed=config.get("seed"),
         )
-        name = entry.get("name") if isinstance(entry.get("name"), str) else f"loop {i}"
+        name = str(entry["name"]) if isinstance(entry.get("name"), str) else f"loop {i}"
         rows_out.append(LoopResult(loop=i, name=name, weight=weight[i - 1], result=result))
     merges = max((m._merges() for m in metrics), default=0)  # the longest batches any loop needs
     estimates = total.estimates(merges)

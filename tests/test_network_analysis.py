@@ -27,8 +27,13 @@ CELL = {
     "loop": [
         {"A": 0.9, "channel": "geometric:p=0.6"},
         {"A": 1.02, "B": 1.0, "Q": 1.0, "R": 1.0, "channel": "pmf:1=0.5,2=0.5", "weight": 2.0},
-        {"A": [[0.8, 0.2], [0.0, 0.7]], "B": [[0.0], [1.0]], "K": [[0.0, 0.5]], "channel": "uniform:low=1,high=2",
-         "weight": 0.5},
+        {
+            "A": [[0.8, 0.2], [0.0, 0.7]],
+            "B": [[0.0], [1.0]],
+            "K": [[0.0, 0.5]],
+            "channel": "uniform:low=1,high=2",
+            "weight": 0.5,
+        },
     ],
 }
 
@@ -102,7 +107,13 @@ def test_json_has_the_single_loop_keys_per_loop_and_a_total(round_robin: tuple[P
     for lp in out["loops"]:
         assert single <= set(lp)
     assert out["schedule"] == "round-robin" and out["seed"] == 15
-    assert set(out["total"]) == {"time_avg_sq_error", "ef_delta_empirical", "ef_delta_theory", "lq_cost", "lq_cost_theory"}
+    assert set(out["total"]) == {
+        "time_avg_sq_error",
+        "ef_delta_empirical",
+        "ef_delta_theory",
+        "lq_cost",
+        "lq_cost_theory",
+    }
 
 
 def test_a_one_loop_networks_analysis_equals_the_single_loop_analyze_of_the_same_draws(tmp_path: Path) -> None:

@@ -1,4 +1,4 @@
-"""Network logs (docs/log-format.md §Network logs): every loop's topics and the channel's decisions, written and read back.
+"""Network logs (docs/log-format.md §Network logs): every loop's topics and the decisions, written and read back.
 
 Checked against the ``mcap`` package's own reader and protobuf decoders (an independent reading),
 against the simulator's blocks (exact round trip, on the fast and the general path), and with
@@ -136,8 +136,15 @@ def test_the_mcap_package_reads_every_loops_topics_with_one_message_per_slot(
         assert np.array_equal(np.array([m.aoi for m in decoded[f"/loop/{i}/estimator/estimate"]]), loop.aoi)
         departures = decoded[f"/loop/{i}/channel/departure"]
         assert [(m.packet, m.generated_slot, m.slot, m.transmission) for m in departures] == list(
-            zip(*(loop.departures.packet, loop.departures.generated_slot, loop.departures.slot,
-                  loop.departures.transmission), strict=True)  # fmt: skip
+            zip(
+                *(
+                    loop.departures.packet,
+                    loop.departures.generated_slot,
+                    loop.departures.slot,
+                    loop.departures.transmission,
+                ),
+                strict=True,
+            )  # fmt: skip
         )
         samples = decoded[f"/loop/{i}/sampler/sample"]
         assert [(m.packet, m.slot, m.wait) for m in samples] == list(
