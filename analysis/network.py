@@ -16,6 +16,7 @@ interval of the sum of the series accounts for that), next to ``Σ_i weight_i J_
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -111,7 +112,7 @@ class NetworkAnalyzeResult:
     seed: int | None
     loops: tuple[LoopResult, ...]
     total: NetworkTotal
-    warnings: tuple[str, ...]
+    warnings: tuple[str, ...]  # the log's, then each loop's as "loop i: ..." (the loops' rows keep theirs)
 
     def to_json(self) -> dict[str, Any]:
         """``analyze --json`` of a network log: ``loops`` (one object per loop) and ``total``."""
@@ -147,8 +148,12 @@ class NetworkAnalyzeResult:
                 f"  cost theory                 {cost_theory}",
             ]
         if warnings:
-            lines += [f"  warning: {w}" for w in self.warnings]
+            lines += [f"  warning: {w}" for w in self.warnings if not w.startswith("loop ")]  # said per loop above
         return "\n".join(lines)
+
+    def csv_rows(self) -> list[AnalyzeResult]:
+        """One single-loop row per loop, its path ``FILE#loop=i`` (``analyze --csv``)."""
+        return [dataclasses.replace(lr.result, path=f"{self.path}#loop={lr.loop}") for lr in self.loops]
 
 
 def _loop_inputs(entry: Any, d: int) -> tuple[np.ndarray, np.ndarray, LoggedWeights, list[str]]:
@@ -275,6 +280,7 @@ def analyze_network_log(
         if theory is None or not theory.loops or not with_cost
         else _weighted([(lt.weight, lt.lq_cost) for lt in theory.loops]),
     )
+    warnings += [f"loop {lr.loop}: {w}" for lr in rows_out for w in lr.result.warnings]
     schedule = config.get("schedule")
     seed = config.get("seed")
     return NetworkAnalyzeResult(

@@ -10,7 +10,8 @@ on disk at once, so a hard crash (SIGKILL) loses at most the chunk in flight.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+import tomllib
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,9 @@ from aoi_trace.commands.signals import stop_on_signals
 from aoi_trace.commands.view import ViewSession, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
+from aoi_trace.network.model import Network, read_network
+from aoi_trace.network.simulator import NetworkBlock, simulate_network
+from aoi_trace.recorders.mcaplog.network_writer import NetworkRecorder, network_log_config
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time, check_output_path
 from aoi_trace.simulator import simulate
@@ -112,13 +116,11 @@ def record(
     """
     check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")  # before any work
     check_output(out, force=force)
-    part = partial_path(out)
     config = {**log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), **(config_extra or {})}
     source = blocks if blocks is not None else simulate(cfg, slots=slots, seed=seed, record_noise=with_noise)
-    bar = progress_bar(slots, "slot") if progress else None
-    packets, t0 = 0, time.perf_counter()
-    with stop_on_signals() as stop:
-        with McapRecorder(
+
+    def writer(part: Path) -> McapRecorder:
+        return McapRecorder(
             part,
             config=config,
             d=cfg.system.d,
@@ -127,15 +129,40 @@ def record(
             slot_ns=slot_ns,
             compression=compression,
             overwrite=force,
-        ) as writer:
+        )
+
+    def packets_of(block: Block) -> int:
+        if on_block is not None:
+            on_block(block)
+        return len(block.departures)
+
+    return _record(out, slots, source, writer, packets_of, progress=progress)
+
+
+def _record(
+    out: Path,
+    slots: int,
+    source: Iterator[Any],
+    open_writer: Callable[[Path], McapRecorder],
+    packets_of: Callable[[Any], int],
+    *,
+    progress: bool,
+) -> RecordResult:
+    """Write the blocks of ``source`` to ``out``: the ``.partial`` lifecycle, signals and the summary.
+
+    ``packets_of(block)`` is called after each block is written and gives its departures.
+    """
+    part = partial_path(out)
+    bar = progress_bar(slots, "slot") if progress else None
+    packets, t0 = 0, time.perf_counter()
+    with stop_on_signals() as stop:
+        with open_writer(part) as writer:
             try:
                 for block in source:
                     writer.write(block)
-                    packets += len(block.departures)
-                    if on_block is not None:
-                        on_block(block)
+                    packets += packets_of(block)
                     if bar is not None:
-                        bar.update(len(block))
+                        bar.update(len(block.slot))
                     if stop:
                         break
                 writer.finish()
@@ -168,6 +195,100 @@ def record(
         bytes=out.stat().st_size,
         seconds=time.perf_counter() - t0,
         interrupted=stop[0] if stop else None,
+    )
+
+
+def network_of_config(path: str | None) -> Network | None:
+    """The network of a ``--config`` TOML file with ``[[loop]]`` tables (DESIGN §10); None for any other file.
+
+    Read by :func:`aoi_trace.network.model.read_network`; a file without ``[[loop]]`` is left to the
+    single-loop reader (and its sentences).
+    """
+    if path is None:
+        return None
+    try:
+        with Path(path).open("rb") as fh:
+            data = tomllib.load(fh)
+    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return None  # the single-loop reader says what is wrong with it
+    if "loop" not in data:
+        return None
+    return read_network(data)
+
+
+def record_network(
+    network: Network,
+    *,
+    out: Path,
+    slots: int,
+    seed: int,
+    slot_ns: int = DEFAULT_SLOT_NS,
+    compression: str = "zstd",
+    with_noise: bool = True,
+    force: bool = False,
+    progress: bool = False,
+    objective: str = "error",
+) -> RecordResult:
+    """Simulate a network for ``slots`` slots; record each loop and the decisions (docs/log-format.md §Network logs)."""
+    check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")
+    check_output(out, force=force)
+    config = network_log_config(network, seed=seed, slots=slots, slot_ns=slot_ns, objective=objective)
+    source = simulate_network(network, slots=slots, seed=seed, objective=objective, record_noise=with_noise)
+    dims = [(lp.system.d, lp.system.q) for lp in network.loops]
+
+    def writer(part: Path) -> McapRecorder:
+        return NetworkRecorder(
+            part, config=config, dims=dims, with_noise=with_noise, slot_ns=slot_ns, compression=compression,
+            overwrite=force,
+        )  # fmt: skip
+
+    def packets_of(block: NetworkBlock) -> int:
+        return sum(len(b.departures) for b in block.loops)
+
+    return _record(out, slots, iter(source), writer, packets_of, progress=progress)
+
+
+def run_network(
+    network: Network,
+    *,
+    output: str | Path,
+    slots: int = SLOTS,
+    seed: int = SEED,
+    slot_ns: int = DEFAULT_SLOT_NS,
+    compression: str = COMPRESSION,
+    no_noise: bool = False,
+    force: bool = False,
+    quiet: bool = False,
+    objective: str | None = None,
+    refused: Sequence[str] = (),
+) -> RecordResult:
+    """``aoi-trace record --config NET.toml`` with ``[[loop]]`` tables: every loop on one channel.
+
+    ``refused`` names the single-loop flags given beside the loops (each loop's keys live in its table).
+    """
+    if refused:
+        flag = refused[0]
+        if flag in ("--policy", "--max-wait"):
+            raise ConfigError(
+                f"{flag} does not apply to a network of loops: when a loop's sample is taken is the schedule's "
+                "choice (the schedule key); give the schedule instead"
+            )
+        raise ConfigError(f"{flag} is given beside [[loop]] tables; give it in each [[loop]] table instead")
+    if slots < 1:
+        raise ConfigError(f"--slots must be >= 1, got {slots}")
+    if slot_ns < 1:
+        raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {slot_ns}")
+    return record_network(
+        network,
+        out=Path(output),
+        slots=slots,
+        seed=seed,
+        slot_ns=slot_ns,
+        compression=compression,
+        with_noise=not no_noise,
+        force=force,
+        progress=wanted(quiet),
+        objective=objective or "error",
     )
 
 

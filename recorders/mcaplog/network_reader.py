@@ -60,6 +60,20 @@ def is_network_log(scan: Scan) -> bool:
     return network_loops(scan.channels) > 0 or any(c.topic == sc.TOPIC_SCHEDULE for c in scan.channels.values())
 
 
+def is_network_file(path: str | os.PathLike[str]) -> bool:
+    """Whether the file at ``path`` is a network log (False for anything unreadable: its reader says why)."""
+    try:
+        f = LogFile(Path(path))
+    except LogError:
+        return False
+    try:
+        return is_network_log(scan_file(f, strict=False))
+    except LogError:
+        return False
+    finally:
+        f.close()
+
+
 def _empty_decisions() -> Columns:
     return {name: np.zeros(0, dtype=np.int64) for name in _SCHEDULE_FIELDS}
 
@@ -415,4 +429,11 @@ def open_network_log(path: str | os.PathLike[str], *, validate_crc: bool = True,
     return NetworkLogReader(path, validate_crc=validate_crc, fast=fast)
 
 
-__all__ = ["DEFAULT_BLOCK_SLOTS", "NetworkLogReader", "is_network_log", "network_loops", "open_network_log"]
+__all__ = [
+    "DEFAULT_BLOCK_SLOTS",
+    "NetworkLogReader",
+    "is_network_file",
+    "is_network_log",
+    "network_loops",
+    "open_network_log",
+]

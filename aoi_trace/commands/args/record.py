@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from aoi_trace.commands.args.common import (
     EXIT_INTERRUPTED,
@@ -75,8 +76,30 @@ def add(sub: Subparsers) -> None:
     )
 
 
+#: the single-loop model flags that a network's [[loop]] tables replace
+_LOOP_FLAGS = ("A", "B", "sigma", "K", "Q", "R", "channel", "policy", "max_wait")
+
+
 def invoke(args: argparse.Namespace, load: Load) -> int:
     record = load("record")
+    network = record.network_of_config(args.config)  # a --config file with [[loop]] tables: a network
+    if network is not None:
+        if args.view:
+            raise ConfigError("--view shows one loop; it does not show a network of loops yet")
+        res = record.run_network(
+            network,
+            output=args.output,
+            slots=args.slots,
+            seed=args.seed,
+            slot_ns=args.slot_ns,
+            compression=args.compression,
+            no_noise=args.no_noise,
+            force=args.force,
+            quiet=args.quiet,
+            objective=args.objective,
+            refused=[f"--{k.replace('_', '-')}" for k in _LOOP_FLAGS if getattr(args, k, None) is not None],
+        )
+        return _report(args, record, res)
     res = record.run(
         load("model_config").model_config(args),
         output=args.output,
@@ -90,6 +113,11 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
         view=args.view,
         on_url=lambda url: print(f"open {url}", flush=True),
     )
+    return _report(args, record, res)
+
+
+def _report(args: argparse.Namespace, record: Any, res: Any) -> int:
+    """Print a record run's summary and say when it stopped early."""
     if args.json:
         print_json(res.to_json())
     elif not args.quiet:
