@@ -56,7 +56,13 @@ def format_info(info: dict[str, Any]) -> str:
         if info["slot_ns"] is not None:
             per = f", {_duration(info['duration_s'])} at {_slot_length(info['slot_ns'])} per slot"
         noise = "with noise" if info["noise"] else "no noise"
-        row("slots", f"{info['slots']:,} ({span}){per}; d = {info['d']}, q = {info['q']}, {noise}")
+        if info.get("loops"):  # a network log: each loop's dimensions
+            row("slots", f"{info['slots']:,} ({span}){per}; {len(info['loops'])} loops")
+            for lp in info["loops"]:
+                with_noise = "with noise" if lp["noise"] else "no noise"
+                row(f"  loop {lp['loop']}", f"d = {lp['d']}, q = {lp['q']}, {with_noise}")
+        else:
+            row("slots", f"{info['slots']:,} ({span}){per}; d = {info['d']}, q = {info['q']}, {noise}")
         row("packets", f"{info['packets']:,} departures, {info['samples']:,} samples")
     if info["error"]:
         row("unreadable", info["error"])
