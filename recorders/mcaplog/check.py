@@ -7,7 +7,9 @@ chunks (:func:`.chunks.load_chunk`), of the data section and of the summary, the
 the chunk and metadata indexes, the statistics and the message indexes against the messages, the
 order of the messages of each channel, and the topic contract (docs/log-format.md): the required
 topics and schemas, one message per slot per per-slot topic, contiguous slots,
-``log_time = slot × slot_ns``, the publish time and the sequence number.
+``log_time = slot × slot_ns``, the publish time and the sequence number. A network log
+(docs/log-format.md §Network logs) is held to the same rules on every loop's topics and on
+``/channel/schedule``, and read through :func:`.network_reader.open_network_log`.
 """
 
 from __future__ import annotations
