@@ -26,6 +26,7 @@ from aoi_trace.recorders.mcaplog.describe import describe
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 from aoi_trace.recorders.mcaplog.network_writer import NetworkRecorder, network_log_config
 from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.mcaplog.recover import recover
 from aoi_trace.recorders.mcaplog.writer import McapRecorder
 
 SLOTS = 4000
@@ -300,3 +301,25 @@ def test_info_describes_every_loop(logged: tuple[Path, Network, list[NetworkBloc
     assert info["messages"] == (
         3 * 3 * SLOTS + sum(len(b.departures) + len(b.samples) for b in every.loops) + every.decisions.slot.size
     )
+
+
+def test_a_truncated_network_log_reads_to_its_last_whole_chunk_and_recovers(
+    logged: tuple[Path, Network, list[NetworkBlock]], tmp_path: Path
+) -> None:
+    path, _, blocks = logged
+    cut = tmp_path / "cut.mcap"
+    data = path.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    every = joined(blocks)
+    with open_network_log(cut) as log:
+        assert log.warnings and "truncated" in log.warnings[0]
+        back = joined(list(log.blocks()))
+    n = len(back.slot)
+    assert 0 < n < SLOTS and n == log.slots
+    for a, b in zip(back.loops, every.loops, strict=True):
+        assert np.array_equal(a.x, b.x[:n]) and np.array_equal(a.aoi, b.aoi[:n])
+    assert np.array_equal(back.decisions.slot, every.decisions.slot[every.decisions.slot < n])
+    fixed = tmp_path / "fixed.mcap"
+    result = recover(cut, fixed)
+    assert result.slots == n
+    assert check(fixed).ok, check(fixed).problems

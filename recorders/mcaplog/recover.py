@@ -25,6 +25,7 @@ from aoi_trace.errors import LogError, RecordError
 from . import schema as sc
 from .chunks import Messages, index_mismatch, load_chunk, loose_batches, messages_of, read_index, walk_messages
 from .logconfig import slot_ns_of
+from .network_reader import is_network_file, open_network_log
 from .reader import RECORDER_LIBRARY_PREFIX, open_log
 from .records import MAGIC, Malformed, message_index_records, record_bytes
 from .summary import summary_section
@@ -378,6 +379,12 @@ def _write_summary(
 def _verify(src: Path, part: Path, dropped: list[str]) -> tuple[int, int | None, bool]:
     """Read the recovered file back whole; re-encode it when another writer's chunks split slots."""
     try:
+        if is_network_file(part):  # every loop's topics (docs/log-format.md §Network logs)
+            with open_network_log(part) as net:
+                start = None
+                for network_block in net.blocks():
+                    start = int(network_block.slot[0]) if start is None else start
+                return net.slots, start, False
         with open_log(part) as log:
             first = None
             for block in log.blocks():
