@@ -323,3 +323,22 @@ def test_a_truncated_network_log_reads_to_its_last_whole_chunk_and_recovers(
     result = recover(cut, fixed)
     assert result.slots == n
     assert check(fixed).ok, check(fixed).problems
+
+
+def test_max_age_and_round_robin_logs_differ_only_in_the_recorded_schedule(tmp_path: Path) -> None:
+    logs = {}
+    for schedule in ("round-robin", "max-age"):
+        logs[schedule] = tmp_path / f"{schedule}.mcap"
+        record_network(logs[schedule], three_loops(schedule), slots=2000, seed=8)
+    with open_network_log(logs["round-robin"]) as a, open_network_log(logs["max-age"]) as b:
+        assert_same(joined(list(a.blocks())), joined(list(b.blocks())))
+        assert a.config is not None and b.config is not None
+        assert {k: v for k, v in a.config.items() if k != "schedule"} == {
+            k: v for k, v in b.config.items() if k != "schedule"
+        }
+        assert (a.config["schedule"], b.config["schedule"]) == ("round-robin", "max-age")
+        assert_same(a.decisions(), joined(list(a.blocks())).decisions)
+    with logs["round-robin"].open("rb") as f, logs["max-age"].open("rb") as g:
+        rr = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+        ma = [(c.topic, m.log_time, m.data) for _, c, m in make_reader(g).iter_messages(log_time_order=False)]
+    assert rr == ma  # every message byte for byte

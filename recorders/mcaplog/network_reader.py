@@ -406,6 +406,17 @@ class NetworkLogReader:
             raise ConfigError(f"the log has loops 1..{self.loops}, not {loop}")
         return (nb.loops[loop - 1] for nb in self.blocks(max_slots_per_block))
 
+    def decisions(self) -> Decisions:
+        """Every decision of the log (slot, loop, transmission), in slot order."""
+        parts = [nb.decisions for nb in self.blocks()]
+        if not parts:
+            return Decisions(slot=np.zeros(0, np.int64), loop=np.zeros(0, np.int64), transmission=np.zeros(0, np.int64))
+        return Decisions(
+            slot=np.concatenate([d.slot for d in parts]),
+            loop=np.concatenate([d.loop for d in parts]),
+            transmission=np.concatenate([d.transmission for d in parts]),
+        )
+
     def close(self) -> None:
         self._file.close()
 
