@@ -97,7 +97,7 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
             force=args.force,
             quiet=args.quiet,
             objective=args.objective,
-            refused=[f"--{k.replace('_', '-')}" for k in _LOOP_FLAGS if getattr(args, k, None) is not None],
+            refused=[f"--{k.replace('_', '-')}" for k in _LOOP_FLAGS if vars(args)[k] is not None],
         )
         return _report(args, record, res)
     res = record.run(
