@@ -10,7 +10,6 @@ on disk at once, so a hard crash (SIGKILL) loses at most the chunk in flight.
 from __future__ import annotations
 
 import time
-import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,12 +24,17 @@ from aoi_trace.commands.signals import stop_on_signals
 from aoi_trace.commands.view import ViewSession, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
-from aoi_trace.network.model import Network, read_network
+from aoi_trace.network.model import Network
 from aoi_trace.network.simulator import NetworkBlock, simulate_network
 from aoi_trace.recorders.mcaplog.network_writer import NetworkRecorder, network_log_config
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
-from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time, check_output_path
+from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time
+from aoi_trace.recorders.output import Output
+from aoi_trace.recorders.output import check_output as check_output_file
 from aoi_trace.simulator import simulate
+
+SAME = "the output {out} is also an input; write to another file"
+KEPT = "; the slots written before are kept"  # the writer's words, which record replaces by what it kept
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -79,20 +83,11 @@ def log_config(cfg: RunConfig, *, seed: int, slots: int, slot_ns: int) -> dict[s
     }
 
 
-def partial_path(out: Path) -> Path:
-    return out.with_name(out.name + ".partial")
-
-
-def check_output(out: Path, *, force: bool) -> None:
-    """Refuse an output that exists (unless ``force``), is a directory, or whose directory is missing."""
-    check_output_path(out, force=force, example="run.mcap")
-    part = partial_path(out)
-    try:
-        taken = part.exists()
-    except OSError as exc:  # the name with .partial is too long
-        raise RecordError(f"cannot write {part}: {exc.strerror or exc}") from exc
-    if taken and not force:
-        raise RecordError(f"{part} exists (left by an interrupted record?); recover or remove it, or use --force")
+def check_output(out: Path, *, force: bool, inputs: Sequence[Path] = (), same: str = "") -> None:
+    """Refuse an output that exists (unless ``force``), is a directory, whose directory is missing, or
+    that is one of ``inputs`` (``same``: the sentence); an existing ``.partial`` of an interrupted
+    record is refused too (unless ``force``)."""
+    check_output_file(out, force=force, example="run.mcap", partial_of="record", inputs=inputs, same=same or SAME)
 
 
 def record(
@@ -109,10 +104,12 @@ def record(
     on_block: Callable[[Block], None] | None = None,
     blocks: Iterator[Block] | None = None,
     config_extra: dict[str, Any] | None = None,
+    keep_partial: bool = True,
 ) -> RecordResult:
     """Simulate ``slots`` slots (or consume ``blocks``) and record them to ``out``.
 
-    ``on_block`` sees every block after it is written (a live viewer, for example).
+    ``on_block`` sees every block after it is written (a live viewer, for example). On an error the
+    slots recorded are kept in ``OUT.partial``, unless ``keep_partial`` is False (the demo's logs).
     """
     check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")  # before any work
     check_output(out, force=force)
@@ -136,7 +133,7 @@ def record(
             on_block(block)
         return len(block.departures)
 
-    return _record(out, slots, source, writer, packets_of, progress=progress)
+    return _record(out, slots, source, writer, packets_of, progress=progress, keep_partial=keep_partial)
 
 
 def _record(
@@ -147,16 +144,23 @@ def _record(
     packets_of: Callable[[Any], int],
     *,
     progress: bool,
+    keep_partial: bool,
 ) -> RecordResult:
     """Write the blocks of ``source`` to ``out``: the ``.partial`` lifecycle, signals and the summary.
 
     ``packets_of(block)`` is called after each block is written and gives its departures.
     """
-    part = partial_path(out)
     bar = progress_bar(slots, "slot") if progress else None
     packets, t0 = 0, time.perf_counter()
-    with stop_on_signals() as stop:
-        with open_writer(part) as writer:
+    # The .partial outlives an error (unless keep_partial is False): it holds what was recorded.
+    with Output(out, keep_partial=keep_partial, what="the log") as output, stop_on_signals() as stop:
+        part = output.partial
+        try:
+            recorder = open_writer(part)
+        except RecordError as exc:  # not even the header was written: nothing to keep
+            output.discard()
+            raise type(exc)(f"{str(exc).removesuffix(KEPT)}; no slot was recorded") from exc
+        with recorder as writer:
             try:
                 for block in source:
                     writer.write(block)
@@ -174,19 +178,18 @@ def _record(
                     kept = f"{part}, a complete log of them"
                 except RecordError:
                     kept = f"{part} without its summary (aoi-trace recover {part} -o {out} makes it a valid log)"
-                message = str(exc).removesuffix("; the slots written before are kept")
+                message = str(exc).removesuffix(KEPT)
                 done = writer.slots_written
+                if not keep_partial:
+                    output.discard()
+                    raise type(exc)(f"{message}; nothing is kept") from exc
                 if done == 0:  # nothing to keep: no empty log is left behind
-                    part.unlink(missing_ok=True)
+                    output.discard()
                     raise type(exc)(f"{message}; no slot was recorded") from exc
                 raise type(exc)(f"{message}; the {done:,} slots recorded before are kept in {kept}") from exc
             written = writer.slots_written
         if bar is not None:
             bar.close()
-    try:
-        part.replace(out)
-    except OSError as exc:
-        raise RecordError(f"cannot rename {part} to {out}: {exc.strerror or exc}; the log is kept as {part}") from exc
     return RecordResult(
         path=out,
         slots=written,
@@ -196,24 +199,6 @@ def _record(
         seconds=time.perf_counter() - t0,
         interrupted=stop[0] if stop else None,
     )
-
-
-def network_of_config(path: str | None) -> Network | None:
-    """The network of a ``--config`` TOML file with ``[[loop]]`` tables (DESIGN §10); None for any other file.
-
-    Read by :func:`aoi_trace.network.model.read_network`; a file without ``[[loop]]`` is left to the
-    single-loop reader (and its sentences).
-    """
-    if path is None:
-        return None
-    try:
-        with Path(path).open("rb") as fh:
-            data = tomllib.load(fh)
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError):
-        return None  # the single-loop reader says what is wrong with it
-    if "loop" not in data:
-        return None
-    return read_network(data)
 
 
 def record_network(
@@ -245,7 +230,7 @@ def record_network(
     def packets_of(block: NetworkBlock) -> int:
         return sum(len(b.departures) for b in block.loops)
 
-    return _record(out, slots, iter(source), writer, packets_of, progress=progress)
+    return _record(out, slots, iter(source), writer, packets_of, progress=progress, keep_partial=True)
 
 
 def run_network(
@@ -259,21 +244,9 @@ def run_network(
     no_noise: bool = False,
     force: bool = False,
     quiet: bool = False,
-    objective: str | None = None,
-    refused: Sequence[str] = (),
+    objective: str = "error",
 ) -> RecordResult:
-    """``aoi-trace record --config NET.toml`` with ``[[loop]]`` tables: every loop on one channel.
-
-    ``refused`` names the single-loop flags given beside the loops (each loop's keys live in its table).
-    """
-    if refused:
-        flag = refused[0]
-        if flag in ("--policy", "--max-wait"):
-            raise ConfigError(
-                f"{flag} does not apply to a network of loops: when a loop's sample is taken is the schedule's "
-                "choice (the schedule key); give the schedule instead"
-            )
-        raise ConfigError(f"{flag} is given beside [[loop]] tables; give it in each [[loop]] table instead")
+    """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables)."""
     if slots < 1:
         raise ConfigError(f"--slots must be >= 1, got {slots}")
     if slot_ns < 1:
@@ -288,7 +261,7 @@ def run_network(
         with_noise=not no_noise,
         force=force,
         progress=wanted(quiet),
-        objective=objective or "error",
+        objective=objective,
     )
 
 

@@ -31,9 +31,11 @@ from __future__ import annotations
 import json
 import logging
 import math
+import multiprocessing.resource_tracker
 import os
 import time
 import uuid
+import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -44,7 +46,7 @@ import numpy as np
 
 from aoi_trace.commands.args.sweep import DEFAULT_TIMEOUT
 from aoi_trace.commands.progress import bar as progress_bar
-from aoi_trace.commands.signals import sigterm_as_interrupt
+from aoi_trace.commands.signals import sigint_blocked, sigterm_as_interrupt
 from aoi_trace.commands.sweep_grid import (
     CHECK_COLUMNS,
     METRIC_COLUMNS,
@@ -56,7 +58,8 @@ from aoi_trace.commands.sweep_grid import (
     run_point,
 )
 from aoi_trace.config import DEFAULTS, MATRIX_KEYS
-from aoi_trace.errors import ClusterError, ConfigError, RecordError
+from aoi_trace.errors import ClusterError, ConfigError
+from aoi_trace.recorders.output import Output, check_output
 
 FLUSH_SECONDS = 1.0  # rewrite the Parquet file at most this often while results arrive, and
 FLUSH_SHARE = 20  # ... no sooner than this many times the last rewrite's duration after it: each rewrite
@@ -168,13 +171,47 @@ def read_results(path: Path) -> list[dict[str, Any]]:
 
 
 def write_results(path: Path, rows: list[dict[str, Any]], order: dict[str, int]) -> None:
-    """Rewrite ``path`` atomically: a partial file, then a rename."""
-    part = path.with_name(path.name + ".partial")
+    """Rewrite ``path`` atomically: ``PATH.partial``, then a rename (the output rule, :class:`Output`)."""
+    frame = results_frame(rows, order)
+    with Output(path) as out:
+        frame.to_parquet(out.partial, index=False)
+
+
+def _key_fields(key: str) -> dict[str, Any]:
     try:
-        results_frame(rows, order).to_parquet(part, index=False)
-        part.replace(path)
-    except OSError as exc:
-        raise RecordError(f"cannot write {path}: {exc.strerror or exc}") from exc
+        fields = json.loads(key)
+    except (TypeError, ValueError):
+        return {}
+    return fields if isinstance(fields, dict) else {}
+
+
+def _difference(foreign: list[dict[str, Any]], sweep: Sweep) -> str:
+    """What sets rows that are no point of ``sweep`` apart from its design, for a sentence."""
+    ours = [_key_fields(p.key) for p in sweep.points]
+    for name in ("slots", "seed", *DEFAULTS):
+        values = {json.dumps(f.get(name), sort_keys=True) for f in ours}
+        theirs = [f.get(name) for f in map(_key_fields, (r["point"] for r in foreign)) if name in f]
+        other = next((v for v in theirs if json.dumps(v, sort_keys=True) not in values), None)
+        if other is None:
+            continue
+        if name == "slots":
+            return f"slots {other:,} there, {sweep.slots:,} in {sweep.path}"
+        if name == "seed":
+            return f"seed {other} there, seeds {list(sweep.seeds)} in {sweep.path}"
+        return f"{name} = {json.dumps(other)} there, which no point of {sweep.path} has"
+    return f"points that {sweep.path} does not have"
+
+
+def check_design(rows: list[dict[str, Any]], sweep: Sweep, output: Path) -> None:
+    """Refuse to resume into results that hold rows of another design (not points of ``sweep``)."""
+    keys = {p.key for p in sweep.points}
+    foreign = [r for r in rows if r.get("point") not in keys]
+    if foreign:
+        n = len(foreign)
+        raise ConfigError(
+            f"{output} holds {n:,} row{'s' * (n != 1)} of another sweep design ({_difference(foreign, sweep)}); "
+            "write these results to another file with -o, or use --force to replace it"
+        )
 
 
 # ---------------------------------------------------------------------------- running on Dask
@@ -312,21 +349,28 @@ def dask_client(
         # which makes a task slower (docs/performance.md §Memory). The thread limits stay.
         environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
         environ.pop("MALLOC_TRIM_THRESHOLD_", None)
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
-            cluster = distributed.LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,  # the simulation holds the GIL: one single-threaded process per core
-                host="127.0.0.1",
-                dashboard_address=None,
-                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},  # its HTTP server on a free port
-                silence_logs=logging.ERROR,
-            )
-        try:
-            with distributed.Client(cluster) as client:
-                yield client
-        finally:
-            cluster.close()
+        # The workers start with SIGINT blocked: a Ctrl-C in the terminal reaches them too, and would
+        # print a KeyboardInterrupt traceback from each; this process handles it (and cancels their tasks).
+        # multiprocessing's resource tracker is started first: starting it unblocks SIGINT in the thread
+        # that starts it, which would be the cluster's, whose threads start the workers.
+        multiprocessing.resource_tracker.ensure_running()
+        with sigint_blocked() as unblock:
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+                cluster = distributed.LocalCluster(
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,  # the simulation holds the GIL: one single-threaded process per core
+                    host="127.0.0.1",
+                    dashboard_address=None,
+                    scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},  # its HTTP server on a free port
+                    silence_logs=logging.ERROR,
+                )
+            try:
+                unblock()  # a Ctrl-C made while the cluster started is raised here, with the cluster to close
+                with distributed.Client(cluster) as client:
+                    yield client
+            finally:
+                cluster.close()
         return
     try:
         security = None if tls is None else _security(distributed, tls)
@@ -413,6 +457,9 @@ def run_sweep(
                     except Exception as exc:  # the task machinery failed (a worker died, say)
                         result = PointRow.failed(p, exc)
                     fut.release()
+                    if result.warnings:  # one line per point, through the command's warning line
+                        where = f"point {p.index} ({describe_point(p, sweep)}, seed {p.seed})"
+                        warnings.warn(f"{where}: {'; '.join(result.warnings)}", stacklevel=1)
                     rows.append(result.to_row())
                     ran.append(p.key)
                     failed += result.error is not None
@@ -495,8 +542,8 @@ def _prepare(
     sweep_file: str | Path, output: Path, *, workers: int | None, limit: int | None, timeout: float, force: bool
 ) -> tuple[Sweep, set[str]]:
     sweep = load_sweep(sweep_file)
-    if not output.parent.is_dir():
-        raise ConfigError(f"the output directory {str(output.parent)!r} does not exist")
+    same = "the output {out} is the sweep description; write the results to another file"
+    check_output(output, force=True, example="results.parquet", inputs=[sweep_file], same=same)  # it may exist
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     if limit is not None and limit < 1:
@@ -505,6 +552,7 @@ def _prepare(
         raise ConfigError(f"--timeout must be > 0 seconds, got {timeout}")
     _import_distributed()
     existing = [] if force else read_results(output)
+    check_design(existing, sweep, output)
     return sweep, {r["point"] for r in existing if r.get("error") is None}
 
 

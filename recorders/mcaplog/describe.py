@@ -27,7 +27,9 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
 
     Container facts come from the record walk and the summary (or, without one, the message
     indexes); the slots, dimensions and warnings from the reader. A log the reader cannot read is
-    still described, with the reader's sentence under ``"error"``.
+    still described, with the reader's sentence under ``"error"``. A file that does not claim to be
+    an aoi-trace log (:meth:`.walk.Scan.claims_aoi_trace`; ``"aoi_trace_log"`` false) is described
+    by its records alone, as ``mcap info`` does, its slots null.
 
     Raises
     ------
@@ -50,14 +52,16 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
         "library": scan.library,
         "profile": scan.profile,
         "finished": scan.footer_offset is not None and not scan.truncated and not scan.stop_reason,
+        "truncated": scan.truncated,  # no footer and closing magic
         "damage": scan.stop_reason or None,
     }
     reader: dict[str, Any] = {"slots": None, "first_slot": None, "d": None, "q": None, "noise": None}
     warnings: list[str] = list(scan.notes)
     error = None
     loops: list[dict[str, Any]] | None = None
+    aoi_trace_log = scan.claims_aoi_trace()
     try:
-        if is_network_log(scan):  # every loop's dimensions (docs/log-format.md §Network logs)
+        if aoi_trace_log and is_network_log(scan):  # every loop's dimensions (docs/log-format.md §Network logs)
             with open_network_log(path) as net:
                 reader["slots"] = net.slots
                 loops = [
@@ -70,7 +74,7 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
                     head = next(network_blocks, None)
                     getattr(network_blocks, "close", lambda: None)()  # a generator: stops the reading threads
                     reader["first_slot"] = None if head is None else int(head.slot[0])
-        else:
+        elif aoi_trace_log:  # any other MCAP file (a ROS 2 bag) is described by its records: it has no slots
             with open_log(path) as log:
                 reader.update(slots=log.slots, d=log.d, q=log.q, noise=log.has_noise)
                 warnings = list(log.warnings)
@@ -139,6 +143,7 @@ def describe(path: str | os.PathLike[str]) -> dict[str, Any]:
             "unchunked_messages": len(scan.loose_messages),
             "metadata": [name for _, _, name, _ in scan.metadata],
             "attachments": scan.attachments,
+            "aoi_trace_log": aoi_trace_log,
             "config": config,
             "recovery": _recovery_of(scan),
             "warnings": warnings,

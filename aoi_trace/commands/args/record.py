@@ -13,6 +13,7 @@ from aoi_trace.commands.args.common import (
     Subparsers,
     add_force,
     add_model_flags,
+    add_network_flags,
     add_output_format,
     add_quiet,
     count,
@@ -48,6 +49,7 @@ def add(sub: Subparsers) -> None:
         "log of the slots done. The same seed and flags give a byte-identical file.",
     )
     add_model_flags(p)
+    add_network_flags(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.mcap", help="the log to write")
     p.add_argument("--slots", type=count(0), default=SLOTS, help=f"number of slots to simulate (default {SLOTS})")
     p.add_argument("--seed", type=seed, default=SEED, help=f"random seed (default {SEED})")
@@ -76,18 +78,14 @@ def add(sub: Subparsers) -> None:
     )
 
 
-#: the single-loop model flags that a network's [[loop]] tables replace
-_LOOP_FLAGS = ("A", "B", "sigma", "K", "Q", "R", "channel", "policy", "max_wait")
-
-
 def invoke(args: argparse.Namespace, load: Load) -> int:
     record = load("record")
-    network = record.network_of_config(args.config)  # a --config file with [[loop]] tables: a network
-    if network is not None:
+    net = load("model_config").network_config(args)  # --loops, or a --config file with [[loop]] tables
+    if net is not None:
         if args.view:
             raise ConfigError("--view shows one loop; it does not show a network of loops yet")
         res = record.run_network(
-            network,
+            net.network,
             output=args.output,
             slots=args.slots,
             seed=args.seed,
@@ -96,8 +94,7 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
             no_noise=args.no_noise,
             force=args.force,
             quiet=args.quiet,
-            objective=args.objective,
-            refused=[f"--{k.replace('_', '-')}" for k in _LOOP_FLAGS if vars(args)[k] is not None],
+            objective=net.objective,
         )
         return _report(args, record, res)
     res = record.run(
