@@ -18,7 +18,6 @@ topics (any chunking or order, protobuf by schema, or JSON): the whole log is de
 from __future__ import annotations
 
 import os
-import re
 from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
@@ -46,7 +45,6 @@ from .walk import ChunkInfo, LogFile, Scan, scan_file
 DEFAULT_BLOCK_SLOTS = 1 << 16
 _PER_SLOT = (sc.TOPIC_STATE, sc.TOPIC_ESTIMATE, sc.TOPIC_NOISE)
 _SCHEDULE_FIELDS = ("slot", "loop", "transmission")
-_CONTRACT_TOPIC = re.compile("|".join(re.escape(t) for t in sorted(sc.TOPICS, key=len, reverse=True)))
 
 
 def network_loops(channels: dict[int, Channel]) -> int:
@@ -332,8 +330,11 @@ class NetworkLogReader:
 
     def _fail(self, loop: int, exc: LogError) -> LogError:
         """The assembler's sentence about a contract topic, said of loop ``loop``'s topic."""
-        text = _CONTRACT_TOPIC.sub(lambda m: sc.loop_topic(loop, m.group(0)), str(exc))
-        return LogError(text)
+        words = []
+        for word in str(exc).split(" "):
+            bare = word.rstrip(",.;:)")
+            words.append(sc.loop_topic(loop, bare) + word[len(bare) :] if bare in sc.TOPICS else word)
+        return LogError(" ".join(words))
 
     def blocks(self, max_slots_per_block: int | None = None) -> Iterator[NetworkBlock]:
         """The log's slots as network blocks (every loop's block and the decisions among its slots).
