@@ -1,8 +1,13 @@
 """Write a realistic ROS 2 bag (rosbag2, MCAP storage, zstd) for the README's "Your own logs".
 
-usage: python scripts/make_ros2_bag.py OUT_DIR [--seconds S] [--seed N] [--force]
+usage: python scripts/make_ros2_bag.py OUT_DIR [--seconds S] [--seed N] [--force] [--storage mcap|sqlite3|ros1]
 
 OUT_DIR must not exist; --force replaces a bag this script wrote there, and nothing else.
+
+``--storage`` picks the format of the same messages: rosbag2 with MCAP storage (the default,
+zstd chunks), rosbag2 with SQLite3 storage (``OUT_DIR/OUT_DIR.db3``, Humble's default), or a ROS 1
+bag (``OUT_DIR/OUT_DIR.bag``, lz4 chunks; the messages converted by rosbags, a ``seq`` of 0 in
+each Header).
 
 A small robot, recorded over a Wi-Fi link, by rosbags' rosbag2 writer (the same library that
 ``aoi-trace age`` decodes with):
@@ -24,6 +29,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -43,6 +49,10 @@ def wifi_delays(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.where(bad, burst, good).astype(np.int64)
 
 
+#: The storage file each --storage writes in OUT_DIR (beside rosbag2's metadata.yaml).
+STORAGE_FILES = (".mcap", ".db3", ".bag")
+
+
 class Refused(Exception):
     """OUT_DIR cannot be written: the sentence says why."""
 
@@ -50,7 +60,7 @@ class Refused(Exception):
 def bag_files(out: Path) -> list[Path] | None:
     """The files of a bag this script writes in ``out`` (``metadata.yaml`` and ``OUT.mcap``, either
     missing after an interrupted run), or None when ``out`` holds anything else."""
-    ours = {"metadata.yaml", f"{out.name}.mcap"}
+    ours = {"metadata.yaml", *(f"{out.name}{ext}" for ext in STORAGE_FILES)}
     entries = list(out.iterdir())
     if any(e.name not in ours or e.is_symlink() or not e.is_file() for e in entries):
         return None
@@ -74,7 +84,8 @@ def clear_output(out: Path, *, force: bool) -> None:
         raise Refused(f"{out} is a file, not a bag directory; nothing was removed: give another OUT_DIR")
     files = bag_files(out)
     if files is None:
-        other = sorted(e.name for e in out.iterdir() if e.name not in ("metadata.yaml", f"{out.name}.mcap"))
+        ours = ("metadata.yaml", *(f"{out.name}{ext}" for ext in STORAGE_FILES))
+        other = sorted(e.name for e in out.iterdir() if e.name not in ours)
         raise Refused(
             f"{out} is not a bag this script writes (it holds {other[0]!r}); nothing was removed: give another OUT_DIR"
         )
@@ -87,12 +98,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=int, default=60, help="recording length (default 60)")
     ap.add_argument("--seed", type=int, default=2026, help="random seed (default 2026)")
     ap.add_argument("--force", action="store_true", help="replace OUT_DIR if it holds a bag this script wrote")
+    ap.add_argument(
+        "--storage",
+        choices=("mcap", "sqlite3", "ros1"),
+        default="mcap",
+        help="rosbag2 with MCAP (default) or SQLite3 storage, or a ROS 1 bag",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out)
     try:
         clear_output(out, force=args.force)
         out.parent.mkdir(parents=True, exist_ok=True)
-        return write_bag(out, seconds=args.seconds, seed=args.seed)
+        return write_bag(out, seconds=args.seconds, seed=args.seed, storage=args.storage)
     except Refused as exc:
         print(f"make_ros2_bag.py: error: {exc}", file=sys.stderr)
         return 2
@@ -105,17 +122,17 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def write_bag(out: Path, *, seconds: int, seed: int) -> int:
+def write_bag(out: Path, *, seconds: int, seed: int, storage: str = "mcap") -> int:
     """Write the bag into ``out`` (which must not exist); on any failure or interrupt, remove what was written."""
     try:
-        return _write_bag(out, seconds=seconds, seed=seed)
+        return _write_bag(out, seconds=seconds, seed=seed, storage=storage)
     except BaseException:
         if out.is_dir() and bag_files(out) is not None:  # the writer created it: everything in it is ours
             remove_bag(out)
         raise
 
 
-def _write_bag(out: Path, *, seconds: int, seed: int) -> int:
+def _write_bag(out: Path, *, seconds: int, seed: int, storage: str) -> int:
     store = get_typestore(Stores.ROS2_JAZZY)
     store.register(get_types_from_msg("std_msgs/Header header\nfloat64 speed\n", WHEEL))
     Time, Header = store.types["builtin_interfaces/msg/Time"], store.types["std_msgs/msg/Header"]
@@ -153,19 +170,46 @@ def _write_bag(out: Path, *, seconds: int, seed: int) -> int:
         )
     rows.sort(key=lambda row: row[0])  # a recorder writes in reception order
 
-    writer = Writer(out, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     types = {"/wheel/speed": WHEEL, "/imu/data": "sensor_msgs/msg/Imu", "/diagnostics/status": "std_msgs/msg/String"}
     counts = dict.fromkeys(types, 0)
+    if storage == "ros1":
+        return write_ros1(out, rows, types, store, seconds)
+    sqlite = storage == "sqlite3"
+    writer = Writer(out, version=9, storage_plugin=StoragePlugin.SQLITE3 if sqlite else StoragePlugin.MCAP)
+    if not sqlite:  # rosbags' SQLite3 storage has no storage-side compression
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     with writer:
         conns = {t: writer.add_connection(t, msgtype, typestore=store) for t, msgtype in types.items()}
         for log_time, topic, data in rows:
             writer.write(conns[topic], log_time, data)
             counts[topic] += 1
-    files = sorted(out.glob("*.mcap"))
+    files = sorted(out.glob("*.db3" if sqlite else "*.mcap"))
     size = sum(f.stat().st_size for f in files)
     listing = ", ".join(f"{t} {c:,}" for t, c in counts.items())
-    print(f"wrote {out} (rosbag2, MCAP, zstd; {size / 1e6:.1f} MB): {listing} messages over {seconds} s")
+    kind = "SQLite3" if sqlite else "MCAP, zstd"
+    print(f"wrote {out} (rosbag2, {kind}; {size / 1e6:.1f} MB): {listing} messages over {seconds} s")
+    return 0
+
+
+def write_ros1(
+    out: Path, rows: list[tuple[int, str, bytes]], types: dict[str, str], store: object, seconds: int
+) -> int:
+    """The same messages as a ROS 1 bag, ``OUT_DIR/OUT_DIR.bag`` (lz4 chunks), converted from CDR by rosbags."""
+    ros1 = get_typestore(Stores.ROS1_NOETIC)  # its std_msgs/Header has the seq of ROS 1
+    ros1.register(get_types_from_msg("std_msgs/Header header\nfloat64 speed\n", WHEEL))
+    out.mkdir(parents=True)
+    path = out / f"{out.name}.bag"
+    writer = Ros1Writer(path)
+    writer.set_compression(Ros1Writer.CompressionFormat.LZ4)
+    counts = dict.fromkeys(types, 0)
+    with writer:
+        conns = {t: writer.add_connection(t, msgtype, typestore=ros1) for t, msgtype in types.items()}
+        for log_time, topic, data in rows:
+            writer.write(conns[topic], log_time, bytes(store.cdr_to_ros1(data, types[topic])))  # type: ignore[attr-defined]
+            counts[topic] += 1
+    listing = ", ".join(f"{t} {c:,}" for t, c in counts.items())
+    size = path.stat().st_size
+    print(f"wrote {path} (ROS 1 bag, lz4; {size / 1e6:.1f} MB): {listing} messages over {seconds} s")
     return 0
 
 
