@@ -24,6 +24,9 @@ from aoi_trace.commands.signals import stop_on_signals
 from aoi_trace.commands.view import ViewSession, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
+from aoi_trace.network.model import Network
+from aoi_trace.network.simulator import NetworkBlock, simulate_network
+from aoi_trace.recorders.mcaplog.network_writer import NetworkRecorder, network_log_config
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time
 from aoi_trace.recorders.output import Output
@@ -112,22 +115,48 @@ def record(
     check_output(out, force=force)
     config = {**log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), **(config_extra or {})}
     source = blocks if blocks is not None else simulate(cfg, slots=slots, seed=seed, record_noise=with_noise)
+
+    def writer(part: Path) -> McapRecorder:
+        return McapRecorder(
+            part,
+            config=config,
+            d=cfg.system.d,
+            q=cfg.system.q,
+            with_noise=with_noise,
+            slot_ns=slot_ns,
+            compression=compression,
+            overwrite=force,
+        )
+
+    def packets_of(block: Block) -> int:
+        if on_block is not None:
+            on_block(block)
+        return len(block.departures)
+
+    return _record(out, slots, source, writer, packets_of, progress=progress, keep_partial=keep_partial)
+
+
+def _record(
+    out: Path,
+    slots: int,
+    source: Iterator[Any],
+    open_writer: Callable[[Path], McapRecorder],
+    packets_of: Callable[[Any], int],
+    *,
+    progress: bool,
+    keep_partial: bool,
+) -> RecordResult:
+    """Write the blocks of ``source`` to ``out``: the ``.partial`` lifecycle, signals and the summary.
+
+    ``packets_of(block)`` is called after each block is written and gives its departures.
+    """
     bar = progress_bar(slots, "slot") if progress else None
     packets, t0 = 0, time.perf_counter()
     # The .partial outlives an error (unless keep_partial is False): it holds what was recorded.
     with Output(out, keep_partial=keep_partial, what="the log") as output, stop_on_signals() as stop:
         part = output.partial
         try:
-            recorder = McapRecorder(
-                part,
-                config=config,
-                d=cfg.system.d,
-                q=cfg.system.q,
-                with_noise=with_noise,
-                slot_ns=slot_ns,
-                compression=compression,
-                overwrite=force,
-            )
+            recorder = open_writer(part)
         except RecordError as exc:  # not even the header was written: nothing to keep
             output.discard()
             raise type(exc)(f"{str(exc).removesuffix(KEPT)}; no slot was recorded") from exc
@@ -135,11 +164,9 @@ def record(
             try:
                 for block in source:
                     writer.write(block)
-                    packets += len(block.departures)
-                    if on_block is not None:
-                        on_block(block)
+                    packets += packets_of(block)
                     if bar is not None:
-                        bar.update(len(block))
+                        bar.update(len(block.slot))
                     if stop:
                         break
                 writer.finish()
@@ -171,6 +198,70 @@ def record(
         bytes=out.stat().st_size,
         seconds=time.perf_counter() - t0,
         interrupted=stop[0] if stop else None,
+    )
+
+
+def record_network(
+    network: Network,
+    *,
+    out: Path,
+    slots: int,
+    seed: int,
+    slot_ns: int = DEFAULT_SLOT_NS,
+    compression: str = "zstd",
+    with_noise: bool = True,
+    force: bool = False,
+    progress: bool = False,
+    objective: str = "error",
+) -> RecordResult:
+    """Simulate a network for ``slots`` slots; record each loop and the decisions (docs/log-format.md §Network logs)."""
+    check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")
+    check_output(out, force=force)
+    config = network_log_config(network, seed=seed, slots=slots, slot_ns=slot_ns, objective=objective)
+    source = simulate_network(network, slots=slots, seed=seed, objective=objective, record_noise=with_noise)
+    dims = [(lp.system.d, lp.system.q) for lp in network.loops]
+
+    def writer(part: Path) -> McapRecorder:
+        return NetworkRecorder(
+            part, config=config, dims=dims, with_noise=with_noise, slot_ns=slot_ns, compression=compression,
+            overwrite=force,
+        )  # fmt: skip
+
+    def packets_of(block: NetworkBlock) -> int:
+        return sum(len(b.departures) for b in block.loops)
+
+    return _record(out, slots, iter(source), writer, packets_of, progress=progress, keep_partial=True)
+
+
+def run_network(
+    network: Network,
+    *,
+    output: str | Path,
+    slots: int = SLOTS,
+    seed: int = SEED,
+    slot_ns: int = DEFAULT_SLOT_NS,
+    compression: str = COMPRESSION,
+    no_noise: bool = False,
+    force: bool = False,
+    quiet: bool = False,
+    objective: str = "error",
+) -> RecordResult:
+    """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables)."""
+    if slots < 1:
+        raise ConfigError(f"--slots must be >= 1, got {slots}")
+    if slot_ns < 1:
+        raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {slot_ns}")
+    return record_network(
+        network,
+        out=Path(output),
+        slots=slots,
+        seed=seed,
+        slot_ns=slot_ns,
+        compression=compression,
+        with_noise=not no_noise,
+        force=force,
+        progress=wanted(quiet),
+        objective=objective,
     )
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from aoi_trace.commands.args.common import (
     EXIT_INTERRUPTED,
@@ -12,6 +13,7 @@ from aoi_trace.commands.args.common import (
     Subparsers,
     add_force,
     add_model_flags,
+    add_network_flags,
     add_output_format,
     add_quiet,
     count,
@@ -47,6 +49,7 @@ def add(sub: Subparsers) -> None:
         "log of the slots done. The same seed and flags give a byte-identical file.",
     )
     add_model_flags(p)
+    add_network_flags(p)
     p.add_argument("-o", "--output", required=True, metavar="FILE.mcap", help="the log to write")
     p.add_argument("--slots", type=count(0), default=SLOTS, help=f"number of slots to simulate (default {SLOTS})")
     p.add_argument("--seed", type=seed, default=SEED, help=f"random seed (default {SEED})")
@@ -77,6 +80,23 @@ def add(sub: Subparsers) -> None:
 
 def invoke(args: argparse.Namespace, load: Load) -> int:
     record = load("record")
+    net = load("model_config").network_config(args)  # --loops, or a --config file with [[loop]] tables
+    if net is not None:
+        if args.view:
+            raise ConfigError("--view shows one loop; it does not show a network of loops yet")
+        res = record.run_network(
+            net.network,
+            output=args.output,
+            slots=args.slots,
+            seed=args.seed,
+            slot_ns=args.slot_ns,
+            compression=args.compression,
+            no_noise=args.no_noise,
+            force=args.force,
+            quiet=args.quiet,
+            objective=net.objective,
+        )
+        return _report(args, record, res)
     res = record.run(
         load("model_config").model_config(args),
         output=args.output,
@@ -90,6 +110,11 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
         view=args.view,
         on_url=lambda url: print(f"open {url}", flush=True),
     )
+    return _report(args, record, res)
+
+
+def _report(args: argparse.Namespace, record: Any, res: Any) -> int:
+    """Print a record run's summary and say when it stopped early."""
     if args.json:
         print_json(res.to_json())
     elif not args.quiet:
