@@ -27,7 +27,7 @@ from aoi_trace.commands.cli import main
 from aoi_trace.errors import AoiTraceError, RecordError
 from aoi_trace.recorders.output import Output, OutputError, check_output, output_directory, partial_path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LOG = ROOT / "sample_logs" / "d1_optimal.mcap"
 LIMIT = 1000  # bytes: less than any output's first write (an MCAP header, an .rrd, a PNG, a Parquet file)
 

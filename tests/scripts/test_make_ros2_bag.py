@@ -12,7 +12,7 @@ import pytest
 
 pytest.importorskip("rosbags")
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = str(ROOT / "scripts" / "make_ros2_bag.py")
 
 

@@ -4,8 +4,6 @@ installed (rosbags-convert, with rosbags) and a command that does convert it."""
 from __future__ import annotations
 
 import json
-import re
-import shlex
 import struct
 import subprocess
 import sys
@@ -23,7 +21,7 @@ from aoi_trace.commands.cli import main
 BIN = Path(sys.executable).parent
 
 
-def test_a_ros1_bag_is_told_an_installed_converter_whose_command_works(
+def test_a_ros1_bag_is_read_by_age_and_named_by_the_commands_that_take_only_logs(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     store = get_typestore(Stores.ROS1_NOETIC)
@@ -33,16 +31,20 @@ def test_a_ros1_bag_is_told_an_installed_converter_whose_command_works(
         conn = w.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
         for i in range(5):
             w.write(conn, (i + 1) * 10**9, bytes(store.serialize_ros1(String(data=f"x{i}"), "std_msgs/msg/String")))
-    assert main(["age", str(bag)]) == 2
+    assert main(["analyze", str(bag)]) == 2  # analyze wants an aoi-trace log: one sentence naming who reads it
     err = capsys.readouterr().err
-    assert "ROS 1 bag" in err and err.count("\n") == 1
-    (command,) = re.findall(r"rosbags-convert --src \S+ --dst \S+ --dst-storage mcap", err)
-    argv = shlex.split(command.replace("IN.bag", str(bag)).replace("OUT_DIR", str(tmp_path / "converted")))
-    assert (BIN / argv[0]).exists()  # the tool named is installed beside this python
-    subprocess.run([str(BIN / argv[0]), *argv[1:]], check=True, capture_output=True, timeout=120)
+    assert "ROS 1 bag" in err and "aoi-trace age" in err and err.count("\n") == 1
+    assert main(["age", str(bag), "--json"]) == 0
+    (direct,) = json.loads(capsys.readouterr().out)
+    # the same bag converted to MCAP by rosbags' own converter (installed beside this python) reads the same
+    convert = [str(BIN / "rosbags-convert"), "--src", str(bag), "--dst", str(tmp_path / "converted"),
+               "--dst-storage", "mcap"]  # fmt: skip
+    subprocess.run(convert, check=True, capture_output=True, timeout=120)
     assert main(["age", str(tmp_path / "converted"), "--json"]) == 0
-    (row,) = json.loads(capsys.readouterr().out)
-    assert row["topic"] == "/chatter" and row["messages"] == 5
+    (converted,) = json.loads(capsys.readouterr().out)
+    assert direct["topic"] == converted["topic"] == "/chatter" and direct["messages"] == converted["messages"] == 5
+    same = ("stamp", "span_s", "mean_aoi_s", "mean_delay_s")
+    assert {k: direct.get(k) for k in same} == {k: converted.get(k) for k in same}
 
 
 # --------------------------------------------------------------------------- not a log
