@@ -25,9 +25,15 @@ def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+REAL_FORK_IS_SAFE = chunk_process._fork_is_safe
+
+
 @pytest.fixture(autouse=True)
 def child_for_small_logs(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(chunk_process, "MIN_RECORDS_BYTES", 1)  # the test logs are small
+    # another test of the session may leave a thread behind (Dask's IO loop): these tests are about the
+    # child's reading; whether a fork is safe is test_with_another_thread_alive_the_chunks_are_read_here's
+    monkeypatch.setattr(chunk_process, "_fork_is_safe", lambda: True)
 
 
 def in_process(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -111,7 +117,8 @@ def test_stopping_early_kills_and_reaps_the_child(log: Path, monkeypatch: pytest
         os.waitpid(pids[0], os.WNOHANG)
 
 
-def test_with_another_thread_alive_the_chunks_are_read_here(log: Path) -> None:
+def test_with_another_thread_alive_the_chunks_are_read_here(log: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(chunk_process, "_fork_is_safe", REAL_FORK_IS_SAFE)
     stop = threading.Event()
     other = threading.Thread(target=stop.wait)
     other.start()
