@@ -391,7 +391,11 @@ def recording_files(paths: Iterable[str | os.PathLike[str]]) -> tuple[Path, ...]
     out: list[Path] = []
     for p in paths:
         path = Path(p)
-        if path.is_dir():
+        try:
+            is_dir = path.is_dir()
+        except OSError:  # a name too long, say: the reader says why it cannot be opened
+            is_dir = False
+        if is_dir:
             files = sorted((f for f in path.iterdir() if f.suffix == ".mcap" and f.is_file()), key=_natural)
             if not files:
                 raise LogError(f"{path} is a directory without .mcap files")
