@@ -84,14 +84,38 @@ def seeded_draws(cfg: RunConfig, seed: int) -> SeededDraws:
 
 
 @dataclass
-class _Schedule:
-    """The packets generated so far that still matter: k, S_k, D_k, Y_k, G_k (packet 0 is the start)."""
+class Packets:
+    """The packets generated so far that still matter: k, S_k, D_k, Y_k, G_k (packet 0 is the start).
+    One loop's, in the single-loop simulator and in each loop of :mod:`aoi_trace.network.simulator`."""
 
     packet: IntArray
     generated: IntArray
     departed: IntArray
     transmission: IntArray
     wait: IntArray
+
+    def events(self, s_lo: int, s_hi: int, ev: slice | IntArray) -> tuple[Samples, Departures]:
+        """The samples ``s_lo..s_hi-1`` and the departures ``ev`` of a block, as the block holds them."""
+        samples = Samples(
+            packet=self.packet[s_lo:s_hi],
+            slot=self.generated[s_lo:s_hi],
+            wait=self.wait[s_lo:s_hi],
+            prev_transmission=self.transmission[s_lo - 1 : s_hi - 1],
+        )
+        departures = Departures(
+            packet=self.packet[ev],
+            generated_slot=self.generated[ev],
+            slot=self.departed[ev],
+            transmission=self.transmission[ev],
+        )
+        return samples, departures
+
+    def after(self, s1: int) -> Packets:
+        """What matters to the block that starts at slot ``s1``: the last departure before it, and later packets."""
+        keep = max(0, int(np.searchsorted(self.departed, s1, side="right")) - 1)
+        return Packets(
+            self.packet[keep:], self.generated[keep:], self.departed[keep:], self.transmission[keep:], self.wait[keep:]
+        )
 
 
 class Simulator:
@@ -142,7 +166,7 @@ class Simulator:
             )
         d = sysm.d
         zero = np.zeros(1, dtype=np.int64)
-        self._sched = _Schedule(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
+        self._sched = Packets(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
         # the values at slot s0 - 1 (zeros before slot 0: X[0] = 0 and the estimator knows it)
         self._carry = Carry(z=np.zeros(d), e=np.zeros(d), x=np.zeros(d), aoi=0)
         self._w_last = np.zeros(d)
@@ -169,10 +193,10 @@ class Simulator:
             g = self.cfg.policy(prev_y)
             departed = last_d + np.cumsum(g + y)
             packet = last_k + 1 + np.arange(batch, dtype=np.int64)
-            parts.append(_Schedule(packet=packet, generated=departed - y, departed=departed, transmission=y, wait=g))
+            parts.append(Packets(packet=packet, generated=departed - y, departed=departed, transmission=y, wait=g))
             last_d, last_y, last_k = int(departed[-1]), int(y[-1]), int(packet[-1])
         if len(parts) > 1:
-            self._sched = _Schedule(
+            self._sched = Packets(
                 *(
                     np.concatenate([getattr(p, f) for p in parts])
                     for f in ("packet", "generated", "departed", "transmission", "wait")
@@ -232,26 +256,12 @@ class Simulator:
             x_hat[: informed_at - s0] = 0.0
             u[: informed_at - s0] = 0.0
 
-        samples = Samples(
-            packet=sc.packet[s_lo:s_hi],
-            slot=sc.generated[s_lo:s_hi],
-            wait=sc.wait[s_lo:s_hi],
-            prev_transmission=sc.transmission[s_lo - 1 : s_hi - 1],
-        )
-        departures = Departures(
-            packet=sc.packet[ev],
-            generated_slot=sc.generated[ev],
-            slot=sc.departed[ev],
-            transmission=sc.transmission[ev],
-        )
+        samples, departures = sc.events(s_lo, s_hi, ev)
 
         # carry to the next block
         self._carry, self._w_last = carry, w[-1]
         self._prev_was_sample = bool(is_sample[n])
-        keep = max(0, int(np.searchsorted(sc.departed, s1, side="right")) - 1)
-        self._sched = _Schedule(
-            sc.packet[keep:], sc.generated[keep:], sc.departed[keep:], sc.transmission[keep:], sc.wait[keep:]
-        )
+        self._sched = sc.after(s1)
         return Block(
             slot=slots,
             x=x,

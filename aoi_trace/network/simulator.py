@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aoi_trace.arrays import FloatArray, IntArray
-from aoi_trace.block import Block, Departures, Samples
+from aoi_trace.block import Block
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError, SimulationError
 from aoi_trace.kernel import Carry, run_slots
@@ -39,6 +39,7 @@ from aoi_trace.model import FTable, noise_factor, spectral_radius
 from aoi_trace.network.index import network_index
 from aoi_trace.network.model import Loop, Network
 from aoi_trace.network.optimal import IDLE, DecisionTable, optimal_schedule
+from aoi_trace.simulator import Packets
 
 BLOCK_SLOTS = 1 << 16
 DELAY_BATCH = 1024
@@ -76,17 +77,6 @@ class NetworkBlock:
     slot: IntArray
     loops: tuple[Block, ...]
     decisions: Decisions
-
-
-@dataclass
-class _Packets:
-    """One loop's packets that still matter: k, S_k, D_k, Y_k, G_k (packet 0 is the start, at slot 0)."""
-
-    packet: IntArray
-    generated: IntArray
-    departed: IntArray
-    transmission: IntArray
-    wait: IntArray
 
 
 class _Stream:
@@ -130,7 +120,7 @@ class _LoopRun:
         self.L = noise_factor(sysm.Sigma)
         self.rng = noise_rng
         zero = np.zeros(1, dtype=np.int64)
-        self.packets = _Packets(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
+        self.packets = Packets(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
         self.pending: list[tuple[IntArray, IntArray, IntArray]] = []  # (generated, transmission, wait) to add
         self.last_departure = 0
         self.carry = Carry(z=np.zeros(sysm.d), e=np.zeros(sysm.d), x=np.zeros(sysm.d), aoi=0)
@@ -158,7 +148,7 @@ class _LoopRun:
             return
         gen, y, wait = (np.concatenate(col) for col in zip(*self.pending, strict=True))
         first = int(self.packets.packet[-1]) + 1
-        new = _Packets(
+        new = Packets(
             packet=first + np.arange(gen.size, dtype=np.int64),
             generated=gen,
             departed=gen + y,
@@ -166,7 +156,7 @@ class _LoopRun:
             wait=wait,
         )
         p = self.packets
-        self.packets = _Packets(
+        self.packets = Packets(
             *(
                 np.concatenate((getattr(p, f), getattr(new, f)))
                 for f in ("packet", "generated", "departed", "transmission", "wait")
@@ -215,24 +205,10 @@ class _LoopRun:
             # as for one loop: until a sample taken after slot 0 arrives, X̂ = U = 0 exactly
             x_hat[: informed_at - s0] = 0.0
             u[: informed_at - s0] = 0.0
-        samples = Samples(
-            packet=sc.packet[s_lo:s_hi],
-            slot=sc.generated[s_lo:s_hi],
-            wait=sc.wait[s_lo:s_hi],
-            prev_transmission=sc.transmission[s_lo - 1 : s_hi - 1],
-        )
-        departures = Departures(
-            packet=sc.packet[ev],
-            generated_slot=sc.generated[ev],
-            slot=sc.departed[ev],
-            transmission=sc.transmission[ev],
-        )
+        samples, departures = sc.events(s_lo, s_hi, ev)
         self.carry, self.w_last = carry, w[-1]
         self.prev_was_sample = bool(is_sample[n])
-        keep = max(0, int(np.searchsorted(sc.departed, s1, side="right")) - 1)
-        self.packets = _Packets(
-            sc.packet[keep:], sc.generated[keep:], sc.departed[keep:], sc.transmission[keep:], sc.wait[keep:]
-        )
+        self.packets = sc.after(s1)
         return Block(
             slot=np.arange(s0, s1, dtype=np.int64),
             x=x,
