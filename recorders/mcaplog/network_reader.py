@@ -20,7 +20,6 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -37,9 +36,9 @@ from .chunks import load_chunk, loose_batches, walk_messages
 from .decoding import Columns, Decoder, concat_columns, decoder
 from .fast import fast_columns, message_offsets
 from .logconfig import checked_config, config_dimensions, decode_values
-from .reader import RECORDER_LIBRARY_PREFIX
+from .reader import RECORDER_LIBRARY_PREFIX, LogFileReader
 from .records import Malformed, MessageLayout, message_layout
-from .walk import ChunkInfo, LogFile, Scan, scan_file
+from .walk import LogFile, Scan, scan_file
 
 #: Slots per network block when the caller sets none.
 DEFAULT_BLOCK_SLOTS = 1 << 16
@@ -110,7 +109,7 @@ class _DecisionQueue:
         return Decisions(slot=cols["slot"].copy(), loop=cols["loop"].copy(), transmission=cols["transmission"].copy())
 
 
-class NetworkLogReader:
+class NetworkLogReader(LogFileReader):
     """An open network log; use :func:`open_network_log`.
 
     Attributes
@@ -138,16 +137,6 @@ class NetworkLogReader:
     slots: int
     warnings: list[str]
     fast_path: bool
-
-    def __init__(self, path: str | os.PathLike[str], *, validate_crc: bool = True, fast: bool = True) -> None:
-        self.path = Path(path)
-        self.validate_crc = validate_crc
-        self._file = LogFile(self.path)
-        try:
-            self._open(fast)
-        except BaseException:
-            self._file.close()
-            raise
 
     # ----------------------------------------------------------------- opening
     def _open(self, fast: bool) -> None:
@@ -232,15 +221,6 @@ class NetworkLogReader:
                 f"{len(self._chunks):,} complete chunks",
             )  # fmt: skip
         return True
-
-    def _indexes_fit(self, chunk: ChunkInfo) -> bool:
-        total = 0
-        for cid, (_, count) in chunk.message_indexes.items():
-            lay = self._layouts.get(cid)
-            if lay is None:
-                return False
-            total += count * lay.size
-        return total == chunk.uncompressed_size
 
     def _decode(self, buf: bytes, where: str) -> dict[str, Columns]:
         """A chunk's messages decoded by their schemas, per topic (the general path)."""
@@ -418,16 +398,6 @@ class NetworkLogReader:
             transmission=np.concatenate([d.transmission for d in parts]),
         )
 
-    def close(self) -> None:
-        self._file.close()
-
-    def __enter__(self) -> NetworkLogReader:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 def open_network_log(path: str | os.PathLike[str], *, validate_crc: bool = True, fast: bool = True) -> NetworkLogReader:

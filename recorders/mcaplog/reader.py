@@ -39,7 +39,7 @@ from collections.abc import Callable, Iterator
 from operator import attrgetter
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 from mcap.opcode import Opcode
@@ -78,7 +78,52 @@ _REQUIRED_TOPICS = (sc.TOPIC_STATE, sc.TOPIC_ESTIMATE)
 _INT64_MAX = (1 << 63) - 1
 
 
-class LogReader:
+class LogFileReader:
+    """What every reader of one log file shares (:class:`LogReader`, the network reader): the file, opened
+    once and closed on a failed open; the context manager; and the fast path's test of a chunk's indexes.
+    A subclass opens the log in ``_open(fast)`` and sets ``_layouts``, its channels' message layouts."""
+
+    path: Path
+    validate_crc: bool
+    _layouts: dict[int, MessageLayout]
+
+    def __init__(self, path: str | os.PathLike[str], *, validate_crc: bool = True, fast: bool = True) -> None:
+        self.path = Path(path)
+        self.validate_crc = validate_crc
+        self._file = LogFile(self.path)
+        try:
+            self._open(fast)
+        except BaseException:
+            self._file.close()
+            raise
+
+    def _open(self, fast: bool) -> None:
+        raise NotImplementedError
+
+    def _indexes_fit(self, chunk: ChunkInfo) -> bool:
+        """Whether the chunk's message indexes account for exactly its bytes (no walk needed)."""
+        total = 0
+        for cid, (_, count) in chunk.message_indexes.items():
+            lay = self._layouts.get(cid)
+            if lay is None:
+                return False
+            total += count * lay.size
+        return total == chunk.uncompressed_size
+
+    def close(self) -> None:
+        """Close the file (blocks can no longer be read)."""
+        self._file.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+class LogReader(LogFileReader):
     """An open MCAP log; use :func:`open_log`.
 
     Attributes
@@ -107,16 +152,6 @@ class LogReader:
     slots: int
     warnings: list[str]
     fast_path: bool
-
-    def __init__(self, path: str | os.PathLike[str], *, validate_crc: bool = True, fast: bool = True) -> None:
-        self.path = Path(path)
-        self.validate_crc = validate_crc
-        self._file = LogFile(self.path)
-        try:
-            self._open(fast)
-        except BaseException:
-            self._file.close()
-            raise
 
     # ----------------------------------------------------------------- opening
     def _open(self, fast: bool) -> None:
@@ -258,16 +293,6 @@ class LogReader:
                 if state_id in lengths and est_id in lengths:
                     return dimensions_from_payloads(lengths[state_id], lengths[est_id])
         return None
-
-    def _indexes_fit(self, chunk: ChunkInfo) -> bool:
-        """Whether the chunk's message indexes account for exactly its bytes (no walk needed)."""
-        total = 0
-        for cid, (_, count) in chunk.message_indexes.items():
-            lay = self._layouts.get(cid)
-            if lay is None:
-                return False
-            total += count * lay.size
-        return total == chunk.uncompressed_size
 
     def _load_part(self, chunk: ChunkInfo) -> dict[str, Columns]:
         """One chunk read and decoded into per-topic columns."""
@@ -528,17 +553,6 @@ class LogReader:
             "departures": table("departures", EVENT_FIELDS[sc.TOPIC_DEPARTURE]),
         }
 
-    def close(self) -> None:
-        """Close the file (blocks can no longer be read)."""
-        self._file.close()
-
-    def __enter__(self) -> LogReader:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 
@@ -568,5 +582,5 @@ def open_log(path: str | os.PathLike[str], *, validate_crc: bool = True, fast: b
     return LogReader(path, validate_crc=validate_crc, fast=fast)
 
 
-__all__ = ["DEFAULT_BLOCK_SLOTS", "MAGIC", "RECORDER_LIBRARY_PREFIX", "LogReader", "open_log"]
+__all__ = ["DEFAULT_BLOCK_SLOTS", "MAGIC", "RECORDER_LIBRARY_PREFIX", "LogFileReader", "LogReader", "open_log"]
 
