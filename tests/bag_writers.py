@@ -1,4 +1,5 @@
-"""The same messages as an MCAP bag, a rosbag2 SQLite3 bag and a ROS 1 bag, each by rosbags' own writer.
+"""The same messages as an MCAP bag, a rosbag2 SQLite3 bag and a ROS 1 bag, each by rosbags' own writer;
+and ``age --json`` of a bag, as the bag tests run it.
 
 Rows are (topic, ROS 2 type, log time, generation time or None, value); each writer serializes
 them with its format's type store (CDR for rosbag2, ROS 1 serialization for ROS 1 bags), so the
@@ -7,17 +8,21 @@ bags hold the same stamps and reception times, and the readers must give the sam
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from numpy.typing import NDArray
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
+
+from aoi_trace.commands.cli import main
 
 READING = "demo_msgs/msg/Reading"  # std_msgs/Header header, float64 value
 TAGGED = "demo_msgs/msg/Tagged"  # string id, builtin_interfaces/Time stamp: no fixed offset
@@ -120,3 +125,19 @@ def rosbags_stamps(path: Path, topic: str) -> tuple[NDArray[np.int64], NDArray[n
             gs.append(int(stamp.sec) * 10**9 + int(stamp.nanosec))
             rs.append(int(log_time))
     return np.array(gs, dtype=np.int64), np.array(rs, dtype=np.int64)
+
+
+def cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    try:
+        code = main(list(argv))
+    except SystemExit as exc:  # argparse's errors
+        code = int(exc.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def age_json(capsys: pytest.CaptureFixture[str], *argv: str) -> list[dict[str, Any]]:
+    code, out, err = cli(capsys, "age", *argv, "--json")
+    assert code == 0, err
+    rows: list[dict[str, Any]] = json.loads(out)
+    return rows

@@ -13,9 +13,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from bag_writers import mixed_rows, rosbags_stamps, truth, write_ros1, write_ros2
+from bag_writers import age_json, cli, mixed_rows, rosbags_stamps, truth, write_ros1, write_ros2
 
-from aoi_trace.commands.cli import main
 from aoi_trace.recorders.bags.stamps import read_stamps
 from aoi_trace.recorders.log_delays import logged_transmissions
 
@@ -23,22 +22,6 @@ NUMERIC = (
     "messages", "mean_delay_s", "min_delay_s", "max_delay_s", "mean_aoi_s", "mean_peak_aoi_s", "delay_quantiles_s",
     "negative_delays", "peaks", "stale", "out_of_order", "span_s", "inter_reception", "decoded", "stamp", "topic",
 )  # fmt: skip
-
-
-def cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exc:  # argparse's errors
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def age_json(capsys: pytest.CaptureFixture[str], *argv: str) -> list[dict[str, Any]]:
-    code, out, err = cli(capsys, "age", *argv, "--json")
-    assert code == 0, err
-    rows: list[dict[str, Any]] = json.loads(out)
-    return rows
 
 
 def numeric(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -16,28 +16,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from bag_writers import READING, TAGGED, mixed_rows, rosbags_stamps, truth, write_ros2
+from bag_writers import READING, TAGGED, age_json, cli, mixed_rows, rosbags_stamps, truth, write_ros2
 
-from aoi_trace.commands.cli import main
 from aoi_trace.errors import ConfigError, LogError
 from aoi_trace.recorders.bags.stamps import read_stamps
 from aoi_trace.recorders.log_delays import logged_transmissions
-
-
-def cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exc:  # argparse's errors
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def age_json(capsys: pytest.CaptureFixture[str], *argv: str) -> list[dict[str, Any]]:
-    code, out, err = cli(capsys, "age", *argv, "--json")
-    assert code == 0, err
-    rows: list[dict[str, Any]] = json.loads(out)
-    return rows
 
 
 @pytest.fixture(scope="module")
