@@ -5,9 +5,10 @@ once. Each loop's blocks go through the single-loop metrics (:class:`~aoi_trace.
 the error and E[f(Δ)] with their batch-means intervals, the renewal estimate, the AoI check,
 Theorem 1, the control cost with Q and R) and its row is the single-loop row
 (:func:`~aoi_trace.analysis.report.metrics_result`), with the exact theory of that loop under the
-logged schedule (:func:`aoi_trace.network.theory.network_theory`; none for ``max-error``, whose
-pattern of service is not fixed). An age-based schedule leaves Theorem 1 true loop by loop, so
-each loop's check is the single-loop one.
+logged schedule (:func:`aoi_trace.network.theory.network_theory`: for ``optimal`` its SMDP solved
+again for the logged objective, checked against the digest of the table the run followed; none for
+``max-error`` and ``index``, whose pattern of service is not fixed). An age-based schedule leaves
+Theorem 1 true loop by loop, so each loop's check is the single-loop one.
 
 The total is ``Σ_i weight_i · (per-slot value of loop i)`` averaged over the slots, with its own
 batch-means interval (the loops share the channel, so their averages are not independent; the
@@ -37,7 +38,7 @@ from aoi_trace.analysis.report import (
 )
 from aoi_trace.errors import AoiTraceError
 from aoi_trace.network.model import Loop, Network, build_loop
-from aoi_trace.network.theory import NetworkTheory, network_theory
+from aoi_trace.network.theory import NetworkTheory, logged_table, network_theory
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 
 
@@ -178,6 +179,29 @@ def _weighted(values: list[tuple[float, float | None]]) -> float | None:
     return math.fsum(out)
 
 
+def _logged_theory(network: Network, config: dict[str, Any]) -> tuple[NetworkTheory | None, str | None]:
+    """The theory of the logged network under its logged objective, or why there is none.
+
+    ``optimal`` is solved again; when the log records the table it followed (``table``, its
+    digest), the theory is that of the table only if the table solved now is the same one.
+    """
+    objective = config.get("objective", "error")
+    try:
+        theory = network_theory(network, objective=objective if isinstance(objective, str) else "error")
+    except AoiTraceError as exc:
+        return None, f"the theory of the logged {network.schedule.spec} schedule cannot be computed: {exc}"
+    if theory.reason:
+        return theory, theory.reason
+    logged = config.get("table")
+    if theory.optimal is not None and isinstance(logged, dict) and logged != logged_table(theory.optimal.table):
+        cap = logged.get("cap")
+        return None, (
+            f"the log followed a decision table (ages 1..{cap}) other than the optimal schedule of its network "
+            "and objective solved now (a --table file written for another network?): no theory columns"
+        )
+    return theory, None
+
+
 def analyze_network_log(
     path: str | Path, *, validate_crc: bool = True, progress: Callable[[int, int], None] | None = None
 ) -> NetworkAnalyzeResult:
@@ -224,9 +248,7 @@ def analyze_network_log(
         if network.size != len(metrics):
             why = f"the configuration has {network.size} loops, the log {len(metrics)}: no theory columns"
         else:
-            theory = network_theory(network)
-            if theory.reason:
-                why = theory.reason
+            theory, why = _logged_theory(network, config)
     rows_out = []
     for i, (m, (A, Sigma, w, notes)) in enumerate(zip(metrics, inputs, strict=True), start=1):
         entry = entries[i - 1] if isinstance(entries[i - 1], dict) else {}

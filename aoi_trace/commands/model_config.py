@@ -1,5 +1,6 @@
-"""The RunConfig of the model flags (``--config FILE.toml`` and ``--A`` ... ``--objective``, flags win), and the
-NetworkConfig of ``--loops``/``--config`` with ``[[loop]]`` tables and ``--schedule`` (DESIGN §10)."""
+"""The RunConfig of the model flags (``--config FILE.toml`` and ``--A`` ... ``--objective``, flags win), the
+NetworkConfig of ``--loops``/``--config`` with ``[[loop]]`` tables and ``--schedule`` (DESIGN §10), and the
+decision table of ``record --table`` (:func:`read_table`)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from aoi_trace.config import RunConfig, load_toml
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError
 from aoi_trace.network.model import LOOP_KEYS, NETWORK_KEYS, Network, read_network
+from aoi_trace.network.optimal import DecisionTable
 from aoi_trace.network.search import KKT_TOL, SearchResult, parse_search, run_search
 from aoi_trace.recorders.log_delays import run_config
 
@@ -137,3 +139,39 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
             "may not be the optimum to the stated tolerance"
         )
     return NetworkConfig(network=network.with_schedule(found.schedule), objective=objective, search=found)
+
+
+def read_table(path: str | Path, network: Network) -> DecisionTable:
+    """The decision table ``policy --table-out`` wrote to ``path``, for ``network`` (schedule ``optimal``).
+
+    Refused in a sentence: a file that cannot be read or holds no table, a schedule other than
+    ``optimal``, a table for another number of loops, a table that idles under ``optimal:idle=false``.
+    """
+    sched = network.schedule
+    if sched.kind != "optimal":
+        raise ConfigError(
+            f"--table gives the decision table of the optimal schedule; the schedule is {sched.spec} "
+            "(give --schedule optimal)"
+        )
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read the --table file {str(path)!r}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"the --table file {str(path)!r} is not a decision table (not UTF-8 text)") from exc
+    try:
+        table = DecisionTable.from_json(text)
+    except ConfigError as exc:
+        raise ConfigError(f"the --table file {str(path)!r}: {exc}") from exc
+    if table.loops != network.size:
+        have = "1 loop" if network.size == 1 else f"{network.size} loops"
+        raise ConfigError(
+            f"the decision table {str(path)!r} is for {table.loops} loop{'s' * (table.loops != 1)}, but the network "
+            f"has {have}; write its own with policy --loops FILE.toml --schedule optimal --table-out FILE.json"
+        )
+    if not sched.idle and bool((table.action == 0).any()):
+        raise ConfigError(
+            f"the decision table {str(path)!r} idles the channel, but the schedule is optimal:idle=false; write one "
+            "with policy --schedule optimal:idle=false --table-out FILE.json"
+        )
+    return table

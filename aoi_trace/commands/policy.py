@@ -1,23 +1,30 @@
 """Model/theory: ``aoi-trace policy``, the wait table g(y) of a sampling policy (the paper's Fig. 2 as numbers).
 
 Of a network (``--loops``), its schedule as a spec that ``--schedule`` takes back: the one a
-``best-cyclic``/``best-random`` search found, or the fixed schedule itself.
+``best-cyclic``/``best-random`` search found, or the fixed schedule itself; for ``optimal``, its
+decision table (ages → loop), printed and, with ``--table-out``, written as the file that
+``record --table`` follows (:meth:`aoi_trace.network.optimal.DecisionTable.to_json`).
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from aoi_trace.commands.args.policy import COUNT
 from aoi_trace.commands.model_config import NetworkConfig
-from aoi_trace.commands.theory import search_json, search_line
+from aoi_trace.commands.theory import optimal_json, optimal_line, search_json, search_line, tolerance_digits
 from aoi_trace.config import RunConfig
 from aoi_trace.control import lq_cost
+from aoi_trace.errors import ConfigError
+from aoi_trace.network.optimal import OptimalResult
 from aoi_trace.network.search import SearchResult
 from aoi_trace.network.theory import network_theory
 from aoi_trace.policies import table_spec
+from aoi_trace.recorders.output import Output, check_output
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -82,19 +89,33 @@ class SchedulePolicyResult:
     objective: str
     ef_delta: float | None  # the weighted total Σ weight_i J_i (None: infinite, or no closed form)
     lq_cost: float | None  # --objective control: Σ weight_i cost_i
-    reason: str = ""  # max-error: why there is no total
+    reason: str = ""  # max-error, index: why there is no total
     search: SearchResult | None = None
+    optimal: OptimalResult | None = None  # optimal: its bracket and decision table
+    table_out: str | None = None  # where --table-out wrote the decision table
 
     def to_json(self) -> dict[str, Any]:
-        """``policy --json`` of a network: the schedule spec, the search that found it, the weighted total."""
+        """``policy --json`` of a network: the schedule spec, the search that found it, the weighted total.
+
+        ``optimal`` adds ``optimal`` (as ``theory --json``'s), ``table`` (the decision table's
+        ``cap``, ``loops`` and ``action``, as the ``--table-out`` file holds it) and ``table_out``.
+        """
         total: dict[str, Any] | None = None
         if not self.reason:
             total = {"ef_delta": self.ef_delta, **({"lq_cost": self.lq_cost} if self.objective == "control" else {})}
+        extra: dict[str, Any] = {}
+        if self.optimal is not None:
+            extra = {
+                "optimal": optimal_json(self.optimal),
+                "table": json.loads(self.optimal.table.to_json()),
+                "table_out": self.table_out,
+            }
         return {
             "schedule": self.schedule,
             "objective": self.objective,
             "total": total,
             "search": search_json(self.search),
+            **extra,
             **({"reason": self.reason} if self.reason else {}),
         }
 
@@ -103,11 +124,21 @@ class SchedulePolicyResult:
         if self.reason:
             lines.append(f"total     none: {self.reason}")
             return "\n".join(lines)
-        ef = "infinite" if self.ef_delta is None else f"{self.ef_delta:.10g}"
+        digits = 10 if self.optimal is None else tolerance_digits(self.optimal.rtol)
+        ef = "infinite" if self.ef_delta is None else f"{self.ef_delta:.{digits}g}"
         lines.append(f"total     E[f(Δ)] = {ef}   (Σ weight_i J_i)")
         if self.objective == "control":
-            cost = "infinite" if self.lq_cost is None else f"{self.lq_cost:.10g}"
+            cost = "infinite" if self.lq_cost is None else f"{self.lq_cost:.{digits}g}"
             lines.append(f"total     cost = {cost}   (Σ weight_i cost_i, the weighted LQ cost)")
+        if self.optimal is not None:
+            table = self.optimal.table
+            lines.append(optimal_line(self.optimal))
+            if self.table_out is not None:
+                lines.append(
+                    f"table     {self.table_out}   (ages 1..{table.cap} of {table.loops} loops; "
+                    f"record --table {self.table_out} follows it)"
+                )
+            lines.append(table.text())
         return "\n".join(lines)
 
 
@@ -115,9 +146,25 @@ def _finite(x: float | None) -> float | None:
     return x if x is not None and math.isfinite(x) else None
 
 
-def run_network(cfg: NetworkConfig) -> SchedulePolicyResult:
-    """``aoi-trace policy`` of a network: its schedule (a search's result) as a spec, and the weighted total."""
-    th = network_theory(cfg.network)
+def run_network(
+    cfg: NetworkConfig, *, table_out: str | Path | None = None, force: bool = False
+) -> SchedulePolicyResult:
+    """``aoi-trace policy`` of a network: its schedule (a search's result) as a spec, and the weighted total.
+
+    ``table_out``: where to write the ``optimal`` schedule's decision table (refused, before any work,
+    for another schedule or an output that :func:`aoi_trace.recorders.output.check_output` refuses).
+    """
+    if table_out is not None:
+        if cfg.network.schedule.kind != "optimal":
+            raise ConfigError(
+                f"--table-out writes the decision table of the optimal schedule; the schedule is "
+                f"{cfg.network.schedule.spec} (give --schedule optimal)"
+            )
+        check_output(table_out, force=force, example="table.json")
+    th = network_theory(cfg.network, objective=cfg.objective)
+    if table_out is not None and th.optimal is not None:
+        with Output(table_out) as out:
+            out.write((th.optimal.table.to_json() + "\n").encode())
     return SchedulePolicyResult(
         schedule=cfg.network.schedule.spec,
         objective=cfg.objective,
@@ -125,4 +172,6 @@ def run_network(cfg: NetworkConfig) -> SchedulePolicyResult:
         lq_cost=_finite(th.lq_cost),
         reason=th.reason,
         search=cfg.search,
+        optimal=th.optimal,
+        table_out=None if table_out is None else str(table_out),
     )

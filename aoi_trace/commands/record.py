@@ -25,7 +25,9 @@ from aoi_trace.commands.view import ViewSession, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
 from aoi_trace.network.model import Network
+from aoi_trace.network.optimal import DecisionTable, optimal_schedule
 from aoi_trace.network.simulator import NetworkBlock, simulate_network
+from aoi_trace.network.theory import logged_table
 from aoi_trace.recorders.mcaplog.network_writer import NetworkRecorder, network_log_config
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time
@@ -213,12 +215,24 @@ def record_network(
     force: bool = False,
     progress: bool = False,
     objective: str = "error",
+    table: DecisionTable | None = None,
 ) -> RecordResult:
-    """Simulate a network for ``slots`` slots; record each loop and the decisions (docs/log-format.md §Network logs)."""
+    """Simulate a network for ``slots`` slots; record each loop and the decisions (docs/log-format.md §Network logs).
+
+    ``optimal`` follows ``table`` (a table read by ``--table``), else the table solved here; the
+    configuration records which (``table``: its cap, loops and digest,
+    :func:`aoi_trace.network.theory.logged_table`).
+    """
     check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")
     check_output(out, force=force)
     config = network_log_config(network, seed=seed, slots=slots, slot_ns=slot_ns, objective=objective)
-    source = simulate_network(network, slots=slots, seed=seed, objective=objective, record_noise=with_noise)
+    if network.schedule.kind == "optimal":
+        if table is None:
+            table = optimal_schedule(network, idle=network.schedule.idle, objective=objective).table
+        config["table"] = logged_table(table)
+    source = simulate_network(
+        network, slots=slots, seed=seed, objective=objective, record_noise=with_noise, table=table
+    )
     dims = [(lp.system.d, lp.system.q) for lp in network.loops]
 
     def writer(part: Path) -> McapRecorder:
@@ -245,8 +259,12 @@ def run_network(
     force: bool = False,
     quiet: bool = False,
     objective: str = "error",
+    table: DecisionTable | None = None,
 ) -> RecordResult:
-    """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables)."""
+    """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables).
+
+    ``table``: the ``optimal`` schedule's decision table to follow (``--table``) instead of solving.
+    """
     if slots < 1:
         raise ConfigError(f"--slots must be >= 1, got {slots}")
     if slot_ns < 1:
@@ -262,6 +280,7 @@ def run_network(
         force=force,
         progress=wanted(quiet),
         objective=objective,
+        table=table,
     )
 
 

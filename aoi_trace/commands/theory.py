@@ -1,7 +1,8 @@
 """Model/theory: ``aoi-trace theory``, the exact E[f(Δ)] (= J) and E[Δ] of a configuration (Theorem 1).
 
 With ``--objective control``, also the LQ cost tr(PΣ) + E[f_W(Δ)] (docs/theory.md §The control cost).
-Of a network (``--loops``), each loop's figures under the schedule and the weighted total (DESIGN §10).
+Of a network (``--loops``), each loop's figures under the schedule and the weighted total (DESIGN §10),
+``optimal``'s bracket, ``index``'s indexability check, and the lower bound on any schedule (DESIGN §11).
 """
 
 from __future__ import annotations
@@ -15,7 +16,12 @@ import numpy as np
 from aoi_trace.commands.model_config import NetworkConfig
 from aoi_trace.config import RunConfig
 from aoi_trace.control import lq_cost
+from aoi_trace.errors import ConfigError
 from aoi_trace.model import excited_spectral_radius, spectral_radius
+from aoi_trace.network.bound import LowerBound, lower_bound
+from aoi_trace.network.index import LoopIndex, network_index
+from aoi_trace.network.model import Network
+from aoi_trace.network.optimal import OptimalResult
 from aoi_trace.network.search import SearchResult
 from aoi_trace.network.theory import LoopTheory, network_theory
 from aoi_trace.theory import e_delta, ef_delta
@@ -179,6 +185,9 @@ class NetworkTheoryResult:
 
     ``loops`` holds, per loop, a :class:`TheoryResult` of the loop at zero wait (a loop samples when
     the channel serves it) and its :class:`~aoi_trace.network.theory.LoopTheory`; empty with ``reason``.
+    ``optimal`` is the optimal schedule's bracket (its figures are exact to its tolerance),
+    ``index`` each loop's index table with its indexability check, ``bound`` the lower bound on any
+    schedule's weighted total (``bound_reason`` when it cannot be computed).
     """
 
     schedule: str
@@ -189,9 +198,18 @@ class NetworkTheoryResult:
     lq_cost: float | None
     reason: str = ""
     search: SearchResult | None = None
+    names: tuple[str, ...] = ()
+    optimal: OptimalResult | None = None
+    index: tuple[LoopIndex, ...] = ()
+    bound: LowerBound | None = None
+    bound_reason: str = ""
 
     def to_json(self) -> dict[str, Any]:
-        """``theory --json`` of a network: ``loops`` (the single-loop keys per loop) and ``total``."""
+        """``theory --json`` of a network: ``loops`` (the single-loop keys per loop), ``total`` and ``lower_bound``.
+
+        ``optimal`` adds ``optimal`` (the total's bracket, its tolerance, the cap, the states) and
+        each loop's ``bracket``; ``index`` adds ``index`` (each loop's indexability check).
+        """
         loops: list[dict[str, Any]] | None = None
         total: dict[str, Any] | None = None
         if not self.reason:
@@ -199,16 +217,32 @@ class NetworkTheoryResult:
             for single, lt in self.loops:
                 body = single.to_json()
                 body["e_delta"] = _number(lt.e_delta)
+                if self.optimal is not None:
+                    ol = self.optimal.loops[lt.loop - 1]
+                    body["bracket"] = {"lower": ol.lower, "upper": ol.upper}
                 loops.append({"loop": lt.loop, "name": lt.name, "weight": lt.weight, **body, "note": lt.note})
             total = {"ef_delta": _number(self.ef_delta if self.ef_delta is not None else math.inf)}
             if self.objective == "control":
                 total["lq_cost"] = _number(self.lq_cost if self.lq_cost is not None else math.inf)
+        extra: dict[str, Any] = {}
+        if self.optimal is not None:
+            extra["optimal"] = optimal_json(self.optimal)
+        if self.index:
+            extra["index"] = [
+                {"loop": n, "indexable": ix.indexable, "first_decrease": ix.first_decrease, "ages": ix.values.size - 1}
+                for n, ix in enumerate(self.index, start=1)
+            ]
+        bound: dict[str, Any] = {"value": None, "lambda": None, "channel_share": None, "reason": self.bound_reason}
+        if self.bound is not None:
+            bound = {"value": self.bound.value, "lambda": self.bound.lam, "channel_share": self.bound.usage}
         return {
             "schedule": self.schedule,
             "loops": loops,
             "total": total,
             "objective": self.objective,
             "search": search_json(self.search),
+            **extra,
+            "lower_bound": bound,
             **({"reason": self.reason} if self.reason else {}),
         }
 
@@ -217,6 +251,8 @@ class NetworkTheoryResult:
         lines = [f"network   {self.size} {plural} on one channel, schedule {self.schedule}", *search_line(self.search)]
         if self.reason:
             lines.append(f"theory    none: {self.reason}")
+            lines += self._index_lines()
+            lines.append(self._bound_line())
             return "\n".join(lines)
         for single, lt in self.loops:
             lines.append(f"loop {lt.loop:<4d} {lt.name}   weight {lt.weight:.6g}")
@@ -224,25 +260,106 @@ class NetworkTheoryResult:
                 f"  system    d = {single.d}, q = {single.q}, ρ(A) = {single.rho:.6g}, tr Σ = {single.trace_sigma:.6g}"
             )
             lines.append(f"  channel   {single.channel}   E[Y] = {single.mean_y:.10g}")
-            if self.objective == "control":
+            control = self.objective == "control"
+            if control:
                 lines.append(
-                    f"  cost      {_value(single.lq_cost)}   (tr(PΣ) + E[f_W(Δ)], tr(PΣ) = {single.trace_p_sigma:.10g})"
+                    f"  cost      {self._value(single.lq_cost)}   (tr(PΣ) + E[f_W(Δ)], "
+                    f"tr(PΣ) = {single.trace_p_sigma:.10g}){self._loop_bracket(lt.loop)}"
                 )
             error = f"(J_{lt.loop}, the time-average squared estimation error)"
-            lines.append(f"  E[f(Δ)]   {_value(single.ef_delta)}   {error}")
-            lines.append(f"  E[Δ]      {_value(lt.e_delta)}")
+            bracket = "" if control else self._loop_bracket(lt.loop)
+            lines.append(f"  E[f(Δ)]   {self._value(single.ef_delta)}   {error}{bracket}")
+            lines.append(f"  E[Δ]      {self._value(lt.e_delta)}")
             if lt.note:
                 lines.append(f"            {lt.note}")
-        lines.append(f"total     E[f(Δ)] = {_value(self.ef_delta)}   (Σ weight_i J_i)")
+        lines.append(f"total     E[f(Δ)] = {self._value(self.ef_delta)}   (Σ weight_i J_i)")
         if self.objective == "control":
-            lines.append(f"total     cost = {_value(self.lq_cost)}   (Σ weight_i cost_i, the weighted LQ cost)")
+            lines.append(f"total     cost = {self._value(self.lq_cost)}   (Σ weight_i cost_i, the weighted LQ cost)")
+        if self.optimal is not None:
+            lines.append(optimal_line(self.optimal))
+        lines.append(self._bound_line())
         return "\n".join(lines)
+
+    def _value(self, x: float | None) -> str:
+        """A figure: 10 digits when exact, the digits its tolerance gives for ``optimal``."""
+        if self.optimal is None or x is None or not math.isfinite(x):
+            return _value(x)
+        return f"{x:.{tolerance_digits(self.optimal.rtol)}g}"
+
+    def _loop_bracket(self, loop: int) -> str:
+        """``optimal``: the bracket of loop ``loop``'s figure of the objective, as printed after it."""
+        if self.optimal is None:
+            return ""
+        ol, digits = self.optimal.loops[loop - 1], tolerance_digits(self.optimal.rtol) + 2
+        return f"   in [{ol.lower:.{digits}g}, {ol.upper:.{digits}g}]"
+
+    def _what(self) -> str:
+        return "cost" if self.objective == "control" else "E[f(Δ)]"
+
+    def _index_lines(self) -> list[str]:
+        lines = []
+        for (number, ix), name in zip(enumerate(self.index, start=1), self.names, strict=True):
+            top = ix.values.size - 1
+            check = (
+                f"indexable on ages 0..{top} (its index grows with the age)"
+                if ix.indexable
+                else f"not indexable: its index falls after age {ix.first_decrease} (checked on ages 0..{top})"
+            )
+            lines.append(f"index     loop {number} ({name}) {check}")
+        return lines
+
+    def _bound_line(self) -> str:
+        if self.bound is None:
+            return f"bound     none: {self.bound_reason}"
+        b = self.bound
+        return (
+            f"bound     {self._what()} >= {b.value:.10g}   (the Lagrangian lower bound on any schedule: "
+            f"λ* = {b.lam:.6g}, Σ u_i = {b.usage:.6g} at λ*)"
+        )
+
+
+def optimal_line(res: OptimalResult) -> str:
+    """The line of ``theory`` and ``policy`` that gives the optimal schedule's bracket, cap and states."""
+    digits = tolerance_digits(res.rtol) + 2
+    idle = "idling allowed" if res.idle else "no idling"
+    what = "cost" if res.objective == "control" else "E[f(Δ)]"
+    return (
+        f"optimal   {what} in [{res.lower:.{digits}g}, {res.upper:.{digits}g}] to the tolerance {res.rtol:g}   "
+        f"(the optimum with f held at age {res.cap}, and its policy on ages up to {2 * res.cap}: "
+        f"{res.states:,} states; {idle})"
+    )
+
+
+def optimal_json(res: OptimalResult) -> dict[str, Any]:
+    """``--json``'s ``optimal``: the bracket of the weighted total, its tolerance, the cap and the states."""
+    return {
+        "value": res.value,
+        "lower": res.lower,
+        "upper": res.upper,
+        "rtol": res.rtol,
+        "cap": res.cap,
+        "states": res.states,
+        "idle": res.idle,
+    }
+
+
+def tolerance_digits(rtol: float) -> int:
+    """The significant digits a figure known to ``rtol`` (relative) is printed with: 5 for 1e-3."""
+    return max(3, math.ceil(-math.log10(rtol)) + 2)
+
+
+def network_bound(network: Network, objective: str) -> tuple[LowerBound | None, str]:
+    """The lower bound on any schedule of ``network`` (:func:`aoi_trace.network.bound.lower_bound`), or why not."""
+    try:
+        return lower_bound(network, objective=objective), ""
+    except ConfigError as exc:
+        return None, f"the lower bound cannot be computed: {exc}"
 
 
 def run_network(cfg: NetworkConfig) -> NetworkTheoryResult:
     """``aoi-trace theory`` of a network: every loop's exact figures under its schedule (DESIGN §10)."""
     net = cfg.network
-    th = network_theory(net)
+    th = network_theory(net, objective=cfg.objective)
     loops = []
     for lp, lt in zip(net.loops, th.loops, strict=False):  # no loops when there is no closed form (max-error)
         system = lp.system
@@ -268,6 +385,10 @@ def run_network(cfg: NetworkConfig) -> NetworkTheoryResult:
             trace_p_sigma=trace_p_sigma,
         )
         loops.append((single, lt))
+    index: tuple[LoopIndex, ...] = ()
+    if net.schedule.kind == "index":
+        index = network_index(net, objective=cfg.objective)
+    bound, bound_reason = network_bound(net, cfg.objective)
     return NetworkTheoryResult(
         schedule=net.schedule.spec,
         size=net.size,
@@ -277,4 +398,9 @@ def run_network(cfg: NetworkConfig) -> NetworkTheoryResult:
         lq_cost=th.lq_cost,
         reason=th.reason,
         search=cfg.search,
+        names=tuple(lp.name for lp in net.loops),
+        optimal=th.optimal,
+        index=index,
+        bound=bound,
+        bound_reason=bound_reason,
     )

@@ -21,19 +21,34 @@ E[M^Y'] v_0``. ``E[M^Y]`` is ``p M (I - (1-p) M)⁻¹`` for geometric(p) delays 
 to the finiteness boundary), and ``Σ_y p_y M^y`` over the support for the other laws, truncated as
 :mod:`aoi_trace.laws` says (the weighted tail below ``TAIL_TOL · E[r^Y]``); a randomized schedule's
 ``E[M^S] = π_i (I - Σ_{j≠i} π_j E[M^{Y_j}])⁻¹``. E[Δ] is the same formula with f(j) = j (A = Σ = 1).
+
+``optimal`` has no closed form but an exact value to a stated tolerance: its SMDP's bracket
+(:mod:`aoi_trace.network.optimal`), each loop's figures its decision table's own costs on the grid
+the bracket ends on (:func:`optimal_theory`). ``max-error`` and ``index`` have none.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from aoi_trace.arrays import FloatArray
 from aoi_trace.channels import Channel, Geometric
-from aoi_trace.model import System, excited_spectral_radius, noise_factor
+from aoi_trace.control import Objective, parse_objective
+from aoi_trace.model import System, excited_spectral_radius, f_table, noise_factor
 from aoi_trace.network.model import Network
+from aoi_trace.network.optimal import (
+    STATE_LIMIT,
+    CappedModel,
+    DecisionTable,
+    OptimalResult,
+    evaluate_capped,
+    optimal_schedule,
+)
 
 Matrix = FloatArray
 
@@ -86,13 +101,16 @@ class NetworkTheory:
     lq_cost : float or None
         ``Σ_i weight_i · cost_i`` when every loop has its LQR weights; None otherwise.
     reason : str
-        Why there is no exact theory (``max-error``: its pattern of service is not fixed).
+        Why there is no exact theory (``max-error``, ``index``: their pattern of service is not fixed).
+    optimal : OptimalResult or None
+        ``optimal``: the SMDP's bracketed value of the objective, its cap, states and decision table.
     """
 
     loops: tuple[LoopTheory, ...]
     ef_delta: float | None
     lq_cost: float | None
     reason: str = ""
+    optimal: OptimalResult | None = None
 
 
 def excited_basis(A: Matrix, Sigma: Matrix) -> Matrix:
@@ -356,9 +374,23 @@ def _weighted(values: list[tuple[float, float]]) -> float:
     return math.fsum(w * v for w, v in values if w > 0.0)
 
 
-def network_theory(network: Network) -> NetworkTheory:
-    """Every loop's exact figures and the weighted totals (``max-age`` is round-robin; ``max-error`` has none)."""
-    if network.schedule.kind == "max-error":
+#: why ``index`` has no exact theory (``theory`` prints the indexability check beside it)
+INDEX_REASON = (
+    "the index policy has no closed form: which loop it serves depends on the path of the loops' ages through "
+    "their index tables, not on a fixed pattern; the figures come from simulation"
+)
+
+
+def network_theory(
+    network: Network, *, objective: Objective | str = "error", state_limit: int = STATE_LIMIT
+) -> NetworkTheory:
+    """Every loop's exact figures and the weighted totals (``max-age`` is round-robin; ``max-error`` has none).
+
+    ``optimal`` is :func:`optimal_theory` for ``objective`` (what its table minimizes; the fixed
+    schedules' figures do not depend on it); ``index`` has none (:data:`INDEX_REASON`).
+    """
+    kind = network.schedule.kind
+    if kind == "max-error":
         return NetworkTheory(
             loops=(),
             ef_delta=None,
@@ -366,6 +398,10 @@ def network_theory(network: Network) -> NetworkTheory:
             reason="max-error has no closed form: which loop it serves depends on the errors' path, not on a "
             "fixed pattern; the figures come from simulation",
         )
+    if kind == "index":
+        return NetworkTheory(loops=(), ef_delta=None, lq_cost=None, reason=INDEX_REASON)
+    if kind == "optimal":
+        return optimal_theory(network, objective=objective, state_limit=state_limit)
     ages = age_lift()
     loops = tuple(loop_theory(network, i, ages=ages) for i in range(1, network.size + 1))
     costs = [lt.lq_cost for lt in loops]
@@ -377,3 +413,81 @@ def network_theory(network: Network) -> NetworkTheory:
         ef_delta=_weighted([(lt.weight, lt.ef_delta) for lt in loops]),
         lq_cost=total_cost,
     )
+
+
+def _policy_figure(model: CappedModel, table: DecisionTable, loop: int, rtol: float) -> float:
+    """Loop ``loop``'s (from 0) time average of ``model``'s f under ``table``: the top of its Odoni bracket."""
+    which = [1.0 if j == loop else 0.0 for j in range(model.N)]
+    return evaluate_capped(model, table, which=which, rtol=rtol).high
+
+
+def optimal_theory(
+    network: Network, *, objective: Objective | str = "error", state_limit: int = STATE_LIMIT
+) -> NetworkTheory:
+    """The optimal schedule's figures (:func:`aoi_trace.network.optimal.optimal_schedule`), loop by loop.
+
+    The totals of the objective are the bracket's midpoint (``optimal`` holds the bracket); each
+    loop's figure of the objective is its own value under the table on the grid of cap 2C, and its
+    other figures (E[Δ_i]; E[f_i(Δ_i)] under the control objective; the LQ cost of a loop with Q and
+    R under the error objective) are the same table's costs of f(j) = j, f_i and f_{W_i} there, to
+    the tolerance / 10. Raises ConfigError past ``state_limit`` states (the sentence gives the count).
+    """
+    obj = parse_objective(objective)
+    sched = network.schedule
+    res = optimal_schedule(network, idle=sched.idle, objective=obj, state_limit=state_limit)
+    top, inner = 2 * res.cap, res.rtol / 10.0
+    laws = [(p.support, p.prob) for p in (lp.channel.pmf() for lp in network.loops)]
+
+    def model(f: list[FloatArray]) -> CappedModel:
+        return CappedModel(f, laws, top, sched.idle)
+
+    ages = model([np.arange(top + 1, dtype=np.float64)] * network.size)
+    errors = costs = None
+    if obj == "control":
+        errors = model([f_table(lp.system.A, lp.system.Sigma, top) for lp in network.loops])
+    elif any(lp.system.is_lqr for lp in network.loops):  # a loop that gives K has no cost (0 here)
+        costs = model([
+            f_table(lp.system.A, lp.system.Sigma, top, weight=lp.system.lq_cost().W) if lp.system.is_lqr
+            else np.zeros(top + 1) for lp in network.loops
+        ])  # fmt: skip
+    loops = []
+    for i, (lp, ol) in enumerate(zip(network.loops, res.loops, strict=True)):
+        value = 0.5 * (ol.lower + ol.upper)
+        system = lp.system
+        if obj == "control":
+            assert errors is not None
+            ef, cost = _policy_figure(errors, res.table, i, inner), value
+        else:
+            ef, cost = value, None
+            if costs is not None and system.is_lqr:
+                cost = system.lq_cost().offset + _policy_figure(costs, res.table, i, inner)
+        loops.append(
+            LoopTheory(
+                loop=i + 1,
+                name=lp.name,
+                weight=lp.weight,
+                finite=True,
+                ef_delta=ef,
+                e_delta=_policy_figure(ages, res.table, i, inner),
+                lq_cost=cost,
+                rho_excited=excited_spectral_radius(system.A, system.Sigma),
+            )
+        )
+    total_cost: float | None
+    if obj == "control":
+        total_ef, total_cost = _weighted([(lt.weight, lt.ef_delta) for lt in loops]), res.value
+    else:
+        total_ef = res.value
+        lq = [lt.lq_cost for lt in loops]
+        total_cost = None if None in lq else _weighted([(lt.weight, float(lt.lq_cost or 0.0)) for lt in loops])
+    return NetworkTheory(loops=tuple(loops), ef_delta=total_ef, lq_cost=total_cost, optimal=res)
+
+
+def logged_table(table: DecisionTable) -> dict[str, Any]:
+    """What a network log's configuration records of the decision table a run followed (``table``).
+
+    ``cap``, ``loops`` and ``sha256``, the digest of :meth:`DecisionTable.to_json`: an analysis
+    recomputes the optimum and compares (the table itself can hold millions of entries).
+    """
+    digest = hashlib.sha256(table.to_json().encode()).hexdigest()
+    return {"cap": table.cap, "loops": table.loops, "sha256": digest}

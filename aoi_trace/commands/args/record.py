@@ -67,6 +67,11 @@ def add(sub: Subparsers) -> None:
         help=f"chunk compression (default {COMPRESSION}, at level {ZSTD_LEVEL}; zstd:3 is zstandard's default level)",
     )
     p.add_argument("--no-noise", action="store_true", help="do not record /plant/noise")
+    p.add_argument(
+        "--table",
+        metavar="FILE.json",
+        help="--schedule optimal: follow the decision table that policy --table-out wrote, instead of solving again",
+    )
     add_force(p)
     add_quiet(p)
     add_output_format(p, "print the summary as one JSON object")
@@ -80,10 +85,14 @@ def add(sub: Subparsers) -> None:
 
 def invoke(args: argparse.Namespace, load: Load) -> int:
     record = load("record")
-    net = load("model_config").network_config(args)  # --loops, or a --config file with [[loop]] tables
+    config = load("model_config")
+    net = config.network_config(args)  # --loops, or a --config file with [[loop]] tables
+    if net is None and args.table is not None:
+        raise ConfigError("--table is the decision table of a network's optimal schedule: give --loops FILE.toml too")
     if net is not None:
         if args.view:
             raise ConfigError("--view shows one loop; it does not show a network of loops yet")
+        table = None if args.table is None else config.read_table(args.table, net.network)
         res = record.run_network(
             net.network,
             output=args.output,
@@ -95,10 +104,11 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
             force=args.force,
             quiet=args.quiet,
             objective=net.objective,
+            table=table,
         )
         return _report(args, record, res)
     res = record.run(
-        load("model_config").model_config(args),
+        config.model_config(args),
         output=args.output,
         slots=args.slots,
         seed=args.seed,
