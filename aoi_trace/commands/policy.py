@@ -161,7 +161,7 @@ def run_network(
                 f"{cfg.network.schedule.spec} (give --schedule optimal)"
             )
         check_output(table_out, force=force, example="table.json")
-    th = network_theory(cfg.network, objective=cfg.objective)
+    th = network_theory(cfg.network, objective=cfg.objective, lq_costs=False)  # the costs are not shown
     if table_out is not None and th.optimal is not None:
         with Output(table_out) as out:
             out.write((th.optimal.table.to_json() + "\n").encode())

@@ -297,6 +297,8 @@ class NetworkTheoryResult:
         return "cost" if self.objective == "control" else "E[f(Δ)]"
 
     def _index_lines(self) -> list[str]:
+        if not self.index:
+            return []
         lines = []
         for (number, ix), name in zip(enumerate(self.index, start=1), self.names, strict=True):
             top = ix.values.size - 1
@@ -359,7 +361,7 @@ def network_bound(network: Network, objective: str) -> tuple[LowerBound | None, 
 def run_network(cfg: NetworkConfig) -> NetworkTheoryResult:
     """``aoi-trace theory`` of a network: every loop's exact figures under its schedule (DESIGN §10)."""
     net = cfg.network
-    th = network_theory(net, objective=cfg.objective)
+    th = network_theory(net, objective=cfg.objective, lq_costs=cfg.objective == "control")  # costs: only shown then
     loops = []
     for lp, lt in zip(net.loops, th.loops, strict=False):  # no loops when there is no closed form (max-error)
         system = lp.system

@@ -382,12 +382,16 @@ INDEX_REASON = (
 
 
 def network_theory(
-    network: Network, *, objective: Objective | str = "error", state_limit: int = STATE_LIMIT
+    network: Network,
+    *,
+    objective: Objective | str = "error",
+    state_limit: int = STATE_LIMIT,
+    lq_costs: bool = True,
 ) -> NetworkTheory:
     """Every loop's exact figures and the weighted totals (``max-age`` is round-robin; ``max-error`` has none).
 
     ``optimal`` is :func:`optimal_theory` for ``objective`` (what its table minimizes; the fixed
-    schedules' figures do not depend on it); ``index`` has none (:data:`INDEX_REASON`).
+    schedules' figures do not depend on it) and ``lq_costs``; ``index`` has none (:data:`INDEX_REASON`).
     """
     kind = network.schedule.kind
     if kind == "max-error":
@@ -401,7 +405,7 @@ def network_theory(
     if kind == "index":
         return NetworkTheory(loops=(), ef_delta=None, lq_cost=None, reason=INDEX_REASON)
     if kind == "optimal":
-        return optimal_theory(network, objective=objective, state_limit=state_limit)
+        return optimal_theory(network, objective=objective, state_limit=state_limit, lq_costs=lq_costs)
     ages = age_lift()
     loops = tuple(loop_theory(network, i, ages=ages) for i in range(1, network.size + 1))
     costs = [lt.lq_cost for lt in loops]
@@ -422,15 +426,16 @@ def _policy_figure(model: CappedModel, table: DecisionTable, loop: int, rtol: fl
 
 
 def optimal_theory(
-    network: Network, *, objective: Objective | str = "error", state_limit: int = STATE_LIMIT
+    network: Network, *, objective: Objective | str = "error", state_limit: int = STATE_LIMIT, lq_costs: bool = True
 ) -> NetworkTheory:
     """The optimal schedule's figures (:func:`aoi_trace.network.optimal.optimal_schedule`), loop by loop.
 
     The totals of the objective are the bracket's midpoint (``optimal`` holds the bracket); each
     loop's figure of the objective is its own value under the table on the grid of cap 2C, and its
     other figures (E[Δ_i]; E[f_i(Δ_i)] under the control objective; the LQ cost of a loop with Q and
-    R under the error objective) are the same table's costs of f(j) = j, f_i and f_{W_i} there, to
-    the tolerance / 10. Raises ConfigError past ``state_limit`` states (the sentence gives the count).
+    R under the error objective, unless ``lq_costs`` is False) are the same table's costs of
+    f(j) = j, f_i and f_{W_i} there, to the tolerance / 10, each one evaluation of the table per
+    loop. Raises ConfigError past ``state_limit`` states (the sentence gives the count).
     """
     obj = parse_objective(objective)
     sched = network.schedule
@@ -445,7 +450,7 @@ def optimal_theory(
     errors = costs = None
     if obj == "control":
         errors = model([f_table(lp.system.A, lp.system.Sigma, top) for lp in network.loops])
-    elif any(lp.system.is_lqr for lp in network.loops):  # a loop that gives K has no cost (0 here)
+    elif lq_costs and any(lp.system.is_lqr for lp in network.loops):  # a loop that gives K has no cost (0 here)
         costs = model([
             f_table(lp.system.A, lp.system.Sigma, top, weight=lp.system.lq_cost().W) if lp.system.is_lqr
             else np.zeros(top + 1) for lp in network.loops
