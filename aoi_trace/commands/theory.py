@@ -315,7 +315,7 @@ class NetworkTheoryResult:
             return f"bound     none: {self.bound_reason}"
         b = self.bound
         return (
-            f"bound     {self._what()} >= {b.value:.10g}   (the Lagrangian lower bound on any schedule: "
+            f"bound     {self._what()} >= {b.value:.10g}   (the Lagrangian lower bound on any age-based schedule: "
             f"λ* = {b.lam:.6g}, Σ u_i = {b.usage:.6g} at λ*)"
         )
 
