@@ -19,7 +19,7 @@ from aoi_trace.control import lq_cost
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import excited_spectral_radius, spectral_radius
 from aoi_trace.network.bound import LowerBound, lower_bound
-from aoi_trace.network.index import LoopIndex, network_index
+from aoi_trace.network.index import LoopIndex, index_top, network_index
 from aoi_trace.network.model import Network
 from aoi_trace.network.optimal import OptimalResult
 from aoi_trace.network.search import SearchResult
@@ -350,8 +350,23 @@ def tolerance_digits(rtol: float) -> int:
     return max(3, math.ceil(-math.log10(rtol)) + 2)
 
 
+#: the most (loop, threshold) pairs the bound is computed on: it holds two float arrays of that size and
+#: their temporaries (about 200 MB here)
+BOUND_CELLS = 5_000_000
+
+
 def network_bound(network: Network, objective: str) -> tuple[LowerBound | None, str]:
-    """The lower bound on any schedule of ``network`` (:func:`aoi_trace.network.bound.lower_bound`), or why not."""
+    """The lower bound on any schedule of ``network`` (:func:`aoi_trace.network.bound.lower_bound`), or why not.
+
+    Refused past :data:`BOUND_CELLS`: ``lower_bound`` evaluates every loop's thresholds 0 .. 4 ·
+    ``index_top`` (its default) at once, so its memory grows as N times the loops' total airtime.
+    """
+    cells = network.size * (4 * index_top(network) + 2)
+    if cells > BOUND_CELLS:
+        return None, (
+            f"the lower bound needs {network.size:,} loops × {cells // network.size:,} thresholds = {cells:,} "
+            f"values at once, past the limit of {BOUND_CELLS:,}"
+        )
     try:
         return lower_bound(network, objective=objective), ""
     except ConfigError as exc:

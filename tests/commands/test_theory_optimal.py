@@ -205,3 +205,17 @@ def test_a_loop_that_is_not_indexable_is_printed_with_the_age_where_its_index_fa
     assert "index     loop 2 (camera) indexable on ages 0..5 (its index grows with the age)" in lines
     assert lines[-1] == "bound     none: not computed"
     assert res.to_json()["index"][0] == {"loop": 1, "indexable": False, "first_decrease": 3, "ages": 5}
+
+
+def test_a_bound_that_cannot_be_computed_is_a_line_saying_why_and_the_theory_stands(capsys, tmp_path: Path) -> None:
+    # 200 loops of mean delay 10: thresholds up to 4 · 8 · 2000, times 200 loops, past the limit
+    many = network(tmp_path, 'channel = "geometric:p=0.1"\n' + "[[loop]]\nA = 0.5\n" * 200, "many.toml")
+    rep = theory(capsys, "--loops", many, "--schedule", "max-error")
+    assert rep["lower_bound"]["value"] is None and f"{200 * (4 * 16_000 + 2):,} values" in rep["lower_bound"]["reason"]
+    # f of A = 3 leaves the floating-point range before the bound's largest threshold; J itself is finite
+    wild = network(tmp_path, '[[loop]]\nA = 3.0\nchannel = "geometric:p=0.9"\n' * 2, "wild.toml")
+    code, out, err = run(capsys, "theory", "--loops", wild)
+    assert code == 0, err
+    lines = out.splitlines()
+    assert lines[-2].startswith("total     E[f(Δ)] = ") and "infinite" not in lines[-2]
+    assert lines[-1].startswith("bound     none: the lower bound cannot be computed: loop 1: its error f(Δ) leaves")
