@@ -88,17 +88,26 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
             )
         return None
     for key in ("policy", "max_wait"):
-        flag = "--" + key.replace("_", "-")
         if vars(args)[key] is not None:
-            raise ConfigError(f"{flag} does not apply to a network of loops: {_NO_WAITS}")
-        if key in data:
-            raise ConfigError(f"the network file gives {key}, which does not apply to a network of loops: {_NO_WAITS}")
+            raise ConfigError(f"--{key.replace('_', '-')} does not apply to a network of loops: {_NO_WAITS}")
     for key in MODEL_KEYS:
         if key not in ("policy", "max_wait", "objective") and vars(args)[key] is not None:
             raise ConfigError(
                 f"--{key} does not apply to a network of loops: give {key} in each [[loop]] table, or once at the top "
                 "level of the network file"
             )
+    return network_of(data, schedule=schedule_flag, objective=args.objective)
+
+
+def network_of(data: dict[str, Any], *, schedule: str | None = None, objective: str | None = None) -> NetworkConfig:
+    """The network of a network file's table (``[[loop]]`` tables and the top-level keys), its schedule resolved.
+
+    ``schedule`` and ``objective``, when given, override the table's (the ``--schedule`` and
+    ``--objective`` flags); a search spec is run here. Also the sweep's network points.
+    """
+    for key in ("policy", "max_wait"):
+        if key in data:
+            raise ConfigError(f"the network file gives {key}, which does not apply to a network of loops: {_NO_WAITS}")
     unknown = sorted(set(data) - set(NETWORK_FILE_KEYS))
     if unknown:
         key = unknown[0]
@@ -107,14 +116,14 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
         raise ConfigError(f"unknown key {key!r} in the network file (known: {', '.join(NETWORK_FILE_KEYS)})")
     data = dict(data)
     in_file = data.pop("objective", "error")
-    objective = parse_objective(args.objective if args.objective is not None else in_file)
+    objective_used = parse_objective(objective if objective is not None else in_file)
     spec = data.pop("schedule", "round-robin")
-    if schedule_flag is not None:
-        spec = schedule_flag
+    if schedule is not None:
+        spec = schedule
     if not isinstance(spec, str):
         raise ConfigError(f"schedule must be a string such as round-robin or cyclic:1,2, not {spec!r}")
     network = read_network(data)
-    if objective == "control":
+    if objective_used == "control":
         for number, loop in enumerate(network.loops, start=1):
             if not loop.system.is_lqr:
                 ranks = (
@@ -129,11 +138,11 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
                 )
     search = parse_search(spec)
     if search is None:
-        return NetworkConfig(network=network.with_schedule(spec), objective=objective)
-    found = run_search(network, search, objective)
+        return NetworkConfig(network=network.with_schedule(spec), objective=objective_used)
+    found = run_search(network, search, objective_used)
     if found.kkt_residual is not None and found.kkt_residual > KKT_TOL:
         warn(
             f"best-random: the KKT residual {found.kkt_residual:.2g} is above {KKT_TOL:g}: the probabilities found "
             "may not be the optimum to the stated tolerance"
         )
-    return NetworkConfig(network=network.with_schedule(found.schedule), objective=objective, search=found)
+    return NetworkConfig(network=network.with_schedule(found.schedule), objective=objective_used, search=found)
