@@ -295,7 +295,9 @@ def figure_sweep(df: Any, out: Path, *, x: str, y: str, hue: str | None = None, 
     Each row is a marker, with the 95 % interval of ``y`` as an error bar when the
     ``y_ci95_low``/``_high`` columns exist; a line joins the mean over rows (seeds) at each x.
     For a measured E[f(Δ)], E[Δ] or error column the matching theory is drawn dashed.
-    Failed rows (with an error) are left out.
+    Failed rows (with an error) are left out. The rows of a network sweep (a ``loop`` column
+    with several values, docs/sweeps.md §Sweeping a network) are drawn one panel per loop, the
+    weighted total (loop 0) last, unless ``x`` or ``hue`` is ``loop``.
     """
     check_figure_path(out)
     plt = _pyplot()
@@ -308,11 +310,46 @@ def figure_sweep(df: Any, out: Path, *, x: str, y: str, hue: str | None = None, 
     df = df[df[y].notna() & df[x].notna()]
     if df.empty:
         raise ConfigError(f"no row has both {x!r} and {y!r} (every point failed, or the columns are empty)")
-    low, high = f"{y}_ci95_low", f"{y}_ci95_high"
-    has_ci = low in df.columns and high in df.columns
     th = THEORY_OF.get(y) if theory else None
     th = th if th in df.columns and df[th].notna().any() else None
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    loops: list[Any] = []
+    if "loop" in df.columns and "loop" not in (x, hue) and df["loop"].nunique() > 1:
+        loops = sorted(df["loop"].dropna().unique(), key=lambda n: (n == 0, n))  # the total (0) last
+    if not loops:
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        _sweep_axes(ax, df, x=x, y=y, hue=hue, th=th, legend=True)
+        ax.set_title(f"{_label(y)} against {x}" + (f", by {hue}" if hue else ""), fontsize=10)
+    else:
+        cols = min(2, len(loops))
+        rows = math.ceil(len(loops) / cols)
+        fig, grid = plt.subplots(rows, cols, figsize=(5.5 * cols, 3.6 * rows), sharex=True, squeeze=False)
+        axes = list(grid.flat)
+        for k, (number, ax) in enumerate(zip(loops, axes, strict=False)):
+            part = df[df["loop"] == number]
+            name = part["name"].dropna().iloc[0] if "name" in part.columns and part["name"].notna().any() else None
+            title = "total (weighted)" if number == 0 else f"loop {number}"
+            title += f" ({name})" if number != 0 and name and name != title else ""
+            _sweep_axes(ax, part, x=x, y=y, hue=hue, th=th, legend=k == 0)
+            ax.set_title(title, fontsize=10)
+            ax.set_ylabel("")  # said once, beside the panels
+            if k < len(loops) - cols:
+                ax.set_xlabel("")  # said under the bottom panels
+        for ax in axes[len(loops) :]:
+            ax.set_visible(False)
+        fig.suptitle(f"{_label(y)} against {x}" + (f", by {hue}" if hue else "") + ", per loop", fontsize=10)
+        fig.supylabel(_label(y), fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, out, dpi=150)
+    plt.close(fig)
+    return fig
+
+
+def _sweep_axes(ax: Any, df: Any, *, x: str, y: str, hue: str | None, th: str | None, legend: bool) -> None:
+    """One panel of :func:`figure_sweep`: a series per value of ``hue``, the theory ``th`` dashed."""
+    plt = _pyplot()
+    low, high = f"{y}_ci95_low", f"{y}_ci95_high"
+    has_ci = low in df.columns and high in df.columns
+    th = th if th is not None and df[th].notna().any() else None
     groups = [(None, df)] if hue is None else list(df.groupby(hue, sort=True, dropna=False))
     colors = plt.cm.tab10(np.arange(len(groups)) % 10)
     for (name, g), color in zip(groups, colors, strict=True):
@@ -335,11 +372,6 @@ def figure_sweep(df: Any, out: Path, *, x: str, y: str, hue: str | None = None, 
         ax.plot([], [], " ", label="bars: 95 % batch-means intervals")
     ax.set_xlabel(_label(x))
     ax.set_ylabel(_label(y))
-    ax.set_title(f"{_label(y)} against {x}" + (f", by {hue}" if hue else ""), fontsize=10)
     ax.grid(alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:
+    if legend and ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    save_figure(fig, out, dpi=150)
-    plt.close(fig)
-    return fig

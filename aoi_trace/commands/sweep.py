@@ -49,12 +49,14 @@ from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.commands.signals import sigint_blocked, sigterm_as_interrupt
 from aoi_trace.commands.sweep_grid import (
     CHECK_COLUMNS,
+    LOOP_COLUMNS,
     METRIC_COLUMNS,
     Point,
     PointRow,
     Sweep,
     describe_point,
     load_sweep,
+    loop_axis,
     run_point,
 )
 from aoi_trace.config import DEFAULTS, MATRIX_KEYS
@@ -89,11 +91,34 @@ def _column_order(sweep_keys: Sequence[str]) -> list[str]:
     ]
 
 
+def _network_column_order(rows: list[dict[str, Any]]) -> list[str]:
+    """A network sweep's columns: the schedule, the objective and every loop's keys, then a row's loop and its figures.
+
+    The loop.N.B, K, Q, R columns appear only when some row sets them, loop.N.p when a channel has a p.
+    """
+    keys = {k: axis for r in rows for k in r if (axis := loop_axis(k)) is not None}
+    loop_keys = [*MATRIX_KEYS, "channel", "name", "weight", "p"]
+    optional = ("B", "K", "Q", "R", "p")
+    shown = sorted(
+        (k for k, (_, key) in keys.items() if key not in optional or any(r.get(k) is not None for r in rows)),
+        key=lambda k: (keys[k][0], loop_keys.index(keys[k][1]) if keys[k][1] in loop_keys else len(loop_keys)),
+    )
+    order = _column_order(["schedule", "schedule_found", "objective", *shown])
+    return [*order[: order.index("p")], *LOOP_COLUMNS, *order[order.index("p") + 1 :]]
+
+
+def _is_matrix_column(col: str) -> bool:
+    axis = loop_axis(col)
+    return col in MATRIX_KEYS if axis is None else axis[1] in MATRIX_KEYS
+
+
 def results_frame(rows: list[dict[str, Any]], order: dict[str, int]) -> Any:
     """The rows as a typed DataFrame, in the sweep's order (rows of other sweeps last).
 
     Matrix keys are float columns when every value is a number, else JSON strings; the columns
     B, K, Q, R appear only when some row sets them, the objective when some row's is not ``error``.
+    The rows of a network sweep (with a ``loop`` column) have the columns of :func:`_network_column_order`,
+    a point's loops in order and its total (loop 0) last.
     """
     import pandas as pd  # imported here: pandas takes a second, and only a sweep needs it
 
@@ -101,18 +126,24 @@ def results_frame(rows: list[dict[str, Any]], order: dict[str, int]) -> Any:
     model += [k for k in ("B", "K", "Q", "R") if any(r.get(k) is not None for r in rows)]
     model += ["objective"] if any(r.get("objective") not in (None, "error") for r in rows) else []
     model.sort(key=list(DEFAULTS).index)
-    rows = sorted(rows, key=lambda r: order.get(r["point"], len(order)))
+    network = any("loop" in r for r in rows)
+
+    def place(r: dict[str, Any]) -> tuple[int, int]:
+        loop = r.get("loop")
+        return order.get(r["point"], len(order)), (loop or 1 << 30) if isinstance(loop, int) else 0
+
+    rows = sorted(rows, key=place)
     columns: dict[str, Any] = {}
-    for col in _column_order(model):
+    for col in _network_column_order(rows) if network else _column_order(model):
         values = [_clean(r.get(col)) for r in rows]
-        if col in MATRIX_KEYS:
+        if _is_matrix_column(col):
             if all(v is None or (isinstance(v, float | int) and not isinstance(v, bool)) for v in values):
                 columns[col] = pd.array([math.nan if v is None else float(v) for v in values], dtype="float64")
             else:
                 columns[col] = pd.array([None if v is None else _matrix_text(v) for v in values], dtype="object")
-        elif col in ("p", *METRIC_COLUMNS, "seconds", "cpu_seconds"):
+        elif col in ("p", "weight", *METRIC_COLUMNS, "seconds", "cpu_seconds") or col.endswith((".p", ".weight")):
             columns[col] = pd.array([math.nan if v is None else float(v) for v in values], dtype="float64")
-        elif col in ("seed", "slots", "max_wait", "packets"):
+        elif col in ("seed", "slots", "max_wait", "packets", "loop"):
             columns[col] = pd.array(values, dtype="Int64")
         elif col in CHECK_COLUMNS:
             columns[col] = pd.array(values, dtype="boolean")
@@ -160,7 +191,7 @@ def read_results(path: Path) -> list[dict[str, Any]]:
     rows = []
     for rec in df.to_dict(orient="records"):
         row = {k: _clean(v) for k, v in rec.items()}
-        for key in MATRIX_KEYS:  # JSON text back to a matrix, so that a rewrite keeps it
+        for key in [k for k in row if _is_matrix_column(k)]:  # JSON text back to a matrix, so that a rewrite keeps it
             if isinstance(row.get(key), str):
                 try:
                     row[key] = json.loads(row[key])
@@ -188,7 +219,8 @@ def _key_fields(key: str) -> dict[str, Any]:
 def _difference(foreign: list[dict[str, Any]], sweep: Sweep) -> str:
     """What sets rows that are no point of ``sweep`` apart from its design, for a sentence."""
     ours = [_key_fields(p.key) for p in sweep.points]
-    for name in ("slots", "seed", *DEFAULTS):
+    network = sorted({k for f in ours for k in f} - {"slots", "seed", *DEFAULTS})  # a network's keys
+    for name in ("slots", "seed", *DEFAULTS, *network):
         values = {json.dumps(f.get(name), sort_keys=True) for f in ours}
         theirs = [f.get(name) for f in map(_key_fields, (r["point"] for r in foreign)) if name in f]
         other = next((v for v in theirs if json.dumps(v, sort_keys=True) not in values), None)
@@ -460,7 +492,7 @@ def run_sweep(
                     if result.warnings:  # one line per point, through the command's warning line
                         where = f"point {p.index} ({describe_point(p, sweep)}, seed {p.seed})"
                         warnings.warn(f"{where}: {'; '.join(result.warnings)}", stacklevel=1)
-                    rows.append(result.to_row())
+                    rows.extend(result.to_rows())
                     ran.append(p.key)
                     failed += result.error is not None
                     if bar is not None:

@@ -21,6 +21,16 @@ from aoi_trace.defaults import DEFAULTS
 DEFAULT_TIMEOUT = 10.0  # seconds to reach a scheduler (and to see its first worker)
 EXIT_FAILED = 1  # some point failed (its row gives the error)
 
+# A network sweep (docs/sweeps.md §Sweeping a network): the keys its [base] and [grid] take, as plain
+# Python for the epilog (tests/commands/test_sweep_network.py checks them against aoi_trace.network.model).
+#: a [[base.loop]] table's keys, and the KEY of a ``loop.N.KEY`` axis
+LOOP_KEYS = ("A", "B", "sigma", "K", "Q", "R", "channel", "name", "weight")
+#: the keys of a network's [base]: the [[base.loop]] tables and a network file's top-level keys
+NETWORK_BASE_KEYS = ("loop", "schedule", "objective", "B", "sigma", "K", "Q", "R", "channel", "weight")
+#: a network's [grid] axes besides ``loop.N.KEY``
+NETWORK_GRID_KEYS = ("schedule", "objective")
+TOTAL_LOOP = 0  # the ``loop`` column of a network point's weighted total (its loops are 1 .. N)
+
 
 def add(sub: Subparsers) -> None:
     p = sub.add_parser(
@@ -38,7 +48,11 @@ def add(sub: Subparsers) -> None:
         "Exit status 0, 1 if some point failed, 2 for bad input or an unreachable cluster, 130 if interrupted.",
         epilog='The description: slots = N; seeds = [..]; keep_logs = true|false|"DIR"; [base] fixed model '
         "keys; [grid] model keys with a list of values each (the keys of --config files: "
-        f"{', '.join(DEFAULTS)}).",
+        f"{', '.join(DEFAULTS)}). A network: [base] holds [[base.loop]] tables (keys {', '.join(LOOP_KEYS)}) and "
+        f"a network file's top-level keys ({', '.join(k for k in NETWORK_BASE_KEYS if k != 'loop')}); its [grid] "
+        f"takes {', '.join(NETWORK_GRID_KEYS)} and loop.N.KEY, loop N's KEY (one of {', '.join(LOOP_KEYS)}), "
+        f'e.g. "loop.2.A" = [0.9, 1.1]; one row per point and loop (loop = 1 .. N) and one for the weighted total '
+        f"(loop = {TOTAL_LOOP}).",
     )
     p.add_argument("sweep", metavar="SWEEP.toml", help="the sweep description")
     p.add_argument(
