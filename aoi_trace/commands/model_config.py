@@ -96,14 +96,16 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
                 f"--{key} does not apply to a network of loops: give {key} in each [[loop]] table, or once at the top "
                 "level of the network file"
             )
-    return network_of(data, schedule=schedule_flag, objective=args.objective)
+    return network_of(data, schedule_flag=schedule_flag, objective_flag=args.objective)
 
 
-def network_of(data: dict[str, Any], *, schedule: str | None = None, objective: str | None = None) -> NetworkConfig:
+def network_of(
+    data: dict[str, Any], *, schedule_flag: str | None = None, objective_flag: str | None = None
+) -> NetworkConfig:
     """The network of a network file's table (``[[loop]]`` tables and the top-level keys), its schedule resolved.
 
-    ``schedule`` and ``objective``, when given, override the table's (the ``--schedule`` and
-    ``--objective`` flags); a search spec is run here. Also the sweep's network points.
+    ``schedule_flag`` and ``objective_flag``, when given, override the table's (``--schedule`` and
+    ``--objective``); a search spec is run here. Also the sweep's network points.
     """
     for key in ("policy", "max_wait"):
         if key in data:
@@ -116,14 +118,14 @@ def network_of(data: dict[str, Any], *, schedule: str | None = None, objective: 
         raise ConfigError(f"unknown key {key!r} in the network file (known: {', '.join(NETWORK_FILE_KEYS)})")
     data = dict(data)
     in_file = data.pop("objective", "error")
-    objective_used = parse_objective(objective if objective is not None else in_file)
+    objective = parse_objective(objective_flag if objective_flag is not None else in_file)
     spec = data.pop("schedule", "round-robin")
-    if schedule is not None:
-        spec = schedule
+    if schedule_flag is not None:
+        spec = schedule_flag
     if not isinstance(spec, str):
         raise ConfigError(f"schedule must be a string such as round-robin or cyclic:1,2, not {spec!r}")
     network = read_network(data)
-    if objective_used == "control":
+    if objective == "control":
         for number, loop in enumerate(network.loops, start=1):
             if not loop.system.is_lqr:
                 ranks = (
@@ -138,11 +140,11 @@ def network_of(data: dict[str, Any], *, schedule: str | None = None, objective: 
                 )
     search = parse_search(spec)
     if search is None:
-        return NetworkConfig(network=network.with_schedule(spec), objective=objective_used)
-    found = run_search(network, search, objective_used)
+        return NetworkConfig(network=network.with_schedule(spec), objective=objective)
+    found = run_search(network, search, objective)
     if found.kkt_residual is not None and found.kkt_residual > KKT_TOL:
         warn(
             f"best-random: the KKT residual {found.kkt_residual:.2g} is above {KKT_TOL:g}: the probabilities found "
             "may not be the optimum to the stated tolerance"
         )
-    return NetworkConfig(network=network.with_schedule(found.schedule), objective=objective_used, search=found)
+    return NetworkConfig(network=network.with_schedule(found.schedule), objective=objective, search=found)
