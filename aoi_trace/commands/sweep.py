@@ -21,6 +21,11 @@ rewritten atomically every second or so, so an interrupted sweep keeps what it f
 the same command again runs only the points that are missing (or failed), keyed by the ``point``
 column: the canonical JSON of every model key, the seed and the slot count.
 
+A ``[base]`` with ``[[base.loop]]`` tables is a network of loops (docs/sweeps.md §Sweeping a network):
+its axes are ``schedule``, ``objective`` and ``"loop.N.KEY"``; each point's network log is analyzed
+with :func:`~aoi_trace.analysis.network.analyze_network_log`, and the point has one row per loop
+(``loop`` = 1 .. N) and one for the weighted total (``loop`` = 0), all under its one resume key.
+
 Every point's configuration is built (and so validated) before anything is submitted. Without a
 scheduler address the sweep starts a ``LocalCluster`` of worker *processes* (the simulation holds
 the GIL, so threads would not run in parallel), one per available core unless ``--workers``.
@@ -126,7 +131,7 @@ def results_frame(rows: list[dict[str, Any]], order: dict[str, int]) -> Any:
     model += [k for k in ("B", "K", "Q", "R") if any(r.get(k) is not None for r in rows)]
     model += ["objective"] if any(r.get("objective") not in (None, "error") for r in rows) else []
     model.sort(key=list(DEFAULTS).index)
-    network = any("loop" in r for r in rows)
+    network = any("loop" in r or "schedule" in r for r in rows)  # a failed network point has no loop
 
     def place(r: dict[str, Any]) -> tuple[int, int]:
         loop = r.get("loop")

@@ -2,7 +2,8 @@
 
 The description is the TOML file of :mod:`aoi_trace.commands.sweep`; every point's configuration
 is built (and so validated) by :func:`load_sweep`, before anything is submitted. :func:`run_point`
-is the Dask task: it runs on a worker, and never raises.
+is the Dask task: it runs on a worker, and never raises. A network point (``[[base.loop]]`` tables
+in ``[base]``) records a network log and analyzes it as ``analyze`` does: one row per loop and the total.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,9 @@ from aoi_trace.analysis.figures import figure_sweep  # noqa: E402
 from aoi_trace.commands.args import sweep as sweep_args  # noqa: E402
 from aoi_trace.commands.cli import main  # noqa: E402
 from aoi_trace.commands.model_config import NETWORK_FILE_KEYS  # noqa: E402
-from aoi_trace.commands.sweep import load_sweep  # noqa: E402
+from aoi_trace.commands.sweep import load_sweep, plan, write_results  # noqa: E402
+from aoi_trace.commands.sweep_grid import PointRow  # noqa: E402
+from aoi_trace.errors import ConfigError  # noqa: E402
 from aoi_trace.network.model import LOOP_KEYS, Network, build_loop  # noqa: E402
 from aoi_trace.network.search import parse_search, run_search  # noqa: E402
 from aoi_trace.network.theory import network_theory  # noqa: E402
@@ -172,9 +175,45 @@ def test_figure_sweep_draws_a_panel_per_loop_and_the_total(
             assert np.allclose(line.get_ydata(), rows["time_avg_sq_error"])
 
 
-def test_the_keys_the_epilog_names_are_the_networks() -> None:
-    assert sweep_args.LOOP_KEYS == LOOP_KEYS
-    assert set(sweep_args.NETWORK_BASE_KEYS) == set(NETWORK_FILE_KEYS)
+def _refusal_list(tmp_path: Path, text: str, pattern: str) -> set[str]:
+    """The keys a refusal of ``load_sweep`` names, by ``pattern`` (one group: a comma-separated list)."""
+    spec = tmp_path / "keys.toml"
+    spec.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        load_sweep(spec)
+    found = re.search(pattern, str(exc.value))
+    assert found is not None, str(exc.value)
+    return set(found.group(1).split(", "))
+
+
+def test_the_epilog_lists_the_keys_a_network_sweep_accepts(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    loop_keys = _refusal_list(tmp_path, BASE + '[grid]\n"loop.1.X" = [1]\n', r"a \[\[base\.loop\]\] takes ([^)]*)\)")
+    base_keys = _refusal_list(tmp_path, "[base]\nX = 1\n" + BASE[len("[base]\n") :], r"tables and ([^)]*)\)")
+    grid_keys = _refusal_list(tmp_path, BASE + "[grid]\nX = [1]\n", r"axes are (.*) and loop\.N\.KEY")
+    assert loop_keys == set(LOOP_KEYS)  # what the network model takes
+    assert base_keys | {"loop"} == set(NETWORK_FILE_KEYS)
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    epilog = re.search(
+        r"\[\[base\.loop\]\] tables \(keys ([^)]*)\) and a network file's top-level keys \(([^)]*)\); its \[grid\] "
+        r"takes (.*) and loop\.N\.KEY, loop N's KEY \(one of ([^)]*)\)",
+        text,
+    )
+    assert epilog is not None, text
+    assert set(epilog.group(1).split(", ")) == loop_keys == set(epilog.group(4).split(", "))
+    assert set(epilog.group(2).split(", ")) == base_keys
+    assert set(epilog.group(3).split(", ")) == grid_keys
+    # and the grid takes each of them: schedule, objective and every loop key (a loop with its own A)
+    spec = tmp_path / "all.toml"
+    spec.write_text(
+        '[base]\n[[base.loop]]\nA = 0.9\n[[base.loop]]\n[grid]\nschedule = ["round-robin"]\nobjective = ["error"]\n'
+        '"loop.2.A" = [0.5]\n"loop.2.B" = [1.0]\n"loop.2.sigma" = [2.0]\n"loop.2.K" = [0.1]\n'
+        '"loop.2.channel" = ["geometric:p=0.3"]\n"loop.2.name" = ["two"]\n"loop.2.weight" = [3.0]\n'
+    )
+    (point,) = load_sweep(spec).points
+    assert point.params["loop.2.sigma"] == 2.0 and point.params["loop.2.name"] == "two"
+    assert point.params["loop.2.weight"] == 3.0 and point.params["loop.2.p"] == 0.3
 
 
 BASE = '[base]\n[[base.loop]]\nA = 0.9\n[[base.loop]]\nA = 0.5\n[[base.loop]]\nA = 0.7\n'
@@ -243,3 +282,17 @@ def test_a_search_schedule_is_run_once_per_point_and_its_result_kept(tmp_path: P
         found = run_search(Network.build(loops, "round-robin"), search).schedule.spec
         assert point.params["schedule_found"] == found
         assert point.values["schedule"] == found  # the worker simulates what was found, and searches no more
+
+
+def test_a_failed_network_point_keeps_its_parameters_and_is_run_again(tmp_path: Path) -> None:
+    spec = tmp_path / "net.toml"
+    spec.write_text(SWEEP)
+    description = load_sweep(spec)
+    rows = [r for p in description.points for r in PointRow.failed(p, RuntimeError("a worker died")).to_rows()]
+    out = tmp_path / "r.parquet"
+    write_results(out, rows, {p.key: p.index for p in description.points})
+    df = pd.read_parquet(out)
+    assert len(df) == len(description.points) and df["loop"].isna().all()  # one row per failed point
+    assert df["loop.2.A"].tolist() == [p.params["loop.2.A"] for p in description.points]
+    assert df["error"].str.startswith("RuntimeError: a worker died").all()
+    assert all("to do" in line for line in plan(spec, output=out).text().splitlines()[:-1])

@@ -38,7 +38,8 @@ def add(sub: Subparsers) -> None:
         help="run a parameter grid on Dask: record and analyze every point, one Parquet row each",
         description="Run every (grid point, seed) of a TOML sweep description as one Dask task: simulate, "
         "record to MCAP, analyze the log (as aoi-trace analyze), and write one row per point to a Parquet "
-        "file: the parameters, the analysis with 95 % intervals, the theory, and error (the message of a "
+        "file (for a network of loops, one per loop and one for the weighted total): the parameters, the analysis "
+        "with 95 % intervals, the theory, and error (the message of a "
         "point that failed; a failure never stops the sweep). Rows are written as they complete; running "
         "the same command again runs only the points missing from the output (and those that failed). "
         "Without --scheduler (or DASK_SCHEDULER_ADDRESS) a local cluster of worker processes, one per core. "
