@@ -88,17 +88,28 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
             )
         return None
     for key in ("policy", "max_wait"):
-        flag = "--" + key.replace("_", "-")
         if vars(args)[key] is not None:
-            raise ConfigError(f"{flag} does not apply to a network of loops: {_NO_WAITS}")
-        if key in data:
-            raise ConfigError(f"the network file gives {key}, which does not apply to a network of loops: {_NO_WAITS}")
+            raise ConfigError(f"--{key.replace('_', '-')} does not apply to a network of loops: {_NO_WAITS}")
     for key in MODEL_KEYS:
         if key not in ("policy", "max_wait", "objective") and vars(args)[key] is not None:
             raise ConfigError(
                 f"--{key} does not apply to a network of loops: give {key} in each [[loop]] table, or once at the top "
                 "level of the network file"
             )
+    return network_of(data, schedule_flag=schedule_flag, objective_flag=args.objective)
+
+
+def network_of(
+    data: dict[str, Any], *, schedule_flag: str | None = None, objective_flag: str | None = None
+) -> NetworkConfig:
+    """The network of a network file's table (``[[loop]]`` tables and the top-level keys), its schedule resolved.
+
+    ``schedule_flag`` and ``objective_flag``, when given, override the table's (``--schedule`` and
+    ``--objective``); a search spec is run here. Also the sweep's network points.
+    """
+    for key in ("policy", "max_wait"):
+        if key in data:
+            raise ConfigError(f"the network file gives {key}, which does not apply to a network of loops: {_NO_WAITS}")
     unknown = sorted(set(data) - set(NETWORK_FILE_KEYS))
     if unknown:
         key = unknown[0]
@@ -107,7 +118,7 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
         raise ConfigError(f"unknown key {key!r} in the network file (known: {', '.join(NETWORK_FILE_KEYS)})")
     data = dict(data)
     in_file = data.pop("objective", "error")
-    objective = parse_objective(args.objective if args.objective is not None else in_file)
+    objective = parse_objective(objective_flag if objective_flag is not None else in_file)
     spec = data.pop("schedule", "round-robin")
     if schedule_flag is not None:
         spec = schedule_flag
