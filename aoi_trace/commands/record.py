@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +21,7 @@ from aoi_trace.commands.args.record import COMPRESSION, SEED, SLOTS
 from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.commands.progress import wanted
 from aoi_trace.commands.signals import stop_on_signals
-from aoi_trace.commands.view import ViewSession, live_view
+from aoi_trace.commands.view import ViewSession, live_network_view, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
 from aoi_trace.network.model import Network
@@ -213,8 +213,12 @@ def record_network(
     force: bool = False,
     progress: bool = False,
     objective: str = "error",
+    on_block: Callable[[NetworkBlock], None] | None = None,
 ) -> RecordResult:
-    """Simulate a network for ``slots`` slots; record each loop and the decisions (docs/log-format.md §Network logs)."""
+    """Simulate a network for ``slots`` slots; record each loop and the decisions (docs/log-format.md §Network logs).
+
+    ``on_block`` sees every network block after it is written (a live viewer, for example).
+    """
     check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")
     check_output(out, force=force)
     config = network_log_config(network, seed=seed, slots=slots, slot_ns=slot_ns, objective=objective)
@@ -228,6 +232,8 @@ def record_network(
         )  # fmt: skip
 
     def packets_of(block: NetworkBlock) -> int:
+        if on_block is not None:
+            on_block(block)
         return sum(len(b.departures) for b in block.loops)
 
     return _record(out, slots, iter(source), writer, packets_of, progress=progress, keep_partial=True)
@@ -245,24 +251,43 @@ def run_network(
     force: bool = False,
     quiet: bool = False,
     objective: str = "error",
+    view: bool = False,
+    on_url: Callable[[str], None] | None = None,
 ) -> RecordResult:
-    """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables)."""
+    """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables).
+
+    ``view`` and ``on_url`` as for :func:`run`: every loop and the channel stream to a live viewer.
+    """
     if slots < 1:
         raise ConfigError(f"--slots must be >= 1, got {slots}")
     if slot_ns < 1:
         raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {slot_ns}")
-    return record_network(
-        network,
-        out=Path(output),
-        slots=slots,
-        seed=seed,
-        slot_ns=slot_ns,
-        compression=compression,
-        with_noise=not no_noise,
-        force=force,
-        progress=wanted(quiet),
-        objective=objective,
-    )
+    session = None
+    if view:
+        config = network_log_config(network, seed=seed, slots=slots, slot_ns=slot_ns, objective=objective)
+        dims = [(lp.system.d, lp.system.q) for lp in network.loops]
+        session = live_network_view(config, dims=dims, slots=slots)
+        if session.url and on_url is not None:
+            on_url(session.url)
+    try:
+        res = record_network(
+            network,
+            out=Path(output),
+            slots=slots,
+            seed=seed,
+            slot_ns=slot_ns,
+            compression=compression,
+            with_noise=not no_noise,
+            force=force,
+            progress=wanted(quiet),
+            objective=objective,
+            on_block=None if session is None else session.on_block,
+        )
+    except BaseException:
+        if session is not None:
+            session.close()
+        raise
+    return res if session is None else replace(res, session=session)
 
 
 def run(
@@ -311,18 +336,7 @@ def run(
         if session is not None:
             session.close()
         raise
-    if session is None:
-        return res
-    return RecordResult(
-        path=res.path,
-        slots=res.slots,
-        slots_requested=res.slots_requested,
-        packets=res.packets,
-        bytes=res.bytes,
-        seconds=res.seconds,
-        interrupted=res.interrupted,
-        session=session,
-    )
+    return res if session is None else replace(res, session=session)
 
 
 def serve(res: RecordResult) -> None:

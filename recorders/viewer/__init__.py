@@ -1,5 +1,6 @@
-"""Rerun: ``sink`` (blocks of slots into a recording), ``age`` (a topic's AoI saw-tooth), ``processes``
-(the native viewer and the web viewer it serves).
+"""Rerun: ``sink`` (blocks of slots into a recording), ``network`` (a network's blocks: every loop under
+``/loop/<i>`` and the channel), ``age`` (a topic's AoI saw-tooth), ``processes`` (the native viewer and the
+web viewer it serves).
 
 Nothing here imports rerun at package level, so that the CLI can name the defaults cheaply.
 """

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -100,6 +100,40 @@ class PointStyle:
     color: Rgb
     marker: Literal["Circle", "Diamond", "Square", "Cross", "Plus", "Up", "Down", "Left", "Right", "Asterisk"]
     size: float = 4.0
+
+
+#: The entities a :class:`Scope` with a colour draws in it (the ones a network's overview views compare across loops).
+LOOP_COLORED: tuple[str, ...] = (ENTITY_AOI, ENTITY_SQ_ERROR, ENTITY_SQ_ERROR_AVG, ENTITY_THEORY)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scope:
+    """Where one sink's entities go in a recording that holds several loops (docs/many-loops.md §Viewing a network).
+
+    Attributes
+    ----------
+    prefix : str
+        Put before every entity path, e.g. ``/loop/1``; "" for a single loop's recording. A sink
+        with a prefix is part of a larger recording, whose owner names it.
+    label : str
+        Put before every series' legend name, e.g. ``loop 1 (conveyor)``; "" for none.
+    color : (int, int, int) or None
+        The loop's colour for the series of :data:`LOOP_COLORED`; None keeps the single-loop colours.
+    """
+
+    prefix: str = ""
+    label: str = ""
+    color: Rgb | None = None
+
+    def path(self, entity: str) -> str:
+        """The entity path of ``entity`` (a single-loop entity name) in this scope."""
+        return self.prefix + entity
+
+    def style(self, entity: str, style: LineStyle | PointStyle) -> LineStyle | PointStyle:
+        """A single-loop entity's styling in this scope: its name labelled, its colour the loop's."""
+        name = f"{self.label}: {style.name}" if self.label else style.name
+        color = self.color if self.color is not None and entity in LOOP_COLORED else style.color
+        return replace(style, name=name, color=color)
 
 
 def state_entities(d: int) -> tuple[list[str], list[str]]:
@@ -200,7 +234,8 @@ def default_blueprint(views: Sequence[ViewSpec] = VIEWS) -> rrb.Blueprint:
     )
 
 
-def _archetype(style: LineStyle | PointStyle) -> Any:
+def archetype(style: LineStyle | PointStyle) -> Any:
+    """The static Rerun archetype of a series' styling: ``SeriesLines`` or ``SeriesPoints``."""
     import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
 
     if isinstance(style, LineStyle):
@@ -334,15 +369,38 @@ def config_markdown(
             lines.append(f"- E[xᵀQx + uᵀRu] = tr(PΣ) + E[f_W(Δ)] = {lq_theory:.10g}")
         if why_no_lq:
             lines.append(why_no_lq)
-    lines += ["", "## This view", f"- slots {window[0]:,} to {window[1] - 1:,}"]
+    lines += ["", *view_markdown(window, bucket)]
+    return "\n".join(lines) + "\n"
+
+
+def view_markdown(window: tuple[int, int], bucket: int) -> list[str]:
+    """The lines of a configuration document's ``## This view``: the window's slots and the decimation."""
+    lines = ["## This view", f"- slots {window[0]:,} to {window[1] - 1:,}"]
     if bucket > 1:
         lines.append(f"- decimated: each series keeps the minimum and maximum of every {bucket:,}-slot bucket")
     else:
         lines.append("- every slot (not decimated)")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 # --------------------------------------------------------------------------- the sink
+def send_series(rec: rr.RecordingStream, path: str, slots: IntArray, values: FloatArray, *, slot_ns: int) -> int:
+    """Send one series' rows in one ``send_columns`` call, on the timelines ``slot`` and ``time``; the rows sent."""
+    import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
+
+    if slots.size == 0:
+        return 0
+    rec.send_columns(
+        path,
+        indexes=[
+            rr.TimeColumn(TIMELINE_SLOT, sequence=slots),
+            rr.TimeColumn(TIMELINE_TIME, duration=(slots * slot_ns).astype("timedelta64[ns]")),
+        ],
+        columns=rr.Scalars.columns(scalars=values),
+    )
+    return int(slots.size)
+
+
 def _weights(config: dict[str, Any] | None) -> tuple[FloatArray, FloatArray] | None:
     """The LQR weights (Q, R) of a configuration, None unless both are there (the reader checked their shapes)."""
     if not config or "Q" not in config or "R" not in config:
@@ -407,6 +465,9 @@ class RerunSink:
         running average is drawn when the configuration holds the LQR weights Q and R.
     lq_note : str or None
         Why there is no cost or no cost theory, shown in the configuration document.
+    scope : Scope, optional
+        Where the entities go (one loop of a network: ``/loop/<i>``, labelled); by default the
+        single-loop names of the module docstring, and the recording is named ``source``.
     """
 
     def __init__(
@@ -423,11 +484,13 @@ class RerunSink:
         theory_note: str | None = None,
         lq_theory: float | None = None,
         lq_note: str | None = None,
+        scope: Scope | None = None,
     ) -> None:
+        scope = scope or Scope()
         start, end = window
         if end <= start:
             raise ConfigError(f"the slot window {start}:{end} is empty")
-        self.rec, self.d, self.start, self.end = recording, d, start, end
+        self.rec, self.d, self.start, self.end, self.scope = recording, d, start, end, scope
         self.slot_ns = int((config or {}).get("slot_ns") or DEFAULT_SLOT_NS)
         if config and "A" in config and "Sigma" in config:
             A, Sigma = np.array(config["A"], dtype=float), np.array(config["Sigma"], dtype=float)
@@ -450,16 +513,17 @@ class RerunSink:
             e: Envelope(origin=start, bucket=self.stats.bucket) for e in [*per_slot, ENTITY_SAMPLES, ENTITY_DEPARTURES]
         }
         lines = [ENTITY_THEORY] + ([ENTITY_COST_THEORY] if self.weights is not None else [])
-        self.stats.rows = {e: 0 for e in [*self._envelopes, *lines]}
+        self.stats.rows = {scope.path(e): 0 for e in [*self._envelopes, *lines]}
         self._log_static(config, source, why)
 
     # ----------------------------------------------------------------- static part
     def _log_static(self, config: dict[str, Any] | None, source: str, why: str | None) -> None:
         import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
 
-        self.rec.send_recording_name(source)
+        if not self.scope.prefix:  # a scoped sink is part of a recording its owner names
+            self.rec.send_recording_name(source)
         for entity, style in styles(self.d, cost=self.weights is not None).items():
-            self.rec.log(entity, _archetype(style), static=True)
+            self.rec.log(self.scope.path(entity), archetype(self.scope.style(entity, style)), static=True)
         doc = config_markdown(
             config,
             source=source,
@@ -471,7 +535,8 @@ class RerunSink:
             lq_theory=self.lq_theory,
             why_no_lq=self.lq_note,
         )
-        self.rec.log(ENTITY_CONFIG, rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN), static=True)
+        document = rr.TextDocument(doc, media_type=rr.MediaType.MARKDOWN)
+        self.rec.log(self.scope.path(ENTITY_CONFIG), document, static=True)
         if self.ef_theory is not None:
             # a constant line over the whole window: its two end points
             ends = np.array([self.start, self.end - 1], dtype=np.int64)
@@ -482,19 +547,8 @@ class RerunSink:
 
     # ----------------------------------------------------------------- columns
     def _send(self, entity: str, slots: IntArray, values: FloatArray) -> None:
-        import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
-
-        if slots.size == 0:
-            return
-        self.rec.send_columns(
-            entity,
-            indexes=[
-                rr.TimeColumn(TIMELINE_SLOT, sequence=slots),
-                rr.TimeColumn(TIMELINE_TIME, duration=(slots * self.slot_ns).astype("timedelta64[ns]")),
-            ],
-            columns=rr.Scalars.columns(scalars=values),
-        )
-        self.stats.rows[entity] += int(slots.size)
+        path = self.scope.path(entity)
+        self.stats.rows[path] += send_series(self.rec, path, slots, values, slot_ns=self.slot_ns)
 
     def _series(self, entity: str, slots: IntArray, values: FloatArray | IntArray) -> None:
         s, v = self._envelopes[entity].add(slots, np.ascontiguousarray(values, dtype=np.float64))
@@ -590,16 +644,21 @@ __all__ = [
     "TIMELINE_TIME",
     "VIEWS",
     "Envelope",
+    "LOOP_COLORED",
     "LineStyle",
     "PointStyle",
     "RerunSink",
     "RrdFile",
+    "Scope",
     "SinkStats",
     "ViewSpec",
+    "archetype",
     "bucket_slots",
     "config_markdown",
     "default_blueprint",
     "envelope_indices",
+    "send_series",
     "state_entities",
     "styles",
+    "view_markdown",
 ]

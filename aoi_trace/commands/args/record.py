@@ -82,8 +82,6 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
     record = load("record")
     net = load("model_config").network_config(args)  # --loops, or a --config file with [[loop]] tables
     if net is not None:
-        if args.view:
-            raise ConfigError("--view shows one loop; it does not show a network of loops yet")
         res = record.run_network(
             net.network,
             output=args.output,
@@ -95,6 +93,8 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
             force=args.force,
             quiet=args.quiet,
             objective=net.objective,
+            view=args.view,
+            on_url=lambda url: print(f"open {url}", flush=True),
         )
         return _report(args, record, res)
     res = record.run(

@@ -44,12 +44,15 @@ def add(sub: Subparsers) -> None:
         description="Stream a log into Rerun: the state x and the estimate x̂ per dimension, the AoI Δ with the "
         "samples (value G_k) and departures (value Y_k) as markers, ||x - x̂||² with the running averages of "
         "||e||² and f(Δ) and the theory E[f(Δ)] as a constant line, and the configuration, laid out by a default "
-        "blueprint, on the timelines `slot` and `time` (slot × slot_ns). Without a target: the native viewer "
-        "where a display exists, otherwise FILE.rrd next to the log.",
+        "blueprint, on the timelines `slot` and `time` (slot × slot_ns). A network log (record --loops): each "
+        "loop's series under /loop/i, every loop's AoI and error on one time axis, and the loop holding the "
+        "channel. Without a target: the native viewer where a display exists, otherwise FILE.rrd next to the log.",
     )
     p.add_argument("file", metavar="FILE.mcap", help="the log to view")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--save", metavar="OUT.rrd", help="write a Rerun recording file (open it with `rerun OUT.rrd`)")
+    where.add_argument(
+        "-o", "--save", metavar="OUT.rrd", help="write a Rerun recording file (open it with `rerun OUT.rrd`)"
+    )
     where.add_argument("--spawn", action="store_true", help="open the native viewer (needs a display)")
     where.add_argument(
         "--serve",
