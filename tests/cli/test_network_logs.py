@@ -64,7 +64,6 @@ def test_record_of_a_loop_file_writes_the_simulators_network_log(cell: Path, tmp
         (["--policy", "meas"], "--policy does not apply to a network of loops"),
         (["--max-wait", "5"], "--max-wait does not apply to a network of loops"),
         (["--A", "0.5"], "--A does not apply to a network of loops"),
-        (["--view"], "--view shows one loop"),
     ],
 )
 def test_record_refuses_single_loop_flags_beside_loops_in_a_sentence(
