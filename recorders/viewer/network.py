@@ -245,13 +245,13 @@ def network_markdown(
     tool = cfg.get("tool")
     if isinstance(tool, dict):
         lines.append(f"| tool | {tool.get('name', '?')} {tool.get('version', '')} |")
-    lines += ["", "| loop | name | weight | d | channel | E[f(Δ)] | E[Δ] |", "|---|---|---|---|---|---|---|"]
+    lines += ["", "| loop | name | weight | E[f(Δ)] | E[Δ] | channel | d |", "|---|---|---|---|---|---|---|"]
     known = not theory_note
     for lv in loops:
         channel = (lv.config or {}).get("channel")
         lines.append(
-            f"| {lv.loop} | {lv.name or '—'} | {lv.weight:g} | {lv.d} | {f'`{channel}`' if channel else '—'} | "
-            f"{_cell(lv.ef_theory, known=known)} | {_cell(lv.ed_theory, known=known)} |"
+            f"| {lv.loop} | {lv.name or '—'} | {lv.weight:g} | {_cell(lv.ef_theory, known=known)} | "
+            f"{_cell(lv.ed_theory, known=known)} | {f'`{channel}`' if channel else '—'} | {lv.d} |"
         )
     lines += ["", "## Theory (Theorem 1, loop by loop)"]
     if theory_note:
