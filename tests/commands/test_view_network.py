@@ -257,3 +257,12 @@ def test_record_loops_view_streams_the_network(tmp_path: Path, monkeypatch, caps
         decisions = net.decisions()
     assert series[nv.ENTITY_HOLDER]["value"].astype(int).tolist() == plain_holder(500, decisions)
     np.testing.assert_array_equal(series["/loop/3/estimator/aoi"]["value"], loop_slots(log, 3).aoi)
+
+
+def test_a_window_past_the_network_log_is_refused_in_a_sentence(cell: tuple[Path, dict, dict], tmp_path: Path, capsys):
+    log, _, _ = cell
+    out = tmp_path / "none.rrd"
+    code, _, err = run_cli(capsys, "view", str(log), "--slots", "5000:6000", "-o", str(out))
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith("aoi-trace: error: --slots 5000:6000 selects no slot of ")
+    assert f"which has slots 0 to {SLOTS - 1}" in err and not out.exists() and not Path(f"{out}.partial").exists()
