@@ -54,6 +54,8 @@ from .ros import RosTypes
 SQLITE_MAGIC = b"SQLite format 3\x00"
 METADATA = "metadata.yaml"
 _ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+_NO_ID = -(1 << 63)  # below every row id
+_SPAN = "id > ? AND id <= ?"  # the rows of one read: since < id <= hi
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,8 @@ class Db3Bag:
 
     files: tuple[Path, ...]
     compression: str | None  # None, "file" or "message" (zstd)
+    metadata: bool = True  # a metadata.yaml lists the files (False: a directory without one, or a lone .db3)
+    directory: Path | None = None  # the bag directory given, if one was
 
 
 def is_db3(path: Path) -> bool:
@@ -109,7 +113,7 @@ def db3_bag(paths: Sequence[Path]) -> Db3Bag:
                     "a compressed" if any(f.suffix == ".zstd" for f in files) else f"{len(files)} .db3 files of a split"
                 )
                 raise LogError(f"{directory} holds {what} bag and no {METADATA}, which is needed to read it")
-            return Db3Bag((files[0],), None)
+            return Db3Bag((files[0],), None, False, directory)
         meta = directory / METADATA
         if str(info.get("storage_identifier")) != "sqlite3":
             raise LogError(f"{meta} names the storage {info.get('storage_identifier')!r}, not sqlite3")
@@ -119,13 +123,15 @@ def db3_bag(paths: Sequence[Path]) -> Db3Bag:
         missing = [n for n in names if not (directory / n).is_file()]
         if missing:
             raise LogError(f"{meta} lists {missing[0]}, which is not in {directory}")
-        return Db3Bag(tuple(directory / n for n in names), _compression(info, meta))
+        return Db3Bag(tuple(directory / n for n in names), _compression(info, meta), True, directory)
     modes = set()
+    listed_all = True
     for p in paths:
         if p.is_dir():
             raise LogError(f"{p} is a bag directory: give it alone, not with other files")
         info = _metadata(p.parent)
         listed = info is not None and p.name in [Path(str(x)).name for x in info.get("relative_file_paths") or []]
+        listed_all = listed_all and listed
         if info is not None and listed:
             modes.add(_compression(info, p.parent / METADATA))
         elif p.name.endswith(".zstd"):
@@ -139,7 +145,40 @@ def db3_bag(paths: Sequence[Path]) -> Db3Bag:
             modes.add(None)
     if len(modes) > 1:
         raise LogError(f"the files of {paths[0].parent} are compressed in different ways")
-    return Db3Bag(tuple(paths), modes.pop())
+    return Db3Bag(tuple(paths), modes.pop(), listed_all)
+
+
+def closed_in_file(db: sqlite3.Connection) -> bool | None:
+    """Whether a storage file says its recording was closed: its ``metadata`` table (rosbag2 schema 4 on,
+    filled when the writer closes) has a row; None when it has no such table (an older bag: only the
+    ``metadata.yaml`` says)."""
+    if "metadata" not in _tables(db):
+        return None
+    return db.execute("SELECT 1 FROM metadata LIMIT 1").fetchone() is not None
+
+
+def unfinished_why(path: Path, db: sqlite3.Connection, bag: Db3Bag) -> list[str]:
+    """Why one storage file looks like a recording still being written, or cut short (empty: it does not)."""
+    why = []
+    if bag.directory is not None and not bag.metadata:
+        why.append(f"no {METADATA} yet")
+    elif closed_in_file(db) is False:
+        why.append("its metadata table is still empty")
+    wal = path.with_name(path.name + "-wal")
+    try:
+        if wal.stat().st_size > 0:
+            why.append("its write-ahead log not checkpointed yet")
+    except OSError:
+        pass
+    return why
+
+
+def unfinished_note(path: Path, why: Sequence[str], messages: int) -> str:
+    """The note on a .db3 file still being written, read to its last committed message: one sentence."""
+    return (
+        f"{path} is a bag still being written, or cut short ({'; '.join(why)}): read to its last committed message, "
+        f"{messages:,} messages"
+    )
 
 
 @contextmanager
@@ -177,8 +216,16 @@ class _Db3Reader:
         self.types = types
         self.topics: dict[str, TopicBuilder] = {}
         self.warnings: list[str] = []
+        self.span = (_NO_ID, _NO_ID)  # the ids of the rows the last read took: since < id <= hi
+        self.rows = 0  # the message rows read so far
 
-    def read(self, path: Path, db: sqlite3.Connection, compression: str | None) -> None:
+    def read(self, path: Path, db: sqlite3.Connection, compression: str | None, since: int = _NO_ID) -> int:
+        """The messages of one file with an id above ``since`` (all by default); gives the last id read.
+
+        Every query is bounded by the last id at the start (``hi``), so that a bag still being
+        written, whose writer commits more rows meanwhile, is read as of one moment: the rows of
+        ``since < id <= hi``. Its next read (:mod:`.live`) takes the rows after ``hi``.
+        """
         tables = _tables(db)
         if not {"topics", "messages"} <= tables:
             raise LogError(f"{path} is an SQLite database but not a rosbag2 .db3 bag (no topics and messages tables)")
@@ -189,6 +236,9 @@ class _Db3Reader:
             ):
                 if str(text).strip():
                     definitions[str(typename)] = (str(encoding), str(text))
+        (top,) = db.execute("SELECT max(id) FROM messages").fetchone()
+        hi = since if top is None else max(since, int(top))
+        self.span = (since, hi)
         by_id = {
             int(tid): (str(name), str(typename), str(fmt))
             for tid, name, typename, fmt in db.execute("SELECT id, name, type, serialization_format FROM topics")
@@ -202,26 +252,37 @@ class _Db3Reader:
         others = [tid for tid in topics if tid not in fast]
         count: dict[int, int] = {}
         if len(others) > 2:  # one grouped count rather than a scan of the table per topic
-            count = {int(t): int(n) for t, n in db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id")}
+            count = {
+                int(t): int(n)
+                for t, n in db.execute(
+                    f"SELECT topic_id, COUNT(*) FROM messages WHERE {_SPAN} GROUP BY topic_id", (since, hi)
+                )
+            }
         else:
             for tid in others:
-                (count[tid],) = db.execute("SELECT COUNT(*) FROM messages WHERE topic_id = ?", (tid,)).fetchone()
+                (count[tid],) = db.execute(
+                    f"SELECT COUNT(*) FROM messages WHERE topic_id = ? AND {_SPAN}", (tid, since, hi)
+                ).fetchone()
         for tid, topic in topics.items():
             if tid in fast:
-                n = self._heads(db, tid, fast[tid], topic, str(path))
+                n = self._heads(db, tid, fast[tid], topic, str(path), (since, hi))
             else:
                 n = count.get(tid, 0)
                 if topic.stamp is not None and n:
-                    self._stamps(db, tid, topic, compression, str(path))
+                    self._stamps(db, tid, topic, compression, str(path), (since, hi))
             topic.messages += n
             count[tid] = n
-        (total,) = db.execute("SELECT COUNT(*) FROM messages").fetchone()
+        self.rows += sum(count.get(tid, 0) for tid in topics)
+        (total,) = db.execute(f"SELECT COUNT(*) FROM messages WHERE {_SPAN}", (since, hi)).fetchone()
         if sum(count.get(tid, 0) for tid in topics) != total:
-            for tid, n in db.execute("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id"):
+            for tid, n in db.execute(
+                f"SELECT topic_id, COUNT(*) FROM messages WHERE {_SPAN} GROUP BY topic_id", (since, hi)
+            ):
                 if int(tid) not in by_id:
                     self.warnings.append(
                         f"{path}: {n:,} message(s) are on topic id {tid}, which its topics table lacks"
                     )
+        return hi
 
     def _topic(
         self, name: str, typename: str, fmt: str, definitions: dict[str, tuple[str, str]], file: str
@@ -253,17 +314,20 @@ class _Db3Reader:
         return topic
 
     def _stamps(
-        self, db: sqlite3.Connection, tid: int, topic: TopicBuilder, compression: str | None, file: str
-    ) -> None:
-        """One topic's (g, r) of one file, in one query."""
+        self, db: sqlite3.Connection, tid: int, topic: TopicBuilder, compression: str | None, file: str,
+        span: tuple[int, int],
+    ) -> None:  # fmt: skip
+        """One topic's (g, r) of one file (its rows in ``span``), in one query."""
         stamp = topic.stamp
         assert stamp is not None
         need = prefix_need(stamp, CDR_HEADER)
         whole = need is None or compression == "message"
         column = "data" if whole else "substr(data, 1, ?)"
-        args: tuple[int, ...] = (tid,) if whole else (need, tid)  # type: ignore[assignment]
+        args: tuple[int, ...] = (tid, *span) if whole else (need, tid, *span)  # type: ignore[assignment]
         try:
-            rows = db.execute(f"SELECT id, timestamp, {column} FROM messages WHERE topic_id = ? ORDER BY id", args)
+            rows = db.execute(
+                f"SELECT id, timestamp, {column} FROM messages WHERE topic_id = ? AND {_SPAN} ORDER BY id", args
+            )
             ids, times, blobs = _columns(rows.fetchall())
         except sqlite3.Error as exc:
             raise LogError(f"{file}: the messages of {topic.name} do not read ({exc})") from None
@@ -290,7 +354,9 @@ class _Db3Reader:
             g[i] = topic.decode_one(payload, int(r[i]), file)
         topic.add(g, r)
 
-    def _heads(self, db: sqlite3.Connection, tid: int, need: int, topic: TopicBuilder, file: str) -> int:
+    def _heads(
+        self, db: sqlite3.Connection, tid: int, need: int, topic: TopicBuilder, file: str, span: tuple[int, int]
+    ) -> int:
         """One topic's (g, r) of one file from one query of each message's first ``need`` bytes, as arrays.
 
         SQLite joins the messages' first bytes (as hex; when some message is shorter, a second query
@@ -299,13 +365,13 @@ class _Db3Reader:
         strings that numpy reads whole, with no Python step per message.
         """
         assert topic.stamp is not None
-        raw, r = self._query(db, tid, f"substr(data, 1, {need})", topic, file)
+        raw, r = self._query(db, tid, f"substr(data, 1, {need})", topic, file, span)
         n = int(r.size)
         if n == 0:
             return 0
         if len(raw) != n * need:  # some message is shorter: pad each to its row
             padded = f"CASE WHEN length(data) >= {need} THEN substr(data, 1, {need}) ELSE zeroblob({need}) END"
-            raw, r = self._query(db, tid, padded, topic, file)
+            raw, r = self._query(db, tid, padded, topic, file, span)
         if len(raw) != n * need or r.size != n:
             raise LogError(f"{file}: the {n:,} messages of {topic.name} read as {r.size:,} (its table changed?)")
         g, ok = prefix_stamps(
@@ -315,19 +381,27 @@ class _Db3Reader:
         if slow.size == n and raw.startswith(_ZSTD_MAGIC):
             raise LogError(_compressed(file, topic.name))
         if slow.size:
-            ids = [int(i) for (i,) in db.execute("SELECT id FROM messages WHERE topic_id = ? ORDER BY id", (tid,))]
+            ids = [
+                int(i)
+                for (i,) in db.execute(
+                    f"SELECT id FROM messages WHERE topic_id = ? AND {_SPAN} ORDER BY id", (tid, *span)
+                )
+            ]
             for i in slow.tolist():
                 g[i] = topic.decode_one(self._payload(db, ids[i], file), int(r[i]), file)
         topic.add(g, r)
         return n
 
     def _query(
-        self, db: sqlite3.Connection, tid: int, head: str, topic: TopicBuilder, file: str
+        self, db: sqlite3.Connection, tid: int, head: str, topic: TopicBuilder, file: str, span: tuple[int, int]
     ) -> tuple[bytes, IntArray]:
-        """The joined first bytes (``head``, an SQL expression) and the log times of a topic's messages."""
-        query = f"SELECT group_concat(hex({head}), ''), group_concat(timestamp, ',') FROM messages WHERE topic_id = ?"
+        """The joined first bytes (``head``, an SQL expression) and the log times of a topic's messages in ``span``."""
+        query = (
+            f"SELECT group_concat(hex({head}), ''), group_concat(timestamp, ',') FROM messages "
+            f"WHERE topic_id = ? AND {_SPAN}"
+        )
         try:
-            heads_hex, times = db.execute(query, (tid,)).fetchone()
+            heads_hex, times = db.execute(query, (tid, *span)).fetchone()
         except sqlite3.Error as exc:
             raise LogError(f"{file}: the messages of {topic.name} do not read ({exc})") from None
         return bytes.fromhex(heads_hex or ""), np.fromstring(times or "", dtype=np.int64, sep=",")
@@ -374,10 +448,24 @@ def read_db3(
         with ExitStack() as stack:
             db = stack.enter_context(_connect(path, bag.compression, stack))
             try:
+                before = reader.rows
                 reader.read(path, db, bag.compression)
+                why = unfinished_why(path, db, bag)
+                if why:
+                    reader.warnings.append(unfinished_note(path, why, reader.rows - before))
             except sqlite3.DatabaseError as exc:
                 raise LogError(f"{path} is not a readable rosbag2 .db3 bag (SQLite: {exc})") from None
     return finish(bag.files, list(reader.topics.values()), reader.wanted, stamp, reader.warnings)
 
 
-__all__ = ["METADATA", "SQLITE_MAGIC", "Db3Bag", "db3_bag", "is_db3", "read_db3"]
+__all__ = [
+    "METADATA",
+    "SQLITE_MAGIC",
+    "Db3Bag",
+    "closed_in_file",
+    "db3_bag",
+    "is_db3",
+    "read_db3",
+    "unfinished_note",
+    "unfinished_why",
+]

@@ -152,22 +152,34 @@ class _Reader:
     # one file
     def read_file(self, path: Path) -> None:
         log = LogFile(path)
-        queue: _Queue = deque()
         try:
             state = _File(log, scan_file(log))
-            self._read(state, queue)
+            self.read_records(state, 0, 0)
+            self.end_file(state)
+        finally:
+            log.close()
+
+    def read_records(self, state: _File, first_chunk: int, first_loose: int) -> None:
+        """The file's chunks from ``first_chunk`` on and its messages outside chunks from ``first_loose`` on.
+
+        A file still being written is read a stretch at a time (:mod:`.live`): each call reads the
+        records its walk found since the last one, and the topics' arrays grow as one read of the
+        whole file would have made them.
+        """
+        queue: _Queue = deque()
+        try:
+            self._read(state, queue, first_chunk, first_loose)
         finally:
             for job, _ in queue:
                 job.cancel()
             wait([job for job, _ in queue])
-            log.close()
 
-    def _read(self, state: _File, queue: _Queue) -> None:
+    def _read(self, state: _File, queue: _Queue, first_chunk: int, first_loose: int) -> None:
         """The chunks and the messages outside them, in file order."""
         scan = state.scan
         loose = scan.loose_messages
-        done = 0  # messages outside chunks handled so far
-        for chunk in scan.chunks:
+        done = first_loose  # messages outside chunks handled so far
+        for chunk in scan.chunks[first_chunk:]:
             before = bisect_left(loose, chunk.offset, lo=done, key=itemgetter(0))
             if before > done:
                 self._drain(state, queue, 0)  # the chunks before them first
@@ -179,16 +191,29 @@ class _Reader:
         self._drain(state, queue, 0)
         if done < len(loose):
             self._loose(state, loose[done:])
+
+    def end_file(self, state: _File) -> None:
+        """After the file's last record: its channels without messages, its chunks, a note if it has no summary."""
+        scan = state.scan
         for cid, channel in scan.channels.items():  # a channel without messages (a dead sensor) is listed too
             if cid not in state.handlers:
                 self._topic(channel, scan.schemas.get(channel.schema_id))
         self.chunks += len(scan.chunks)
         if scan.truncated:
-            n = len(scan.chunks)
-            what = f"{n:,} whole chunk{'s' * (n != 1)}" if n else "its whole records"
-            pos, size = scan.stop_offset, state.log.size
-            cut = f"is truncated at byte {pos:,} of {size:,}" if pos < size else "ends without a footer"
-            self.warnings.append(f"{state.path} {cut} (a recording cut short): read to its last whole chunk, {what}")
+            self.warnings.append(unfinished_note(state.path, scan, state.log.size))
+
+    def silent_channels(self, state: _File) -> dict[str, TopicParts]:
+        """The topics of the file's channels without a message so far that no message has registered yet."""
+        out: dict[str, TopicParts] = {}
+        for cid, channel in state.scan.channels.items():
+            if cid not in state.handlers and channel.topic not in self.topics and channel.topic not in out:
+                topic = out[channel.topic] = TopicParts(
+                    channel.topic, self.wanted is None or channel.topic in self.wanted
+                )
+                schema = state.scan.schemas.get(channel.schema_id)
+                topic.schemas.append(schema.name if schema is not None else "")
+                topic.encodings.append(channel.message_encoding)
+        return out
 
     def _drain(self, state: _File, queue: _Queue, keep: int) -> None:
         """Read the loaded chunks in file order until at most ``keep`` are in flight."""
@@ -346,7 +371,13 @@ class _Reader:
         self.types[key] = types
         return types
 
-    def result(self, paths: tuple[Path, ...]) -> Recording:
+    def result(
+        self, paths: tuple[Path, ...], *, partial: bool = False, extra: dict[str, TopicParts] | None = None,
+        warnings: Sequence[str] = (), chunks: int = 0,
+    ) -> Recording:  # fmt: skip
+        """The recording read so far (``partial``: of one still being written, so no topic is missed yet)."""
+        if partial:
+            return self._recording(paths, [*self.topics.values(), *(extra or {}).values()], warnings, chunks)
         if self.wanted is not None:
             missing = [t for t in self.wanted if t not in self.topics]
             if missing:
@@ -357,8 +388,13 @@ class _Reader:
                 reasons = [t.reason for t in self.topics.values() if t.selected and t.reason]
                 why = f" ({reasons[0]})" if reasons else ""
                 raise ConfigError(f"--stamp {self.stamp}: no topic of {_name(paths)} has that field{why}")
+        return self._recording(paths, list(self.topics.values()), (), 0)
+
+    def _recording(
+        self, paths: tuple[Path, ...], topics: list[TopicParts], warnings: Sequence[str], chunks: int
+    ) -> Recording:
         out = []
-        for t in self.topics.values():
+        for t in topics:
             has = bool(t.stamps)
             g, r = t.g.array(), t.r.array()
             reason = "" if has else (t.reason or ("not selected" if not t.selected else "no messages"))
@@ -375,7 +411,21 @@ class _Reader:
                     decoded=t.decoded,
                 )
             )
-        return Recording(paths=paths, topics=tuple(out), warnings=tuple(self.warnings), chunks=self.chunks)
+        return Recording(
+            paths=paths, topics=tuple(out), warnings=(*self.warnings, *warnings), chunks=self.chunks + chunks
+        )
+
+
+def unfinished_note(path: Path, scan: Scan, size: int) -> str:
+    """The note on an MCAP file without its summary, read to its last complete record: one sentence."""
+    n = len(scan.chunks)
+    what = f"{n:,} whole chunk{'s' * (n != 1)}" if n else f"{len(scan.loose_messages):,} messages outside chunks"
+    pos = scan.stop_offset
+    cut = f"is truncated at byte {pos:,} of {size:,}" if pos < size else f"ends at byte {size:,}"
+    return (
+        f"{path} {cut} without its summary (a recording still being written, or cut short): read to its last "
+        f"complete record, {what}"
+    )
 
 
 def _name(paths: tuple[Path, ...]) -> str:

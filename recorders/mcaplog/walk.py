@@ -216,8 +216,28 @@ def scan_file(f: LogFile, *, strict: bool = True) -> Scan:
             raise LogError(f"{path} is truncated inside the MCAP magic ({f.size} bytes); nothing can be recovered")
         raise LogError(f"{path} is not an MCAP file (bad magic {head!r}{_looks_like(head)})")
     out = Scan(truncated=not has_footer(f))
-    pos = 8
-    after_chunk = False  # MessageIndex records belong to the chunk right before them
+    _walk(f, out, 8, False, strict)
+    return out
+
+
+def resume_scan(f: LogFile, out: Scan) -> int:
+    """Walk on from where the walk of a file that was still being written stopped, over what ``f`` now holds.
+
+    ``out`` is the :class:`Scan` of the same file opened before (its walk stopped at
+    ``out.stop_offset``, the end of its last complete record); the chunks and messages outside
+    chunks found after it are appended to it, as a walk of the whole file would have found them.
+    Gives the offset the walk went on from (the bytes before it are not read again).
+    """
+    pos = out.stop_offset
+    out.truncated = not has_footer(f)
+    after_chunk = bool(out.chunks) and out.chunks[-1].index_end == pos  # its indexes may follow
+    _walk(f, out, pos, after_chunk, True)
+    return pos
+
+
+def _walk(f: LogFile, out: Scan, pos: int, after_chunk: bool, strict: bool) -> None:
+    """The walk from byte ``pos`` (``after_chunk``: a MessageIndex there belongs to the last chunk)."""
+    path = f.path
 
     def stop(reason: str) -> None:
         if strict and not out.truncated:
@@ -286,7 +306,6 @@ def scan_file(f: LogFile, *, strict: bool = True) -> Scan:
         elif opcode != Opcode.MESSAGE_INDEX:
             after_chunk = False
         pos = body + length
-    return out
 
 
 def _metadata(out: Scan, pos: int, body: bytes) -> None:
