@@ -9,12 +9,15 @@ bags hold the same stamps and reception times, and the readers must give the sam
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 from numpy.typing import NDArray
 from rosbags.rosbag1 import Writer as Ros1Writer
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
@@ -141,3 +144,77 @@ def age_json(capsys: pytest.CaptureFixture[str], *argv: str) -> list[dict[str, A
     assert code == 0, err
     rows: list[dict[str, Any]] = json.loads(out)
     return rows
+
+
+class GrowingBag:
+    """A bag written a batch of rows at a time, each batch made visible to readers, then closed.
+
+    ``mcap``: an MCAP file by the mcap package's writer, each batch flushed (its chunk finished
+    and written); ``sqlite3``: a rosbag2 directory by rosbags' writer, each batch committed (as
+    rosbag2's recorder commits its write cache). Until :meth:`close`, the MCAP file has no summary
+    and no footer, and the bag directory no ``metadata.yaml``.
+    """
+
+    def __init__(self, path: Path, storage: str) -> None:
+        self.storage = storage
+        self.conns: dict[str, Any] = {}
+        if storage == "mcap":
+            self.fh = path.open("wb")
+            self.mcap = McapWriter(self.fh, chunk_size=2048, compression=CompressionType.ZSTD)
+            self.mcap.start(profile="ros2", library="test")
+        else:
+            self.ros2 = Ros2Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
+            self.ros2.open()
+
+    def write(self, rows: Sequence[Row]) -> None:
+        for i, (topic, msgtype, log_time, g, value) in enumerate(rows):
+            data = bytes(ROS2.serialize_cdr(message(ROS2, msgtype, g, value), msgtype))
+            if self.storage == "mcap":
+                if topic not in self.conns:
+                    text = ROS2.generate_msgdef(msgtype, ros_version=2)[0]
+                    sid = self.mcap.register_schema(msgtype, "ros2msg", text.encode())
+                    self.conns[topic] = self.mcap.register_channel(topic, "cdr", sid)
+                self.mcap.add_message(
+                    self.conns[topic], log_time=log_time, publish_time=log_time, data=data, sequence=i
+                )
+            else:
+                if topic not in self.conns:
+                    self.conns[topic] = self.ros2.add_connection(topic, msgtype, typestore=ROS2)
+                self.ros2.write(self.conns[topic], log_time, data)
+        if self.storage == "mcap":
+            self.mcap.flush()
+        else:
+            storage: Any = self.ros2.storage
+            storage.conn.commit()
+
+    def close(self) -> None:
+        if self.storage == "mcap":
+            self.mcap.finish()
+            self.fh.close()
+        else:
+            self.ros2.close()
+
+
+def grow_bag_main(argv: Sequence[str]) -> None:
+    """``python tests/bag_writers.py PATH STORAGE N BATCHES``: a :class:`GrowingBag` of ``mixed_rows(N)``.
+
+    Writes a batch each time a line comes on stdin and answers ``wrote K`` (the rows written so
+    far); at ``close`` (or the end of stdin) closes the bag and answers ``closed``.
+    """
+    path, storage, n, batches = Path(argv[0]), argv[1], int(argv[2]), int(argv[3])
+    rows = mixed_rows(n)
+    bounds = np.linspace(0, len(rows), batches + 1).astype(int)
+    bag = GrowingBag(path, storage)
+    k = 0
+    for line in sys.stdin:
+        if line.strip() == "close" or k == batches:
+            break
+        bag.write(rows[bounds[k] : bounds[k + 1]])
+        k += 1
+        print(f"wrote {bounds[k]}", flush=True)
+    bag.close()
+    print("closed", flush=True)
+
+
+if __name__ == "__main__":
+    grow_bag_main(sys.argv[1:])

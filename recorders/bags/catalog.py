@@ -246,6 +246,8 @@ class TopicBuilder:
         empty = np.zeros(0, dtype=np.int64)
         g = np.concatenate(self.g) if len(self.g) > 1 else (self.g[0] if self.g else empty)
         r = np.concatenate(self.r) if len(self.r) > 1 else (self.r[0] if self.r else empty)
+        if len(self.g) > 1:  # a bag followed as it grows is read again and again: join its batches once
+            self.g, self.r = [g], [r]
         reason = "" if has else (self.reason or ("not selected" if not self.selected else "no messages"))
         return TopicStamps(
             topic=self.name, schema=self.schema, encoding=self.encoding, messages=self.messages,
