@@ -11,7 +11,8 @@ import csv
 import io
 import math
 import os
-from collections.abc import Sequence
+import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,11 +21,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.analysis.age import Age, age, ef_delta, slotted_events
+from aoi_trace.commands.signals import sigterm_as_interrupt
 from aoi_trace.commands.view import open_recording, target_of
 from aoi_trace.config import parse_matrix
 from aoi_trace.defaults import DEFAULT_ROS_DISTRO
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import FTable, System
+from aoi_trace.recorders.bags.live import Span, follow_stamps
 from aoi_trace.recorders.bags.stamps import Recording, TopicStamps, read_stamps
 from aoi_trace.recorders.viewer import DEFAULT_MAX_POINTS
 from aoi_trace.recorders.viewer.age import AgeSeries, age_blueprint, send_age
@@ -259,6 +262,11 @@ def run(
     rec = read_stamps(
         files, topics=topics, stamp=stamp, validate_crc=validate_crc, ros_distro=ros_distro, msg_dir=msg_dir
     )
+    return _result(rec, topics, plant, f)
+
+
+def _result(rec: Recording, topics: Sequence[str] | None, plant: Plant | None, f: FTable | None) -> AgeResult:
+    """The figures of a recording's topics (those asked for, in that order)."""
     selected = [t for t in rec.topics if topics is None or t.topic in topics]
     if topics is not None:
         selected.sort(key=lambda t: list(topics).index(t.topic))
@@ -267,6 +275,102 @@ def run(
     return AgeResult(
         paths=rec.paths, topics=rows, warnings=tuple(warnings), plant=plant, chunks=rec.chunks, recording=rec
     )
+
+
+@dataclass(frozen=True, kw_only=True)
+class LiveAge:
+    """One refresh of ``aoi-trace age --follow``: the figures of what the recording held then.
+
+    ``latest_ns`` is the latest reception time in the recording so far (its "now"), and
+    ``age_now_s`` each stamped topic's age at that time: how stale the topic is as the recording
+    stands, ``latest_ns`` − the freshest stamp received (seconds).
+    """
+
+    refresh: int
+    closed: bool
+    result: AgeResult
+    read: tuple[Span, ...]
+    latest_ns: int | None
+    age_now_s: dict[str, float]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "refresh": self.refresh,
+            "closed": self.closed,
+            "latest_log_time_ns": self.latest_ns,
+            "age_now_s": self.age_now_s,
+            "topics": self.result.to_json(),
+        }
+
+    def lines(self) -> list[str]:
+        """One line per topic: its messages, its age now, its mean AoI, mean peak AoI and delays so far."""
+        rows = self.result.topics
+        width = max((len(t.topic) for t in rows), default=0)
+        out = []
+        for t in rows:
+            head = f"{t.topic:<{width}}  {t.messages:>11,} msg{'s' * (t.messages != 1)}"
+            a = t.age
+            if a is None:
+                out.append(f"{head}   {'nothing received yet' if t.messages == 0 else 'no stamp (' + t.reason + ')'}")
+                continue
+            now = self.age_now_s.get(t.topic)
+            aoi = "–" if a.mean_aoi_s is None else _dur(a.mean_aoi_s)
+            peak = "–" if a.mean_peak_aoi_s is None else _dur(a.mean_peak_aoi_s)
+            d = a.delays
+            out.append(
+                f"{head}   age now {'–' if now is None else _dur(now)}   AoI mean {aoi}   peak {peak}   "
+                f"delay mean {_dur(d.mean_s)}   p99 {_dur(d.quantiles_s.get('p99', math.nan))}"
+            )
+        state = "closed" if self.closed else "recording"
+        out.append(f"({state}; refresh {self.refresh}, {sum(t.messages for t in rows):,} messages)")
+        return out
+
+
+def follow(
+    path: str | os.PathLike[str],
+    *,
+    interval_s: float = 1.0,
+    topics: Sequence[str] | None = None,
+    stamp: str | None = None,
+    A: str | float | None = None,
+    sigma: str | float | None = None,
+    slot_ns: int | None = None,
+    validate_crc: bool = True,
+    ros_distro: str = DEFAULT_ROS_DISTRO,
+    msg_dir: str | os.PathLike[str] | None = None,
+) -> Iterator[LiveAge]:
+    """``aoi-trace age --follow BAG``: the figures of a recording being written, once per ``interval_s``.
+
+    Each refresh reads only what was appended since the last one
+    (:func:`aoi_trace.recorders.bags.live.follow_stamps`) and computes every topic's figures from
+    all its stamps so far, by the function the batch command uses (:func:`topic_age`): the figures
+    of the refresh that sees the recording closed are those of :func:`run` on the finished
+    recording, to the bit. Ends when the recording closes (an MCAP footer, a db3 bag's
+    ``metadata.yaml``); Ctrl-C ends it too (KeyboardInterrupt, with nothing left running).
+    """
+    if not (interval_s > 0 and math.isfinite(interval_s)):
+        raise ConfigError(f"--interval must be a positive number of seconds, got {interval_s}")
+    plant = Plant.build(A, sigma, slot_ns)
+    f = None if plant is None else FTable(plant.A, plant.Sigma)
+    with sigterm_as_interrupt(), follow_stamps(
+        path, topics=None if topics is None else list(topics), stamp=stamp, validate_crc=validate_crc,
+        ros_distro=ros_distro, msg_dir=msg_dir,
+    ) as live:  # fmt: skip
+        k = 0
+        while True:
+            due = time.monotonic() + interval_s
+            rec = live.refresh()
+            res = _result(rec, topics, plant, f)
+            stamped = [t for t in rec.topics if t.stamp is not None and t.reception_ns.size]
+            latest = max((int(t.reception_ns.max()) for t in rec.topics if t.reception_ns.size), default=None)
+            now = {} if latest is None else {t.topic: (latest - int(t.generation_ns.max())) / 1e9 for t in stamped}
+            yield LiveAge(
+                refresh=k, closed=live.closed, result=res, read=tuple(live.spans[-1]), latest_ns=latest, age_now_s=now
+            )
+            if live.closed:
+                return
+            k += 1
+            time.sleep(max(0.0, due - time.monotonic()))
 
 
 def figures_markdown(t: TopicAge, plant: Plant | None) -> str:
@@ -398,4 +502,15 @@ def view(
     )  # fmt: skip
 
 
-__all__ = ["AgeResult", "AgeView", "Plant", "TopicAge", "figures_markdown", "run", "topic_age", "view"]
+__all__ = [
+    "AgeResult",
+    "AgeView",
+    "LiveAge",
+    "Plant",
+    "TopicAge",
+    "figures_markdown",
+    "follow",
+    "run",
+    "topic_age",
+    "view",
+]

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from aoi_trace.commands.args.common import (
+    EXIT_INTERRUPTED,
     EXIT_OK,
     Load,
     Subparsers,
@@ -14,6 +16,7 @@ from aoi_trace.commands.args.common import (
     print_json,
     warn,
 )
+from aoi_trace.errors import ConfigError
 
 
 def add(sub: Subparsers) -> None:
@@ -50,9 +53,24 @@ def add(sub: Subparsers) -> None:
     add_output_format(p, "a JSON list, one object per topic", csv_help="CSV, a header and one row per topic")
     add_no_crc(p)
     add_bag_types(p)
+    live = p.add_argument_group("a recording being written")
+    live.add_argument(
+        "--follow",
+        action="store_true",
+        help="read the recording again as it grows (an MCAP file, a rosbag2 directory, a .db3 file), each time only "
+        "what was appended, and print each topic's running figures every --interval seconds (one line per topic, "
+        "redrawn on a terminal; with --json one JSON object per refresh, a line each) until the recording closes "
+        "(an MCAP footer written; for .db3, metadata.yaml) or Ctrl-C; the last figures are those of age on the "
+        "finished recording",
+    )
+    live.add_argument(
+        "--interval", type=float, default=1.0, metavar="SECONDS", help="with --follow: the refresh period (default 1)"
+    )
 
 
 def invoke(args: argparse.Namespace, load: Load) -> int:
+    if args.follow:
+        return _follow(args, load)
     res = load("age").run(
         args.files, topics=args.topic, stamp=args.stamp, A=args.A, sigma=args.sigma, slot_ns=args.slot_ns,
         validate_crc=not args.no_crc, ros_distro=args.ros_distro, msg_dir=args.msg_dir,
@@ -65,4 +83,50 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
         print(res.csv(), end="")
     else:
         print(res.text())
+    return EXIT_OK
+
+
+def _follow(args: argparse.Namespace, load: Load) -> int:
+    if args.csv:
+        raise ConfigError("--follow prints text or --json lines, not --csv")
+    if len(args.files) != 1:
+        raise ConfigError("--follow reads one recording: give one file or one bag directory")
+    refreshes = load("age").follow(
+        args.files[0], interval_s=args.interval, topics=args.topic, stamp=args.stamp, A=args.A, sigma=args.sigma,
+        slot_ns=args.slot_ns, validate_crc=not args.no_crc, ros_distro=args.ros_distro, msg_dir=args.msg_dir,
+    )  # fmt: skip
+    redraw = not args.json and sys.stdout.isatty()
+    warned: set[str] = set()
+    last = None
+    drawn = 0  # lines of the last refresh on the terminal, redrawn in place
+
+    def warn_once(warnings: tuple[str, ...]) -> None:
+        for w in warnings:
+            if w not in warned:
+                warned.add(w)
+                warn(w)
+
+    try:
+        for live in refreshes:
+            if last is None:
+                warn_once(live.result.warnings)
+            last = live
+            if args.json:
+                print_json(live.to_json())
+                continue
+            lines = live.lines()
+            if redraw:
+                up = f"\x1b[{drawn}F" if drawn else ""  # to the first line drawn last time
+                sys.stdout.write(up + "".join(f"\x1b[2K{line}\n" for line in lines) + "\x1b[J")
+                drawn = len(lines)
+            else:
+                sys.stdout.write("\n".join(lines) + "\n")
+            sys.stdout.flush()
+    except KeyboardInterrupt:
+        if last is not None:
+            warn_once(last.result.warnings)
+            warn(f"stopped following {args.files[0]} (Ctrl-C): the figures above are those of refresh {last.refresh}")
+        return EXIT_INTERRUPTED
+    if last is not None:
+        warn_once(last.result.warnings)
     return EXIT_OK
