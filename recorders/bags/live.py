@@ -30,7 +30,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Protocol
+from typing import Protocol, Self
 
 from aoi_trace.errors import LogError
 from aoi_trace.recorders.mcaplog.walk import LogFile, resume_scan, scan_file
@@ -89,7 +89,7 @@ class _CountedLog(LogFile):
 
 
 class _Closing:
-    def __enter__(self) -> _Closing:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
