@@ -12,7 +12,7 @@ import io
 import math
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +30,7 @@ from aoi_trace.model import FTable, System
 from aoi_trace.recorders.bags.live import Span, follow_stamps
 from aoi_trace.recorders.bags.stamps import Recording, TopicStamps, read_stamps
 from aoi_trace.recorders.viewer import DEFAULT_MAX_POINTS
-from aoi_trace.recorders.viewer.age import AgeSeries, age_blueprint, send_age
+from aoi_trace.recorders.viewer.age import AgeSeries, AgeStream, age_blueprint, send_age, send_blueprint
 from aoi_trace.recorders.viewer.processes import LOCALHOST, ServedViewer
 from aoi_trace.recorders.viewer.sink import FLUSH_TIMEOUT
 
@@ -338,7 +338,7 @@ def follow(
     validate_crc: bool = True,
     ros_distro: str = DEFAULT_ROS_DISTRO,
     msg_dir: str | os.PathLike[str] | None = None,
-) -> Iterator[LiveAge]:
+) -> Generator[LiveAge]:
     """``aoi-trace age --follow BAG``: the figures of a recording being written, once per ``interval_s``.
 
     Each refresh reads only what was appended since the last one
@@ -472,16 +472,7 @@ def view(
     if not shown:
         reasons = "; ".join(f"{t.topic}: {t.reason}" for t in res.topics) or "it has no topics"
         raise ConfigError(f"no topic of {file} has a stamp to view ({reasons}); name the field with --stamp")
-    rec_topics = {t.topic: t for t in (res.recording.topics if res.recording is not None else ())}
-    series = [
-        AgeSeries(
-            topic=t.topic,
-            generation_ns=rec_topics[t.topic].generation_ns,
-            reception_ns=rec_topics[t.topic].reception_ns,
-            figures=figures_markdown(t, res.plant),
-        )
-        for t in shown
-    ]
+    series = _series(res)
     rec, viewer, url, rrd = open_recording(target, age_blueprint([s.topic for s in series]))
     try:
         rows = send_age(rec, series, max_points=DEFAULT_MAX_POINTS if max_points is None else max_points)
@@ -502,6 +493,97 @@ def view(
     )  # fmt: skip
 
 
+def _series(res: AgeResult) -> list[AgeSeries]:
+    """The stamped topics of a result, with their times and the Markdown of their figures, to view."""
+    rec_topics = {t.topic: t for t in (res.recording.topics if res.recording is not None else ())}
+    return [
+        AgeSeries(
+            topic=t.topic,
+            generation_ns=rec_topics[t.topic].generation_ns,
+            reception_ns=rec_topics[t.topic].reception_ns,
+            figures=figures_markdown(t, res.plant),
+        )
+        for t in res.topics
+        if t.age is not None
+    ]
+
+
+def view_follow(
+    file: str | Path,
+    *,
+    interval_s: float = 1.0,
+    topics: Sequence[str] | None = None,
+    stamp: str | None = None,
+    save: str | None = None,
+    spawn: bool = False,
+    serve: bool = False,
+    connect: str | None = None,
+    max_points: int | None = None,
+    bind: str = LOCALHOST,
+    grpc_port: int = 0,
+    web_port: int = 0,
+    force: bool = False,
+    validate_crc: bool = True,
+    ros_distro: str = DEFAULT_ROS_DISTRO,
+    msg_dir: str | os.PathLike[str] | None = None,
+    opened: Callable[[str | None], None] | None = None,
+) -> AgeView:
+    """``aoi-trace view BAG --age --follow``: the saw-tooth of a recording being written, streamed live.
+
+    Each refresh of :func:`follow` sends what is new of each stamped topic
+    (:class:`~aoi_trace.recorders.viewer.age.AgeStream`) and replaces its figures, until the
+    recording closes (then a saved ``.rrd`` is written, and a served viewer keeps serving until
+    :meth:`AgeView.wait`) or Ctrl-C (then nothing is written and the viewer is stopped).
+    ``opened`` is told the viewer's URL (None for ``--save`` and ``--spawn``) as soon as it is up.
+    """
+    target = target_of(
+        file, save=save, spawn=spawn, serve=serve, connect=connect, bind=bind, grpc_port=grpc_port,
+        web_port=web_port, force=force,
+    )  # fmt: skip
+    refreshes = follow(
+        file, interval_s=interval_s, topics=topics, stamp=stamp, validate_crc=validate_crc, ros_distro=ros_distro,
+        msg_dir=msg_dir,
+    )  # fmt: skip
+    try:
+        live = next(refreshes)
+        shown = [s.topic for s in _series(live.result)]
+        rec, viewer, url, rrd = open_recording(target, age_blueprint(shown))
+    except BaseException:
+        refreshes.close()
+        raise
+    if opened is not None:
+        opened(url)
+    stream = AgeStream(rec, max_points=DEFAULT_MAX_POINTS if max_points is None else max_points)
+    warnings: list[str] = []
+    try:
+        while True:
+            series = _series(live.result)
+            new = [s.topic for s in series if s.topic not in shown]
+            if new:
+                shown += new
+                send_blueprint(rec, shown)
+            stream.send(series)
+            warnings = list(live.result.warnings)
+            if live.closed:
+                break
+            live = next(refreshes)
+        if rrd is not None:
+            rrd.write()  # complete: written as .partial and renamed
+        else:
+            rec.flush(timeout_sec=FLUSH_TIMEOUT)
+            rec.disconnect()
+    except BaseException:
+        refreshes.close()
+        rec.disconnect()
+        if viewer is not None:
+            viewer.stop()
+        raise
+    return AgeView(
+        target=target.kind, path=target.path if target.kind == "save" else None, url=url, topics=tuple(shown),
+        rows=dict(stream.rows), source=str(file), bind=target.bind, warnings=tuple(warnings), viewer=viewer,
+    )  # fmt: skip
+
+
 __all__ = [
     "AgeResult",
     "AgeView",
@@ -513,4 +595,5 @@ __all__ = [
     "run",
     "topic_age",
     "view",
+    "view_follow",
 ]

@@ -119,39 +119,120 @@ def _timestamps(ns: IntArray) -> Any:
     return ns.astype("datetime64[ns]")
 
 
+def _style(rec: rr.RecordingStream, topic: str) -> None:
+    """A topic's series' names and colours (static, once)."""
+    import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
+
+    rec.log(
+        entity(topic, "aoi"),
+        rr.SeriesLines(colors=[AOI_COLOR], names=[f"AoI of {topic} (s)"], widths=[1.5]),
+        static=True,
+    )
+    rec.log(
+        entity(topic, "receptions"),
+        rr.SeriesPoints(
+            colors=[RECEPTION_COLOR], names=["reception: delay r - g (s)"], markers=["Circle"], marker_sizes=[2.0]
+        ),
+        static=True,
+    )
+
+
+def _send(rec: rr.RecordingStream, name: str, t: IntArray, v: FloatArray) -> int:
+    import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
+
+    if t.size:
+        rec.send_columns(
+            name, indexes=[rr.TimeColumn(TIMELINE, timestamp=_timestamps(t))], columns=rr.Scalars.columns(scalars=v)
+        )
+    return int(t.size)
+
+
+def _figures(rec: rr.RecordingStream, s: AgeSeries) -> None:
+    import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
+
+    rec.log(entity(s.topic, "figures"), rr.TextDocument(s.figures, media_type=rr.MediaType.MARKDOWN), static=True)
+
+
 def send_age(
     rec: rr.RecordingStream, series: Sequence[AgeSeries], *, max_points: int | None = DEFAULT_MAX_POINTS
 ) -> dict[str, int]:
     """Send each topic's saw-tooth, receptions and figures; return the rows sent per entity."""
-    import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
-
     limit = DEFAULT_MAX_POINTS if max_points is None else max_points
     rows: dict[str, int] = {}
     for s in series:
-        aoi, marks, doc = entity(s.topic, "aoi"), entity(s.topic, "receptions"), entity(s.topic, "figures")
-        rec.log(aoi, rr.SeriesLines(colors=[AOI_COLOR], names=[f"AoI of {s.topic} (s)"], widths=[1.5]), static=True)
-        rec.log(
-            marks,
-            rr.SeriesPoints(
-                colors=[RECEPTION_COLOR], names=["reception: delay r - g (s)"], markers=["Circle"], marker_sizes=[2.0]
-            ),
-            static=True,
-        )
-        rec.log(doc, rr.TextDocument(s.figures, media_type=rr.MediaType.MARKDOWN), static=True)
+        aoi, marks = entity(s.topic, "aoi"), entity(s.topic, "receptions")
+        _style(rec, s.topic)
+        _figures(rec, s)
         times, ages = envelope(*sawtooth(s.generation_ns, s.reception_ns), limit)
         order = np.argsort(s.reception_ns, kind="stable")
         r = s.reception_ns[order]
         delay = (r - s.generation_ns[order]).astype(np.float64) / 1e9
         mt, mv = envelope(r, delay, limit)
-        for name, t, v in ((aoi, times, ages), (marks, mt, mv)):
-            if t.size:
-                rec.send_columns(
-                    name,
-                    indexes=[rr.TimeColumn(TIMELINE, timestamp=_timestamps(t))],
-                    columns=rr.Scalars.columns(scalars=v),
-                )
-            rows[name] = int(t.size)
+        rows[aoi] = _send(rec, aoi, times, ages)
+        rows[marks] = _send(rec, marks, mt, mv)
     return rows
 
 
-__all__ = ["TIMELINE", "AgeSeries", "age_blueprint", "entity", "envelope", "sawtooth", "send_age"]
+class AgeStream:
+    """The saw-tooth of topics still being recorded, sent a refresh at a time: only what is new since the last.
+
+    Each :meth:`send` takes every topic's stamps so far (the arrays grow by appending, as
+    :mod:`aoi_trace.recorders.bags.live` reads them) and sends the saw-tooth's vertices after the
+    last one sent and the receptions after the last one sent; the figures are replaced. A
+    recorder writes in reception order, so the pieces sent make up the saw-tooth of the whole
+    recording; a reception older than one already shown is drawn as a marker, and the line is
+    not redrawn behind it. ``max_points`` bounds each piece (:func:`envelope`).
+    """
+
+    def __init__(self, rec: rr.RecordingStream, *, max_points: int | None = DEFAULT_MAX_POINTS) -> None:
+        self.rec = rec
+        self.limit = DEFAULT_MAX_POINTS if max_points is None else max_points
+        self.until: dict[str, int] = {}  # the time (ns) of each topic's last vertex sent
+        self.received: dict[str, int] = {}  # each topic's receptions sent
+        self.rows: dict[str, int] = {}  # the rows sent per entity, so far
+
+    def send(self, series: Sequence[AgeSeries]) -> dict[str, int]:
+        """Send what is new of each topic; the rows sent per entity in this call."""
+        sent: dict[str, int] = {}
+        for s in series:
+            aoi, marks = entity(s.topic, "aoi"), entity(s.topic, "receptions")
+            if s.topic not in self.received:
+                _style(self.rec, s.topic)
+                self.received[s.topic] = 0
+            _figures(self.rec, s)
+            times, ages = sawtooth(s.generation_ns, s.reception_ns)
+            last = self.until.get(s.topic)
+            if last is not None:
+                keep = times > last
+                times, ages = times[keep], ages[keep]
+            if times.size:
+                self.until[s.topic] = int(times[-1])
+            done = self.received[s.topic]
+            g, r = s.generation_ns[done:], s.reception_ns[done:]
+            self.received[s.topic] = int(s.reception_ns.size)
+            delay = (r - g).astype(np.float64) / 1e9
+            sent[aoi] = _send(self.rec, aoi, *envelope(times, ages, self.limit))
+            sent[marks] = _send(self.rec, marks, *envelope(r, delay, self.limit))
+        for name, n in sent.items():
+            self.rows[name] = self.rows.get(name, 0) + n
+        return sent
+
+
+def send_blueprint(rec: rr.RecordingStream, topics: Sequence[str]) -> None:
+    """The layout of these topics (a topic that appeared while following gets its view)."""
+    import rerun as rr  # heavy to import (docs/performance.md): imported only when a view is made
+
+    rr.send_blueprint(age_blueprint(topics), recording=rec)
+
+
+__all__ = [
+    "TIMELINE",
+    "AgeSeries",
+    "AgeStream",
+    "age_blueprint",
+    "entity",
+    "envelope",
+    "sawtooth",
+    "send_age",
+    "send_blueprint",
+]

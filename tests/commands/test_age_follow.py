@@ -19,11 +19,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
 import pytest
 from bag_writers import GrowingBag, age_json, cli, mixed_rows
 from logs import CLI
 
 import aoi_trace.commands.age as age_command
+from aoi_trace.recorders.bags.stamps import read_stamps
+from aoi_trace.recorders.viewer.age import sawtooth
 
 WRITER = str(Path(__file__).resolve().parents[1] / "bag_writers.py")
 GUARD_S = 120  # a guard against a hang, not a measurement
@@ -242,3 +245,39 @@ def test_follow_refuses_csv_several_files_a_bad_interval_and_ros1(
     assert code == 2 and "ROS 1 bag" in err and err.count("\n") == 1
     code, _, err = cli(capsys, "age", "--follow", str(tmp_path / "none.mcap"))
     assert code == 2 and "does not exist" in err
+
+
+def test_view_age_follow_streams_each_piece_of_the_sawtooth_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    path = tmp_path / "live.mcap"
+    next(growing(monkeypatch, path, "mcap", 600, 4))
+    out_rrd = tmp_path / "live.rrd"
+    code, out, err = cli(capsys, "view", str(path), "--age", "--follow", "--interval", "0.01", "--save", str(out_rrd),
+                         "--max-points", "0")  # fmt: skip
+    assert code == 0 and out.startswith(f"wrote {out_rrd}: the AoI of 2 topics") and "Traceback" not in err
+    series: dict[str, tuple[list[Any], list[Any]]] = {}
+    for chunk in RrdReader(out_rrd).stream():
+        rb = chunk.to_record_batch()
+        if not chunk.is_static and "Scalars:scalars" in rb.schema.names:
+            t, v = series.setdefault(chunk.entity_path, ([], []))
+            t.append(np.asarray(rb.column("log_time").cast(pa.int64())))
+            v.append(np.asarray(rb.column("Scalars:scalars").flatten()))
+    rec = read_stamps(path)
+    for topic in ("/reading", "/tagged"):
+        g, r = rec.topic(topic).generation_ns, rec.topic(topic).reception_ns
+        times, ages = sawtooth(g, r)  # of the finished bag, at once
+        name = topic.strip("/")
+        t = np.concatenate(series[f"/age/{name}/aoi"][0])
+        v = np.concatenate(series[f"/age/{name}/aoi"][1])
+        order = np.argsort(t, kind="stable")
+        assert len(series[f"/age/{name}/aoi"][0]) > 1  # in pieces, as the bag grew
+        np.testing.assert_array_equal(t[order], times)  # every vertex, each sent once
+        np.testing.assert_array_equal(v[order], ages)
+        mt = np.concatenate(series[f"/age/{name}/receptions"][0])
+        np.testing.assert_array_equal(np.sort(mt), np.sort(r))
+    code, _, err = cli(capsys, "view", str(path), "--follow")
+    assert code == 2 and "--follow goes with --age" in err

@@ -20,6 +20,7 @@ from aoi_trace.commands.args.common import (
     warn,
 )
 from aoi_trace.commands.signals import sigterm_as_interrupt
+from aoi_trace.errors import ConfigError
 from aoi_trace.recorders.viewer import DEFAULT_MAX_POINTS
 from aoi_trace.recorders.viewer.processes import LOCALHOST
 
@@ -91,6 +92,14 @@ def add(sub: Subparsers) -> None:
     p.add_argument("--topic", action="append", metavar="T", help="with --age: a topic to show (repeat; default all)")
     p.add_argument("--stamp", metavar="FIELD", help="with --age: the stamp field (default header.stamp or stamp)")
     add_bag_types(p, "with --age: ")
+    p.add_argument(
+        "--follow",
+        action="store_true",
+        help="with --age: a recording being written, its saw-tooth streamed live as it grows (see age --follow)",
+    )
+    p.add_argument(
+        "--interval", type=float, default=1.0, metavar="SECONDS", help="with --follow: the refresh period (default 1)"
+    )
 
 
 def invoke(args: argparse.Namespace, load: Load) -> int:
@@ -101,6 +110,8 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
 
 
 def _view_age(args: argparse.Namespace, load: Load) -> int:
+    if args.follow:
+        return _view_age_follow(args, load)
     res = load("age").view(
         args.file, topics=args.topic, stamp=args.stamp, save=args.save, spawn=args.spawn, serve=args.serve,
         connect=args.connect, max_points=args.max_points, bind=args.bind, grpc_port=args.grpc_port,
@@ -117,7 +128,30 @@ def _view_age(args: argparse.Namespace, load: Load) -> int:
     return EXIT_OK
 
 
+def _view_age_follow(args: argparse.Namespace, load: Load) -> int:
+    def opened(url: str | None) -> None:
+        if url is not None and not args.json:
+            print(f"following {args.file}: open {url} (Ctrl-C stops)", flush=True)  # a script waits for the URL
+
+    res = load("age").view_follow(
+        args.file, interval_s=args.interval, topics=args.topic, stamp=args.stamp, save=args.save, spawn=args.spawn,
+        serve=args.serve, connect=args.connect, max_points=args.max_points, bind=args.bind, grpc_port=args.grpc_port,
+        web_port=args.web_port, force=args.force, validate_crc=not args.no_crc, ros_distro=args.ros_distro,
+        msg_dir=args.msg_dir, opened=opened,
+    )  # fmt: skip
+    for w in res.warnings:
+        warn(w)
+    if args.json:
+        print_json(res.to_json())
+    else:
+        print(res.text(), flush=True)
+    res.wait()
+    return EXIT_OK
+
+
 def _view(args: argparse.Namespace, load: Load) -> int:
+    if args.follow:
+        raise ConfigError("--follow goes with --age (the saw-tooth of a recording being written)")
     view = load("view")
     res = view.run(
         args.file,
