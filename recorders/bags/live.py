@@ -191,7 +191,9 @@ class Db3Live(_Closing):
     def _bag_now(self) -> Db3Bag:
         path = self.path
         if path.is_dir() and not (path / METADATA).is_file():
-            files = sorted((f for f in path.iterdir() if f.suffix == ".db3" and f.is_file()), key=_natural)
+            files = sorted(
+                (f for f in path.iterdir() if f.suffix == ".db3" and f.is_file() and f.stat().st_size > 0), key=_natural
+            )  # a file SQLite has created but not written to yet waits for the next refresh
             return Db3Bag(tuple(files), None, False, path)
         return db3_bag([path])
 

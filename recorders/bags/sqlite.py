@@ -273,7 +273,10 @@ class _Db3Reader:
             topic.messages += n
             count[tid] = n
         self.rows += sum(count.get(tid, 0) for tid in topics)
-        (total,) = db.execute(f"SELECT COUNT(*) FROM messages WHERE {_SPAN}", (since, hi)).fetchone()
+        if since == _NO_ID:  # the whole table: SQLite counts its rows without reading them
+            (total,) = db.execute("SELECT COUNT(*) FROM messages").fetchone()
+        else:
+            (total,) = db.execute(f"SELECT COUNT(*) FROM messages WHERE {_SPAN}", (since, hi)).fetchone()
         if sum(count.get(tid, 0) for tid in topics) != total:
             for tid, n in db.execute(
                 f"SELECT topic_id, COUNT(*) FROM messages WHERE {_SPAN} GROUP BY topic_id", (since, hi)
@@ -359,7 +362,7 @@ class _Db3Reader:
     ) -> int:
         """One topic's (g, r) of one file from one query of each message's first ``need`` bytes, as arrays.
 
-        SQLite joins the messages' first bytes (as hex; when some message is shorter, a second query
+        SQLite joins the messages' first bytes (when some message is shorter, a second query
         pads each with zeros, so that one fails the encapsulation check and is decoded alone) and
         their log times (as decimal text) in the id order of its scan, so they reach Python as two
         strings that numpy reads whole, with no Python step per message.
@@ -395,16 +398,30 @@ class _Db3Reader:
     def _query(
         self, db: sqlite3.Connection, tid: int, head: str, topic: TopicBuilder, file: str, span: tuple[int, int]
     ) -> tuple[bytes, IntArray]:
-        """The joined first bytes (``head``, an SQL expression) and the log times of a topic's messages in ``span``."""
+        """The joined first bytes (``head``, an SQL expression) and the log times of a topic's messages in ``span``.
+
+        In a UTF-8 database (as rosbag2 writes) ``group_concat`` joins the blobs' bytes as they
+        are, read back as bytes; in another encoding SQLite would transcode them, so they are
+        joined as hex.
+        """
+        (encoding,) = db.execute("PRAGMA encoding").fetchone()
+        raw = str(encoding).upper() == "UTF-8"
+        joined = head if raw else f"hex({head})"
         query = (
-            f"SELECT group_concat(hex({head}), ''), group_concat(timestamp, ',') FROM messages "
+            f"SELECT group_concat({joined}, ''), group_concat(timestamp, ',') FROM messages "
             f"WHERE topic_id = ? AND {_SPAN}"
         )
+        factory = db.text_factory
+        db.text_factory = bytes
         try:
-            heads_hex, times = db.execute(query, (tid, *span)).fetchone()
+            heads, times = db.execute(query, (tid, *span)).fetchone()
         except sqlite3.Error as exc:
             raise LogError(f"{file}: the messages of {topic.name} do not read ({exc})") from None
-        return bytes.fromhex(heads_hex or ""), np.fromstring(times or "", dtype=np.int64, sep=",")
+        finally:
+            db.text_factory = factory
+        heads = heads or b""
+        r = np.fromstring(times or b"", dtype=np.int64, sep=",")
+        return (heads if raw else bytes.fromhex(heads.decode("ascii"))), r
 
     def _payload(self, db: sqlite3.Connection, mid: int, file: str) -> bytes:
         row = db.execute("SELECT data FROM messages WHERE id = ?", (mid,)).fetchone()
