@@ -24,6 +24,7 @@ import os
 import sqlite3
 import tempfile
 from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,6 +57,7 @@ METADATA = "metadata.yaml"
 _ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
 _NO_ID = -(1 << 63)  # below every row id
 _SPAN = "id > ? AND id <= ?"  # the rows of one read: since < id <= hi
+_SPLIT_ROWS = 1 << 17  # from this many row ids on, a topic's query runs in two halves on two threads
 
 
 @dataclass(frozen=True)
@@ -398,6 +400,32 @@ class _Db3Reader:
     def _query(
         self, db: sqlite3.Connection, tid: int, head: str, topic: TopicBuilder, file: str, span: tuple[int, int]
     ) -> tuple[bytes, IntArray]:
+        """:meth:`_query_span` of the rows in ``span``; a long span in two halves, the second on a thread of its own.
+
+        SQLite's scan is most of the time a db3 bag takes; it runs without the GIL, so the two halves
+        (each its own connection) take two cores. The halves are joined in id order: the same
+        bytes and times as one query.
+        """
+        since, hi = span
+        (first,) = db.execute("SELECT min(id) FROM messages WHERE id > ?", (since,)).fetchone()
+        if first is None or hi - int(first) < _SPLIT_ROWS:
+            return self._query_span(db, tid, head, topic, file, span)
+        mid = int(first) + (hi - int(first)) // 2
+        other = _second_connection(db)
+        if other is None:
+            return self._query_span(db, tid, head, topic, file, span)
+        try:
+            with ThreadPoolExecutor(max_workers=1, thread_name_prefix="aoi-db3") as pool:
+                job = pool.submit(self._query_span, other, tid, head, topic, file, (mid, hi))
+                raw, r = self._query_span(db, tid, head, topic, file, (since, mid))
+                raw2, r2 = job.result()
+        finally:
+            other.close()
+        return raw + raw2, np.concatenate([r, r2])
+
+    def _query_span(
+        self, db: sqlite3.Connection, tid: int, head: str, topic: TopicBuilder, file: str, span: tuple[int, int]
+    ) -> tuple[bytes, IntArray]:
         """The joined first bytes (``head``, an SQL expression) and the log times of a topic's messages in ``span``.
 
         In a UTF-8 database (as rosbag2 writes) ``group_concat`` joins the blobs' bytes as they
@@ -428,6 +456,17 @@ class _Db3Reader:
         if row is None:
             raise LogError(f"{file}: message {mid} went missing while it was read")
         return bytes(row[0])
+
+
+def _second_connection(db: sqlite3.Connection) -> sqlite3.Connection | None:
+    """Another read-only connection to the file of ``db`` (for a thread of its own), or None if it has none."""
+    for _, name, file in db.execute("PRAGMA database_list"):
+        if name == "main" and file:
+            try:
+                return sqlite3.connect(f"{Path(file).as_uri()}?mode=ro", uri=True, check_same_thread=False)
+            except sqlite3.Error:
+                return None
+    return None
 
 
 def _columns(rows: list[tuple[Any, ...]]) -> tuple[Sequence[int], Sequence[int], list[bytes]]:
