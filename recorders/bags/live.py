@@ -1,8 +1,9 @@
 """Bags → read, live: a recording still being written, read again as it grows, each time only what was appended.
 
 :func:`follow_stamps` opens one recording — an MCAP file, a rosbag2 directory of ``.mcap`` or
-``.db3`` files, one ``.db3`` file — and each :meth:`Live.refresh` reads what was appended since the
-last one and gives the :class:`~.recording.Recording` read so far:
+``.db3`` files, one ``.db3`` file — and each :meth:`McapLive.refresh` (:meth:`Db3Live.refresh`)
+reads what was appended since the last one and gives the :class:`~.recording.Recording` read so
+far (``closed`` once the recording is finished):
 
 - MCAP: the walk of the records (:func:`..mcaplog.walk.resume_scan`) goes on from the end of the
   last complete record it found, and the stamps are read from the chunks and the messages outside
@@ -15,7 +16,7 @@ last one and gives the :class:`~.recording.Recording` read so far:
   ``metadata.yaml`` is written (a lone ``.db3``: or its ``metadata`` table filled, as the writer
   does when it closes); the refresh that sees it closed reads the last rows.
 
-Each refresh notes what it read (:attr:`Live.spans`: the byte span walked, or the row ids taken),
+Each refresh notes what it read (``spans``: the byte span walked, or the row ids taken),
 and an MCAP one every positioned read it made (:attr:`McapLive.reads`), which is how the tests
 check that no byte is read twice. A ROS 1 bag is not followed (``rosbag record`` writes it as a
 ``.bag.active`` file and indexes it at the end).
@@ -30,7 +31,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Protocol, Self
+from typing import Self
 
 from aoi_trace.errors import LogError
 from aoi_trace.recorders.mcaplog.walk import LogFile, resume_scan, scan_file
@@ -59,21 +60,6 @@ class Span:
     file: Path
     start: int
     end: int
-
-
-class Live(Protocol):
-    """A recording being followed: :meth:`refresh` reads what was appended; ``closed`` once it is finished."""
-
-    closed: bool
-    spans: list[list[Span]]
-
-    def refresh(self) -> Recording: ...
-
-    def close(self) -> None: ...
-
-    def __enter__(self) -> Live: ...
-
-    def __exit__(self, *exc: object) -> None: ...
 
 
 class _CountedLog(LogFile):
@@ -277,4 +263,4 @@ def follow_stamps(
     return McapLive(given, wanted, stamp, validate_crc)
 
 
-__all__ = ["Db3Live", "Live", "McapLive", "Span", "follow_stamps"]
+__all__ = ["Db3Live", "McapLive", "Span", "follow_stamps"]

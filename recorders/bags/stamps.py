@@ -41,6 +41,10 @@ A rosbag2 bag with SQLite3 storage (a directory whose ``metadata.yaml`` names ``
 ``.db3`` files) is read by :mod:`.sqlite`, a ROS 1 bag (``#ROSBAG V2.0``) by :mod:`.ros1`
 (:func:`recording_format` tells them apart by their first bytes; a recording is of one format).
 
+A file still being written (no summary, no footer) is read to its last complete record, with a
+note; :mod:`.live` follows one as it grows, reading each time only the records appended
+(:meth:`_Reader.read_records` from the first chunk not read yet).
+
 Bad input is a :class:`~aoi_trace.errors.LogError` (or, for a ``stamp`` that does not exist or is
 not a time, a :class:`~aoi_trace.errors.ConfigError`) of one sentence. A truncated file is read to
 its last whole chunk, with a warning.
