@@ -7,7 +7,8 @@ Theorem 1, the control cost with Q and R) and its row is the single-loop row
 (:func:`~aoi_trace.analysis.report.metrics_result`), with the exact theory of that loop under the
 logged schedule (:func:`aoi_trace.network.theory.network_theory`; none for ``max-error``, whose
 pattern of service is not fixed). An age-based schedule leaves Theorem 1 true loop by loop, so
-each loop's check is the single-loop one.
+each loop's check is the single-loop one; under a state-aware schedule (``max-error-state``) it does
+not hold, and each loop's row says "Theorem 1 not applicable" instead of testing it.
 
 The total is ``Σ_i weight_i · (per-slot value of loop i)`` averaged over the slots, with its own
 batch-means interval (the loops share the channel, so their averages are not independent; the
@@ -38,6 +39,7 @@ from aoi_trace.analysis.report import (
 from aoi_trace.errors import AoiTraceError
 from aoi_trace.network.model import Loop, Network, build_loop
 from aoi_trace.network.theory import NetworkTheory, network_theory
+from aoi_trace.policies import state_aware_reason
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 
 
@@ -219,6 +221,9 @@ def analyze_network_log(
         warnings = list(log.warnings)
         slots = log.slots
     network, why = logged_network(config)
+    state_aware = None
+    if network is not None and network.schedule.state_aware:
+        state_aware = state_aware_reason(network.schedule.spec)
     theory: NetworkTheory | None = None
     if network is not None:
         if network.size != len(metrics):
@@ -259,6 +264,7 @@ def analyze_network_log(
             channel=entry.get("channel") if isinstance(entry.get("channel"), str) else None,
             policy=None,
             seed=config.get("seed"),
+            theorem1_not_applicable=state_aware,
         )
         name = str(entry["name"]) if isinstance(entry.get("name"), str) else f"loop {i}"
         rows_out.append(LoopResult(loop=i, name=name, weight=weight[i - 1], result=result))

@@ -23,6 +23,7 @@ from aoi_trace.analysis.metrics import Estimate, LoggedWeights, LogMetrics, logg
 from aoi_trace.config import RunConfig
 from aoi_trace.control import cost_renewal, lq_cost
 from aoi_trace.errors import AoiTraceError
+from aoi_trace.policies import state_aware_reason
 from aoi_trace.recorders.log_delays import logged_channel, run_config
 from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.theory import e_delta, ef_delta
@@ -84,6 +85,8 @@ class AnalyzeResult:
     lq_cost_from_aoi: Interval | None = None  # tr(PΣ) + f_W(Δ) averaged with the logged AoI
     lq_cost_theory: float | None = None  # tr(PΣ) + E[f_W(Δ)] of the logged policy
     lq_cost_consistent: bool | None = None  # the cost's and lq_cost_from_aoi's 95 % intervals overlap
+    # why Theorem 1 does not apply (the sampling depends on the state), or None: then it is tested
+    theorem1_not_applicable: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         """One object of ``analyze --json``: every field, in order."""
@@ -133,6 +136,8 @@ def theory_of(
     cfg, why = logged_run(config, log=log)
     if cfg is None:
         return None, None, why
+    if cfg.policy.state_aware:
+        return None, None, state_aware_reason(cfg.policy.spec)
     ef = ef_delta(cfg.terms, cfg.policy.waits)
     return (ef if math.isfinite(ef) else None), e_delta(cfg.channel.pair_law(), cfg.policy.waits), None
 
@@ -141,6 +146,8 @@ def cost_theory_of(cfg: RunConfig | None, weights: LoggedWeights) -> tuple[float
     """(tr(PΣ) + E[f_W(Δ)], why-not) of a logged run; None where there is no closed form or it is infinite."""
     if weights.lq is None or cfg is None:
         return None, weights.note
+    if cfg.policy.state_aware:
+        return None, state_aware_reason(cfg.policy.spec)
     terms = cfg.cost_terms if cfg.cost_terms is not None else cost_renewal(cfg.system, cfg.channel, cfg.max_wait)
     value = lq_cost(cfg.system, terms, cfg.policy.waits)
     if not math.isfinite(value):
@@ -202,7 +209,10 @@ def analyze_log(
         notes = list(log.warnings) + notes
     cfg, why = logged_run(config, weights, log=path)
     exact = None
-    if cfg is not None:
+    state_aware: str | None = None
+    if cfg is not None and cfg.policy.state_aware:
+        state_aware = why = state_aware_reason(cfg.policy.spec)
+    elif cfg is not None:
         ef = ef_delta(cfg.terms, cfg.policy.waits)
         exact = Exact(ef_delta=ef, e_delta=e_delta(cfg.channel.pair_law(), cfg.policy.waits), finite=cfg.terms.finite)
     lq_theory, why_lq = cost_theory_of(cfg, weights)
@@ -221,6 +231,7 @@ def analyze_log(
         channel=given.get("channel"),
         policy=given.get("policy"),
         seed=given.get("seed"),
+        theorem1_not_applicable=state_aware,
     )
 
 
@@ -248,16 +259,23 @@ def metrics_result(
     channel: str | None,
     policy: str | None,
     seed: int | None,
+    theorem1_not_applicable: str | None = None,
 ) -> AnalyzeResult:
-    """One row of ``analyze`` from the metrics of one loop's blocks and its theory (``why`` there is none)."""
+    """One row of ``analyze`` from the metrics of one loop's blocks and its theory (``why`` there is none).
+
+    ``theorem1_not_applicable`` is why Theorem 1 does not hold for the run (a state-aware policy or
+    schedule): it is then not tested, and the error keeps its interval.
+    """
     report = metrics.report()
     sq, fa, aoi, diff = (Interval.of(e) for e in metrics.estimates())
     sq, fa, aoi = (nonnegative(i) for i in (sq, fa, aoi))  # ||e||², f(Δ), Δ: no negative end
     notes += report["warnings"]
-    theorem1 = report["theorem1_consistent"]
+    theorem1 = None if theorem1_not_applicable else report["theorem1_consistent"]
     ef_theory: float | None = None
     ed_theory: float | None = None
-    if exact is None:
+    if theorem1_not_applicable:
+        notes.append(f"Theorem 1 not applicable: {theorem1_not_applicable}")
+    elif exact is None:
         notes.append(str(why))
     else:
         ef_theory = exact.ef_delta if math.isfinite(exact.ef_delta) else None
@@ -306,7 +324,8 @@ def metrics_result(
         lq_cost=_cost_interval(cost["lq_cost"], converges=converges),
         lq_cost_from_aoi=_cost_interval(cost["lq_cost_from_aoi"], converges=converges),
         lq_cost_theory=lq_theory,
-        lq_cost_consistent=None if infinite else cost["lq_cost_consistent"],
+        lq_cost_consistent=None if infinite or theorem1_not_applicable else cost["lq_cost_consistent"],
+        theorem1_not_applicable=theorem1_not_applicable,
     )
 
 
@@ -369,7 +388,7 @@ def format_row(row: AnalyzeResult, *, warnings: bool = True) -> str:
         f"  E[Δ] empirical            {format_estimate(row.e_delta_empirical)}",
         f"  E[Δ] theory               {_fmt(row.e_delta_theory)}",
         f"  AoI consistent with departures: {_fmt(row.aoi_consistent)}; Theorem 1 (error = E[f(Δ)]): "
-        f"{_fmt(row.theorem1_consistent)}"
+        f"{'not applicable (sampling on the state)' if row.theorem1_not_applicable else _fmt(row.theorem1_consistent)}"
         + ("" if row.corollary_consistent is None else f"; corollary: {_fmt(row.corollary_consistent)}"),
         f"  95 % intervals from {row.batches} batch means of {row.batch_slots:,} slots",
     ]

@@ -3,6 +3,12 @@
 The wait G_k = g(Y_{k-1}) is chosen when packet k-1 departs; ``g(0)`` is the first wait G_1.
 A policy is a table ``waits[y]`` for y = 0 .. max(support), with 0 <= g <= M; for a y beyond the
 table (a draw past the truncated support) the last entry applies.
+
+One policy is not a table: ``error-threshold:delta=δ`` (event-triggered sampling) sends a sample as
+soon as the estimation error ``||x - x̂||²`` exceeds δ at a free channel, and at the latest M slots
+after the last delivery. Its wait depends on the state, not on Y alone, so Theorem 1 does not hold
+for it; :attr:`Policy.state_aware` says so, and the simulator runs it through
+:mod:`aoi_trace.triggered`.
 """
 
 from __future__ import annotations
@@ -18,7 +24,15 @@ from aoi_trace.channels import MAX_SUPPORT, Pmf
 from aoi_trace.errors import ConfigError
 from aoi_trace.theory import Renewal, ef_delta
 
-POLICY_FORMS = ("zero-wait", "constant:g=…", "threshold:beta=…", "meas", "optimal", "table:0=g,y=g,…")
+POLICY_FORMS = (
+    "zero-wait",
+    "constant:g=…",
+    "threshold:beta=…",
+    "meas",
+    "optimal",
+    "table:0=g,y=g,…",
+    "error-threshold:delta=…",
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -33,11 +47,24 @@ class Policy:
         g(y) for y = 0 .. N.
     beta : float or None
         The threshold β of ``meas`` and ``threshold`` policies.
+    delta : float or None
+        ``error-threshold``: the level δ of ``||x - x̂||²`` that triggers a sample. Its ``waits`` are
+        then the earliest it can send (0) and ``max_wait`` the latest (M); the wait itself is
+        decided on the state.
+    max_wait : int or None
+        ``error-threshold``: M, the latest wait after a delivery (slots).
     """
 
     spec: str
     waits: IntArray
     beta: float | None = None
+    delta: float | None = None
+    max_wait: int | None = None
+
+    @property
+    def state_aware(self) -> bool:
+        """Whether the wait depends on the state (``error-threshold``): then Theorem 1 does not hold."""
+        return self.delta is not None
 
     def __call__(self, y: IntArray) -> IntArray:
         """g(y) for an array of transmission times (the last entry beyond the table)."""
@@ -47,6 +74,24 @@ class Policy:
         """``[y, g(y)]`` pairs for y = 0 and the first ``count - 1`` points of the support."""
         ys = np.concatenate(([0], pmf.support[: count - 1]))
         return [(int(y), int(g)) for y, g in zip(ys, self(ys), strict=True)]
+
+
+def state_aware_reason(spec: str) -> str:
+    """Why Theorem 1 does not hold for a state-aware policy or schedule (``error-threshold``, ``max-error-state``)."""
+    return (
+        f"{spec} decides when to sample from the estimation error, which the sensor knows, so the error given "
+        "the AoI is not f(Δ) and Theorem 1 (error = E[f(Δ)]) does not hold; there is no closed form, and the "
+        "error's interval is the measurement"
+    )
+
+
+def require_closed_form(policy: Policy) -> None:
+    """Refuse, in a sentence, the theory or wait table of a state-aware policy (``error-threshold``)."""
+    if policy.state_aware:
+        raise ConfigError(
+            f"{policy.spec} has no closed form: it decides when to sample from the estimation error, so Theorem 1 "
+            "does not hold and it has no wait table g(y); record a run and analyze it (docs/theory.md §Policies)"
+        )
 
 
 def meas_beta(pmf: Pmf, tol: float = 1e-12) -> float:
@@ -158,8 +203,9 @@ def parse_policy(text: str, terms: Renewal, pmf: Pmf) -> Policy:
     Parameters
     ----------
     text : str
-        ``zero-wait``, ``constant:g=…``, ``threshold:beta=…``, ``meas``, ``optimal`` or
-        ``table:0=g0,y1=g1,…`` (g of the largest listed y at or below y; :func:`table_spec`).
+        ``zero-wait``, ``constant:g=…``, ``threshold:beta=…``, ``meas``, ``optimal``,
+        ``table:0=g0,y1=g1,…`` (g of the largest listed y at or below y; :func:`table_spec`) or
+        ``error-threshold:delta=δ`` (a sample when ``||x - x̂||² > δ``, at the latest M slots after a delivery).
     terms : Renewal
         The renewal tables of the system and channel (``optimal`` minimises E[f(Δ)] under their
         pair law).
@@ -173,7 +219,8 @@ def parse_policy(text: str, terms: Renewal, pmf: Pmf) -> Policy:
     y = np.arange(n + 1, dtype=np.float64)
     key, _, value = body.partition("=")
     keys = [part.partition("=")[0].strip() for part in body.split(",")]
-    if name in ("constant", "threshold") and len(keys) > len(set(keys)):  # the second would silently win
+    # the second of a key given twice would silently win
+    if name in ("constant", "threshold", "error-threshold") and len(keys) > len(set(keys)):
         raise ConfigError(f"policy {text!r}: {next(k for k in keys if keys.count(k) > 1)} is given twice")
     if name in ("zero-wait", "optimal", "meas") and body:
         raise ConfigError(f"policy {name!r} takes no parameters, got {text!r}")
@@ -195,6 +242,16 @@ def parse_policy(text: str, terms: Renewal, pmf: Pmf) -> Policy:
         return Policy(spec="meas", waits=_clip(np.floor(np.maximum(beta - y, 0.0)), m), beta=beta)
     if name == "table":
         return _table(body, text, n, m)
+    if name == "error-threshold":
+        delta = _number(key, value, "delta", text)
+        if not (delta > 0 and math.isfinite(delta)):
+            raise ConfigError(
+                f"error-threshold: delta must be a number > 0 (the level of ||x - x̂||² that triggers a sample), "
+                f"got {value.strip()}"
+            )
+        return Policy(
+            spec=f"error-threshold:delta={delta!r}", waits=np.zeros(n + 1, dtype=np.int64), delta=delta, max_wait=m
+        )
     if name == "optimal":
         policy = optimal(terms)
         if policy.waits.size < n + 1:  # extend to the E[Δ] support with zero waits

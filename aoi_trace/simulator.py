@@ -10,7 +10,9 @@ Per block of slots the work is:
    certainty-equivalence control, ``X[n] = (A - BK) X[n-1] + BK e[n-1] + W[n-1]`` (as
    ``X̂ = X - e``), then ``X̂`` and ``U = -K X̂``.
 
-Memory is O(block) whatever the horizon. Draws come from a :class:`Draws` source: seeded by
+A state-aware policy (``error-threshold``, :attr:`aoi_trace.policies.Policy.state_aware`) decides
+step 1 on the block's noise instead, slot by slot (:class:`aoi_trace.triggered.ErrorTrigger`); step
+2 is the same. Memory is O(block) whatever the horizon. Draws come from a :class:`Draws` source: seeded by
 default, or given (the oracle tests and replay feed recorded noise and transmission times).
 """
 
@@ -31,6 +33,7 @@ from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError, SimulationError
 from aoi_trace.kernel import Carry, run_slots
 from aoi_trace.model import excited_spectral_radius, noise_factor, spectral_radius
+from aoi_trace.triggered import ErrorTrigger
 
 BLOCK_SLOTS = 1 << 17
 PACKET_BATCH = 4096
@@ -173,6 +176,39 @@ class Simulator:
         self._prev_was_sample = False
         self._mean_y = cfg.channel.pmf().mean
         self._informed_at: int | None = None  # the slot the first sample taken after slot 0 arrives
+        self._trigger: ErrorTrigger | None = None
+        self._y_buffer: list[int] = []
+        if cfg.policy.state_aware:
+            policy = cfg.policy
+            assert policy.delta is not None and policy.max_wait is not None  # state_aware: both set
+            self._trigger = ErrorTrigger(sysm.A, policy.delta, policy.max_wait, self._next_transmission)
+
+    def _next_transmission(self) -> int:
+        """The next packet's transmission time, from the draws in batches of ``PACKET_BATCH``."""
+        if not self._y_buffer:
+            y = self.draws.transmissions(PACKET_BATCH).astype(np.int64)
+            if np.any(y < 1):
+                raise ConfigError("a transmission time below 1 slot was drawn; Y >= 1 is required")
+            self._y_buffer = y[::-1].tolist()
+        return int(self._y_buffer.pop())
+
+    def _extend_by_state(self, s0: int, w: FloatArray) -> None:
+        """The packets a state-aware policy samples in the block that starts at ``s0`` with noise ``w``."""
+        assert self._trigger is not None
+        generated, y = self._trigger.block(s0, w)
+        if generated.size == 0:
+            return
+        s = self._sched
+        previous = np.concatenate(([s.departed[-1]], generated[:-1] + y[:-1]))
+        packet = int(s.packet[-1]) + 1 + np.arange(generated.size, dtype=np.int64)
+        wait = generated - previous
+        new = Packets(packet=packet, generated=generated, departed=generated + y, transmission=y, wait=wait)
+        self._sched = Packets(
+            *(
+                np.concatenate((getattr(s, f), getattr(new, f)))
+                for f in ("packet", "generated", "departed", "transmission", "wait")
+            )
+        )
 
     def __iter__(self) -> Iterator[Block]:
         for s0 in range(0, self.slots, self.block_slots):
@@ -205,7 +241,12 @@ class Simulator:
 
     def _block(self, s0: int, s1: int) -> Block:
         n = s1 - s0
-        self._extend_schedule(s1)
+        # W[n-1] drives slot n: the first row is the carry from the previous block
+        w = self.draws.noise(n)
+        if self._trigger is None:
+            self._extend_schedule(s1)
+        else:
+            self._extend_by_state(s0, w)
         sc = self._sched
         slots = np.arange(s0, s1, dtype=np.int64)
 
@@ -214,7 +255,7 @@ class Simulator:
         s_lo, s_hi = np.searchsorted(sc.generated, (s0, s1), side="left")
         first, d_hi = np.searchsorted(sc.departed, (s0, s1), side="left")  # first: the first departure >= s0
         s_lo = max(int(s_lo), 1)  # index 0 is generated before s0, or is packet 0
-        ev = slice(first + int(sc.packet[first] == 0), d_hi)
+        ev = slice(first + int(first < sc.packet.size and sc.packet[first] == 0), d_hi)
         is_sample = np.zeros(n + 1, dtype=bool)  # is_sample[m]: slot s0 + m - 1 is a sample slot
         is_sample[sc.generated[s_lo:s_hi] - s0 + 1] = True
         is_sample[0] = self._prev_was_sample
@@ -222,8 +263,6 @@ class Simulator:
         is_departure = np.zeros(n, dtype=bool)
         is_departure[departed_here - s0] = True
 
-        # W[n-1] drives slot n: the first row is the carry from the previous block
-        w = self.draws.noise(n)
         w_prev = np.concatenate((self._w_last[None, :], w[:-1]))
         if self._informed_at is None:
             informative = np.flatnonzero((sc.packet >= 1) & (sc.generated > 0))  # a sample at slot 0 holds X[0] = 0

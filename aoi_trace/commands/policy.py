@@ -17,7 +17,7 @@ from aoi_trace.config import RunConfig
 from aoi_trace.control import lq_cost
 from aoi_trace.network.search import SearchResult
 from aoi_trace.network.theory import network_theory
-from aoi_trace.policies import table_spec
+from aoi_trace.policies import require_closed_form, table_spec
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -57,6 +57,7 @@ class PolicyResult:
 
 def run(cfg: RunConfig, *, count: int = COUNT) -> PolicyResult:
     """``aoi-trace policy``: ``count`` rows of the wait table."""
+    require_closed_form(cfg.policy)  # a state-aware policy (error-threshold) has no table
     cost = None
     if cfg.cost_terms is not None:  # --objective control
         value = lq_cost(cfg.system, cfg.cost_terms, cfg.policy.waits)

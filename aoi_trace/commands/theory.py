@@ -18,6 +18,7 @@ from aoi_trace.control import lq_cost
 from aoi_trace.model import excited_spectral_radius, spectral_radius
 from aoi_trace.network.search import SearchResult
 from aoi_trace.network.theory import LoopTheory, network_theory
+from aoi_trace.policies import require_closed_form
 from aoi_trace.theory import e_delta, ef_delta
 
 
@@ -113,6 +114,7 @@ class TheoryResult:
 
 def run(cfg: RunConfig) -> TheoryResult:
     """``aoi-trace theory``: E[f(Δ)] by the renewal formula, with the finiteness test (docs/theory.md)."""
+    require_closed_form(cfg.policy)  # a state-aware policy (error-threshold) has none
     pmf, law = cfg.channel.pmf(), cfg.channel.pair_law()
     cost = trace_p_sigma = None
     if cfg.cost_terms is not None:  # --objective control

@@ -7,9 +7,11 @@ sample goes next. Loops are numbered from 1. Pure functions and frozen dataclass
 
 Schedule specs follow the channel grammar: ``round-robin``, ``cyclic:2,1,3,1`` (one period of loop
 numbers), ``random:1=0.5,2=0.3,3=0.2`` (loop = probability, normalised; loops not named get 0),
-``max-age``, ``max-error``, ``optimal`` (``optimal:idle=false`` forbids idling; the table comes
-from :mod:`aoi_trace.network.optimal`) and ``index`` (the largest Whittle-type index of
-:mod:`aoi_trace.network.index`; ``index:idle=false`` never idles).
+``max-age``, ``max-error``, ``max-error-state`` (the largest actual error ``weight · ||x - x̂||²``,
+which the sensors know; state-aware, so Theorem 1 does not hold for it), ``optimal``
+(``optimal:idle=false`` forbids idling; the table comes from :mod:`aoi_trace.network.optimal`) and
+``index`` (the largest Whittle-type index of :mod:`aoi_trace.network.index`; ``index:idle=false``
+never idles).
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ from aoi_trace.channels import Channel, Markov, Trace, parse_channel
 from aoi_trace.errors import ConfigError
 from aoi_trace.model import System, as_matrix
 
-ScheduleKind = Literal["round-robin", "cyclic", "random", "max-age", "max-error", "optimal", "index"]
+ScheduleKind = Literal[
+    "round-robin", "cyclic", "random", "max-age", "max-error", "max-error-state", "optimal", "index"
+]
 SCHEDULE_KINDS: tuple[ScheduleKind, ...] = get_args(ScheduleKind)
 #: the single-loop keys a ``[[loop]]`` table takes, besides ``channel``, ``name`` and ``weight``
 SYSTEM_KEYS = ("A", "B", "sigma", "K", "Q", "R")
@@ -40,7 +44,8 @@ class Schedule:
     Attributes
     ----------
     kind : ScheduleKind
-        ``round-robin``, ``cyclic``, ``random``, ``max-age``, ``max-error``, ``optimal`` or ``index``.
+        ``round-robin``, ``cyclic``, ``random``, ``max-age``, ``max-error``, ``max-error-state``,
+        ``optimal`` or ``index``.
     period : tuple of int
         ``cyclic``: one period of loop numbers (from 1).
     probabilities : tuple of (int, float)
@@ -53,6 +58,11 @@ class Schedule:
     period: tuple[int, ...] = ()
     probabilities: tuple[tuple[int, float], ...] = ()
     idle: bool = True
+
+    @property
+    def state_aware(self) -> bool:
+        """Whether the decisions look at the loops' states (``max-error-state``): then Theorem 1 does not hold."""
+        return self.kind == "max-error-state"
 
     @property
     def spec(self) -> str:
@@ -92,7 +102,7 @@ def parse_schedule(text: str) -> Schedule:
     name = name.strip().lower()
     if name not in SCHEDULE_KINDS:
         raise ConfigError(f"unknown schedule {name!r} in {text!r} (known: {', '.join(SCHEDULE_KINDS)})")
-    if name in ("round-robin", "max-age", "max-error"):
+    if name in ("round-robin", "max-age", "max-error", "max-error-state"):
         if sep and body.strip():
             raise ConfigError(f"{name}: takes no parameters, got {body.strip()!r}")
         return Schedule(kind=name)

@@ -18,7 +18,15 @@ loops first by number. ``optimal`` looks the ages up in its decision table
 (:class:`aoi_trace.network.optimal.DecisionTable`, ages past its cap clipped) and may idle the
 channel one slot, after which it decides again. ``index`` serves the largest index
 (:mod:`aoi_trace.network.index`) at the loops' ages, ties as above, and idles one slot when every
-index is below 0 (unless ``index:idle=false``).
+index is below 0 (unless ``index:idle=false``). ``max-error-state`` serves the largest actual error
+``weight_i · ||x_i - x̂_i||²`` (``weight_i · e_iᵀ W_i e_i`` for the control objective), ties as
+``max-error``: the sensors know x_i and, by the delivery feedback, x̂_i. The decisions of a block are
+taken before the loops' kernels run, so :class:`_StateErrors` follows the errors on the block's own
+noise (drawn first, and then handed to the kernels): the estimation error does not depend on the
+control, ``e_i(n+1) = A_i e_i(n) + W_i(n)``, and at loop i's delivery of the sample generated at T
+it becomes the error accumulated since T. With one packet in flight every loop's newest sample has
+arrived when the channel frees, so at a decision ``e_i(n) = Σ_{m=T_i}^{n-1} A_i^{n-1-m} W_i(m)``,
+T_i the generation slot of loop i's newest sample (0 before its first).
 """
 
 from __future__ import annotations
@@ -109,6 +117,54 @@ class _Stream:
         return int(self._values[self._at - 1])
 
 
+class _StateErrors:
+    """``max-error-state``: every loop's error since its newest sample, ``z_i(n) = Σ_{m=T_i}^{n-1} A_i^{n-1-m} W_i(m)``.
+
+    The loops' states are padded with zeros to the largest dimension, so that one slot of all of
+    them is one product; ``weights[i]`` is the matrix of loop i's value ``zᵀ W z`` (the identity for
+    the error objective), padded the same way.
+    """
+
+    def __init__(self, loops: tuple[Loop, ...], weights: list[FloatArray]) -> None:
+        d = max(loop.system.d for loop in loops)
+        self.A = np.zeros((len(loops), d, d))
+        self.W = np.zeros((len(loops), d, d))
+        for i, (loop, W) in enumerate(zip(loops, weights, strict=True)):
+            k = loop.system.d
+            self.A[i, :k, :k], self.W[i, :k, :k] = loop.system.A, W
+        self.z = np.zeros((len(loops), d))  # at slot ``self.slot``
+        self.slot = 0
+        self.noise = np.zeros((0, len(loops), d))  # W_i(m) for m = noise_from .. noise_from + len - 1
+        self.noise_from = 0
+
+    def set_noise(self, s0: int, noise: list[FloatArray]) -> None:
+        """The loops' noise of the block that starts at ``s0``: ``noise[i][m] = W_i(s0 + m)``."""
+        n = noise[0].shape[0]
+        self.noise = np.zeros((n, *self.z.shape))
+        for i, w in enumerate(noise):
+            self.noise[:, i, : w.shape[1]] = w
+        self.noise_from = s0
+
+    def advance(self, slot: int) -> None:
+        """Step every loop's error to ``slot`` (at most the end of the block's noise)."""
+        A, z = self.A, self.z
+        for m in range(self.slot - self.noise_from, slot - self.noise_from):
+            z = np.einsum("kij,kj->ki", A, z) + self.noise[m]
+        self.z, self.slot = z, slot
+
+    def values(self) -> FloatArray:
+        """``z_iᵀ W_i z_i`` of every loop at the current slot."""
+        return np.asarray(np.einsum("ki,kij,kj->k", self.z, self.W, self.z), dtype=np.float64)
+
+    def squared(self) -> FloatArray:
+        """``||z_i||²`` of every loop at the current slot."""
+        return np.asarray(np.einsum("ki,ki->k", self.z, self.z), dtype=np.float64)
+
+    def restart(self, i: int) -> None:
+        """Loop i (from 0) samples now: its error since its newest sample starts again from 0."""
+        self.z[i] = 0.0
+
+
 class _LoopRun:
     """One loop's per-slot state across blocks: its packets, the kernel's carry and its noise stream."""
 
@@ -127,6 +183,7 @@ class _LoopRun:
         self.w_last = np.zeros(sysm.d)
         self.prev_was_sample = False
         self.informed_at: int | None = None
+        self.ahead: FloatArray | None = None  # the next block's noise, drawn before its decisions (max-error-state)
 
     def add(self, generated: IntArray, transmission: IntArray) -> None:
         """Packets of this loop put on the channel at slots ``generated`` (increasing), with their delays."""
@@ -178,7 +235,8 @@ class _LoopRun:
         is_sample[0] = self.prev_was_sample
         is_departure = np.zeros(n, dtype=bool)
         is_departure[sc.departed[first:d_hi] - s0] = True  # packet 0 "departs" at slot 0: Δ[0] = 0
-        w = self.noise(n)
+        w = self.noise(n) if self.ahead is None else self.ahead
+        self.ahead = None
         w_prev = np.concatenate((self.w_last[None, :], w[:-1]))
         if self.informed_at is None:
             informative = np.flatnonzero((sc.packet >= 1) & (sc.generated > 0))  # a sample at slot 0 holds X[0] = 0
@@ -310,6 +368,11 @@ class NetworkSimulator:
             if not sched.idle and bool(np.any(table.action == IDLE)):
                 raise ConfigError("the decision table idles the channel, but the schedule is optimal:idle=false")
             self._table = table
+        self._errors: _StateErrors | None = None
+        #: max-error-state: called as ``observe(slot, ||e_i||² of every loop)`` at each decision (tests read it)
+        self.observe: Callable[[int, FloatArray], None] | None = None
+        if sched.kind == "max-error-state":
+            self._errors = _StateErrors(network.loops, self._state_weights())
         self._index = np.zeros((0, 0))  # index: λ_i(a) on rows i, ages 0 .. top (network_index)
         if sched.kind == "index":
             self._index = np.stack([ix.values for ix in network_index(network, objective=self.objective)])
@@ -324,6 +387,38 @@ class NetworkSimulator:
     def __iter__(self) -> Iterator[NetworkBlock]:
         for s0 in range(0, self.slots, self.block_slots):
             yield self._block(s0, min(s0 + self.block_slots, self.slots))
+
+    def _state_weights(self) -> list[FloatArray]:
+        """``max-error-state``: the matrix W_i of each loop's value ``eᵀ W_i e`` (I, or its LQ weight)."""
+        out: list[FloatArray] = []
+        for number, loop in enumerate(self.network.loops, start=1):
+            if self.objective == "control":
+                if not loop.system.is_lqr:
+                    raise ConfigError(
+                        f"max-error-state with the control objective compares the loops' costs e'We, but loop {number} "
+                        "gives K, so no Q and R say which cost it minimizes; give its Q and R instead"
+                    )
+                out.append(loop.system.lq_cost().W)
+            else:
+                out.append(np.eye(loop.system.d))
+        return out
+
+    def _pick_state(self, slot: int) -> int:
+        """``max-error-state``: the loop (from 0) of largest ``weight · eᵀ W e`` at ``slot``, ties as :meth:`_pick`."""
+        assert self._errors is not None
+        self._errors.advance(slot)
+        if self.observe is not None:
+            self.observe(slot, self._errors.squared())
+        values = self._errors.values()
+        last = self._last_decision
+        best, best_key = 0, (-math.inf, False, 0)
+        for i, loop in enumerate(self.network.loops):
+            value = loop.weight * float(values[i]) if loop.weight > 0.0 else 0.0
+            key = (value, last[i] < 0, -last[i])
+            if key > best_key:
+                best, best_key = i, key
+        self._errors.restart(best)
+        return best
 
     def _pick(self, slot: int) -> int:
         """The loop (from 0) ``max-age`` or ``max-error`` serves when the channel frees at ``slot``."""
@@ -376,7 +471,9 @@ class NetworkSimulator:
         slots: list[int] = []
         free, decided = self._free, self._decided
         while free < until:
-            if self._table is not None:
+            if self._errors is not None:
+                i = self._pick_state(free)
+            elif self._table is not None:
                 pick = self._table.decide([free - g for g in self._last_generated])
                 if pick == IDLE:
                     free += 1
@@ -431,7 +528,13 @@ class NetworkSimulator:
             self._free = int(departed[-1]) if self._period or self._choice is not None else self._idle_until
 
     def _block(self, s0: int, s1: int) -> NetworkBlock:
+        if self._errors is not None:  # the decisions look at the errors: the block's noise is drawn first
+            for run in self._runs:
+                run.ahead = run.noise(s1 - s0)
+            self._errors.set_noise(s0, [run.ahead for run in self._runs if run.ahead is not None])
         self._decide_until(s1)
+        if self._errors is not None:
+            self._errors.advance(s1)
         slot, loop, y = (np.concatenate(col) for col in zip(*self._decisions, strict=True))
         cut = int(np.searchsorted(slot, s1, side="left"))
         self._decisions = [(slot[cut:], loop[cut:], y[cut:])]

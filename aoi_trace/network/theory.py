@@ -357,7 +357,8 @@ def _weighted(values: list[tuple[float, float]]) -> float:
 
 
 def network_theory(network: Network) -> NetworkTheory:
-    """Every loop's exact figures and the weighted totals (``max-age`` is round-robin; ``max-error`` has none)."""
+    """Every loop's exact figures and the weighted totals (``max-age`` is round-robin; ``max-error`` and
+    ``max-error-state`` have none)."""
     if network.schedule.kind == "max-error":
         return NetworkTheory(
             loops=(),
@@ -365,6 +366,14 @@ def network_theory(network: Network) -> NetworkTheory:
             lq_cost=None,
             reason="max-error has no closed form: which loop it serves depends on the errors' path, not on a "
             "fixed pattern; the figures come from simulation",
+        )
+    if network.schedule.kind == "max-error-state":
+        return NetworkTheory(
+            loops=(),
+            ef_delta=None,
+            lq_cost=None,
+            reason="max-error-state has no closed form: it serves the loop of largest actual error, so when a loop "
+            "samples depends on its state and Theorem 1 does not hold; the figures come from simulation",
         )
     ages = age_lift()
     loops = tuple(loop_theory(network, i, ages=ages) for i in range(1, network.size + 1))

@@ -48,7 +48,8 @@ POLICY_HELP = (
     "meas (the paper's Algorithm 1, on the marginal law of one delay; g = floor(max(β-y, 0)), the floor, as the "
     "paper rounds; threshold:beta=β is MEAS with the ceiling) | optimal (exact optimum, Dinkelbach, under "
     "the pair law of consecutive delays) | table:0=G,Y=G,... (g of the largest listed y <= y; policy prints it) "
-    "(default zero-wait)"
+    "| error-threshold:delta=D (a sample as soon as ||x - x̂||² > D, at the latest --max-wait slots after a "
+    "delivery; state-aware, no closed form) (default zero-wait)"
 )
 OBJECTIVE_HELP = (
     "what optimal minimizes and theory reports: error (the squared estimation error E[f(Δ)]) | control (the LQ "
@@ -78,7 +79,7 @@ def add_model_flags(p: argparse.ArgumentParser) -> None:
 SCHEDULE_HELP = (
     "a network's schedule, which loop the channel serves each time it frees (overrides the file's schedule): "
     "round-robin | cyclic:2,1,3,1 (one period of loop numbers) | random:1=0.5,2=0.3,3=0.2 (loop = probability) | "
-    "max-age | max-error | best-cyclic:period=P (the best cyclic schedule of period <= P) | best-random (the best "
+    "max-age | max-error | max-error-state (the largest actual error weight·||x - x̂||²) | best-cyclic:period=P (the best cyclic schedule of period <= P) | best-random (the best "
     "probabilities) (default the file's, else round-robin)"
 )
 

@@ -50,7 +50,7 @@ def test_the_periods_and_probabilities_of_a_schedule() -> None:
         (
             "fifo",
             r"unknown schedule 'fifo' in 'fifo' \(known: round-robin, cyclic, random, max-age, max-error, "
-            r"optimal, index\)",
+            r"max-error-state, optimal, index\)",
         ),
         ("round-robin:1", "round-robin: takes no parameters, got '1'"),
         ("cyclic:", "cyclic: expected loop numbers"),
