@@ -79,7 +79,8 @@ def add_model_flags(p: argparse.ArgumentParser) -> None:
 SCHEDULE_HELP = (
     "a network's schedule, which loop the channel serves each time it frees (overrides the file's schedule): "
     "round-robin | cyclic:2,1,3,1 (one period of loop numbers) | random:1=0.5,2=0.3,3=0.2 (loop = probability) | "
-    "max-age | max-error | max-error-state (the largest actual error weight·||x - x̂||²) | best-cyclic:period=P (the best cyclic schedule of period <= P) | best-random (the best "
+    "max-age | max-error | max-error-state (the largest actual error weight·||x - x̂||²) | best-cyclic:period=P "
+    "(the best cyclic schedule of period <= P) | best-random (the best "
     "probabilities) (default the file's, else round-robin)"
 )
 
