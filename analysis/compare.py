@@ -38,7 +38,9 @@ short log they are merged, down to 8, until each spans 50 departures (or cycles)
 
 **better** is decided on E[f(Δ)], the lower-variance estimate of the same J (Theorem 1):
 ``"second"`` when the whole interval of the difference is below 0, ``"first"`` when above, else
-null.
+null. When either log's policy is state-aware (``error-threshold``), Theorem 1 does not hold for
+it and E[f(Δ)] is not its error: **better** is then decided on the squared error, and
+``ranked_on`` says which (``"ef_delta"`` or ``"sq_error"``).
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ from aoi_trace.analysis.report import Interval, format_estimate, theory_of
 from aoi_trace.arrays import FloatArray
 from aoi_trace.errors import LogError
 from aoi_trace.model import FTable
+from aoi_trace.policies import is_state_aware_spec
 from aoi_trace.recorders.mcaplog.reader import LogReader, open_log
 
 NOISE_RTOL = 1e-9  # a recovered noise value agrees with the other log's to this, relative
@@ -155,6 +158,7 @@ class CompareResult:
     better_by_sq_error: str | None
     warnings: list[str]
     unranked: str | None = None  # why the logs are not ranked: different systems or channels
+    ranked_on: str = "ef_delta"  # what ``better`` is decided on: "sq_error" when a policy is state-aware
 
     def to_json(self) -> dict[str, Any]:
         """``compare --json``."""
@@ -389,6 +393,12 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
         notes.append(f"the logs are not ranked: {unranked}")
     if relation and not (noise_shared and channel_shared):
         notes.append(f"{relation} by its replay_of metadata, but the draws differ")
+    aware = [c.get("policy") for c in (config_a, config_b) if is_state_aware_spec(c.get("policy"))]
+    if aware:
+        notes.append(
+            f"{aware[0]} decides when to sample from the state, so Theorem 1 does not hold for it and E[f(Δ)] is "
+            "not its error: the logs are ranked on the squared error"
+        )
     return CompareResult(
         first=_summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a),
         second=_summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b),
@@ -405,10 +415,11 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
         sq_error_width_ratio=_num(sq_unpaired.width / sq_diff.width) if sq_diff.width > 0 else None,
         ef_delta_width_ratio=_num(ef_unpaired.width / ef_diff.width) if ef_diff.width > 0 else None,
         ef_delta_theory_difference=None if theory_a is None or theory_b is None else theory_b - theory_a,
-        better=None if unranked else ef_diff.better(),
+        better=None if unranked else (sq_diff if aware else ef_diff).better(),
         better_by_sq_error=None if unranked else sq_diff.better(),
         warnings=notes,
         unranked=unranked,
+        ranked_on="sq_error" if aware else "ef_delta",
     )
 
 
@@ -576,10 +587,11 @@ def format_comparison(rep: CompareResult) -> str:
     if rep.unranked:
         lines.append(f"not ranked: {rep.unranked}")
         return "\n".join(lines)
+    on = "||x - x̂||²" if rep.ranked_on == "sq_error" else "E[f(Δ)]"
     lines.append(
-        f"better at 95 % (on E[f(Δ)]): the {better} ({names[better] or 'its policy'})"
+        f"better at 95 % (on {on}): the {better} ({names[better] or 'its policy'})"
         if better
-        else "better at 95 % (on E[f(Δ)]): neither (the interval of the difference contains 0)"
+        else f"better at 95 % (on {on}): neither (the interval of the difference contains 0)"
     )
     return "\n".join(lines)
 

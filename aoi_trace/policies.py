@@ -76,6 +76,14 @@ class Policy:
         return [(int(y), int(g)) for y, g in zip(ys, self(ys), strict=True)]
 
 
+STATE_AWARE_POLICIES = ("error-threshold",)
+
+
+def is_state_aware_spec(spec: object) -> bool:
+    """Whether a policy string (a logged ``policy``, say) names a state-aware policy, without building it."""
+    return isinstance(spec, str) and spec.strip().partition(":")[0].strip().lower() in STATE_AWARE_POLICIES
+
+
 def state_aware_reason(spec: str) -> str:
     """Why Theorem 1 does not hold for a state-aware policy or schedule (``error-threshold``, ``max-error-state``)."""
     return (

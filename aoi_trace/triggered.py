@@ -59,6 +59,8 @@ class ErrorTrigger:
         """
         if s0 != self._slot:
             raise ValueError(f"blocks must come in order: expected slot {self._slot}, got {s0}")
+        if self.A.shape == (1, 1):
+            return self._scalar_block(s0, w)
         A, delta, top = self.A, self.delta, self.max_wait
         z, e, w_prev, restart = self._z, self._e, self._w_last, self._restart
         departure = self._departure
@@ -66,8 +68,8 @@ class ErrorTrigger:
         ys: list[int] = []
         for m in range(w.shape[0]):
             n = s0 + m
-            z = w_prev.copy() if restart else A @ z + w_prev
-            e = z.copy() if n == departure else A @ e + w_prev
+            z = w_prev if restart else A @ z + w_prev
+            e = z if n == departure else A @ e + w_prev
             restart = False
             if n >= departure:  # the channel is free: the sensor compares the error with δ
                 sq = float(e @ e)
@@ -81,6 +83,32 @@ class ErrorTrigger:
                     restart = True
             w_prev = w[m]
         self._z, self._e, self._w_last, self._restart = z, e, w_prev, restart
+        self._departure = departure
+        self._slot = s0 + w.shape[0]
+        return np.array(slots, dtype=np.int64), np.array(ys, dtype=np.int64)
+
+    def _scalar_block(self, s0: int, w: FloatArray) -> tuple[IntArray, IntArray]:
+        """:meth:`block` for d = 1, in Python floats (the same recursion, a few times faster)."""
+        a, delta, top = float(self.A[0, 0]), self.delta, self.max_wait
+        z, e, w_prev, restart = float(self._z[0]), float(self._e[0]), float(self._w_last[0]), self._restart
+        departure = self._departure
+        slots: list[int] = []
+        ys: list[int] = []
+        for m, w_m in enumerate(w[:, 0].tolist()):
+            n = s0 + m
+            z = w_prev if restart else a * z + w_prev
+            e = z if n == departure else a * e + w_prev
+            restart = False
+            if n >= departure and (e * e > delta or n - departure >= top):
+                if self.observe is not None:
+                    self.observe(n, e * e)
+                y = self._transmission()
+                slots.append(n)
+                ys.append(y)
+                departure = n + y
+                restart = True
+            w_prev = w_m
+        self._z, self._e, self._w_last, self._restart = np.array([z]), np.array([e]), np.array([w_prev]), restart
         self._departure = departure
         self._slot = s0 + w.shape[0]
         return np.array(slots, dtype=np.int64), np.array(ys, dtype=np.int64)
