@@ -1,4 +1,4 @@
-"""Simulate: event-triggered sampling, the packets of ``error-threshold:delta=δ`` (docs/theory.md §Policies).
+"""Simulate: event-triggered sampling, the packets of ``error-threshold:delta=δ`` (docs/simulate-and-analyze.md §Event-triggered sampling).
 
 After a delivery at slot D (or the start, D = 0) the channel is free; the sensor, which knows x
 and, by the delivery's feedback, x̂, sends its sample at the first slot n >= D where the
