@@ -148,8 +148,15 @@ class _StateErrors:
     def advance(self, slot: int) -> None:
         """Step every loop's error to ``slot`` (at most the end of the block's noise)."""
         A, z = self.A, self.z
-        for m in range(self.slot - self.noise_from, slot - self.noise_from):
-            z = np.einsum("kij,kj->ki", A, z) + self.noise[m]
+        steps = range(self.slot - self.noise_from, slot - self.noise_from)
+        if A.shape[1] == 1:  # scalar loops: one product of vectors a slot
+            a, w, s = A[:, 0, 0], self.noise[:, :, 0], z[:, 0]
+            for m in steps:
+                s = a * s + w[m]
+            z = s[:, None]
+        else:
+            for m in steps:
+                z = np.einsum("kij,kj->ki", A, z) + self.noise[m]
         self.z, self.slot = z, slot
 
     def values(self) -> FloatArray:
