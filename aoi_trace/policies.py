@@ -98,7 +98,8 @@ def require_closed_form(policy: Policy) -> None:
     if policy.state_aware:
         raise ConfigError(
             f"{policy.spec} has no closed form: it decides when to sample from the estimation error, so Theorem 1 "
-            "does not hold and it has no wait table g(y); record a run and analyze it (docs/simulate-and-analyze.md §Event-triggered sampling)"
+            "does not hold and it has no wait table g(y); record a run and analyze it "
+            "(docs/simulate-and-analyze.md §Event-triggered sampling)"
         )
 
 

@@ -1,4 +1,6 @@
-"""Simulate: event-triggered sampling, the packets of ``error-threshold:delta=δ`` (docs/simulate-and-analyze.md §Event-triggered sampling).
+"""Simulate: event-triggered sampling, the packets of ``error-threshold:delta=δ``.
+
+docs/simulate-and-analyze.md §Event-triggered sampling says what it does and why Theorem 1 fails.
 
 After a delivery at slot D (or the start, D = 0) the channel is free; the sensor, which knows x
 and, by the delivery's feedback, x̂, sends its sample at the first slot n >= D where the
