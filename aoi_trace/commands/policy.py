@@ -23,7 +23,7 @@ from aoi_trace.errors import ConfigError
 from aoi_trace.network.optimal import OptimalResult
 from aoi_trace.network.search import SearchResult
 from aoi_trace.network.theory import network_theory
-from aoi_trace.policies import table_spec
+from aoi_trace.policies import require_closed_form, table_spec
 from aoi_trace.recorders.output import Output, check_output
 
 
@@ -64,6 +64,7 @@ class PolicyResult:
 
 def run(cfg: RunConfig, *, count: int = COUNT) -> PolicyResult:
     """``aoi-trace policy``: ``count`` rows of the wait table."""
+    require_closed_form(cfg.policy)  # a state-aware policy (error-threshold) has no table
     cost = None
     if cfg.cost_terms is not None:  # --objective control
         value = lq_cost(cfg.system, cfg.cost_terms, cfg.policy.waits)

@@ -388,7 +388,8 @@ def network_theory(
     state_limit: int = STATE_LIMIT,
     lq_costs: bool = True,
 ) -> NetworkTheory:
-    """Every loop's exact figures and the weighted totals (``max-age`` is round-robin; ``max-error`` has none).
+    """Every loop's exact figures and the weighted totals (``max-age`` is round-robin; ``max-error`` and
+    ``max-error-state`` have none).
 
     ``optimal`` is :func:`optimal_theory` for ``objective`` (what its table minimizes; the fixed
     schedules' figures do not depend on it) and ``lq_costs``; ``index`` has none (:data:`INDEX_REASON`).
@@ -401,6 +402,14 @@ def network_theory(
             lq_cost=None,
             reason="max-error has no closed form: which loop it serves depends on the errors' path, not on a "
             "fixed pattern; the figures come from simulation",
+        )
+    if kind == "max-error-state":
+        return NetworkTheory(
+            loops=(),
+            ef_delta=None,
+            lq_cost=None,
+            reason="max-error-state has no closed form: it serves the loop of largest actual error, so when a loop "
+            "samples depends on its state and Theorem 1 does not hold; the figures come from simulation",
         )
     if kind == "index":
         return NetworkTheory(loops=(), ef_delta=None, lq_cost=None, reason=INDEX_REASON)

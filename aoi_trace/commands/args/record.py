@@ -90,8 +90,6 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
     if net is None and args.table is not None:
         raise ConfigError("--table is the decision table of a network's optimal schedule: give --loops FILE.toml too")
     if net is not None:
-        if args.view:
-            raise ConfigError("--view shows one loop; it does not show a network of loops yet")
         table = None if args.table is None else config.read_table(args.table, net.network)
         res = record.run_network(
             net.network,
@@ -104,6 +102,8 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
             force=args.force,
             quiet=args.quiet,
             objective=net.objective,
+            view=args.view,
+            on_url=lambda url: print(f"open {url}", flush=True),
             table=table,
         )
         return _report(args, record, res)
