@@ -182,8 +182,11 @@ def _weighted(values: list[tuple[float, float | None]]) -> float | None:
     return math.fsum(out)
 
 
-def _logged_theory(network: Network, config: dict[str, Any]) -> tuple[NetworkTheory | None, str | None]:
+def logged_theory(network: Network, config: dict[str, Any]) -> tuple[NetworkTheory | None, str | None]:
     """The theory of the logged network under its logged objective, or why there is none.
+
+    What every reader of a network log should show beside its figures (analyze does; the objective
+    matters for ``optimal``, whose table depends on it).
 
     ``optimal`` is solved again; when the log records the table it followed (``table``, its
     digest), the theory is that of the table only if the table solved now is the same one.
@@ -254,7 +257,7 @@ def analyze_network_log(
         if network.size != len(metrics):
             why = f"the configuration has {network.size} loops, the log {len(metrics)}: no theory columns"
         else:
-            theory, why = _logged_theory(network, config)
+            theory, why = logged_theory(network, config)
     rows_out = []
     for i, (m, (A, Sigma, w, notes)) in enumerate(zip(metrics, inputs, strict=True), start=1):
         entry = entries[i - 1] if isinstance(entries[i - 1], dict) else {}
@@ -323,4 +326,11 @@ def analyze_network_log(
     )
 
 
-__all__ = ["LoopResult", "NetworkAnalyzeResult", "NetworkTotal", "analyze_network_log", "logged_network"]
+__all__ = [
+    "LoopResult",
+    "NetworkAnalyzeResult",
+    "NetworkTotal",
+    "analyze_network_log",
+    "logged_network",
+    "logged_theory",
+]
