@@ -25,7 +25,9 @@ from aoi_trace.commands.view import ViewSession, live_network_view, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
 from aoi_trace.network.model import Network
+from aoi_trace.network.optimal import DecisionTable, optimal_schedule
 from aoi_trace.network.simulator import NetworkBlock, simulate_network
+from aoi_trace.network.theory import logged_table
 from aoi_trace.recorders.mcaplog.network_writer import NetworkRecorder, network_log_config
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time
@@ -214,15 +216,25 @@ def record_network(
     progress: bool = False,
     objective: str = "error",
     on_block: Callable[[NetworkBlock], None] | None = None,
+    table: DecisionTable | None = None,
 ) -> RecordResult:
     """Simulate a network for ``slots`` slots; record each loop and the decisions (docs/log-format.md §Network logs).
 
     ``on_block`` sees every network block after it is written (a live viewer, for example).
+    ``optimal`` follows ``table`` (a table read by ``--table``), else the table solved here; the
+    configuration records which (``table``: its cap, loops and digest,
+    :func:`aoi_trace.network.theory.logged_table`).
     """
     check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")
     check_output(out, force=force)
     config = network_log_config(network, seed=seed, slots=slots, slot_ns=slot_ns, objective=objective)
-    source = simulate_network(network, slots=slots, seed=seed, objective=objective, record_noise=with_noise)
+    if network.schedule.kind == "optimal":
+        if table is None:
+            table = optimal_schedule(network, idle=network.schedule.idle, objective=objective).table
+        config["table"] = logged_table(table)
+    source = simulate_network(
+        network, slots=slots, seed=seed, objective=objective, record_noise=with_noise, table=table
+    )
     dims = [(lp.system.d, lp.system.q) for lp in network.loops]
 
     def writer(part: Path) -> McapRecorder:
@@ -253,10 +265,12 @@ def run_network(
     objective: str = "error",
     view: bool = False,
     on_url: Callable[[str], None] | None = None,
+    table: DecisionTable | None = None,
 ) -> RecordResult:
     """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables).
 
     ``view`` and ``on_url`` as for :func:`run`: every loop and the channel stream to a live viewer.
+    ``table``: the ``optimal`` schedule's decision table to follow (``--table``) instead of solving.
     """
     if slots < 1:
         raise ConfigError(f"--slots must be >= 1, got {slots}")
@@ -282,6 +296,7 @@ def run_network(
             progress=wanted(quiet),
             objective=objective,
             on_block=None if session is None else session.on_block,
+            table=table,
         )
     except BaseException:
         if session is not None:
