@@ -24,13 +24,12 @@ from typing import Any, Literal, Protocol
 from urllib.parse import urlsplit
 
 from aoi_trace.analysis.metrics import logged_weights
-from aoi_trace.analysis.network import logged_network
+from aoi_trace.analysis.network import logged_network, logged_theory
 from aoi_trace.analysis.report import lq_theory_of, theory_of
 from aoi_trace.block import Block
 from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.errors import ConfigError, ViewerError
 from aoi_trace.network.simulator import NetworkBlock
-from aoi_trace.network.theory import network_theory
 from aoi_trace.recorders.mcaplog.network_reader import is_network_file, open_network_log
 from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.recorders.output import check_output
@@ -375,8 +374,7 @@ def network_views(
         if network.size != len(dims):
             why = f"the configuration has {network.size} loops, the log {len(dims)}: no theory lines"
         else:
-            theory = network_theory(network)
-            why = theory.reason or None
+            theory, why = logged_theory(network, config or {})
     views = []
     for i, ((d, _), raw_entry) in enumerate(zip(dims, entries, strict=True), start=1):
         entry = raw_entry if isinstance(raw_entry, dict) else None

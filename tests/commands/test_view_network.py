@@ -153,6 +153,24 @@ def test_max_error_has_no_theory_line_and_says_why(tmp_path: Path) -> None:
     assert series[nv.ENTITY_HOLDER]["slot"].size == 400
 
 
+def test_an_optimal_logs_theory_lines_are_those_of_its_logged_objective(tmp_path: Path) -> None:
+    # the optimal table depends on the objective: the view must solve under the logged one, as analyze does
+    two = '[[loop]]\nA = 1.1\nQ = 1.0\nR = 4.0\nchannel = "uniform:low=1,high=3"\n' + (
+        '[[loop]]\nA = 0.6\nQ = 1.0\nR = 0.1\nchannel = "geometric:p=0.6"\n'
+    )
+    (tmp_path / "two.toml").write_text(two)
+    log = tmp_path / "two.mcap"
+    argv = ["record", "--loops", str(tmp_path / "two.toml"), "--schedule", "optimal", "--objective", "control"]
+    assert main([*argv, "--slots", "400", "-o", str(log), "--quiet"]) == 0
+    assert main(["view", str(log), "-o", str(tmp_path / "two.rrd")]) == 0
+    series, _ = read_rrd(tmp_path / "two.rrd")
+    network = read_network(tomllib.loads(two)).with_schedule("optimal")
+    control, error = network_theory(network, objective="control"), network_theory(network, objective="error")
+    for lt in control.loops:
+        np.testing.assert_allclose(series[f"/loop/{lt.loop}/theory/ef_delta"]["value"], [lt.ef_delta] * 2, rtol=1e-12)
+    assert any(abs(a.ef_delta - b.ef_delta) > 1e-6 for a, b in zip(control.loops, error.loops, strict=True))
+
+
 def test_one_loop_network_view_is_the_single_loop_view_of_the_same_slots(tmp_path: Path) -> None:
     one = '[[loop]]\nname = "solo"\nA = [[1.0, 0.2], [0.0, 0.9]]\nchannel = "poisson:mean=3"\n'
     net_log = record_cell(tmp_path, one, slots=2_000)
