@@ -42,6 +42,7 @@ from aoi_trace.errors import AoiTraceError
 from aoi_trace.network.model import Loop, Network, build_loop
 from aoi_trace.network.theory import NetworkTheory, logged_table, network_theory
 from aoi_trace.policies import state_aware_reason
+from aoi_trace.recorders.log_delays import channel_of
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 
 
@@ -62,7 +63,9 @@ def logged_network(config: dict[str, Any] | None) -> tuple[Network | None, str |
                 return None, f"the log's configuration of loop {number} lacks A, Sigma or channel: no theory columns"
             weights = logged_weights(entry)
             gain = {"Q": entry["Q"], "R": entry["R"]} if weights.lq is not None else {"K": entry.get("K", 0)}
-            values = {"A": entry["A"], "sigma": entry["Sigma"], "channel": entry["channel"], **gain}
+            spec = entry["channel"]  # a trace over a log or bag is read again (recorders.log_delays)
+            channel = channel_of(spec) if isinstance(spec, str) else spec
+            values = {"A": entry["A"], "sigma": entry["Sigma"], "channel": channel, **gain}
             for key in ("B", "name", "weight"):
                 if key in entry:
                     values[key] = entry[key]

@@ -1,10 +1,11 @@
 """Read → channel: the delays of a recorded log, as the delay sequence of a ``trace:`` (or ``empirical:``) channel.
 
 The one place where a channel spec that names a log or a bag is resolved: every command and
-analysis builds its channels with :func:`channel_of` and its configurations with
-:func:`run_config` (the core's ``parse_channel`` and ``RunConfig.build`` refuse a log, naming
-these), and the channel of a logged configuration with :func:`logged_channel`, which finds the
-delays from the working directory or beside the log and checks their logged digest.
+analysis builds its channels with :func:`channel_of`, its configurations with :func:`run_config`
+and a network's loops with :func:`read_network` (the core's ``parse_channel``, ``RunConfig.build``
+and ``read_network`` refuse a log, naming these), and the channel of a logged configuration with
+:func:`logged_channel`, which finds the delays from the working directory or beside the log and
+checks their logged digest.
 
 Two kinds of log:
 
@@ -31,6 +32,8 @@ from aoi_trace.arrays import IntArray
 from aoi_trace.channels import Channel, ChannelWarning, Trace, channel_sha256, parse_channel, trace
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import ConfigError
+from aoi_trace.network.model import Network
+from aoi_trace.network.model import read_network as model_read_network
 from aoi_trace.recorders.bags.stamps import read_stamps, recording_format
 from aoi_trace.recorders.mcaplog.reader import open_log
 
@@ -120,6 +123,24 @@ def channel_of(spec: str | Channel, *, root: Path | None = None) -> Channel:
     if isinstance(spec, Channel):
         return spec
     return parse_channel(spec, log_delays=logged_transmissions, root=root)
+
+
+def read_network(data: Mapping[str, Any]) -> Network:
+    """:func:`aoi_trace.network.model.read_network` of a network file's tables, a loop's channel over an MCAP
+    log or bag read here (each loop's channel is built on its own, so loops never share a trace's position)."""
+    tables = data.get("loop")
+    if not isinstance(tables, list):
+        return model_read_network(data)
+    loops: list[Any] = []
+    for number, table in enumerate(tables, start=1):
+        spec = table.get("channel", data.get("channel")) if isinstance(table, Mapping) else None
+        if isinstance(spec, str):
+            try:
+                table = {**table, "channel": channel_of(spec)}
+            except ConfigError as exc:
+                raise ConfigError(f"loop {number}: {exc}") from exc
+        loops.append(table)
+    return model_read_network({**data, "loop": loops})
 
 
 def log_trace(path: str | Path) -> Trace:

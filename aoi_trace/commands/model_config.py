@@ -14,10 +14,10 @@ from aoi_trace.commands.args.common import MODEL_KEYS, warn
 from aoi_trace.config import RunConfig, load_toml
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError
-from aoi_trace.network.model import LOOP_KEYS, NETWORK_KEYS, Network, read_network
+from aoi_trace.network.model import LOOP_KEYS, NETWORK_KEYS, Network
 from aoi_trace.network.optimal import DecisionTable
 from aoi_trace.network.search import KKT_TOL, SearchResult, parse_search, run_search
-from aoi_trace.recorders.log_delays import run_config
+from aoi_trace.recorders.log_delays import read_network, run_config
 
 
 def model_config(args: argparse.Namespace) -> RunConfig:
@@ -126,7 +126,7 @@ def network_of(
         spec = schedule_flag
     if not isinstance(spec, str):
         raise ConfigError(f"schedule must be a string such as round-robin or cyclic:1,2, not {spec!r}")
-    network = read_network(data)
+    network = read_network(data)  # a loop's channel may be a trace over a log or bag
     if objective == "control":
         for number, loop in enumerate(network.loops, start=1):
             if not loop.system.is_lqr:

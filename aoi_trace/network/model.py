@@ -233,12 +233,15 @@ def build_loop(values: Mapping[str, Any], number: int) -> Loop:
     except ConfigError as exc:
         raise ConfigError(f"loop {number}: {exc}") from exc
     channel_text = values.get("channel", "geometric:p=0.1")
-    if not isinstance(channel_text, str):
+    if isinstance(channel_text, Channel):
+        channel = channel_text  # built already (a trace over a log: recorders.log_delays.read_network)
+    elif not isinstance(channel_text, str):
         raise ConfigError(f"loop {number}: channel must be a string such as geometric:p=0.5, not {channel_text!r}")
-    try:
-        channel = parse_channel(channel_text)
-    except ConfigError as exc:
-        raise ConfigError(f"loop {number}: {exc}") from exc
+    else:
+        try:
+            channel = parse_channel(channel_text)
+        except ConfigError as exc:
+            raise ConfigError(f"loop {number}: {exc}") from exc
     name = values.get("name", f"loop {number}")
     if not isinstance(name, str) or not name.strip():
         raise ConfigError(f"loop {number}: name must be a non-empty string, not {name!r}")

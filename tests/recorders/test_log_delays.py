@@ -128,6 +128,28 @@ def test_record_and_analyze_of_a_log_or_bag_channel(
     assert row.ef_delta_theory == pytest.approx(ef_delta(by_file.terms, by_file.policy.waits), rel=1e-12)
 
 
+def test_a_networks_loop_over_a_log_or_bag(source: tuple[str, Path], tmp_path: Path, capsys) -> None:
+    # a [[loop]]'s channel is built here too: theory and a recorded log's analysis equal those over the delay file
+    spec, file = source
+    results = []
+    for channel in (spec.replace("trace:", "empirical:", 1), f"empirical:path={file}"):
+        (tmp_path / "net.toml").write_text(
+            f'[[loop]]\nA = 0.9\nchannel = "{channel}"\n[[loop]]\nA = 0.5\nchannel = "geometric:p=0.5"\n'
+        )
+        code, out, err = cli(capsys, "theory", "--loops", str(tmp_path / "net.toml"), "--json")
+        assert code == 0, err
+        theory = json.loads(out)
+        log = tmp_path / "net.mcap"
+        argv = ["record", "--loops", str(tmp_path / "net.toml"), "--slots", "2000", "-o", str(log), "--force"]
+        assert main([*argv, "--quiet"]) == 0
+        code, out, err = cli(capsys, "analyze", str(log), "--json")
+        assert code == 0, err
+        analyzed = json.loads(out)
+        results.append(([lp["ef_delta"] for lp in theory["loops"]], [lp["ef_delta_theory"] for lp in analyzed["loops"]]))
+    assert results[0] == results[1]
+    assert results[0][0][0] == pytest.approx(results[0][1][0], rel=1e-9)
+
+
 def test_replay_with_a_log_or_bag_channel(
     source: tuple[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
