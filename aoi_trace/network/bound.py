@@ -42,7 +42,7 @@ class LowerBound:
     usage : float
         Σ_i u_i at λ* (≈ 1 when the channel constraint binds; ≤ 1 when λ* = 0).
     thresholds : tuple of int
-        Each loop's age threshold at λ*.
+        Each loop's age threshold at λ* (``top + 2``: past the grid, a loop that would wait longer or never send).
     """
 
     value: float
@@ -59,8 +59,11 @@ def lower_bound(network: Network, *, objective: Objective | str = "error", top: 
     for loop in network.loops:
         J, u, _ = loop_thresholds(loop, top=t_top, objective=obj)
         w = loop.weight
-        costs.append(w * J if w > 0.0 else np.zeros_like(J))
-        shares.append(u)
+        # thresholds past the grid (top + 1 < t <= ∞, never sending included) cost at least the grid's last, with a
+        # share of at least 0: the last column (0, C[-1]) keeps G_i a lower estimate for a loop that would wait longer
+        C = w * J if w > 0.0 else np.zeros_like(J)
+        costs.append(np.append(C, C[-1]))
+        shares.append(np.append(u, 0.0))
         if obj == "control" and w > 0.0:
             offset += w * loop.system.lq_cost().offset
     C, U = np.stack(costs), np.stack(shares)

@@ -99,3 +99,15 @@ def test_threshold_policies_reach_the_charged_single_loop_optimum_over_all_polic
     want = _charged_lp(1.06, law, 1.5, lam, 60)
     assert want <= best * (1 + 1e-9)  # the LP's cap lumps ages past 60: a lower value
     assert best == pytest.approx(want, rel=1e-6)
+
+
+def test_a_threshold_grid_too_short_for_the_channel_still_gives_a_lower_bound() -> None:
+    # eight loops whose zero-wait shares sum far past 1: on thresholds 0 .. 7 no charge fits them into the
+    # channel; waits past the grid (never sending, for these stable plants) count at the grid's last cost and no
+    # share, so the short grid's bound stays below the long grid's (a charge found, not λ → ∞)
+    loops = [_loop(0.5 + 0.5 * i / 8, f"geometric:p={0.3 + 0.05 * i:.2f}") for i in range(8)]
+    net = Network.build(loops, "round-robin")
+    short, long = lower_bound(net, top=6), lower_bound(net, top=3000)
+    assert math.isfinite(short.value) and short.lam < 1e3
+    assert short.value <= long.value
+    assert long.value <= network_theory(net).ef_delta
