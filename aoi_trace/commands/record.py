@@ -217,8 +217,11 @@ def record_network(
     objective: str = "error",
     on_block: Callable[[NetworkBlock], None] | None = None,
     table: DecisionTable | None = None,
+    blocks: Iterator[NetworkBlock] | None = None,
+    keep_partial: bool = True,
 ) -> RecordResult:
-    """Simulate a network for ``slots`` slots; record each loop and the decisions (docs/log-format.md §Network logs).
+    """Simulate a network for ``slots`` slots (or consume ``blocks``: a replay's, simulated with ``table``);
+    record each loop and the decisions (docs/log-format.md §Network logs).
 
     ``on_block`` sees every network block after it is written (a live viewer, for example).
     ``optimal`` follows ``table`` (a table read by ``--table``), else the table solved here; the
@@ -232,7 +235,7 @@ def record_network(
         if table is None:
             table = optimal_schedule(network, idle=network.schedule.idle, objective=objective).table
         config["table"] = logged_table(table)
-    source = simulate_network(
+    source = blocks if blocks is not None else simulate_network(
         network, slots=slots, seed=seed, objective=objective, record_noise=with_noise, table=table
     )
     dims = [(lp.system.d, lp.system.q) for lp in network.loops]
@@ -248,7 +251,7 @@ def record_network(
             on_block(block)
         return sum(len(b.departures) for b in block.loops)
 
-    return _record(out, slots, iter(source), writer, packets_of, progress=progress, keep_partial=True)
+    return _record(out, slots, iter(source), writer, packets_of, progress=progress, keep_partial=keep_partial)
 
 
 def run_network(

@@ -26,25 +26,41 @@ a log without a usable channel in its configuration then fails before anything i
 The draw model (:class:`~aoi_trace.analysis.replay_draws.LogDraws`, the pre-pass
 :func:`~aoi_trace.analysis.replay_draws.survey`) is :mod:`aoi_trace.analysis.replay_draws`; this
 module builds the replay's configuration, runs it and writes the new log.
+
+A network log (docs/many-loops.md) is replayed under another schedule (:func:`replay_network_log`):
+each loop's noise slot by slot and its delays packet by packet (loop i's k-th packet keeps the
+log's k-th delay of loop i), with the draws of
+:mod:`aoi_trace.analysis.network_replay`. Its log is the one ``record`` writes for that schedule
+(the configuration is the source's with the new schedule), so a replay under the log's own
+schedule is the log byte for byte.
 """
 
 from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from aoi_trace.analysis.draws import sha256_of
 from aoi_trace.analysis.metrics import logged_weights
+from aoi_trace.analysis.network import logged_network
+from aoi_trace.analysis.network_replay import network_log_draws
 from aoi_trace.analysis.replay_draws import log_draws, survey
 from aoi_trace.block import Block
 from aoi_trace.channels import Channel, Trace
-from aoi_trace.commands.record import check_output, record
+from aoi_trace.commands.record import check_output, record, record_network
 from aoi_trace.config import RunConfig, parse_matrix
+from aoi_trace.control import parse_objective
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
+from aoi_trace.network.search import KKT_TOL, parse_search, run_search
+from aoi_trace.network.simulator import NetworkBlock, simulate_network
 from aoi_trace.recorders.log_delays import channel_of, log_trace, logged_channel
+from aoi_trace.recorders.mcaplog.network_reader import is_network_file, open_network_log
 from aoi_trace.recorders.mcaplog.reader import LogReader, open_log
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.simulator import simulate
@@ -293,6 +309,155 @@ def replay_log(
     )
 
 
+# --------------------------------------------------------------------------- a network log
+@dataclass(frozen=True, kw_only=True)
+class NetworkReplayResult:
+    """What the replay of a network log wrote."""
+
+    path: Path
+    source: Path
+    slots: int
+    packets: int  # departures of the replayed run, every loop's
+    schedule: str  # the replay's (a search's result)
+    source_schedule: str | None
+    recorded_packets: tuple[int, ...]  # per loop: the transmission times the log holds
+    past_packets: tuple[int, ...]  # per loop: packets sent past them (their delays from the loop's stream)
+    noise: str  # "recorded" or "recovered"
+    seconds: float
+    interrupted: str | None
+    warnings: list[str]
+
+    def to_json(self) -> dict[str, Any]:
+        """``replay --json`` of a network log."""
+        return {
+            "path": str(self.path),
+            "source": str(self.source),
+            "slots": self.slots,
+            "packets": self.packets,
+            "schedule": self.schedule,
+            "source_schedule": self.source_schedule,
+            "loops": [
+                {"loop": i, "recorded_packets": k, "past_packets": p}
+                for i, (k, p) in enumerate(zip(self.recorded_packets, self.past_packets, strict=True), start=1)
+            ],
+            "noise": self.noise,
+            "seconds": self.seconds,
+            "interrupted": self.interrupted,
+            "warnings": self.warnings,
+        }
+
+    def text(self) -> str:
+        """The summary line of ``replay`` of a network log."""
+        held = ", ".join(f"{i}: {k:,}" for i, k in enumerate(self.recorded_packets, start=1))
+        return (
+            f"replayed {self.source} ({self.source_schedule or '—'}) under {self.schedule}: {self.slots:,} slots, "
+            f"{self.packets:,} packets (transmission times from the log per loop {held}; noise {self.noise}) "
+            f"to {self.path} ({self.seconds:.2f} s)"
+        )
+
+
+def replay_network_log(
+    source: str | Path,
+    *,
+    out: str | Path,
+    schedule: str | None = None,
+    objective: str | None = None,
+    force: bool = False,
+    progress: bool = False,
+    validate_crc: bool = True,
+) -> NetworkReplayResult:
+    """Replay a network log under another schedule (default the log's own) and record the result.
+
+    Each loop keeps its noise slot by slot and its delays packet by packet; packets past the log's
+    delays of a loop take that loop's own stream of the log's seed
+    (:mod:`aoi_trace.analysis.network_replay`). A search schedule (``best-cyclic``, ``best-random``)
+    is run on the logged loops and replayed as the schedule it found. ``objective``: what
+    ``max-error``, ``optimal``, ``index`` and the searches minimize (default the log's).
+    """
+    source, out = Path(source), Path(out)
+    same = "the output {out} is the log being replayed; write the replay to another file"
+    check_output(out, force=force, inputs=[source], same=same)
+    with open_network_log(source, validate_crc=validate_crc) as log:
+        notes = list(log.warnings)
+        config = log.config or {}
+        network, why = logged_network(config)
+        if network is None:
+            raise LogError(f"{source}: {why.removeprefix('the ')}" if why else f"{source} has no configuration")
+        if network.size != log.loops:
+            raise LogError(f"{source} has {log.loops} loops, but its configuration describes {network.size}")
+        objective_text = objective if objective is not None else config.get("objective", "error")
+        chosen = parse_objective(objective_text if isinstance(objective_text, str) else "error")
+        spec = schedule if schedule is not None else str(config["schedule"])
+        search = parse_search(spec)
+        if search is None:
+            network = network.with_schedule(spec)
+        else:
+            found = run_search(network, search, chosen)
+            if found.kkt_residual is not None and found.kkt_residual > KKT_TOL:
+                notes.append(
+                    f"best-random: the KKT residual {found.kkt_residual:.2g} is above {KKT_TOL:g}: the probabilities "
+                    "found may not be the optimum to the stated tolerance"
+                )
+            network = network.with_schedule(found.schedule)
+        draws = network_log_draws(log, network)
+        with_noise = all(log.has_noise)
+        logged_ns = config.get("slot_ns")
+        slot_ns: int = logged_ns if isinstance(logged_ns, int) else DEFAULT_SLOT_NS
+        sent = [0] * network.size
+
+        def counted(blocks: Iterator[NetworkBlock]) -> Iterator[NetworkBlock]:
+            for nb in blocks:
+                counts = np.bincount(nb.decisions.loop, minlength=network.size + 1)
+                for i in range(network.size):
+                    sent[i] += int(counts[i + 1])
+                yield nb
+
+        blocks = simulate_network(
+            network, slots=log.slots, seed=draws.seed or 0, objective=chosen, record_noise=with_noise, draws=draws
+        )
+        res = record_network(
+            network,
+            out=out,
+            slots=log.slots,
+            seed=draws.seed or 0,
+            slot_ns=slot_ns,
+            with_noise=with_noise,
+            force=force,
+            progress=progress,
+            objective=chosen,
+            blocks=counted(blocks),
+            keep_partial=False,
+        )
+    recorded = tuple(int(y.size) for y in draws.logged)
+    past = tuple(max(0, s - k) for s, k in zip(sent, recorded, strict=True))
+    for i, (p, k) in enumerate(zip(past, recorded, strict=True), start=1):
+        if p:
+            notes.append(
+                f"the replay sends loop {i} {p:,} packets past the {k:,} delays {source} holds of it; they take "
+                f"loop {i}'s own delay stream of seed {draws.seed} (what record with that seed draws)"
+            )
+    if not with_noise:
+        notes.append(f"{source} has no noise topic for every loop: the noise is recovered from the states and controls")
+    source_schedule = config.get("schedule")
+    return NetworkReplayResult(
+        path=res.path,
+        source=source,
+        slots=res.slots,
+        packets=res.packets,
+        schedule=network.schedule.spec,
+        source_schedule=source_schedule if isinstance(source_schedule, str) else None,
+        recorded_packets=recorded,
+        past_packets=past,
+        noise="recorded" if with_noise else "recovered",
+        seconds=res.seconds,
+        interrupted=res.interrupted,
+        warnings=notes,
+    )
+
+
+_SINGLE_LOOP_FLAGS = (("policy", "--policy"), ("K", "--K"), ("max_wait", "--max-wait"), ("channel", "--channel"))
+
+
 # --------------------------------------------------------------------------- the command
 def run(
     file: str | Path,
@@ -307,10 +472,42 @@ def run(
     progress: bool = False,
     objective: str | None = None,
     validate_crc: bool = True,
-) -> ReplayResult:
-    """``aoi-trace replay``: :func:`replay_log` with ``--K`` parsed, the Python warnings it raised
-    among the result's warnings, and ``seconds`` the whole command's."""
+    schedule: str | None = None,
+) -> ReplayResult | NetworkReplayResult:
+    """``aoi-trace replay``: :func:`replay_log` (or :func:`replay_network_log` for a network log) with ``--K``
+    parsed, the Python warnings it raised among the result's warnings, and ``seconds`` the whole command's."""
     t0 = time.perf_counter()
+    if is_network_file(file):
+        given = {"policy": policy, "K": K, "max_wait": max_wait, "channel": channel}
+        for key, flag in _SINGLE_LOOP_FLAGS:
+            if given[key] is not None:
+                raise ConfigError(
+                    f"{flag} does not apply to the network log {file}: replay it under another schedule with "
+                    "--schedule SPEC"
+                )
+        if seed is not None:
+            raise ConfigError(
+                f"--seed does not apply to the network log {file}: the delays past the log continue each loop's "
+                "own stream of the log's seed"
+            )
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            net = replay_network_log(
+                file,
+                out=output,
+                schedule=schedule,
+                objective=objective,
+                force=force,
+                progress=progress,
+                validate_crc=validate_crc,
+            )
+        notes = net.warnings + [str(w.message) for w in caught]
+        return replace(net, warnings=notes, seconds=time.perf_counter() - t0)
+    if schedule is not None:
+        raise ConfigError(
+            f"--schedule needs a network log, but {file} is a single-loop log: replay it under another policy with "
+            "--policy SPEC"
+        )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = replay_log(

@@ -10,7 +10,8 @@ loop's block is an ordinary :class:`aoi_trace.block.Block`.
 Random streams: loop i's noise and delays come from ``SeedSequence([seed, i]).spawn(2)``, and a
 randomized schedule's choices from ``SeedSequence([seed, 0])``, so adding a loop changes no other
 loop's draws. Delays are drawn in fixed batches of ``DELAY_BATCH``: loop i's k-th packet takes its
-stream's k-th delay whatever the schedule.
+stream's k-th delay whatever the schedule. A :class:`NetworkDraws` source (replay's: a log's noise and
+delays, :mod:`aoi_trace.analysis.network_replay`) replaces every loop's two streams.
 
 Decisions: ``max-age`` serves the largest Δ_i, ``max-error`` the largest ``weight_i · f_i(Δ_i)`` (or
 ``f_{W_i}`` for the control objective); ties go to the loop served least recently, never-served
@@ -35,6 +36,7 @@ import math
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -52,6 +54,24 @@ from aoi_trace.simulator import Packets
 BLOCK_SLOTS = 1 << 16
 DELAY_BATCH = 1024
 CHOICE_BATCH = 4096
+
+
+class NetworkDraws(Protocol):
+    """Every loop's random inputs, in the order the simulator consumes them (loops numbered from 1)."""
+
+    def noise(self, loop: int, n: int) -> FloatArray:
+        """Loop ``loop``'s next n noise vectors w[n] (n × d, already scaled by Σ's factor)."""
+        ...
+
+    def delays(self, loop: int, n: int) -> IntArray:
+        """Loop ``loop``'s next n transmission times: its k-th packet takes its k-th value."""
+        ...
+
+
+def loop_streams(seed: int, loop: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """Loop ``loop``'s (from 1) noise and delay generators of a run seeded ``seed``."""
+    noise_seq, delay_seq = np.random.SeedSequence([int(seed), loop]).spawn(2)
+    return np.random.Generator(np.random.PCG64(noise_seq)), np.random.Generator(np.random.PCG64(delay_seq))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -175,13 +195,16 @@ class _StateErrors:
 class _LoopRun:
     """One loop's per-slot state across blocks: its packets, the kernel's carry and its noise stream."""
 
-    def __init__(self, loop: Loop, noise_rng: np.random.Generator) -> None:
+    def __init__(
+        self, loop: Loop, noise_rng: np.random.Generator, noise: Callable[[int], FloatArray] | None = None
+    ) -> None:
         sysm = loop.system
         self.A, self.K = sysm.A, sysm.K
         self.BK = sysm.B @ sysm.K
         self.A_cl = sysm.A - self.BK
         self.L = noise_factor(sysm.Sigma)
         self.rng = noise_rng
+        self.source = noise  # replaces the noise stream when given
         zero = np.zeros(1, dtype=np.int64)
         self.packets = Packets(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
         self.pending: list[tuple[IntArray, IntArray, IntArray]] = []  # (generated, transmission, wait) to add
@@ -202,6 +225,8 @@ class _LoopRun:
         self.last_departure = int(departed[-1])
 
     def noise(self, n: int) -> FloatArray:
+        if self.source is not None:
+            return self.source(n)
         z = self.rng.standard_normal((n, self.L.shape[0]))
         if np.count_nonzero(self.L - np.diag(np.diag(self.L))) == 0:  # diagonal Σ: scale the columns
             return np.asarray(z * np.diag(self.L), dtype=np.float64)
@@ -309,6 +334,8 @@ class NetworkSimulator:
     table : DecisionTable, optional
         ``optimal``: the decision table to follow; computed by
         :func:`aoi_trace.network.optimal.optimal_schedule` (for ``objective``) when not given.
+    draws : NetworkDraws, optional
+        Every loop's noise and delays (replay); by default loop i's streams of ``seed``.
     """
 
     def __init__(
@@ -321,6 +348,7 @@ class NetworkSimulator:
         block_slots: int = BLOCK_SLOTS,
         record_noise: bool = True,
         table: DecisionTable | None = None,
+        draws: NetworkDraws | None = None,
     ) -> None:
         if slots < 1:
             raise ConfigError(f"slots must be >= 1, got {slots}")
@@ -342,10 +370,13 @@ class NetworkSimulator:
                     "without bound and leaves the floating-point range",
                     stacklevel=2,
                 )
-            noise_seq, delay_seq = np.random.SeedSequence([int(seed), number]).spawn(2)
-            self._runs.append(_LoopRun(loop, np.random.Generator(np.random.PCG64(noise_seq))))
-            delay_rng = np.random.Generator(np.random.PCG64(delay_seq))
-            self._delays.append(_Stream(_sampler(loop, delay_rng), DELAY_BATCH))
+            noise_rng, delay_rng = loop_streams(int(seed), number)
+            if draws is None:
+                self._runs.append(_LoopRun(loop, noise_rng))
+                self._delays.append(_Stream(_sampler(loop, delay_rng), DELAY_BATCH))
+            else:
+                self._runs.append(_LoopRun(loop, noise_rng, lambda n, i=number: draws.noise(i, n)))
+                self._delays.append(_Stream(lambda n, i=number: draws.delays(i, n), DELAY_BATCH))
         self._period = sched.cyclic_period(n_loops) if sched.kind in ("round-robin", "cyclic") else ()
         self._choice: _Stream | None = None
         if sched.kind == "random":
@@ -562,6 +593,7 @@ def simulate_network(
     block_slots: int = BLOCK_SLOTS,
     record_noise: bool = True,
     table: DecisionTable | None = None,
+    draws: NetworkDraws | None = None,
 ) -> Iterator[NetworkBlock]:
     """Simulate the network for ``slots`` slots from ``seed`` (see :class:`NetworkSimulator`)."""
     return iter(
@@ -573,5 +605,6 @@ def simulate_network(
             block_slots=block_slots,
             record_noise=record_noise,
             table=table,
+            draws=draws,
         )
     )

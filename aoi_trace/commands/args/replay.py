@@ -34,11 +34,20 @@ def add(sub: Subparsers) -> None:
         "and record the result as a new log whose configuration names the source (replay_of: path and SHA-256). "
         "Under the log's own policy the replay reproduces the log bit for bit. A policy that samples more often "
         "than the log's needs transmission times past the recorded ones: they are drawn (seeded) from the "
-        "logged channel, and the command says how many. Compare the two logs with `aoi-trace compare`.",
+        "logged channel, and the command says how many. A network log (docs/many-loops.md) is replayed under "
+        "another --schedule instead: each loop keeps its noise slot by slot and its k-th packet the log's k-th delay "
+        "of that loop (packets past those take the loop's own delay stream of the log's seed); under the log's own "
+        "schedule the replay is the log byte for byte. Compare the two logs with `aoi-trace compare`.",
     )
     p.add_argument("file", metavar="FILE.mcap", help="the recorded log")
     p.add_argument("-o", "--output", required=True, metavar="OUT.mcap", help="the replayed log to write")
     p.add_argument("--policy", metavar="SPEC", help="the policy to replay under (default the log's own)")
+    p.add_argument(
+        "--schedule",
+        metavar="SPEC",
+        help="a network log: the schedule to replay it under, any of record's --schedule specs (round-robin, "
+        "cyclic:1,2,3,2, random:..., max-age, max-error, best-cyclic:period=P, best-random, ...; default the log's)",
+    )
     p.add_argument("--K", metavar="MATRIX", help="control gain, q×d, a number or a JSON matrix (default the log's)")
     p.add_argument("--max-wait", type=int, metavar="M", help="largest wait in slots (default the log's)")
     p.add_argument(
@@ -72,6 +81,7 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
         progress=progress.wanted(args.quiet),
         objective=args.objective,
         validate_crc=not args.no_crc,
+        schedule=args.schedule,
     )
     for note in res.warnings:
         warn(note)
