@@ -263,6 +263,23 @@ def paired_ratio_difference(bm: BatchMeans) -> Difference:
     return _interval(r_b - r_a, se, b - 1, paired=True, batches=b, length=length)
 
 
+def series_comparison(
+    first: BatchMeans, second: BatchMeans, paired: BatchMeans, events_per_slot: float, *, is_paired: bool
+) -> tuple[Interval, Interval, Difference, Difference]:
+    """Two logs' time averages of a per-slot series and their difference, paired by slot and unpaired (Welch).
+
+    ``first``, ``second`` and ``paired`` hold the series and its per-slot difference (one column);
+    ``events_per_slot`` sets the short-log batch merges as for the squared error. The paired
+    difference is the one ``is_paired`` says (the unpaired one is returned either way).
+    """
+    ea, eb = _plain(first, events_per_slot), _plain(second, events_per_slot)
+    se, dof = _welch(ea.se, ea.dof, eb.se, eb.dof)
+    unpaired = _interval(eb.mean - ea.mean, se, dof, paired=False, batches=min(ea.batches, eb.batches), length=None)
+    ed = _plain(paired, events_per_slot)
+    diff = _interval(ed.mean, ed.se, ed.dof, paired=True, batches=ed.batches, length=ed.length)
+    return _estimate(ea), _estimate(eb), diff if is_paired else unpaired, unpaired
+
+
 # --------------------------------------------------------------------------- one log
 @dataclass
 class _Side:
@@ -332,9 +349,14 @@ def compare_logs(first: str | Path, second: str | Path, *, validate_crc: bool = 
         return compare_readers(log_a, log_b)
 
 
-def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
+def compare_readers(
+    log_a: LogReader, log_b: LogReader, *, theories: tuple[float | None, float | None] | None = None
+) -> CompareResult:
     """:func:`compare_logs` on two open logs (anything with a LogReader's ``path``, ``config``, ``d``,
-    ``q``, ``has_noise``, ``slots``, ``warnings`` and ``blocks()``: each log is read twice)."""
+    ``q``, ``has_noise``, ``slots``, ``warnings`` and ``blocks()``: each log is read twice).
+
+    ``theories``: the two logs' exact E[f(Δ)] when their configurations do not give it (a loop of a
+    network, whose theory is the network's); by default from each configuration."""
 
     pa, pb = Path(log_a.path), Path(log_b.path)
     a, b = _side(pa, log_a), _side(pb, log_b)
@@ -386,7 +408,10 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
 
     sq_diff = sq_paired if noise_shared else sq_unpaired
     ef_diff = ef_paired if channel_shared and ef_paired is not None else ef_unpaired
-    theory_a, theory_b = theory_of(config_a, log=log_a.path)[0], theory_of(config_b, log=log_b.path)[0]
+    if theories is None:
+        theory_a, theory_b = theory_of(config_a, log=log_a.path)[0], theory_of(config_b, log=log_b.path)[0]
+    else:
+        theory_a, theory_b = theories
     relation = _relation(pa, pb, config_a, config_b)
     unranked = different_systems(config_a, config_b, log_a.d, log_b.d)
     if unranked:

@@ -168,7 +168,9 @@ class NetworkLogDraws:
                 f"{int(decisions.transmission[k])} slots (Y >= 1 is required)"
             )
         if decisions.slot.size == 0:
-            raise LogError(f"{log.path} has no decisions on /channel/schedule: there are no transmission times to replay")
+            raise LogError(
+                f"{log.path} has no decisions on /channel/schedule: there are no transmission times to replay"
+            )
         self.logged = tuple(
             np.asarray(decisions.transmission[decisions.loop == i], dtype=np.int64) for i in range(1, log.loops + 1)
         )

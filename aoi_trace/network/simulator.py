@@ -36,6 +36,7 @@ import math
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from functools import partial
 from typing import Protocol
 
 import numpy as np
@@ -375,8 +376,8 @@ class NetworkSimulator:
                 self._runs.append(_LoopRun(loop, noise_rng))
                 self._delays.append(_Stream(_sampler(loop, delay_rng), DELAY_BATCH))
             else:
-                self._runs.append(_LoopRun(loop, noise_rng, lambda n, i=number: draws.noise(i, n)))
-                self._delays.append(_Stream(lambda n, i=number: draws.delays(i, n), DELAY_BATCH))
+                self._runs.append(_LoopRun(loop, noise_rng, partial(draws.noise, number)))
+                self._delays.append(_Stream(partial(draws.delays, number), DELAY_BATCH))
         self._period = sched.cyclic_period(n_loops) if sched.kind in ("round-robin", "cyclic") else ()
         self._choice: _Stream | None = None
         if sched.kind == "random":
