@@ -16,7 +16,7 @@ by the log's seed, a network replay continues loop i's own delay stream of the l
 simulator drew for loop i's packet k, so that the replay is the run that ``record`` with that
 seed gives under the other schedule. That holds only if the stream reproduces the log's delays of
 loop i; when it does not (a log not simulated with its seed), or the log names no seed, the
-replay stops with a sentence at the first packet it cannot give a delay.
+replay is refused with a sentence at the first packet it cannot give a delay (and writes nothing).
 
 From Python::
 
@@ -29,7 +29,8 @@ From Python::
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -84,18 +85,23 @@ class _NoiseFanout:
 
 @dataclass
 class _LoopDelays:
-    """Loop i's delays: the log's, then its own stream of the log's seed (see the module docstring)."""
+    """Loop i's delays: the log's, then its own stream of the log's seed (see the module docstring).
+
+    The simulator draws delays in batches ahead of their use, so a value past the log that cannot
+    be given (no seed, or a seed that does not draw the logged ones) is a placeholder longer than
+    the run, and ``unavailable`` says why; :meth:`NetworkLogDraws.checked` refuses the run if a
+    packet ever takes one.
+    """
 
     loop: int
     logged: IntArray
     network: Network
     seed: int | None
-    path: str
+    placeholder: int
     handed: int = 0
-    _stream: list[IntArray] = field(default_factory=list)  # the stream's batches drawn so far
+    unavailable: str | None = None
+    _values: IntArray | None = None  # the stream's values drawn so far
     _rng: np.random.Generator | None = None
-    _streamed: int = 0  # values in _stream
-    _checked: bool = False  # whether the stream's first values are the logged ones
 
     def take(self, n: int) -> IntArray:
         start = self.handed
@@ -105,32 +111,29 @@ class _LoopDelays:
         self.handed += n
         return np.asarray(out, dtype=np.int64)
 
-    def _refuse(self, k: int, why: str) -> LogError:
-        return LogError(
-            f"the replay sends loop {self.loop} its packet {k + 1:,}, but {self.path} holds {self.logged.size:,} "
-            f"transmission times of loop {self.loop} and {why}"
-        )
-
     def _past(self, start: int, n: int) -> IntArray:
         """The stream's values ``start .. start + n - 1`` (0-based, ``start`` >= the logged count)."""
         if self.seed is None:
-            raise self._refuse(start, "names no seed to continue its delay stream from")
+            self.unavailable = "names no seed to continue its delay stream from"
+        if self.unavailable is not None:
+            return np.full(n, self.placeholder, dtype=np.int64)
         channel = self.network.loops[self.loop - 1].channel
+        first = self._rng is None
         if self._rng is None:
+            assert self.seed is not None
             self._rng = loop_streams(self.seed, self.loop)[1]
-        while self._streamed < start + n:
-            batch = np.asarray(channel.sample(self._rng, DELAY_BATCH), dtype=np.int64)
-            self._stream.append(batch)
-            self._streamed += batch.size
-        values = np.concatenate(self._stream)
-        self._stream = [values]
-        if not self._checked and not np.array_equal(values[: self.logged.size], self.logged):
-            raise self._refuse(
-                start,
+        parts = [] if self._values is None else [self._values]
+        drawn = 0 if self._values is None else self._values.size
+        while drawn < start + n:
+            parts.append(np.asarray(channel.sample(self._rng, DELAY_BATCH), dtype=np.int64))
+            drawn += parts[-1].size
+        values = self._values = np.concatenate(parts)
+        if first and not np.array_equal(values[: self.logged.size], self.logged):
+            self.unavailable = (
                 f"its seed {self.seed} does not draw them (the log was not simulated with it), so there is no "
-                "stream to continue",
+                "stream to continue"
             )
-        self._checked = True
+            return np.full(n, self.placeholder, dtype=np.int64)
         return values[start : start + n]
 
 
@@ -175,16 +178,35 @@ class NetworkLogDraws:
             np.asarray(decisions.transmission[decisions.loop == i], dtype=np.int64) for i in range(1, log.loops + 1)
         )
         self._delays = [
-            _LoopDelays(loop=i, logged=y, network=network, seed=seed, path=self.path)
+            _LoopDelays(loop=i, logged=y, network=network, seed=seed, placeholder=log.slots + 1)
             for i, y in enumerate(self.logged, start=1)
         ]
         self._noise = _NoiseFanout(log, network)
+        self.sent = [0] * log.loops  # packets per loop of the blocks :meth:`checked` has passed
 
     def noise(self, loop: int, n: int) -> FloatArray:
         return self._noise.take(loop, n)
 
     def delays(self, loop: int, n: int) -> IntArray:
         return self._delays[loop - 1].take(n)
+
+    def checked(self, blocks: Iterator[NetworkBlock]) -> Iterator[NetworkBlock]:
+        """The replay's blocks, counting each loop's packets (:attr:`sent`); a block in which a loop sends a
+        packet past the log's delays that cannot be given one is refused in a sentence, before it is seen."""
+        self.sent = [0] * len(self._delays)
+        for nb in blocks:
+            for i, run in enumerate(self._delays):
+                mine = nb.decisions.loop == i + 1
+                count = int(np.count_nonzero(mine))
+                held = run.logged.size
+                if run.unavailable is not None and self.sent[i] + count > held:
+                    slot = int(nb.decisions.slot[mine][held - self.sent[i]])
+                    raise LogError(
+                        f"the replay sends loop {i + 1} its packet {held + 1:,} at slot {slot:,}, but {self.path} "
+                        f"holds {held:,} transmission times of loop {i + 1} and {run.unavailable}"
+                    )
+                self.sent[i] += count
+            yield nb
 
 
 def network_log_draws(log: NetworkLogReader, network: Network) -> NetworkLogDraws:

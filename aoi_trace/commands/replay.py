@@ -39,12 +39,9 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from aoi_trace.analysis.draws import sha256_of
 from aoi_trace.analysis.metrics import logged_weights
@@ -58,7 +55,7 @@ from aoi_trace.config import RunConfig, parse_matrix
 from aoi_trace.control import parse_objective
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
 from aoi_trace.network.search import KKT_TOL, parse_search, run_search
-from aoi_trace.network.simulator import NetworkBlock, simulate_network
+from aoi_trace.network.simulator import simulate_network
 from aoi_trace.recorders.log_delays import channel_of, log_trace, logged_channel
 from aoi_trace.recorders.mcaplog.network_reader import is_network_file, open_network_log
 from aoi_trace.recorders.mcaplog.reader import LogReader, open_log
@@ -403,15 +400,6 @@ def replay_network_log(
         with_noise = all(log.has_noise)
         logged_ns = config.get("slot_ns")
         slot_ns: int = logged_ns if isinstance(logged_ns, int) else DEFAULT_SLOT_NS
-        sent = [0] * network.size
-
-        def counted(blocks: Iterator[NetworkBlock]) -> Iterator[NetworkBlock]:
-            for nb in blocks:
-                counts = np.bincount(nb.decisions.loop, minlength=network.size + 1)
-                for i in range(network.size):
-                    sent[i] += int(counts[i + 1])
-                yield nb
-
         blocks = simulate_network(
             network, slots=log.slots, seed=draws.seed or 0, objective=chosen, record_noise=with_noise, draws=draws
         )
@@ -425,11 +413,11 @@ def replay_network_log(
             force=force,
             progress=progress,
             objective=chosen,
-            blocks=counted(blocks),
+            blocks=draws.checked(blocks),
             keep_partial=False,
         )
     recorded = tuple(int(y.size) for y in draws.logged)
-    past = tuple(max(0, s - k) for s, k in zip(sent, recorded, strict=True))
+    past = tuple(max(0, s - k) for s, k in zip(draws.sent, recorded, strict=True))
     for i, (p, k) in enumerate(zip(past, recorded, strict=True), start=1):
         if p:
             notes.append(
