@@ -345,10 +345,10 @@ class NetworkReplayResult:
 
     def text(self) -> str:
         """The summary line of ``replay`` of a network log."""
-        held = ", ".join(f"{i}: {k:,}" for i, k in enumerate(self.recorded_packets, start=1))
+        held = ", ".join(f"loop {i} {k:,}" for i, k in enumerate(self.recorded_packets, start=1))
         return (
             f"replayed {self.source} ({self.source_schedule or '—'}) under {self.schedule}: {self.slots:,} slots, "
-            f"{self.packets:,} packets (transmission times from the log per loop {held}; noise {self.noise}) "
+            f"{self.packets:,} packets (transmission times from the log: {held}; noise {self.noise}) "
             f"to {self.path} ({self.seconds:.2f} s)"
         )
 
