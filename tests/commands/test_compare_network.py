@@ -100,6 +100,12 @@ def _check_series(diff: np.ndarray, got: dict[str, Any]) -> None:
     assert got["mean"] - got["ci95_low"] == pytest.approx(half, rel=1e-8)
 
 
+def _longest_cycle(dep: tuple[np.ndarray, np.ndarray]) -> int:
+    """The largest Y_{k-1} + L_k: the argument of F the renewal estimate needs."""
+    slot, y = dep
+    return int((np.diff(slot, prepend=0) + np.concatenate(([0], y[:-1]))).max())
+
+
 def _renewal(dep: tuple[np.ndarray, np.ndarray], F: np.ndarray, cycles: int) -> float:
     slot, y = dep[0][:cycles], dep[1][:cycles]
     prev_d = np.concatenate(([0], slot[:-1]))
@@ -121,7 +127,7 @@ def test_paired_differences_are_the_per_slot_recomputation(pair: tuple[Path, Pat
         Sigma = np.atleast_2d(np.asarray(loops[i].get("sigma", 1.0), dtype=float))
         cycles = min(dep_a[i][0].size, dep_b[i][0].size)
         assert lp["paired_cycles"] == cycles
-        top = int(max(dep_a[i][0].max(), dep_b[i][0].max())) + 1
+        top = max(_longest_cycle(dep_a[i]), _longest_cycle(dep_b[i])) + 1
         F = np.concatenate(([0.0], np.cumsum([f_by_powers(A, Sigma, j) for j in range(top)])))
         want = _renewal(dep_b[i], F, cycles) - _renewal(dep_a[i], F, cycles)
         assert lp["ef_delta_difference"]["mean"] == pytest.approx(want, rel=1e-9)
