@@ -110,6 +110,16 @@ class NetworkTotalComparison:
     better: str | None
     better_by_sq_error: str | None
 
+    @property
+    def sq_error_width_ratio(self) -> float | None:
+        """How many times wider the unpaired interval of the squared error's total is."""
+        return _ratio(self.sq_error_difference_unpaired, self.sq_error_difference)
+
+    @property
+    def ef_delta_width_ratio(self) -> float | None:
+        """How many times wider the unpaired interval of Σ w E[f(Δ)] is."""
+        return _ratio(self.ef_delta_difference_unpaired, self.ef_delta_difference)
+
     def to_json(self) -> dict[str, Any]:
         return {
             "paired": self.paired,
@@ -118,6 +128,8 @@ class NetworkTotalComparison:
             "ef_delta_difference": self.ef_delta_difference.to_json(),
             "sq_error_difference_unpaired": self.sq_error_difference_unpaired.to_json(),
             "ef_delta_difference_unpaired": self.ef_delta_difference_unpaired.to_json(),
+            "sq_error_width_ratio": self.sq_error_width_ratio,
+            "ef_delta_width_ratio": self.ef_delta_width_ratio,
             "ef_delta_theory_difference": self.ef_delta_theory_difference,
             "better": self.better,
             "better_by_sq_error": self.better_by_sq_error,
@@ -320,11 +332,11 @@ def format_network_comparison(rep: NetworkCompareResult) -> str:
         lines += ["  " + line for line in lc.result.text().splitlines()[2:]]  # the paths are said once, above
     t = rep.total
     lines.append("total (weighted)")
-    for title, first, second, diff, unpaired, theory in (
+    for title, first, second, diff, unpaired, ratio, theory in (
         ("time-average Σ w ||x - x̂||²", rep.first.time_avg_sq_error, rep.second.time_avg_sq_error,
-         t.sq_error_difference, t.sq_error_difference_unpaired, False),
+         t.sq_error_difference, t.sq_error_difference_unpaired, t.sq_error_width_ratio, False),
         ("Σ w E[f(Δ)], the per-slot average", rep.first.ef_delta_empirical, rep.second.ef_delta_empirical,
-         t.ef_delta_difference, t.ef_delta_difference_unpaired, True),
+         t.ef_delta_difference, t.ef_delta_difference_unpaired, t.ef_delta_width_ratio, True),
     ):  # fmt: skip
         lines.append(f"  {title}")
         lines.append(f"    first            {format_estimate(first)}")
@@ -333,6 +345,8 @@ def format_network_comparison(rep: NetworkCompareResult) -> str:
         tail = ""
         if diff.paired:
             tail = f"   paired by slot; unpaired [{_g(unpaired.ci95_low)}, {_g(unpaired.ci95_high)}]"
+            if ratio is not None:
+                tail += f", {ratio:.3g}× wider"
         lines.append(f"    second − first   {format_estimate(shown, signed=True)}{tail}")
         t_a, t_b = rep.first.ef_delta_theory, rep.second.ef_delta_theory
         if theory and t_a is not None and t_b is not None and t.ef_delta_theory_difference is not None:
@@ -344,6 +358,12 @@ def format_network_comparison(rep: NetworkCompareResult) -> str:
         else "better at 95 % (on Σ w E[f(Δ)]): neither (the interval of the difference contains 0)"
     )
     return "\n".join(lines)
+
+
+def _ratio(unpaired: Difference, paired: Difference) -> float | None:
+    if not paired.paired or not paired.width > 0 or not math.isfinite(unpaired.width):
+        return None
+    return unpaired.width / paired.width
 
 
 def _num(x: float) -> float | None:
