@@ -17,14 +17,15 @@ and its k-th packet the same delay, so:
   accounted for), beside ``Σ_i w_i J_i``. Paired when every loop shares its noise and delays;
   else the Welch difference of the two averages.
 
-``better`` (per loop and for the total) is decided on E[f(Δ)], as for one loop.
+``better`` (per loop and for the total) is decided on E[f(Δ)], as for one loop; on the squared error
+when a schedule is state-aware (``max-error-state``), whose loops' error is not E[f(Δ)].
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,7 @@ from aoi_trace.analysis.report import Interval, format_estimate
 from aoi_trace.block import Block
 from aoi_trace.errors import AoiTraceError, ConfigError
 from aoi_trace.model import FTable
+from aoi_trace.network.model import parse_schedule
 from aoi_trace.network.theory import NetworkTheory, network_theory
 from aoi_trace.recorders.mcaplog.network_reader import NetworkLogReader, open_network_log
 
@@ -109,6 +111,7 @@ class NetworkTotalComparison:
     ef_delta_theory_difference: float | None
     better: str | None
     better_by_sq_error: str | None
+    ranked_on: str = "ef_delta"  # what ``better`` is decided on: "sq_error" under a state-aware schedule
 
     @property
     def sq_error_width_ratio(self) -> float | None:
@@ -133,6 +136,7 @@ class NetworkTotalComparison:
             "ef_delta_theory_difference": self.ef_delta_theory_difference,
             "better": self.better,
             "better_by_sq_error": self.better_by_sq_error,
+            "ranked_on": self.ranked_on,
         }
 
 
@@ -225,6 +229,12 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
     th_a, th_b = _theory(config_a), _theory(config_b)
     entries_a, entries_b = _entries(log_a), _entries(log_b)
     notes = [f"first: {w}" for w in log_a.warnings] + [f"second: {w}" for w in log_b.warnings]
+    aware = next((s for s in (sched_a, sched_b) if _state_aware(s)), None)
+    if aware is not None:
+        notes.append(
+            f"{aware} decides from the loops' states, so Theorem 1 does not hold for it and E[f(Δ)] is not their "
+            "error: the loops and the total are ranked on the squared error"
+        )
     loops = []
     for i in range(1, log_a.loops + 1):
         ja = None if th_a is None else th_a.loops[i - 1].ef_delta
@@ -235,6 +245,8 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
             _LoopLog(log_b, i, entries_b[i - 1], sched_b),  # type: ignore[arg-type]
             theories=(theories[0], theories[1]),
         )
+        if aware is not None and res.unranked is None:
+            res = replace(res, better=res.better_by_sq_error, ranked_on="sq_error")
         notes += [f"loop {i}: {w}" for w in res.warnings]
         entry = entries_a[i - 1]
         name = str(entry["name"]) if isinstance(entry.get("name"), str) else f"loop {i}"
@@ -259,8 +271,9 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
         sq_error_difference_unpaired=sq[3],
         ef_delta_difference_unpaired=ef[3],
         ef_delta_theory_difference=None if t_a is None or t_b is None else t_b - t_a,
-        better=ef[2].better(),
+        better=(sq[2] if aware is not None else ef[2]).better(),
         better_by_sq_error=sq[2].better(),
+        ranked_on="sq_error" if aware is not None else "ef_delta",
     )
     if not paired:
         notes.append("the logs do not share every loop's noise and delays: the totals are compared unpaired")
@@ -279,6 +292,16 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
         total=total,
         warnings=notes,
     )
+
+
+def _state_aware(spec: str | None) -> bool:
+    """Whether a logged schedule decides from the loops' states (``max-error-state``)."""
+    if spec is None:
+        return False
+    try:
+        return parse_schedule(spec).state_aware
+    except AoiTraceError:
+        return False
 
 
 def _finite(x: float | None) -> float | None:
@@ -352,10 +375,11 @@ def format_network_comparison(rep: NetworkCompareResult) -> str:
         if theory and t_a is not None and t_b is not None and t.ef_delta_theory_difference is not None:
             lines.append(f"    theory           {t_a:.6g}, {t_b:.6g}; difference {t.ef_delta_theory_difference:+.6g}")
     names = {"first": rep.first.schedule, "second": rep.second.schedule}
+    on = "Σ w ||x - x̂||²" if t.ranked_on == "sq_error" else "Σ w E[f(Δ)]"
     lines.append(
-        f"better at 95 % (on Σ w E[f(Δ)]): the {t.better} ({names[t.better] or 'its schedule'})"
+        f"better at 95 % (on {on}): the {t.better} ({names[t.better] or 'its schedule'})"
         if t.better
-        else "better at 95 % (on Σ w E[f(Δ)]): neither (the interval of the difference contains 0)"
+        else f"better at 95 % (on {on}): neither (the interval of the difference contains 0)"
     )
     return "\n".join(lines)
 

@@ -106,7 +106,9 @@ def test_a_log_without_noise_is_replayed_on_the_noise_recovered_from_its_states(
             np.testing.assert_allclose(x.x_hat, y.x_hat, rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.parametrize("schedule", ["cyclic:1,2,3,2", "random:1=0.2,2=0.5,3=0.3", "max-error", "cyclic:2"])
+@pytest.mark.parametrize(
+    "schedule", ["cyclic:1,2,3,2", "random:1=0.2,2=0.5,3=0.3", "max-error", "max-error-state", "cyclic:2"]
+)
 def test_each_loop_keeps_its_noise_and_its_kth_delay_under_another_schedule(
     logs: dict[str, Path], schedule: str
 ) -> None:

@@ -206,3 +206,20 @@ def test_networks_of_different_loops_are_refused(
     err = capsys.readouterr().err
     one_sentence(err)
     assert words in err
+
+
+def test_a_state_aware_schedule_is_ranked_on_the_squared_error(
+    pair: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    short = tmp_path / "short.mcap"
+    args = ["record", "--loops", str(pair[0].parent / "cell.toml"), "--slots", "3000", "--seed", "2"]
+    assert main([*args, "-o", str(short), "--quiet"]) == 0
+    state = tmp_path / "state.mcap"
+    assert main(["replay", str(short), "--schedule", "max-error-state", "-o", str(state), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(short), str(state), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["total"]["ranked_on"] == "sq_error"
+    assert rep["total"]["better"] == rep["total"]["better_by_sq_error"]
+    for lp in rep["loops"]:
+        assert lp["ranked_on"] == "sq_error" and lp["better"] == lp["better_by_sq_error"]
