@@ -54,6 +54,7 @@ from aoi_trace.commands.record import check_output, record, record_network
 from aoi_trace.config import RunConfig, parse_matrix
 from aoi_trace.control import parse_objective
 from aoi_trace.errors import AoiTraceError, ConfigError, LogError
+from aoi_trace.network.optimal import optimal_schedule
 from aoi_trace.network.search import KKT_TOL, parse_search, run_search
 from aoi_trace.network.simulator import simulate_network
 from aoi_trace.recorders.log_delays import channel_of, log_trace, logged_channel
@@ -400,9 +401,13 @@ def replay_network_log(
         with_noise = all(log.has_noise)
         logged_ns = config.get("slot_ns")
         slot_ns: int = logged_ns if isinstance(logged_ns, int) else DEFAULT_SLOT_NS
+        table = None
+        if network.schedule.kind == "optimal":  # solved once, for the run and for the log's configuration
+            table = optimal_schedule(network, idle=network.schedule.idle, objective=chosen).table
         blocks = simulate_network(
-            network, slots=log.slots, seed=draws.seed or 0, objective=chosen, record_noise=with_noise, draws=draws
-        )
+            network, slots=log.slots, seed=draws.seed or 0, objective=chosen, record_noise=with_noise, draws=draws,
+            table=table,
+        )  # fmt: skip
         res = record_network(
             network,
             out=out,
@@ -413,6 +418,7 @@ def replay_network_log(
             force=force,
             progress=progress,
             objective=chosen,
+            table=table,
             blocks=draws.checked(blocks),
             keep_partial=False,
         )

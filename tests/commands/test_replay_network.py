@@ -138,3 +138,13 @@ def test_schedule_for_a_single_loop_log_is_one_sentence(tmp_path: Path, capsys: 
     err = capsys.readouterr().err
     one_sentence(err)
     assert "--schedule needs a network log" in err
+
+
+@pytest.mark.parametrize("schedule", ["optimal", "index", "max-error-state"])
+def test_the_decision_schedules_replay_to_their_record(net: Path, tmp_path: Path, schedule: str) -> None:
+    out = tmp_path / "r.mcap"
+    assert main(["replay", str(net), "--schedule", schedule, "-o", str(out), "--quiet"]) == 0
+    assert out.read_bytes() == _record(net, schedule, tmp_path / "direct.mcap").read_bytes()
+    again = tmp_path / "again.mcap"  # and that log replayed under its own schedule is itself
+    assert main(["replay", str(out), "-o", str(again), "--quiet"]) == 0
+    assert again.read_bytes() == out.read_bytes()

@@ -18,7 +18,8 @@ def add(sub: Subparsers) -> None:
         "cycle (both runs' cycle k see the same Y_{k-1} and Y_k), with intervals from paired batch means (a "
         "delta-method interval for the ratio estimate of E[f(Δ)]); these are far narrower than the unpaired "
         "intervals, which are shown beside them. Otherwise the command says so and compares unpaired (Welch). "
-        "'better' is decided on E[f(Δ)].",
+        "'better' is decided on E[f(Δ)]. Two network logs (docs/many-loops.md) are compared loop by loop so, and "
+        "on their weighted totals, paired by slot; a network log and a single-loop log are not compared.",
     )
     p.add_argument("first", metavar="A.mcap", help="the first log")
     p.add_argument("second", metavar="B.mcap", help="the second log (differences are B - A)")
