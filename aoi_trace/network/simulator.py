@@ -23,7 +23,6 @@ index is below 0 (unless ``index:idle=false``).
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -44,6 +43,8 @@ from aoi_trace.simulator import Packets
 BLOCK_SLOTS = 1 << 16
 DELAY_BATCH = 1024
 CHOICE_BATCH = 4096
+#: from this many loops on, max-error and index compare the loops' values in numpy rather than a Python loop
+NUMPY_LOOPS = 32
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -281,7 +282,13 @@ class NetworkSimulator:
             self._runs.append(_LoopRun(loop, np.random.Generator(np.random.PCG64(noise_seq))))
             delay_rng = np.random.Generator(np.random.PCG64(delay_seq))
             self._delays.append(_Stream(_sampler(loop, delay_rng), DELAY_BATCH))
-        self._period = sched.cyclic_period(n_loops) if sched.kind in ("round-robin", "cyclic") else ()
+        # max-age is round-robin with one packet in flight (docs/many-loops.md §The other schedules), and max-error
+        # with one loop always serves it: both are decided a period at a time, as a cyclic schedule
+        self._period: tuple[int, ...] = ()
+        if sched.kind in ("round-robin", "cyclic", "max-age"):
+            self._period = sched.cyclic_period(n_loops)
+        elif sched.kind == "max-error" and n_loops == 1:
+            self._period = (1,)
         self._choice: _Stream | None = None
         if sched.kind == "random":
             pi = np.array(sched.pi(n_loops))
@@ -325,75 +332,128 @@ class NetworkSimulator:
         for s0 in range(0, self.slots, self.block_slots):
             yield self._block(s0, min(s0 + self.block_slots, self.slots))
 
-    def _pick(self, slot: int) -> int:
-        """The loop (from 0) ``max-age`` or ``max-error`` serves when the channel frees at ``slot``."""
-        if self._index.size:
-            return self._pick_index(slot)
-        loops = self.network.loops
-        last = self._last_decision
-        best, best_key = 0, (-math.inf, False, 0)
-        for i, generated in enumerate(self._last_generated):
-            age = slot - generated
-            if self._f:
-                table = self._f[i]
-                if age >= table.values.size:
-                    table(np.array([age], dtype=np.int64))  # extends the table
-                weight = loops[i].weight
-                value = weight * float(table.values[age]) if weight > 0.0 else 0.0  # no 0 · inf
-            else:
-                value = float(age)
-            # ties: never served first (by number), then the loop served least recently
-            key = (value, last[i] < 0, -last[i])
-            if key > best_key:
-                best, best_key = i, key
+    def _pick(self, values: list[float]) -> int:
+        """The loop (from 0) of largest value, given each loop's value at its age (``max-error``: ``weight_i ·
+        f_i(Δ_i)``, ``index``: λ_i(Δ_i)), in Python: the faster below ``NUMPY_LOOPS`` loops.
+
+        Ties go to the loop never served (the lowest number first), then to the loop served least
+        recently: ``self._last_decision`` is -1 for a loop never served and otherwise distinct, so that
+        is the smallest last decision among the tied (the first, on equal ones).
+        """
+        best = max(values)
+        i = values.index(best)
+        if values.count(best) > 1:
+            last = self._last_decision
+            tied = [j for j, v in enumerate(values) if v == best]
+            i = min(tied, key=lambda j: last[j])
+        return i
+
+    def _pick_index(self, at: FloatArray, last: IntArray) -> int:
+        """:meth:`_pick` in numpy, O(N) with a small constant: ``at`` the loops' values, ``last`` their last
+        decisions."""
+        best = int(np.argmax(at))
+        if np.count_nonzero(at == at[best]) > 1:
+            tied = np.flatnonzero(at == at[best])
+            best = int(tied[np.argmin(last[tied])])  # never served (-1) first, by number, then least recently
         return best
 
-    def _index_at(self, i: int, slot: int) -> float:
-        """Loop i's (from 0) index at its age at ``slot``; ages past the table read as its last."""
-        return float(self._index[i, min(slot - self._last_generated[i], self._index.shape[1] - 1)])
-
-    def _pick_index(self, slot: int) -> int:
-        """``index``: the loop (from 0) of largest index at its age, ties as :meth:`_pick`, in O(N) numpy."""
-        ages = np.minimum(slot - np.asarray(self._last_generated), self._index.shape[1] - 1)
-        values = self._index[np.arange(ages.size), ages]
-        tied = np.flatnonzero(values == values.max())
-        if tied.size == 1:
-            return int(tied[0])
-        last = np.asarray(self._last_decision)[tied]
-        never = tied[last < 0]
-        return int(never[0]) if never.size else int(tied[np.argmin(last)])
+    def _weighted_f(self, width: int) -> FloatArray:
+        """``max-error``: each loop's ``weight_i · f_i(a)`` (0 for weight 0) on ages a < ``width``, (N, width)."""
+        rows = []
+        for table, loop in zip(self._f, self.network.loops, strict=True):
+            if width > table.values.size:
+                table(np.array([width - 1], dtype=np.int64))  # extends the table
+            rows.append(loop.weight * table.values[:width] if loop.weight > 0.0 else np.zeros(width))  # no 0 · inf
+        return np.stack(rows)
 
     def _decide_by_state(self, until: int) -> tuple[IntArray, IntArray, IntArray]:
         """The schedules that look at the ages: one decision at a time until the channel frees at ``until`` or on.
 
         Returns the loops chosen (from 0), their delays and the slots their samples are generated
-        (an idle slot of ``optimal`` sends nothing); the ages and last decisions are updated as they
-        go, and :meth:`_decide_until` updates them again to the same values. ``self._free`` is left
-        for :meth:`_decide_until` to set.
+        (an idle slot of ``optimal`` or ``index`` sends nothing); the ages and last decisions are
+        updated as they go, and :meth:`_decide_until` updates them again to the same values.
+        ``self._free`` is left for :meth:`_decide_until` to set. ``max-error`` and ``index`` look the
+        loops' values up in a table of ages (``values[i, a]``: loop i's at age a; ``max-error``'s
+        widened when an age passes its end, ``index``'s ages past it read as its last), as Python
+        lists below ``NUMPY_LOOPS`` loops and as one numpy array from there on.
         """
         chosen: list[int] = []
         delays: list[int] = []
         slots: list[int] = []
         free, decided = self._free, self._decided
-        while free < until:
-            if self._table is not None:
-                pick = self._table.decide([free - g for g in self._last_generated])
+        gen, last = self._last_generated, self._last_decision
+        streams = self._delays
+        clip = bool(self._index.size)
+        idle = clip and self.network.schedule.idle  # index: idle one slot when every index is below 0
+        n_loops = len(gen)
+        if self._table is not None:
+            table = self._table
+            while free < until:
+                pick = table.decide([free - g for g in gen])
                 if pick == IDLE:
                     free += 1
                     continue
                 i = pick - 1
-            else:
-                i = self._pick(free)
-                if self._index.size and self.network.schedule.idle and self._index_at(i, free) < 0:
-                    free += 1  # every index below 0: waiting beats sending, even with free airtime
+                y = streams[i].next()
+                chosen.append(i)
+                delays.append(y)
+                slots.append(free)
+                gen[i], last[i] = free, decided
+                decided += 1
+                free += max(y, 1)
+        elif n_loops >= NUMPY_LOOPS:
+            values = self._index if clip else self._weighted_f(min(t.values.size for t in self._f))
+            width = values.shape[1]
+            flat = values.ravel()
+            offsets = width * np.arange(n_loops, dtype=np.int64)
+            gen_a, last_a = np.array(gen, dtype=np.int64), np.array(last, dtype=np.int64)
+            ages = np.empty(n_loops, dtype=np.int64)
+            while free < until:
+                np.subtract(free, gen_a, out=ages)
+                if free - int(gen_a.min()) >= width:
+                    if clip:
+                        np.minimum(ages, width - 1, out=ages)
+                    else:
+                        values = self._weighted_f(max(free - int(gen_a.min()) + 1, 2 * width))
+                        width, flat = values.shape[1], values.ravel()
+                        offsets = width * np.arange(n_loops, dtype=np.int64)
+                at = np.take(flat, ages + offsets)
+                i = self._pick_index(at, last_a)
+                if idle and at[i] < 0:
+                    free += 1  # waiting beats sending, even with free airtime
                     continue
-            y = self._delays[i].next()
-            chosen.append(i)
-            delays.append(y)
-            slots.append(free)
-            self._last_generated[i], self._last_decision[i] = free, decided
-            decided += 1
-            free += max(y, 1)
+                y = streams[i].next()
+                chosen.append(i)
+                delays.append(y)
+                slots.append(free)
+                gen_a[i], last_a[i] = free, decided
+                decided += 1
+                free += max(y, 1)
+            gen[:], last[:] = gen_a.tolist(), last_a.tolist()
+        else:
+            rows = (self._index if clip else self._weighted_f(min(t.values.size for t in self._f))).tolist()
+            width = len(rows[0])
+            pick_of = self._pick
+            while free < until:
+                if free - min(gen) < width:
+                    at = [row[free - g] for row, g in zip(rows, gen, strict=True)]
+                elif clip:
+                    at = [row[min(free - g, width - 1)] for row, g in zip(rows, gen, strict=True)]
+                else:
+                    rows = self._weighted_f(max(free - min(gen) + 1, 2 * width)).tolist()
+                    width = len(rows[0])
+                    at = [row[free - g] for row, g in zip(rows, gen, strict=True)]
+                i = pick_of(at)
+                if idle and at[i] < 0:
+                    free += 1  # waiting beats sending, even with free airtime
+                    continue
+                y = streams[i].next()
+                chosen.append(i)
+                delays.append(y)
+                slots.append(free)
+                gen[i], last[i] = free, decided
+                decided += 1
+                free += max(y, 1)
         self._idle_until = free
         return tuple(np.array(v, dtype=np.int64) for v in (chosen, delays, slots))  # type: ignore[return-value]
 
