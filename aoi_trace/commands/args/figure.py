@@ -11,6 +11,9 @@ from aoi_trace.errors import ConfigError
 SLOTS = 200_000  # per simulated point of error-vs-p
 SEED = 1
 WAITS_A = 1.0  # the scalar A of waits --channel
+NETWORK_SLOTS = 200_000  # schedules: slots of the simulated max-error
+VS_N_SLOTS = 50_000  # schedules-vs-n: slots of each simulated point (max-error, index)
+SCHEDULES_PERIOD = 6  # schedules: the longest period of the best cyclic schedule
 
 
 def _output(p: argparse.ArgumentParser) -> None:
@@ -20,7 +23,8 @@ def _output(p: argparse.ArgumentParser) -> None:
 def add(sub: Subparsers) -> None:
     p = sub.add_parser(
         "figure",
-        help="figures: waits (the paper's Fig. 2), error-vs-p (Fig. 3), sweep (any two columns of a sweep)",
+        help="figures: waits (the paper's Fig. 2), error-vs-p (Fig. 3), sweep (any two columns of a sweep), "
+        "schedules and schedules-vs-n (networks of loops)",
         description="Draw a figure; PNG, SVG or PDF by the output file's suffix.",
     )
     figs = p.add_subparsers(dest="figure", metavar="KIND", required=True)
@@ -57,6 +61,31 @@ def add(sub: Subparsers) -> None:
     f.add_argument("--hue", metavar="COLUMN", help="one series per value of this column, e.g. policy")
     f.add_argument("--no-theory", action="store_true", help="do not draw the theory lines")
     _output(f)
+    f = figs.add_parser(
+        "schedules",
+        help="a network's J_i per loop under round-robin, the best cyclic and random schedules and max-error",
+        description="Each loop's exact J_i of a network (--loops FILE.toml), bars grouped by loop, under "
+        "round-robin, the best cyclic schedule of period <= --period, the best randomized schedule, and max-error "
+        "(simulated, with its 95 % interval); the weighted totals beside them. The file's schedule is not used.",
+    )
+    f.add_argument("--loops", required=True, metavar="FILE.toml", help="the network's [[loop]] tables")
+    f.add_argument("--period", type=count(1), default=SCHEDULES_PERIOD,
+                   help=f"the longest period best-cyclic searches (default {SCHEDULES_PERIOD})")  # fmt: skip
+    f.add_argument("--slots", type=count(1), default=NETWORK_SLOTS,
+                   help=f"slots of the simulated max-error (default {NETWORK_SLOTS})")  # fmt: skip
+    f.add_argument("--seed", type=seed, default=SEED, help=f"random seed (default {SEED})")
+    _output(f)
+    f = figs.add_parser(
+        "schedules-vs-n",
+        help="every schedule's total against the number of loops, with the lower bound and the optimum",
+        description="The weighted total of round-robin (= max-age), the best cyclic and randomized schedules, "
+        "max-error and index (simulated), the optimum (N <= 3) and the lower bound, against N = 1, 2, 3, 4, 6, 8, "
+        "for identical loops and for heterogeneous ones (two panels; tens of seconds).",
+    )
+    f.add_argument("--slots", type=count(1), default=VS_N_SLOTS,
+                   help=f"slots of each simulated point (default {VS_N_SLOTS})")  # fmt: skip
+    f.add_argument("--seed", type=seed, default=SEED, help=f"random seed (default {SEED})")
+    _output(f)
 
 
 def invoke(args: argparse.Namespace, load: Load) -> int:
@@ -70,6 +99,11 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
         A = WAITS_A if args.A is None else args.A
         res = figure.run(kind, output=args.output, channel=args.channel, A=A)
     elif kind == "error-vs-p":
+        res = figure.run(kind, output=args.output, slots=args.slots, seed=args.seed, say=progress.say)
+    elif kind == "schedules":
+        res = figure.run(kind, output=args.output, slots=args.slots, seed=args.seed, loops=args.loops,
+                         period=args.period)  # fmt: skip
+    elif kind == "schedules-vs-n":
         res = figure.run(kind, output=args.output, slots=args.slots, seed=args.seed, say=progress.say)
     else:
         res = figure.run(
