@@ -13,19 +13,39 @@ Cases:
   (``iid:SPEC``, measured in the same run: the floor, what memory costs on top) and to one
   Dinkelbach step over the pair law as a Python loop over (y, G, y') (the baseline).
 
+Networks of loops (``--network`` runs only these), against a baseline in the same run where one exists:
+
+- ``theory`` of N = 10 heterogeneous loops under round-robin and under cyclic schedules of period
+  up to 10 (target < 1 s each), beside one loop's ``theory`` (the baseline);
+- ``best-cyclic:period=6`` on the docs' three-loop cell (143 periods) and on 4 loops (period 5),
+  the time per period compared; ``best-random`` on 3 and 10 loops;
+- the optimal schedule (:func:`aoi_trace.network.optimal.optimal_schedule`, relative value
+  iteration on the bracketed age grid) for N = 1, 2, 3, its time and traced peak memory
+  (tracemalloc), and one capped solve at caps 16, 32, 64 (N = 2) and 12, 24 (N = 3);
+- the lower bound for N = 3, 10, 100 and 1000.
+
 Run: make bench (or python benchmarks/bench_theory.py).
 """
 
 from __future__ import annotations
 
+import argparse
 import time
+import tracemalloc
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from timing import best_of
 
 from aoi_trace.channels import Geometric, parse_channel
 from aoi_trace.model import System
+from aoi_trace.network.bound import lower_bound
+from aoi_trace.network.model import Network, build_loop
+from aoi_trace.network.optimal import CappedModel, _tables, optimal_schedule, solve_capped
+from aoi_trace.network.search import best_cyclic, best_random
+from aoi_trace.network.theory import network_theory
 from aoi_trace.policies import optimal
 from aoi_trace.theory import Renewal, e_delta, ef_delta, renewal
 
@@ -71,7 +91,88 @@ def loop_step(terms: Renewal, lam: float) -> float:
     return (time.perf_counter() - t0) * (terms.max_y + 1) / len(ys)
 
 
+#: the network cases' loops, cycled through (the docs' three-loop cell, then a fourth kind)
+NETWORK_LOOPS = (
+    {"A": 0.95, "channel": "geometric:p=0.5"},
+    {"A": 1.15, "channel": "uniform:low=1,high=3"},
+    {"A": [[1.0, 0.1], [0.0, 0.8]], "sigma": [[0.5, 0.0], [0.0, 0.2]], "channel": "poisson:mean=2"},
+    {"A": 0.8, "channel": "pmf:1=0.5,4=0.5", "weight": 2.0},
+)
+NETWORK_TARGET_S = 1.0
+
+
+def network(n: int, schedule: str = "round-robin") -> Network:
+    return Network.build([build_loop(NETWORK_LOOPS[i % len(NETWORK_LOOPS)], i + 1) for i in range(n)], schedule)
+
+
+def traced(fn: Callable[[], object]) -> tuple[float, float]:
+    """``fn``'s time (s) and peak of traced allocations (MB), one run."""
+    tracemalloc.start()
+    t = time.perf_counter()
+    fn()
+    dt = time.perf_counter() - t
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return dt, peak / 1e6
+
+
+def network_main() -> None:
+    one = network(1)
+    t_one = best_of(lambda: network_theory(one), 5)
+    print(f"network theory: one loop (baseline) {t_one * 1e3:.1f} ms")
+    ten = network(10)
+    for spec in ("round-robin", "cyclic:1,2,3,4,5,6,7,8,9,10", "cyclic:2,1,2,3,2,4,2,5,2,6", "cyclic:1,2,3,4,5"):
+        net = ten.with_schedule(spec)
+        t = best_of(lambda net=net: network_theory(net), 3)
+        verdict = "ok" if t < NETWORK_TARGET_S else "SLOWER THAN THE TARGET"
+        print(f"  N = 10, {spec:<28} {t * 1e3:8.1f} ms  ({t / t_one:5.1f}x one loop; target < "
+              f"{NETWORK_TARGET_S:g} s: {verdict})")  # fmt: skip
+    for n, period in ((3, 6), (4, 5)):
+        net = network(n)
+        found: dict[str, Any] = {}
+        t = best_of(lambda net=net, period=period, found=found: found.update(r=best_cyclic(net, period)), 1)
+        r = found["r"]
+        print(f"  best-cyclic:period={period}, N = {n}: {t:6.2f} s, {r.candidates} periods "
+              f"({t / r.candidates * 1e3:.2f} ms each), found {r.schedule.spec}, total {r.total:.6g}")  # fmt: skip
+    for n in (3, 10):
+        net = network(n)
+        found: dict[str, Any] = {}
+        t = best_of(lambda net=net, found=found: found.update(r=best_random(net)), 1)
+        r = found["r"]
+        print(f"  best-random, N = {n}: {t:6.2f} s, {r.candidates} evaluations of the total, KKT residual "
+              f"{r.kkt_residual:.1e}, total {r.total:.6g}")  # fmt: skip
+    print("optimal schedule (RVI on the bracketed grid, tolerance 1e-3): time and traced peak memory")
+    for n in (1, 2, 3):
+        net = network(n)
+        found: dict[str, Any] = {}
+        t, mb = traced(lambda net=net, found=found: found.update(r=optimal_schedule(net)))
+        r = found["r"]
+        print(f"  N = {n}: {t:7.2f} s, {mb:7.1f} MB, cap {r.cap} (grid of {r.states:,} states), value "
+              f"[{r.lower:.6g}, {r.upper:.6g}]")  # fmt: skip
+    for n, caps in ((2, (16, 32, 64)), (3, (12, 24))):
+        net = network(n)
+        laws = [(p.support, p.prob) for p in (lp.channel.pmf() for lp in net.loops)]
+        for cap in caps:
+            f, _ = _tables(net, "error", cap)
+            fw = [lp.weight * fi for lp, fi in zip(net.loops, f, strict=True)]
+            t, mb = traced(lambda fw=fw, cap=cap, laws=laws: solve_capped(CappedModel(fw, laws, cap, True), rtol=1e-4))
+            print(f"  one capped solve, N = {n}, cap {cap:>3} ({cap**n:>9,} states): {t:7.2f} s, {mb:7.1f} MB")
+    for n in (3, 10, 100, 1000):
+        net = network(n)
+        t = best_of(lambda net=net: lower_bound(net), 1)
+        print(f"  lower bound, N = {n:>4}: {t:7.3f} s")
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--network", action="store_true", help="only the network cases")
+    args = ap.parse_args()
+    if not args.network:
+        single_main()
+    network_main()
+
+
+def single_main() -> None:
     system, channel, max_wait = System.build(A=1.0, sigma=1.0), Geometric(p=0.01), 200
     t_full = best_of(lambda: optimal(renewal(system, channel, max_wait)), 5)
     terms = renewal(system, channel, max_wait)
