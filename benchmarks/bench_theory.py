@@ -40,6 +40,7 @@ import numpy as np
 from timing import best_of
 
 from aoi_trace.channels import Geometric, parse_channel
+from aoi_trace.errors import ConfigError
 from aoi_trace.model import System
 from aoi_trace.network.bound import lower_bound
 from aoi_trace.network.model import Network, build_loop
@@ -101,8 +102,10 @@ NETWORK_LOOPS = (
 NETWORK_TARGET_S = 1.0
 
 
-def network(n: int, schedule: str = "round-robin") -> Network:
-    return Network.build([build_loop(NETWORK_LOOPS[i % len(NETWORK_LOOPS)], i + 1) for i in range(n)], schedule)
+def network(n: int, schedule: str = "round-robin", kinds: tuple[int, ...] = (0, 1, 2, 3)) -> Network:
+    """N loops cycling through ``NETWORK_LOOPS[k]`` for k in ``kinds``."""
+    loops = [build_loop(NETWORK_LOOPS[kinds[i % len(kinds)]], i + 1) for i in range(n)]
+    return Network.build(loops, schedule)
 
 
 def traced(fn: Callable[[], object]) -> tuple[float, float]:
@@ -134,8 +137,8 @@ def network_main() -> None:
         r = found["r"]
         print(f"  best-cyclic:period={period}, N = {n}: {t:6.2f} s, {r.candidates} periods "
               f"({t / r.candidates * 1e3:.2f} ms each), found {r.schedule.spec}, total {r.total:.6g}")  # fmt: skip
-    for n in (3, 10):
-        net = network(n)
+    for n, kinds in ((3, (0, 1, 2)), (10, (0, 1, 2, 3, 0, 2, 3, 0, 2, 3))):  # one unstable arm: a random one is finite
+        net = network(n, kinds=kinds)
         found: dict[str, Any] = {}
         t = best_of(lambda net=net, found=found: found.update(r=best_random(net)), 1)
         r = found["r"]
@@ -158,9 +161,13 @@ def network_main() -> None:
             t, mb = traced(lambda fw=fw, cap=cap, laws=laws: solve_capped(CappedModel(fw, laws, cap, True), rtol=1e-4))
             print(f"  one capped solve, N = {n}, cap {cap:>3} ({cap**n:>9,} states): {t:7.2f} s, {mb:7.1f} MB")
     for n in (3, 10, 100, 1000):
-        net = network(n)
+        net = network(n, kinds=(0, 2, 3))  # stable loops: an unstable one's f overflows on the bound's ages at N = 100
         t = best_of(lambda net=net: lower_bound(net), 1)
-        print(f"  lower bound, N = {n:>4}: {t:7.3f} s")
+        print(f"  lower bound, N = {n:>4} (stable loops): {t:7.3f} s")
+    try:
+        lower_bound(network(100))
+    except ConfigError as exc:
+        print(f"  lower bound, N = 100 with unstable arms: refused: {exc}")
 
 
 def main() -> None:

@@ -385,6 +385,12 @@ class NetworkSimulator:
         streams = self._delays
         clip = bool(self._index.size)
         idle = clip and self.network.schedule.idle  # index: idle one slot when every index is below 0
+        # index: the first age of each loop whose index is >= 0 (past the table: never), so that a run of idle slots
+        # is skipped at once: no loop's index reaches 0 before max(first, age + 1) (the slots in between idle too)
+        first = np.zeros(0, dtype=np.int64)
+        if idle:
+            nonneg = self._index >= 0
+            first = np.where(nonneg.any(axis=1), np.argmax(nonneg, axis=1), np.iinfo(np.int64).max // 4)
         n_loops = len(gen)
         if self._table is not None:
             table = self._table
@@ -419,8 +425,9 @@ class NetworkSimulator:
                         offsets = width * np.arange(n_loops, dtype=np.int64)
                 at = np.take(flat, ages + offsets)
                 i = self._pick_index(at, last_a)
-                if idle and at[i] < 0:
-                    free += 1  # waiting beats sending, even with free airtime
+                if idle and at[i] < 0:  # waiting beats sending, even with free airtime
+                    now = free - gen_a
+                    free += int(min(int((np.maximum(first, now + 1) - now).min()), until - free))
                     continue
                 y = streams[i].next()
                 chosen.append(i)
@@ -444,8 +451,9 @@ class NetworkSimulator:
                     width = len(rows[0])
                     at = [row[free - g] for row, g in zip(rows, gen, strict=True)]
                 i = pick_of(at)
-                if idle and at[i] < 0:
-                    free += 1  # waiting beats sending, even with free airtime
+                if idle and at[i] < 0:  # waiting beats sending, even with free airtime
+                    now = free - np.array(gen, dtype=np.int64)
+                    free += int(min(int((np.maximum(first, now + 1) - now).min()), until - free))
                     continue
                 y = streams[i].next()
                 chosen.append(i)

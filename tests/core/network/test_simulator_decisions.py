@@ -129,10 +129,14 @@ def test_ties_of_every_value_give_round_robin_in_both_lookups(monkeypatch: pytes
         assert loop == np.resize([1, 2, 3, 4, 5], len(loop)).tolist()
 
 
-def test_index_in_numpy_idles_where_every_index_is_below_0(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(simulator, "NUMPY_LOOPS", 1)
+@pytest.mark.parametrize("numpy_loops", [1, 32])
+def test_index_idles_exactly_where_every_index_is_below_0(monkeypatch: pytest.MonkeyPatch, numpy_loops: int) -> None:
+    monkeypatch.setattr(simulator, "NUMPY_LOOPS", numpy_loops)
     loops = [Loop(system=System.build(A=a), channel=parse_channel("pmf:1=0.8,6=0.2"), name=f"l{k}", weight=w)
              for k, (a, w) in enumerate([(1.05, 1.0), (1.0, 0.2)])]  # fmt: skip
     net = Network.build(loops, "index")
     idx = network_index(net)
-    assert _follows(_run(net, 4_000, record_noise=False), lambda i, age: idx[i].at(age), idle=True) > 0
+    # runs of idle slots are skipped at once, across the blocks' ends too (blocks of 300 slots)
+    for block_slots in (4_000, 300):
+        blocks = _run(net, 4_000, record_noise=False, block_slots=block_slots)
+        assert _follows(blocks, lambda i, age: idx[i].at(age), idle=True) > 0
