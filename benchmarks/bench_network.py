@@ -13,8 +13,10 @@ Prints, on this machine:
   (target: >= 0.5 for N = 10, i.e. within 2× of one loop's slots/s), and, for the schedules that
   decide one packet at a time (max-error, index), the time per decision; index includes building
   its tables (:func:`aoi_trace.network.index.network_index`), timed alone beside it;
-- ``record`` of a network of 1000 loops under index, ``--big-slots`` slots (10⁴ by default), to
-  a log (the recorder in process, as ``aoi-trace record --loops`` runs it), without /plant/noise;
+- with ``--big-slots 10000``: ``record`` of a network of 1000 loops under index, that many slots,
+  to a log (the recorder in process, as ``aoi-trace record --loops`` runs it), without /plant/noise.
+  Off by default: on the project's machine it took about half an hour (2026-12-21), the index
+  tables and the network writer both growing as N² (docs/performance.md §Many loops);
 - with ``--memory``: the simulator's peak of traced allocations (tracemalloc, numpy's included)
   at two lengths and two N, which must be flat in slots and linear in N, and the peak resident
   memory of ``aoi-trace record --loops`` at the same points (``/usr/bin/time -v``).
@@ -138,7 +140,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--loop-slots", type=int, default=2_000_000, help="loop-slots per case (slots × N)")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--big-slots", type=int, default=10_000, help="slots of the 1000-loop index record (0: skip)")
+    ap.add_argument("--big-slots", type=int, default=0, help="slots of the 1000-loop index record (0: skip)")
     ap.add_argument("--memory", action="store_true", help="also measure the peak memory at two lengths and two N")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-network-"))

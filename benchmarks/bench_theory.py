@@ -22,7 +22,7 @@ Networks of loops (``--network`` runs only these), against a baseline in the sam
 - the optimal schedule (:func:`aoi_trace.network.optimal.optimal_schedule`, relative value
   iteration on the bracketed age grid) for N = 1, 2, 3, its time and traced peak memory
   (tracemalloc), and one capped solve at caps 16, 32, 64 (N = 2) and 12, 24 (N = 3);
-- the lower bound for N = 3, 10, 100 and 1000.
+- the lower bound for N = 3, 10, 100 and 300.
 
 Run: make bench (or python benchmarks/bench_theory.py).
 """
@@ -160,7 +160,7 @@ def network_main() -> None:
             fw = [lp.weight * fi for lp, fi in zip(net.loops, f, strict=True)]
             t, mb = traced(lambda fw=fw, cap=cap, laws=laws: solve_capped(CappedModel(fw, laws, cap, True), rtol=1e-4))
             print(f"  one capped solve, N = {n}, cap {cap:>3} ({cap**n:>9,} states): {t:7.2f} s, {mb:7.1f} MB")
-    for n in (3, 10, 100, 1000):
+    for n in (3, 10, 100, 300):  # its tables cover ages up to 32 × the loops' total mean delay: O(N²) in all
         net = network(n, kinds=(0, 2, 3))  # stable loops: an unstable one's f overflows on the bound's ages at N = 100
         t = best_of(lambda net=net: lower_bound(net), 1)
         print(f"  lower bound, N = {n:>4} (stable loops): {t:7.3f} s")
