@@ -145,7 +145,8 @@ def test_a_networks_loop_over_a_log_or_bag(source: tuple[str, Path], tmp_path: P
         code, out, err = cli(capsys, "analyze", str(log), "--json")
         assert code == 0, err
         analyzed = json.loads(out)
-        results.append(([lp["ef_delta"] for lp in theory["loops"]], [lp["ef_delta_theory"] for lp in analyzed["loops"]]))
+        exact = [lp["ef_delta"] for lp in theory["loops"]]
+        results.append((exact, [lp["ef_delta_theory"] for lp in analyzed["loops"]]))
     assert results[0] == results[1]
     assert results[0][0][0] == pytest.approx(results[0][1][0], rel=1e-9)
 
