@@ -352,8 +352,8 @@ def tolerance_digits(rtol: float) -> int:
     return max(3, math.ceil(-math.log10(rtol)) + 2)
 
 
-#: the most (loop, threshold) pairs the bound is computed on: it holds two float arrays of that size and
-#: their temporaries (about 200 MB here)
+#: the most (loop, threshold) pairs the bound is computed on: each loop's threshold policies are
+#: evaluated over its whole delay support, so its time grows as N² for N similar loops
 BOUND_CELLS = 5_000_000
 
 
@@ -361,13 +361,13 @@ def network_bound(network: Network, objective: str) -> tuple[LowerBound | None, 
     """The lower bound on any schedule of ``network`` (:func:`aoi_trace.network.bound.lower_bound`), or why not.
 
     Refused past :data:`BOUND_CELLS`: ``lower_bound`` evaluates every loop's thresholds 0 .. 4 ·
-    ``index_top`` (its default) at once, so its memory grows as N times the loops' total airtime.
+    ``index_top`` (its default), so its time grows as N times the loops' total airtime.
     """
     cells = network.size * (4 * index_top(network) + 2)
     if cells > BOUND_CELLS:
         return None, (
-            f"the lower bound needs {network.size:,} loops × {cells // network.size:,} thresholds = {cells:,} "
-            f"values at once, past the limit of {BOUND_CELLS:,}"
+            f"the lower bound would evaluate {network.size:,} loops × {cells // network.size:,} threshold policies "
+            f"= {cells:,}, past the limit of {BOUND_CELLS:,}"
         )
     try:
         return lower_bound(network, objective=objective), ""

@@ -51,28 +51,67 @@ class LowerBound:
     thresholds: tuple[int, ...]
 
 
+def lower_hull(u: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The thresholds that minimise ``c + λ u`` for some λ ≥ 0: the lower convex hull of the points (u, c).
+
+    Returned from the least share (large λ) to the least cost (λ = 0), ties to the lower threshold.
+    A point on or above the chord of its two neighbours is no hull vertex, so every such point is
+    dropped at once, again until none is left (numpy passes, each O(points)).
+    """
+    ok = np.flatnonzero(np.isfinite(c) & np.isfinite(u))
+    if ok.size == 0:
+        return ok
+    order = ok[np.lexsort((ok, c[ok], u[ok]))]  # by share, then cost, then the lower threshold
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = u[order[1:]] != u[order[:-1]]  # of equal shares, the least cost
+    idx = order[first]
+    while idx.size >= 3:
+        x, y = u[idx], c[idx]
+        above = (y[1:-1] - y[:-2]) * (x[2:] - x[:-2]) >= (y[2:] - y[:-2]) * (x[1:-1] - x[:-2])
+        if not above.any():
+            break
+        idx = idx[~np.concatenate(([False], above, [False]))]
+    least = int(np.argmin(c[idx]))  # the first of the least costs: past it the slopes are >= 0
+    return idx[: least + 1]
+
+
 def lower_bound(network: Network, *, objective: Objective | str = "error", top: int | None = None) -> LowerBound:
-    """The lower bound of the module docstring, thresholds t = 0 .. ``top`` + 1 (default: the index's ages)."""
+    """The lower bound of the module docstring, thresholds t = 0 .. ``top`` + 1 (default: the index's ages).
+
+    Each loop keeps only the hull of its (u(t), w J(t)) points (:func:`lower_hull`), so memory is
+    the hulls', not N times the thresholds.
+    """
     obj = parse_objective(objective)
     t_top = 4 * index_top(network) if top is None else int(top)
-    costs, shares, offset = [], [], 0.0
+    hull_t, hull_u, hull_c, offset = [], [], [], 0.0
     for loop in network.loops:
         J, u, _ = loop_thresholds(loop, top=t_top, objective=obj)
         w = loop.weight
         # thresholds past the grid (top + 1 < t <= ∞, never sending included) cost at least the grid's last, with a
-        # share of at least 0: the last column (0, C[-1]) keeps G_i a lower estimate for a loop that would wait longer
-        C = w * J if w > 0.0 else np.zeros_like(J)
-        costs.append(np.append(C, C[-1]))
-        shares.append(np.append(u, 0.0))
+        # share of at least 0: the last point (0, C[-1]) keeps G_i a lower estimate for a loop that would wait longer
+        C = np.append(w * J if w > 0.0 else np.zeros_like(J), (w * J[-1]) if w > 0.0 else 0.0)
+        U = np.append(u, 0.0)
+        h = lower_hull(U, C)
+        if h.size == 0:  # no threshold of finite cost
+            h, C = np.zeros(1, dtype=np.int64), np.full(C.size, math.inf)
+        hull_t.append(h)
+        hull_u.append(U[h])
+        hull_c.append(C[h])
         if obj == "control" and w > 0.0:
             offset += w * loop.system.lq_cost().offset
-    C, U = np.stack(costs), np.stack(shares)
+    sizes = np.array([h.size for h in hull_t])
+    starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+    T, Uh, Ch = np.concatenate(hull_t), np.concatenate(hull_u), np.concatenate(hull_c)
+    # slope from vertex k to k + 1 of each hull (negative, increasing); the last vertex of a hull has none
+    has_next = np.ones(T.size, dtype=bool)
+    has_next[starts + sizes - 1] = False
+    with np.errstate(invalid="ignore"):
+        slope = np.where(has_next, (np.roll(Ch, -1) - Ch) / (np.roll(Uh, -1) - Uh), np.inf)
 
     def at(lam: float) -> tuple[float, float, np.ndarray]:
-        lagr = C + lam * U
-        best = np.argmin(lagr, axis=1)
-        rows = np.arange(C.shape[0])
-        return math.fsum(lagr[rows, best].tolist()) - lam, float(U[rows, best].sum()), best
+        # a hull's vertex k beats k + 1 once the slope between them is >= −λ: count the steps still downhill
+        k = starts + np.add.reduceat((slope < -lam).astype(np.int64), starts)
+        return math.fsum((Ch[k] + lam * Uh[k]).tolist()) - lam, math.fsum(Uh[k].tolist()), T[k]
 
     value, usage, best = at(0.0)
     lam = 0.0

@@ -15,7 +15,7 @@ from scipy.optimize import linprog
 
 from aoi_trace.channels import parse_channel
 from aoi_trace.model import System
-from aoi_trace.network.bound import lower_bound
+from aoi_trace.network.bound import lower_bound, lower_hull
 from aoi_trace.network.index import loop_thresholds
 from aoi_trace.network.model import Loop, Network
 from aoi_trace.network.optimal import optimal_schedule
@@ -111,3 +111,21 @@ def test_a_threshold_grid_too_short_for_the_channel_still_gives_a_lower_bound() 
     assert math.isfinite(short.value) and short.lam < 1e3
     assert short.value <= long.value
     assert long.value <= network_theory(net).ef_delta
+
+
+def test_the_hull_attains_every_charges_minimum_over_all_thresholds() -> None:
+    # lower_hull keeps a few thresholds; at every λ >= 0 the least c + λu over them is the least over all points
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        n = int(rng.integers(1, 400))
+        u = np.round(rng.uniform(0.0, 1.0, n), 2)  # rounded: equal shares occur
+        c = rng.uniform(0.0, 10.0, n) + 3.0 * (u - 0.4) ** 2
+        c[rng.uniform(size=n) < 0.05] = math.inf
+        h = lower_hull(u, c)
+        ok = np.isfinite(c)
+        if not ok.any():
+            assert h.size == 0
+            continue
+        assert np.all(np.diff(u[h]) > 0) and np.all(np.diff(c[h]) < 0)  # least share first, the costs falling
+        for lam in np.concatenate(([0.0], np.geomspace(1e-3, 1e3, 60))):
+            assert np.min(c[h] + lam * u[h]) == pytest.approx(np.min((c + lam * u)[ok]), rel=1e-12, abs=1e-12)
