@@ -1,5 +1,8 @@
 """Simulate → record: the ``record`` command and its job, the file lifecycle and signal handling.
 
+``record --view`` is :mod:`aoi_trace.commands.record_live`, which streams this job's blocks to Rerun:
+the viewer, the log reader and the analysis a live view needs are imported there, not here.
+
 The log is written to ``FILE.mcap.partial`` and renamed to ``FILE.mcap`` when it is finished. On
 SIGINT or SIGTERM the run stops at the next block boundary and the file is finished properly with
 the slots done so far. On an error the finished-but-incomplete file stays as ``.partial``, so that
@@ -11,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +24,6 @@ from aoi_trace.commands.args.record import COMPRESSION, SEED, SLOTS
 from aoi_trace.commands.progress import bar as progress_bar
 from aoi_trace.commands.progress import wanted
 from aoi_trace.commands.signals import stop_on_signals
-from aoi_trace.commands.view import ViewSession, live_view
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
 from aoi_trace.network.model import Network
@@ -48,7 +50,6 @@ class RecordResult:
     bytes: int
     seconds: float
     interrupted: str | None  # the signal's name when stopped early
-    session: ViewSession | None = field(default=None, compare=False, repr=False)  # record --view's viewer
 
     def to_json(self) -> dict[str, Any]:
         """``record --json``."""
@@ -233,6 +234,14 @@ def record_network(
     return _record(out, slots, iter(source), writer, packets_of, progress=progress, keep_partial=True)
 
 
+def check_run(slots: int, slot_ns: int) -> None:
+    """The checks of ``record``'s --slots and --slot-ns (before anything is opened)."""
+    if slots < 1:
+        raise ConfigError(f"--slots must be >= 1, got {slots}")
+    if slot_ns < 1:
+        raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {slot_ns}")
+
+
 def run_network(
     network: Network,
     *,
@@ -247,10 +256,7 @@ def run_network(
     objective: str = "error",
 ) -> RecordResult:
     """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables)."""
-    if slots < 1:
-        raise ConfigError(f"--slots must be >= 1, got {slots}")
-    if slot_ns < 1:
-        raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {slot_ns}")
+    check_run(slots, slot_ns)
     return record_network(
         network,
         out=Path(output),
@@ -276,57 +282,23 @@ def run(
     no_noise: bool = False,
     force: bool = False,
     quiet: bool = False,
-    view: bool = False,
-    on_url: Callable[[str], None] | None = None,
+    on_block: Callable[[Block], None] | None = None,
 ) -> RecordResult:
-    """``aoi-trace record``: :func:`record` with the command's checks, its progress bar and ``--view``.
+    """``aoi-trace record``: :func:`record` with the command's checks and its progress bar.
 
-    With ``view`` the run streams to a live Rerun viewer (``on_url`` gets the address of a served
-    one before the run starts); the result's ``session`` is then finished, and :func:`serve` keeps a
-    served viewer up until Ctrl-C.
+    ``on_block`` sees every block after it is written (``record --view``'s live viewer,
+    :mod:`aoi_trace.commands.record_live`).
     """
-    if slots < 1:
-        raise ConfigError(f"--slots must be >= 1, got {slots}")
-    if slot_ns < 1:
-        raise ConfigError(f"--slot-ns must be >= 1 (nanoseconds per slot), got {slot_ns}")
-    session = None
-    if view:
-        session = live_view(log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), d=cfg.system.d, slots=slots)
-        if session.url and on_url is not None:
-            on_url(session.url)
-    try:
-        res = record(
-            cfg,
-            out=Path(output),
-            slots=slots,
-            seed=seed,
-            slot_ns=slot_ns,
-            compression=compression,
-            with_noise=not no_noise,
-            force=force,
-            progress=wanted(quiet),
-            on_block=None if session is None else session.on_block,
-        )
-    except BaseException:
-        if session is not None:
-            session.close()
-        raise
-    if session is None:
-        return res
-    return RecordResult(
-        path=res.path,
-        slots=res.slots,
-        slots_requested=res.slots_requested,
-        packets=res.packets,
-        bytes=res.bytes,
-        seconds=res.seconds,
-        interrupted=res.interrupted,
-        session=session,
+    check_run(slots, slot_ns)
+    return record(
+        cfg,
+        out=Path(output),
+        slots=slots,
+        seed=seed,
+        slot_ns=slot_ns,
+        compression=compression,
+        with_noise=not no_noise,
+        force=force,
+        progress=wanted(quiet),
+        on_block=on_block,
     )
-
-
-def serve(res: RecordResult) -> None:
-    """After the summary is printed: flush the live viewer, and serve a served one until Ctrl-C."""
-    if res.session is not None:
-        res.session.finish()
-        res.session.wait()  # a served viewer serves until Ctrl-C; the other targets return at once

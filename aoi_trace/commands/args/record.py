@@ -1,9 +1,11 @@
-"""``aoi-trace record``: its flags and its run (:mod:`aoi_trace.commands.record`)."""
+"""``aoi-trace record``: its flags and its run (:mod:`aoi_trace.commands.record`; with ``--view``,
+:mod:`aoi_trace.commands.record_live`)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from aoi_trace.commands.args.common import (
@@ -96,30 +98,33 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
             quiet=args.quiet,
             objective=net.objective,
         )
-        return _report(args, record, res)
-    res = record.run(
-        load("model_config").model_config(args),
-        output=args.output,
-        slots=args.slots,
-        seed=args.seed,
-        slot_ns=args.slot_ns,
-        compression=args.compression,
-        no_noise=args.no_noise,
-        force=args.force,
-        quiet=args.quiet,
-        view=args.view,
-        on_url=lambda url: print(f"open {url}", flush=True),
-    )
-    return _report(args, record, res)
+        return _report(args, res)
+    cfg = load("model_config").model_config(args)
+    flags: dict[str, Any] = {
+        "output": args.output,
+        "slots": args.slots,
+        "seed": args.seed,
+        "slot_ns": args.slot_ns,
+        "compression": args.compression,
+        "no_noise": args.no_noise,
+        "force": args.force,
+        "quiet": args.quiet,
+    }
+    if not args.view:
+        return _report(args, record.run(cfg, **flags))
+    live = load("record_live")  # --view: the viewer's module, which a plain record does not import
+    res = live.run(cfg, **flags, on_url=lambda url: print(f"open {url}", flush=True))
+    return _report(args, res, serve=live.serve)
 
 
-def _report(args: argparse.Namespace, record: Any, res: Any) -> int:
-    """Print a record run's summary and say when it stopped early."""
+def _report(args: argparse.Namespace, res: Any, serve: Callable[[Any], None] | None = None) -> int:
+    """Print a record run's summary, then ``serve`` (record --view's viewer), and say when it stopped early."""
     if args.json:
         print_json(res.to_json())
     elif not args.quiet:
         print(res.text())
-    record.serve(res)
+    if serve is not None:
+        serve(res)
     if res.interrupted:
         print(
             f"aoi-trace: {res.interrupted}: stopped after {res.slots:,} of {res.slots_requested:,} slots; "
