@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 RUNTIME_STAMP := $(VENV)/.installed-runtime
 STAMP := $(VENV)/.installed
 
-.PHONY: test demo lint bench clean
+.PHONY: test test-fast demo lint bench clean
 
 # the runtime only (what `make demo` uses); the test extras (pytest, dask, playwright, ...) on top for `make test`
 # aoi_trace/_kernel.c is compiled by the install (pyproject.toml's ext-modules): a change to it reinstalls
@@ -19,10 +19,19 @@ $(STAMP): $(RUNTIME_STAMP) pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
+# the whole suite on every core (pytest-xdist, one worker per core): each worker starts on a contiguous
+# share of the tests (a file's module fixtures built once per worker) and takes over the rest of
+# another's share when its own runs out (--dist worksteal)
+PYTEST_WORKERS ?= auto
 test: $(STAMP)
 	$(BIN)/ruff check aoi_trace recorders analysis tests benchmarks scripts
 	$(BIN)/python scripts/typecheck.py
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal
+
+# the edit-test loop: no lint, no slow examples, no end-to-end runs of the console script (tests/cli);
+# stops at the first failure. `make test` (what CI runs) runs everything.
+test-fast: $(STAMP)
+	$(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal -x -m 'not slow' --ignore=tests/cli
 
 demo: $(RUNTIME_STAMP)
 	$(BIN)/aoi-trace demo
