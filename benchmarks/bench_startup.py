@@ -1,13 +1,17 @@
 """The speed a user sees: the commands run cold, as fresh processes, their fixed costs and marginal rates.
 
-usage: python benchmarks/bench_startup.py [--repeat R] [--lengths N1 N2] [--no-marginal]
+usage: python benchmarks/bench_startup.py [--repeat R] [--lengths N1 N2] [--no-marginal] [--table-only]
 
 Every run is a fresh process, as a user's is. Bytecode is cached (in a temporary
 ``PYTHONPYCACHEPREFIX``, warmed by one run first) even where the environment says not to write it,
 so that the figures are those of an installed package. Every figure is the median of ``--repeat``
 runs with their spread (smallest–largest), and the load average beside it (the machine is shared).
-Prints, on this machine:
+Prints, on this machine, with the host's steal time over each section (``/proc/stat``: the share of
+the CPUs' time the hypervisor gave to other guests, which no run here controls):
 
+- **the commands a user runs** (issue 24's table): ``aoi-trace --help``, ``aoi-trace theory``,
+  ``aoi-trace record --slots 1000000`` (the default loop), ``aoi-trace analyze`` of that log and
+  ``aoi-trace age`` of a 10⁶-message ROS 2 bag (``bench_age.py``'s), cold, median and spread;
 - **fixed costs**: the wall and CPU time of ``python -c pass`` (the interpreter alone), of
   ``python -c "import numpy"`` and ``python -c "import numpy, scipy.linalg"`` (the floors of
   start-up), of ``aoi-trace --help``, ``aoi-trace theory`` (its ratio to numpy and scipy.linalg's
@@ -41,6 +45,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from bench_age import make_bag
 from floors import measure_floors
 
 PY = sys.executable
@@ -54,6 +59,7 @@ NUMBA_COMPILED = (
     "exit(c.main())"
 )
 NUMBA_NAME = "  the same, numba's loop from block 1"
+GIVEN_K_NAME = "  the same, K given (--K 0.5: no DARE, no scipy)"
 GROUPS = ("aoi_trace", "numpy", "scipy", "google", "mcap", "numba", "llvmlite", "zstandard", "lz4", "tqdm")
 
 STEPS = """
@@ -75,6 +81,36 @@ for _ in simulate(cfg, slots=1_000, seed=1):
 t4 = time.perf_counter()
 print(t1 - t0, t2 - t1, t3 - t2, t4 - t3, kernel.compiled_c is not None)
 """
+
+
+TABLE_SLOTS = 1_000_000
+TABLE_MESSAGES = 1_000_000
+
+
+class Steal:
+    """The host's steal time between :meth:`start` and :meth:`share` (``/proc/stat``'s all-CPU line)."""
+
+    def __init__(self) -> None:
+        self.start()
+
+    @staticmethod
+    def _read() -> tuple[int, int]:
+        """(steal, total) jiffies of all CPUs; (0, 0) where /proc/stat has no steal field."""
+        try:
+            fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+        except OSError:
+            return 0, 0
+        ticks = [int(f) for f in fields[:8]]  # user nice system idle iowait irq softirq steal
+        return (ticks[7], sum(ticks)) if len(ticks) == 8 else (0, 0)
+
+    def start(self) -> None:
+        self.steal, self.total = self._read()
+
+    def share(self) -> str:
+        steal, total = self._read()
+        if total <= self.total:
+            return "steal n/a"
+        return f"steal {100 * (steal - self.steal) / (total - self.total):.0f} %"
 
 
 def load_average() -> str:
@@ -157,6 +193,27 @@ def steps(env: dict[str, str], repeat: int) -> tuple[list[float], bool]:
     return [statistics.median(r) for r in runs], c_loop
 
 
+def commands(env: dict[str, str], tmp: Path, repeat: int) -> None:
+    """Issue 24's table: the cold commands a user runs, on a 10⁶-slot log and a 10⁶-message bag."""
+    log, bag = tmp / "table.mcap", tmp / "table-bag.mcap"
+    make_bag(bag, TABLE_MESSAGES)
+    runs = {
+        "aoi-trace --help": [*CLI, "--help"],
+        "aoi-trace theory": [*CLI, "theory"],
+        f"aoi-trace record --slots {TABLE_SLOTS}": [*CLI, "record", "--slots", str(TABLE_SLOTS), "-o", str(log),
+                                                    "--force", "--quiet"],
+        f"aoi-trace analyze (a {TABLE_SLOTS:,}-slot log)": [*CLI, "analyze", str(log)],
+        f"aoi-trace age (a {TABLE_MESSAGES:,}-message bag)": [*CLI, "age", str(bag), "--topic", "/reading"],
+    }  # fmt: skip
+    for cmd in runs.values():  # the bytecode cache, and the log analyze reads
+        subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+    steal = Steal()
+    print(f"the commands a user runs: fresh processes, bytecode cached, median (spread) of {repeat}")
+    for name, cmd in runs.items():
+        print(f"  {name:52s} {timed(cmd, env, repeat).describe()}")
+    print(f"  ({steal.share()} over these runs)")
+
+
 def fixed_costs(env: dict[str, str], tmp: Path, repeat: int) -> None:
     out = ["-o", str(tmp / "startup.mcap")]
     runs = {
@@ -166,6 +223,7 @@ def fixed_costs(env: dict[str, str], tmp: Path, repeat: int) -> None:
         "aoi-trace --help": [*CLI, "--help"],
         "aoi-trace theory": [*CLI, "theory"],
         "aoi-trace record --slots 1000": [*CLI, *RECORD_FLAGS, *out],
+        GIVEN_K_NAME: [*CLI, *RECORD_FLAGS, *out, "--K", "0.5"],
         "  the same, numba's loop (first blocks interpreted)": [PY, "-c", NUMBA, *RECORD_FLAGS, *out],
         NUMBA_NAME: [PY, "-c", NUMBA_COMPILED, *RECORD_FLAGS, *out],
     }
@@ -173,16 +231,19 @@ def fixed_costs(env: dict[str, str], tmp: Path, repeat: int) -> None:
         subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
     print(f"fixed costs: fresh processes, bytecode cached, median (spread) of {repeat}")
     results = {}
+    steal = Steal()
     for name, cmd in runs.items():
         results[name] = timed(cmd, env, repeat)
         print(f"  {name:52s} {results[name].describe()}")
+    print(f"  ({steal.share()} over these runs)")
     numpy_s = results['python -c "import numpy"'].median
     scipy_s = results['python -c "import numpy, scipy.linalg"'].median
     print(
         f"  theory: {results['aoi-trace theory'].median / scipy_s:.2f}x numpy and scipy.linalg's import (target "
         f"<= 1.5); record's fixed cost beyond numpy's import: "
-        f"{results['aoi-trace record --slots 1000'].median - numpy_s:.3f} s (target < 0.4), with numba's loop "
-        f"from block 1 {results[NUMBA_NAME].median - numpy_s:.3f} s"
+        f"{results['aoi-trace record --slots 1000'].median - numpy_s:.3f} s (target < 0.4), with K given "
+        f"{results[GIVEN_K_NAME].median - numpy_s:.3f} s, with numba's loop from block 1 "
+        f"{results[NUMBA_NAME].median - numpy_s:.3f} s"
     )
     print(f"  aoi-trace theory:               {breakdown(import_times(['-m', 'aoi_trace', 'theory'], env, 3))}")
     record_imports = import_times(["-m", "aoi_trace", *RECORD_FLAGS, *out], env, 3)
@@ -205,6 +266,7 @@ def marginal(env: dict[str, str], tmp: Path, lengths: tuple[int, int], repeat: i
     compress: dict[int, list[float]] = {}
     decompress: dict[int, list[float]] = {}
     chunk_bytes: dict[int, int] = {}
+    steal = Steal()
     for n in lengths:
         log = tmp / f"marginal-{n}.mcap"
         record[n], analyze[n], compress[n], decompress[n] = Runs(), Runs(), [], []
@@ -233,6 +295,7 @@ def marginal(env: dict[str, str], tmp: Path, lengths: tuple[int, int], repeat: i
             f"{mb / t_cmd:.0f} MB/s of chunk records), floor {t_floor:.3f} s: ratio {t_floor / t_cmd:.2f}x "
             f"(target >= {target}); fixed cost (the line's intercept) {fixed:.2f} s"
         )
+    print(f"  ({steal.share()} over these runs)")
 
 
 def main() -> None:
@@ -240,12 +303,16 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5, help="fresh processes per start-up figure (default 5)")
     ap.add_argument("--marginal-repeat", type=int, default=3, help="runs per length of the marginal rates (default 3)")
     ap.add_argument("--lengths", type=int, nargs=2, default=(4_000_000, 8_000_000), metavar=("N1", "N2"))
-    ap.add_argument("--no-marginal", action="store_true", help="the fixed costs only")
+    ap.add_argument("--no-marginal", action="store_true", help="no marginal rates")
+    ap.add_argument("--table-only", action="store_true", help="the commands a user runs only (issue 24's table)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-startup-"))
     try:
         env = environment(tmp / "pycache")
         print(f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, {load_average()} at the start")
+        commands(env, tmp, args.repeat)
+        if args.table_only:
+            return
         fixed_costs(env, tmp, args.repeat)
         if not args.no_marginal:
             short, long = sorted(args.lengths)
