@@ -86,7 +86,9 @@ def count_writes(
 
 def test_points_a_third_of_a_second_apart_are_written_about_once_a_second(tmp_path, monkeypatch):
     n, step = 20, 0.3
-    writes, _ = count_writes(tmp_path, monkeypatch, n, step)
+    # each write takes no time on the fake clock: on a busy machine (the suite's other worker beside it) a real
+    # write's duration could stretch the interval past FLUSH_SECONDS and leave out a write the rule expects
+    writes, _ = count_writes(tmp_path, monkeypatch, n, step, write_seconds=0.0)
     assert writes == expected_writes([i * step for i in range(n)]) == 6  # t = 0, 1.2, 2.4, 3.6, 4.8; the end
 
 
