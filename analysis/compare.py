@@ -38,7 +38,9 @@ short log they are merged, down to 8, until each spans 50 departures (or cycles)
 
 **better** is decided on E[f(Δ)], the lower-variance estimate of the same J (Theorem 1):
 ``"second"`` when the whole interval of the difference is below 0, ``"first"`` when above, else
-null.
+null. When either log's policy is state-aware (``error-threshold``), Theorem 1 does not hold for
+it and E[f(Δ)] is not its error: **better** is then decided on the squared error, and
+``ranked_on`` says which (``"ef_delta"`` or ``"sq_error"``).
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ from aoi_trace.analysis.report import Interval, format_estimate, theory_of
 from aoi_trace.arrays import FloatArray
 from aoi_trace.errors import LogError
 from aoi_trace.model import FTable
+from aoi_trace.policies import is_state_aware_spec
 from aoi_trace.recorders.mcaplog.reader import LogReader, open_log
 
 NOISE_RTOL = 1e-9  # a recovered noise value agrees with the other log's to this, relative
@@ -155,6 +158,7 @@ class CompareResult:
     better_by_sq_error: str | None
     warnings: list[str]
     unranked: str | None = None  # why the logs are not ranked: different systems or channels
+    ranked_on: str = "ef_delta"  # what ``better`` is decided on: "sq_error" when a policy is state-aware
 
     def to_json(self) -> dict[str, Any]:
         """``compare --json``."""
@@ -259,6 +263,23 @@ def paired_ratio_difference(bm: BatchMeans) -> Difference:
     return _interval(r_b - r_a, se, b - 1, paired=True, batches=b, length=length)
 
 
+def series_comparison(
+    first: BatchMeans, second: BatchMeans, paired: BatchMeans, events_per_slot: float, *, is_paired: bool
+) -> tuple[Interval, Interval, Difference, Difference]:
+    """Two logs' time averages of a per-slot series and their difference, paired by slot and unpaired (Welch).
+
+    ``first``, ``second`` and ``paired`` hold the series and its per-slot difference (one column);
+    ``events_per_slot`` sets the short-log batch merges as for the squared error. The paired
+    difference is the one ``is_paired`` says (the unpaired one is returned either way).
+    """
+    ea, eb = _plain(first, events_per_slot), _plain(second, events_per_slot)
+    se, dof = _welch(ea.se, ea.dof, eb.se, eb.dof)
+    unpaired = _interval(eb.mean - ea.mean, se, dof, paired=False, batches=min(ea.batches, eb.batches), length=None)
+    ed = _plain(paired, events_per_slot)
+    diff = _interval(ed.mean, ed.se, ed.dof, paired=True, batches=ed.batches, length=ed.length)
+    return _estimate(ea), _estimate(eb), diff if is_paired else unpaired, unpaired
+
+
 # --------------------------------------------------------------------------- one log
 @dataclass
 class _Side:
@@ -328,9 +349,14 @@ def compare_logs(first: str | Path, second: str | Path, *, validate_crc: bool = 
         return compare_readers(log_a, log_b)
 
 
-def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
+def compare_readers(
+    log_a: LogReader, log_b: LogReader, *, theories: tuple[float | None, float | None] | None = None
+) -> CompareResult:
     """:func:`compare_logs` on two open logs (anything with a LogReader's ``path``, ``config``, ``d``,
-    ``q``, ``has_noise``, ``slots``, ``warnings`` and ``blocks()``: each log is read twice)."""
+    ``q``, ``has_noise``, ``slots``, ``warnings`` and ``blocks()``: each log is read twice).
+
+    ``theories``: the two logs' exact E[f(Δ)] when their configurations do not give it (a loop of a
+    network, whose theory is the network's); by default from each configuration."""
 
     pa, pb = Path(log_a.path), Path(log_b.path)
     a, b = _side(pa, log_a), _side(pb, log_b)
@@ -382,13 +408,22 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
 
     sq_diff = sq_paired if noise_shared else sq_unpaired
     ef_diff = ef_paired if channel_shared and ef_paired is not None else ef_unpaired
-    theory_a, theory_b = theory_of(config_a, log=log_a.path)[0], theory_of(config_b, log=log_b.path)[0]
+    if theories is None:
+        theory_a, theory_b = theory_of(config_a, log=log_a.path)[0], theory_of(config_b, log=log_b.path)[0]
+    else:
+        theory_a, theory_b = theories
     relation = _relation(pa, pb, config_a, config_b)
     unranked = different_systems(config_a, config_b, log_a.d, log_b.d)
     if unranked:
         notes.append(f"the logs are not ranked: {unranked}")
     if relation and not (noise_shared and channel_shared):
         notes.append(f"{relation} by its replay_of metadata, but the draws differ")
+    aware = [c.get("policy") for c in (config_a, config_b) if is_state_aware_spec(c.get("policy"))]
+    if aware:
+        notes.append(
+            f"{aware[0]} decides when to sample from the state, so Theorem 1 does not hold for it and E[f(Δ)] is "
+            "not its error: the logs are ranked on the squared error"
+        )
     return CompareResult(
         first=_summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a),
         second=_summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b),
@@ -405,10 +440,11 @@ def compare_readers(log_a: LogReader, log_b: LogReader) -> CompareResult:
         sq_error_width_ratio=_num(sq_unpaired.width / sq_diff.width) if sq_diff.width > 0 else None,
         ef_delta_width_ratio=_num(ef_unpaired.width / ef_diff.width) if ef_diff.width > 0 else None,
         ef_delta_theory_difference=None if theory_a is None or theory_b is None else theory_b - theory_a,
-        better=None if unranked else ef_diff.better(),
+        better=None if unranked else (sq_diff if aware else ef_diff).better(),
         better_by_sq_error=None if unranked else sq_diff.better(),
         warnings=notes,
         unranked=unranked,
+        ranked_on="sq_error" if aware else "ef_delta",
     )
 
 
@@ -576,10 +612,11 @@ def format_comparison(rep: CompareResult) -> str:
     if rep.unranked:
         lines.append(f"not ranked: {rep.unranked}")
         return "\n".join(lines)
+    on = "||x - x̂||²" if rep.ranked_on == "sq_error" else "E[f(Δ)]"
     lines.append(
-        f"better at 95 % (on E[f(Δ)]): the {better} ({names[better] or 'its policy'})"
+        f"better at 95 % (on {on}): the {better} ({names[better] or 'its policy'})"
         if better
-        else "better at 95 % (on E[f(Δ)]): neither (the interval of the difference contains 0)"
+        else f"better at 95 % (on {on}): neither (the interval of the difference contains 0)"
     )
     return "\n".join(lines)
 

@@ -5,9 +5,12 @@ once. Each loop's blocks go through the single-loop metrics (:class:`~aoi_trace.
 the error and E[f(Δ)] with their batch-means intervals, the renewal estimate, the AoI check,
 Theorem 1, the control cost with Q and R) and its row is the single-loop row
 (:func:`~aoi_trace.analysis.report.metrics_result`), with the exact theory of that loop under the
-logged schedule (:func:`aoi_trace.network.theory.network_theory`; none for ``max-error``, whose
-pattern of service is not fixed). An age-based schedule leaves Theorem 1 true loop by loop, so
-each loop's check is the single-loop one.
+logged schedule (:func:`aoi_trace.network.theory.network_theory`: for ``optimal`` its SMDP solved
+again for the logged objective, checked against the digest of the table the run followed; none for
+``max-error``, ``max-error-state`` and ``index``, whose pattern of service is not fixed). An age-based
+schedule leaves Theorem 1 true loop by loop, so each loop's check is the single-loop one; under a
+state-aware schedule (``max-error-state``) it does not hold, and each loop's row says "Theorem 1 not
+applicable" instead of testing it.
 
 The total is ``Σ_i weight_i · (per-slot value of loop i)`` averaged over the slots, with its own
 batch-means interval (the loops share the channel, so their averages are not independent; the
@@ -37,7 +40,9 @@ from aoi_trace.analysis.report import (
 )
 from aoi_trace.errors import AoiTraceError
 from aoi_trace.network.model import Loop, Network, build_loop
-from aoi_trace.network.theory import NetworkTheory, network_theory
+from aoi_trace.network.theory import NetworkTheory, logged_table, network_theory
+from aoi_trace.policies import state_aware_reason
+from aoi_trace.recorders.log_delays import channel_of
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 
 
@@ -58,7 +63,9 @@ def logged_network(config: dict[str, Any] | None) -> tuple[Network | None, str |
                 return None, f"the log's configuration of loop {number} lacks A, Sigma or channel: no theory columns"
             weights = logged_weights(entry)
             gain = {"Q": entry["Q"], "R": entry["R"]} if weights.lq is not None else {"K": entry.get("K", 0)}
-            values = {"A": entry["A"], "sigma": entry["Sigma"], "channel": entry["channel"], **gain}
+            spec = entry["channel"]  # a trace over a log or bag is read again (recorders.log_delays)
+            channel = channel_of(spec) if isinstance(spec, str) else spec
+            values = {"A": entry["A"], "sigma": entry["Sigma"], "channel": channel, **gain}
             for key in ("B", "name", "weight"):
                 if key in entry:
                     values[key] = entry[key]
@@ -178,6 +185,32 @@ def _weighted(values: list[tuple[float, float | None]]) -> float | None:
     return math.fsum(out)
 
 
+def logged_theory(network: Network, config: dict[str, Any]) -> tuple[NetworkTheory | None, str | None]:
+    """The theory of the logged network under its logged objective, or why there is none.
+
+    What every reader of a network log should show beside its figures (analyze does; the objective
+    matters for ``optimal``, whose table depends on it).
+
+    ``optimal`` is solved again; when the log records the table it followed (``table``, its
+    digest), the theory is that of the table only if the table solved now is the same one.
+    """
+    objective = config.get("objective", "error")
+    try:
+        theory = network_theory(network, objective=objective if isinstance(objective, str) else "error")
+    except AoiTraceError as exc:
+        return None, f"the theory of the logged {network.schedule.spec} schedule cannot be computed: {exc}"
+    if theory.reason:
+        return theory, theory.reason
+    logged = config.get("table")
+    if theory.optimal is not None and isinstance(logged, dict) and logged != logged_table(theory.optimal.table):
+        cap = logged.get("cap")
+        return None, (
+            f"the log followed a decision table (ages 1..{cap}) other than the optimal schedule of its network "
+            "and objective solved now (a --table file written for another network?): no theory columns"
+        )
+    return theory, None
+
+
 def analyze_network_log(
     path: str | Path, *, validate_crc: bool = True, progress: Callable[[int, int], None] | None = None
 ) -> NetworkAnalyzeResult:
@@ -219,14 +252,15 @@ def analyze_network_log(
         warnings = list(log.warnings)
         slots = log.slots
     network, why = logged_network(config)
+    state_aware = None
+    if network is not None and network.schedule.state_aware:
+        state_aware = state_aware_reason(network.schedule.spec)
     theory: NetworkTheory | None = None
     if network is not None:
         if network.size != len(metrics):
             why = f"the configuration has {network.size} loops, the log {len(metrics)}: no theory columns"
         else:
-            theory = network_theory(network)
-            if theory.reason:
-                why = theory.reason
+            theory, why = logged_theory(network, config)
     rows_out = []
     for i, (m, (A, Sigma, w, notes)) in enumerate(zip(metrics, inputs, strict=True), start=1):
         entry = entries[i - 1] if isinstance(entries[i - 1], dict) else {}
@@ -259,6 +293,7 @@ def analyze_network_log(
             channel=entry.get("channel") if isinstance(entry.get("channel"), str) else None,
             policy=None,
             seed=config.get("seed"),
+            theorem1_not_applicable=state_aware,
         )
         name = str(entry["name"]) if isinstance(entry.get("name"), str) else f"loop {i}"
         rows_out.append(LoopResult(loop=i, name=name, weight=weight[i - 1], result=result))
@@ -294,4 +329,11 @@ def analyze_network_log(
     )
 
 
-__all__ = ["LoopResult", "NetworkAnalyzeResult", "NetworkTotal", "analyze_network_log", "logged_network"]
+__all__ = [
+    "LoopResult",
+    "NetworkAnalyzeResult",
+    "NetworkTotal",
+    "analyze_network_log",
+    "logged_network",
+    "logged_theory",
+]

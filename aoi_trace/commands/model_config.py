@@ -1,5 +1,6 @@
-"""The RunConfig of the model flags (``--config FILE.toml`` and ``--A`` ... ``--objective``, flags win), and the
-NetworkConfig of ``--loops``/``--config`` with ``[[loop]]`` tables and ``--schedule`` (DESIGN §10)."""
+"""The RunConfig of the model flags (``--config FILE.toml`` and ``--A`` ... ``--objective``, flags win), the
+NetworkConfig of ``--loops``/``--config`` with ``[[loop]]`` tables and ``--schedule`` (DESIGN §10), and the
+decision table of ``record --table`` (:func:`read_table`)."""
 
 from __future__ import annotations
 
@@ -13,9 +14,10 @@ from aoi_trace.commands.args.common import MODEL_KEYS, warn
 from aoi_trace.config import RunConfig, load_toml
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError
-from aoi_trace.network.model import LOOP_KEYS, NETWORK_KEYS, Network, read_network
+from aoi_trace.network.model import LOOP_KEYS, NETWORK_KEYS, Network
+from aoi_trace.network.optimal import DecisionTable
 from aoi_trace.network.search import KKT_TOL, SearchResult, parse_search, run_search
-from aoi_trace.recorders.log_delays import run_config
+from aoi_trace.recorders.log_delays import read_network, run_config
 
 
 def model_config(args: argparse.Namespace) -> RunConfig:
@@ -88,17 +90,28 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
             )
         return None
     for key in ("policy", "max_wait"):
-        flag = "--" + key.replace("_", "-")
         if vars(args)[key] is not None:
-            raise ConfigError(f"{flag} does not apply to a network of loops: {_NO_WAITS}")
-        if key in data:
-            raise ConfigError(f"the network file gives {key}, which does not apply to a network of loops: {_NO_WAITS}")
+            raise ConfigError(f"--{key.replace('_', '-')} does not apply to a network of loops: {_NO_WAITS}")
     for key in MODEL_KEYS:
         if key not in ("policy", "max_wait", "objective") and vars(args)[key] is not None:
             raise ConfigError(
                 f"--{key} does not apply to a network of loops: give {key} in each [[loop]] table, or once at the top "
                 "level of the network file"
             )
+    return network_of(data, schedule_flag=schedule_flag, objective_flag=args.objective)
+
+
+def network_of(
+    data: dict[str, Any], *, schedule_flag: str | None = None, objective_flag: str | None = None
+) -> NetworkConfig:
+    """The network of a network file's table (``[[loop]]`` tables and the top-level keys), its schedule resolved.
+
+    ``schedule_flag`` and ``objective_flag``, when given, override the table's (``--schedule`` and
+    ``--objective``); a search spec is run here. Also the sweep's network points.
+    """
+    for key in ("policy", "max_wait"):
+        if key in data:
+            raise ConfigError(f"the network file gives {key}, which does not apply to a network of loops: {_NO_WAITS}")
     unknown = sorted(set(data) - set(NETWORK_FILE_KEYS))
     if unknown:
         key = unknown[0]
@@ -107,13 +120,13 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
         raise ConfigError(f"unknown key {key!r} in the network file (known: {', '.join(NETWORK_FILE_KEYS)})")
     data = dict(data)
     in_file = data.pop("objective", "error")
-    objective = parse_objective(args.objective if args.objective is not None else in_file)
+    objective = parse_objective(objective_flag if objective_flag is not None else in_file)
     spec = data.pop("schedule", "round-robin")
     if schedule_flag is not None:
         spec = schedule_flag
     if not isinstance(spec, str):
         raise ConfigError(f"schedule must be a string such as round-robin or cyclic:1,2, not {spec!r}")
-    network = read_network(data)
+    network = read_network(data)  # a loop's channel may be a trace over a log or bag
     if objective == "control":
         for number, loop in enumerate(network.loops, start=1):
             if not loop.system.is_lqr:
@@ -137,3 +150,39 @@ def network_config(args: argparse.Namespace) -> NetworkConfig | None:
             "may not be the optimum to the stated tolerance"
         )
     return NetworkConfig(network=network.with_schedule(found.schedule), objective=objective, search=found)
+
+
+def read_table(path: str | Path, network: Network) -> DecisionTable:
+    """The decision table ``policy --table-out`` wrote to ``path``, for ``network`` (schedule ``optimal``).
+
+    Refused in a sentence: a file that cannot be read or holds no table, a schedule other than
+    ``optimal``, a table for another number of loops, a table that idles under ``optimal:idle=false``.
+    """
+    sched = network.schedule
+    if sched.kind != "optimal":
+        raise ConfigError(
+            f"--table gives the decision table of the optimal schedule; the schedule is {sched.spec} "
+            "(give --schedule optimal)"
+        )
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read the --table file {str(path)!r}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"the --table file {str(path)!r} is not a decision table (not UTF-8 text)") from exc
+    try:
+        table = DecisionTable.from_json(text)
+    except ConfigError as exc:
+        raise ConfigError(f"the --table file {str(path)!r}: {exc}") from exc
+    if table.loops != network.size:
+        have = "1 loop" if network.size == 1 else f"{network.size} loops"
+        raise ConfigError(
+            f"the decision table {str(path)!r} is for {table.loops} loop{'s' * (table.loops != 1)}, but the network "
+            f"has {have}; write its own with policy --loops FILE.toml --schedule optimal --table-out FILE.json"
+        )
+    if not sched.idle and bool((table.action == 0).any()):
+        raise ConfigError(
+            f"the decision table {str(path)!r} idles the channel, but the schedule is optimal:idle=false; write one "
+            "with policy --schedule optimal:idle=false --table-out FILE.json"
+        )
+    return table

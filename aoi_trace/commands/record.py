@@ -27,7 +27,9 @@ from aoi_trace.commands.signals import stop_on_signals
 from aoi_trace.config import RunConfig
 from aoi_trace.errors import AoiTraceError, ConfigError, RecordError
 from aoi_trace.network.model import Network
+from aoi_trace.network.optimal import DecisionTable, optimal_schedule
 from aoi_trace.network.simulator import NetworkBlock, simulate_network
+from aoi_trace.network.theory import logged_table
 from aoi_trace.recorders.mcaplog.network_writer import NetworkRecorder, network_log_config
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 from aoi_trace.recorders.mcaplog.writer import McapRecorder, check_log_time
@@ -214,12 +216,33 @@ def record_network(
     force: bool = False,
     progress: bool = False,
     objective: str = "error",
+    on_block: Callable[[NetworkBlock], None] | None = None,
+    table: DecisionTable | None = None,
+    blocks: Iterator[NetworkBlock] | None = None,
+    keep_partial: bool = True,
 ) -> RecordResult:
-    """Simulate a network for ``slots`` slots; record each loop and the decisions (docs/log-format.md §Network logs)."""
+    """Simulate a network for ``slots`` slots (or consume ``blocks``: a replay's, simulated with ``table``);
+    record each loop and the decisions (docs/log-format.md §Network logs).
+
+    ``on_block`` sees every network block after it is written (a live viewer, for example).
+    ``optimal`` follows ``table`` (a table read by ``--table``), else the table solved here; the
+    configuration records which (``table``: its cap, loops and digest,
+    :func:`aoi_trace.network.theory.logged_table`).
+    """
     check_log_time(slots, slot_ns, hint="; record fewer slots or give a shorter --slot-ns")
     check_output(out, force=force)
     config = network_log_config(network, seed=seed, slots=slots, slot_ns=slot_ns, objective=objective)
-    source = simulate_network(network, slots=slots, seed=seed, objective=objective, record_noise=with_noise)
+    if network.schedule.kind == "optimal":
+        if table is None:
+            table = optimal_schedule(network, idle=network.schedule.idle, objective=objective).table
+        config["table"] = logged_table(table)
+    source = (
+        blocks
+        if blocks is not None
+        else simulate_network(
+            network, slots=slots, seed=seed, objective=objective, record_noise=with_noise, table=table
+        )
+    )
     dims = [(lp.system.d, lp.system.q) for lp in network.loops]
 
     def writer(part: Path) -> McapRecorder:
@@ -229,9 +252,11 @@ def record_network(
         )  # fmt: skip
 
     def packets_of(block: NetworkBlock) -> int:
+        if on_block is not None:
+            on_block(block)
         return sum(len(b.departures) for b in block.loops)
 
-    return _record(out, slots, iter(source), writer, packets_of, progress=progress, keep_partial=True)
+    return _record(out, slots, iter(source), writer, packets_of, progress=progress, keep_partial=keep_partial)
 
 
 def check_run(slots: int, slot_ns: int) -> None:
@@ -254,8 +279,15 @@ def run_network(
     force: bool = False,
     quiet: bool = False,
     objective: str = "error",
+    table: DecisionTable | None = None,
+    on_block: Callable[[NetworkBlock], None] | None = None,
 ) -> RecordResult:
-    """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables)."""
+    """``aoi-trace record`` of a network (``--loops`` or a ``--config`` file with ``[[loop]]`` tables).
+
+    ``table``: the ``optimal`` schedule's decision table to follow (``--table``) instead of solving.
+    ``on_block`` sees every network block after it is written (``record --view``'s live viewer,
+    :mod:`aoi_trace.commands.record_live`).
+    """
     check_run(slots, slot_ns)
     return record_network(
         network,
@@ -268,6 +300,8 @@ def run_network(
         force=force,
         progress=wanted(quiet),
         objective=objective,
+        on_block=on_block,
+        table=table,
     )
 
 

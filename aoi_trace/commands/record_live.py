@@ -16,8 +16,12 @@ from pathlib import Path
 from aoi_trace.commands.args.record import COMPRESSION, SEED, SLOTS
 from aoi_trace.commands.record import RecordResult, check_run, log_config
 from aoi_trace.commands.record import run as record_run
-from aoi_trace.commands.view import ViewSession, live_view
+from aoi_trace.commands.record import run_network as record_network_run
+from aoi_trace.commands.view import ViewSession, live_network_view, live_view
 from aoi_trace.config import RunConfig
+from aoi_trace.network.model import Network
+from aoi_trace.network.optimal import DecisionTable
+from aoi_trace.recorders.mcaplog.network_writer import network_log_config
 from aoi_trace.recorders.mcaplog.schema import DEFAULT_SLOT_NS
 
 
@@ -66,6 +70,56 @@ def run(
     except BaseException:
         session.close()
         raise
+    return _with_session(res, session)
+
+
+def run_network(
+    network: Network,
+    *,
+    output: str | Path,
+    slots: int = SLOTS,
+    seed: int = SEED,
+    slot_ns: int = DEFAULT_SLOT_NS,
+    compression: str = COMPRESSION,
+    no_noise: bool = False,
+    force: bool = False,
+    quiet: bool = False,
+    objective: str = "error",
+    table: DecisionTable | None = None,
+    on_url: Callable[[str], None] | None = None,
+) -> LiveRecordResult:
+    """``aoi-trace record --loops ... --view``: every loop and the channel stream to a live viewer, as in :func:`run`.
+
+    ``table``: the ``optimal`` schedule's decision table to follow (``--table``) instead of solving.
+    """
+    check_run(slots, slot_ns)  # before a viewer is opened
+    config = network_log_config(network, seed=seed, slots=slots, slot_ns=slot_ns, objective=objective)
+    dims = [(lp.system.d, lp.system.q) for lp in network.loops]
+    session = live_network_view(config, dims=dims, slots=slots)
+    if session.url and on_url is not None:
+        on_url(session.url)
+    try:
+        res = record_network_run(
+            network,
+            output=output,
+            slots=slots,
+            seed=seed,
+            slot_ns=slot_ns,
+            compression=compression,
+            no_noise=no_noise,
+            force=force,
+            quiet=quiet,
+            objective=objective,
+            table=table,
+            on_block=session.on_block,
+        )
+    except BaseException:
+        session.close()
+        raise
+    return _with_session(res, session)
+
+
+def _with_session(res: RecordResult, session: ViewSession) -> LiveRecordResult:
     return LiveRecordResult(
         path=res.path,
         slots=res.slots,

@@ -10,7 +10,8 @@ loop's block is an ordinary :class:`aoi_trace.block.Block`.
 Random streams: loop i's noise and delays come from ``SeedSequence([seed, i]).spawn(2)``, and a
 randomized schedule's choices from ``SeedSequence([seed, 0])``, so adding a loop changes no other
 loop's draws. Delays are drawn in fixed batches of ``DELAY_BATCH``: loop i's k-th packet takes its
-stream's k-th delay whatever the schedule.
+stream's k-th delay whatever the schedule. A :class:`NetworkDraws` source (replay's: a log's noise and
+delays, :mod:`aoi_trace.analysis.network_replay`) replaces every loop's two streams.
 
 Decisions: ``max-age`` serves the largest Δ_i, ``max-error`` the largest ``weight_i · f_i(Δ_i)`` (or
 ``f_{W_i}`` for the control objective); ties go to the loop served least recently, never-served
@@ -18,7 +19,15 @@ loops first by number. ``optimal`` looks the ages up in its decision table
 (:class:`aoi_trace.network.optimal.DecisionTable`, ages past its cap clipped) and may idle the
 channel one slot, after which it decides again. ``index`` serves the largest index
 (:mod:`aoi_trace.network.index`) at the loops' ages, ties as above, and idles one slot when every
-index is below 0 (unless ``index:idle=false``).
+index is below 0 (unless ``index:idle=false``). ``max-error-state`` serves the largest actual error
+``weight_i · ||x_i - x̂_i||²`` (``weight_i · e_iᵀ W_i e_i`` for the control objective), ties as
+``max-error``: the sensors know x_i and, by the delivery feedback, x̂_i. The decisions of a block are
+taken before the loops' kernels run, so :class:`_StateErrors` follows the errors on the block's own
+noise (drawn first, and then handed to the kernels): the estimation error does not depend on the
+control, ``e_i(n+1) = A_i e_i(n) + W_i(n)``, and at loop i's delivery of the sample generated at T
+it becomes the error accumulated since T. With one packet in flight every loop's newest sample has
+arrived when the channel frees, so at a decision ``e_i(n) = Σ_{m=T_i}^{n-1} A_i^{n-1-m} W_i(m)``,
+T_i the generation slot of loop i's newest sample (0 before its first).
 """
 
 from __future__ import annotations
@@ -27,6 +36,8 @@ import math
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from functools import partial
+from typing import Protocol
 
 import numpy as np
 
@@ -44,6 +55,26 @@ from aoi_trace.simulator import Packets
 BLOCK_SLOTS = 1 << 16
 DELAY_BATCH = 1024
 CHOICE_BATCH = 4096
+#: from this many loops on, max-error and index compare the loops' values in numpy rather than a Python loop
+NUMPY_LOOPS = 32
+
+
+class NetworkDraws(Protocol):
+    """Every loop's random inputs, in the order the simulator consumes them (loops numbered from 1)."""
+
+    def noise(self, loop: int, n: int) -> FloatArray:
+        """Loop ``loop``'s next n noise vectors w[n] (n × d, already scaled by Σ's factor)."""
+        ...
+
+    def delays(self, loop: int, n: int) -> IntArray:
+        """Loop ``loop``'s next n transmission times: its k-th packet takes its k-th value."""
+        ...
+
+
+def loop_streams(seed: int, loop: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """Loop ``loop``'s (from 1) noise and delay generators of a run seeded ``seed``."""
+    noise_seq, delay_seq = np.random.SeedSequence([int(seed), loop]).spawn(2)
+    return np.random.Generator(np.random.PCG64(noise_seq)), np.random.Generator(np.random.PCG64(delay_seq))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -109,16 +140,74 @@ class _Stream:
         return int(self._values[self._at - 1])
 
 
+class _StateErrors:
+    """``max-error-state``: every loop's error since its newest sample, ``z_i(n) = Σ_{m=T_i}^{n-1} A_i^{n-1-m} W_i(m)``.
+
+    The loops' states are padded with zeros to the largest dimension, so that one slot of all of
+    them is one product; ``weights[i]`` is the matrix of loop i's value ``zᵀ W z`` (the identity for
+    the error objective), padded the same way.
+    """
+
+    def __init__(self, loops: tuple[Loop, ...], weights: list[FloatArray]) -> None:
+        d = max(loop.system.d for loop in loops)
+        self.A = np.zeros((len(loops), d, d))
+        self.W = np.zeros((len(loops), d, d))
+        for i, (loop, W) in enumerate(zip(loops, weights, strict=True)):
+            k = loop.system.d
+            self.A[i, :k, :k], self.W[i, :k, :k] = loop.system.A, W
+        self.z = np.zeros((len(loops), d))  # at slot ``self.slot``
+        self.slot = 0
+        self.noise = np.zeros((0, len(loops), d))  # W_i(m) for m = noise_from .. noise_from + len - 1
+        self.noise_from = 0
+
+    def set_noise(self, s0: int, noise: list[FloatArray]) -> None:
+        """The loops' noise of the block that starts at ``s0``: ``noise[i][m] = W_i(s0 + m)``."""
+        n = noise[0].shape[0]
+        self.noise = np.zeros((n, *self.z.shape))
+        for i, w in enumerate(noise):
+            self.noise[:, i, : w.shape[1]] = w
+        self.noise_from = s0
+
+    def advance(self, slot: int) -> None:
+        """Step every loop's error to ``slot`` (at most the end of the block's noise)."""
+        A, z = self.A, self.z
+        steps = range(self.slot - self.noise_from, slot - self.noise_from)
+        if A.shape[1] == 1:  # scalar loops: one product of vectors a slot
+            a, w, s = A[:, 0, 0], self.noise[:, :, 0], z[:, 0]
+            for m in steps:
+                s = a * s + w[m]
+            z = s[:, None]
+        else:
+            for m in steps:
+                z = np.einsum("kij,kj->ki", A, z) + self.noise[m]
+        self.z, self.slot = z, slot
+
+    def values(self) -> FloatArray:
+        """``z_iᵀ W_i z_i`` of every loop at the current slot."""
+        return np.asarray(np.einsum("ki,kij,kj->k", self.z, self.W, self.z), dtype=np.float64)
+
+    def squared(self) -> FloatArray:
+        """``||z_i||²`` of every loop at the current slot."""
+        return np.asarray(np.einsum("ki,ki->k", self.z, self.z), dtype=np.float64)
+
+    def restart(self, i: int) -> None:
+        """Loop i (from 0) samples now: its error since its newest sample starts again from 0."""
+        self.z[i] = 0.0
+
+
 class _LoopRun:
     """One loop's per-slot state across blocks: its packets, the kernel's carry and its noise stream."""
 
-    def __init__(self, loop: Loop, noise_rng: np.random.Generator) -> None:
+    def __init__(
+        self, loop: Loop, noise_rng: np.random.Generator, noise: Callable[[int], FloatArray] | None = None
+    ) -> None:
         sysm = loop.system
         self.A, self.K = sysm.A, sysm.K
         self.BK = sysm.B @ sysm.K
         self.A_cl = sysm.A - self.BK
         self.L = noise_factor(sysm.Sigma)
         self.rng = noise_rng
+        self.source = noise  # replaces the noise stream when given
         zero = np.zeros(1, dtype=np.int64)
         self.packets = Packets(packet=zero, generated=zero, departed=zero, transmission=zero, wait=zero)
         self.pending: list[tuple[IntArray, IntArray, IntArray]] = []  # (generated, transmission, wait) to add
@@ -127,6 +216,7 @@ class _LoopRun:
         self.w_last = np.zeros(sysm.d)
         self.prev_was_sample = False
         self.informed_at: int | None = None
+        self.ahead: FloatArray | None = None  # the next block's noise, drawn before its decisions (max-error-state)
 
     def add(self, generated: IntArray, transmission: IntArray) -> None:
         """Packets of this loop put on the channel at slots ``generated`` (increasing), with their delays."""
@@ -138,6 +228,8 @@ class _LoopRun:
         self.last_departure = int(departed[-1])
 
     def noise(self, n: int) -> FloatArray:
+        if self.source is not None:
+            return self.source(n)
         z = self.rng.standard_normal((n, self.L.shape[0]))
         if np.count_nonzero(self.L - np.diag(np.diag(self.L))) == 0:  # diagonal Σ: scale the columns
             return np.asarray(z * np.diag(self.L), dtype=np.float64)
@@ -178,7 +270,8 @@ class _LoopRun:
         is_sample[0] = self.prev_was_sample
         is_departure = np.zeros(n, dtype=bool)
         is_departure[sc.departed[first:d_hi] - s0] = True  # packet 0 "departs" at slot 0: Δ[0] = 0
-        w = self.noise(n)
+        w = self.noise(n) if self.ahead is None else self.ahead
+        self.ahead = None
         w_prev = np.concatenate((self.w_last[None, :], w[:-1]))
         if self.informed_at is None:
             informative = np.flatnonzero((sc.packet >= 1) & (sc.generated > 0))  # a sample at slot 0 holds X[0] = 0
@@ -244,6 +337,8 @@ class NetworkSimulator:
     table : DecisionTable, optional
         ``optimal``: the decision table to follow; computed by
         :func:`aoi_trace.network.optimal.optimal_schedule` (for ``objective``) when not given.
+    draws : NetworkDraws, optional
+        Every loop's noise and delays (replay); by default loop i's streams of ``seed``.
     """
 
     def __init__(
@@ -256,6 +351,7 @@ class NetworkSimulator:
         block_slots: int = BLOCK_SLOTS,
         record_noise: bool = True,
         table: DecisionTable | None = None,
+        draws: NetworkDraws | None = None,
     ) -> None:
         if slots < 1:
             raise ConfigError(f"slots must be >= 1, got {slots}")
@@ -277,11 +373,20 @@ class NetworkSimulator:
                     "without bound and leaves the floating-point range",
                     stacklevel=2,
                 )
-            noise_seq, delay_seq = np.random.SeedSequence([int(seed), number]).spawn(2)
-            self._runs.append(_LoopRun(loop, np.random.Generator(np.random.PCG64(noise_seq))))
-            delay_rng = np.random.Generator(np.random.PCG64(delay_seq))
-            self._delays.append(_Stream(_sampler(loop, delay_rng), DELAY_BATCH))
-        self._period = sched.cyclic_period(n_loops) if sched.kind in ("round-robin", "cyclic") else ()
+            noise_rng, delay_rng = loop_streams(int(seed), number)
+            if draws is None:
+                self._runs.append(_LoopRun(loop, noise_rng))
+                self._delays.append(_Stream(_sampler(loop, delay_rng), DELAY_BATCH))
+            else:
+                self._runs.append(_LoopRun(loop, noise_rng, partial(draws.noise, number)))
+                self._delays.append(_Stream(partial(draws.delays, number), DELAY_BATCH))
+        # max-age is round-robin with one packet in flight (docs/many-loops.md §The other schedules), and max-error
+        # with one loop always serves it: both are decided a period at a time, as a cyclic schedule
+        self._period: tuple[int, ...] = ()
+        if sched.kind in ("round-robin", "cyclic", "max-age"):
+            self._period = sched.cyclic_period(n_loops)
+        elif sched.kind == "max-error" and n_loops == 1:
+            self._period = (1,)
         self._choice: _Stream | None = None
         if sched.kind == "random":
             pi = np.array(sched.pi(n_loops))
@@ -310,6 +415,11 @@ class NetworkSimulator:
             if not sched.idle and bool(np.any(table.action == IDLE)):
                 raise ConfigError("the decision table idles the channel, but the schedule is optimal:idle=false")
             self._table = table
+        self._errors: _StateErrors | None = None
+        #: max-error-state: called as ``observe(slot, ||e_i||² of every loop)`` at each decision (tests read it)
+        self.observe: Callable[[int, FloatArray], None] | None = None
+        if sched.kind == "max-error-state":
+            self._errors = _StateErrors(network.loops, self._state_weights())
         self._index = np.zeros((0, 0))  # index: λ_i(a) on rows i, ages 0 .. top (network_index)
         if sched.kind == "index":
             self._index = np.stack([ix.values for ix in network_index(network, objective=self.objective)])
@@ -325,75 +435,178 @@ class NetworkSimulator:
         for s0 in range(0, self.slots, self.block_slots):
             yield self._block(s0, min(s0 + self.block_slots, self.slots))
 
-    def _pick(self, slot: int) -> int:
-        """The loop (from 0) ``max-age`` or ``max-error`` serves when the channel frees at ``slot``."""
-        if self._index.size:
-            return self._pick_index(slot)
-        loops = self.network.loops
+    def _state_weights(self) -> list[FloatArray]:
+        """``max-error-state``: the matrix W_i of each loop's value ``eᵀ W_i e`` (I, or its LQ weight)."""
+        out: list[FloatArray] = []
+        for number, loop in enumerate(self.network.loops, start=1):
+            if self.objective == "control":
+                if not loop.system.is_lqr:
+                    raise ConfigError(
+                        f"max-error-state with the control objective compares the loops' costs e'We, but loop {number} "
+                        "gives K, so no Q and R say which cost it minimizes; give its Q and R instead"
+                    )
+                out.append(loop.system.lq_cost().W)
+            else:
+                out.append(np.eye(loop.system.d))
+        return out
+
+    def _pick_state(self, slot: int) -> int:
+        """``max-error-state``: the loop (from 0) of largest ``weight · eᵀ W e`` at ``slot``, ties as :meth:`_pick`."""
+        assert self._errors is not None
+        self._errors.advance(slot)
+        if self.observe is not None:
+            self.observe(slot, self._errors.squared())
+        values = self._errors.values()
         last = self._last_decision
         best, best_key = 0, (-math.inf, False, 0)
-        for i, generated in enumerate(self._last_generated):
-            age = slot - generated
-            if self._f:
-                table = self._f[i]
-                if age >= table.values.size:
-                    table(np.array([age], dtype=np.int64))  # extends the table
-                weight = loops[i].weight
-                value = weight * float(table.values[age]) if weight > 0.0 else 0.0  # no 0 · inf
-            else:
-                value = float(age)
-            # ties: never served first (by number), then the loop served least recently
+        for i, loop in enumerate(self.network.loops):
+            value = loop.weight * float(values[i]) if loop.weight > 0.0 else 0.0
             key = (value, last[i] < 0, -last[i])
             if key > best_key:
                 best, best_key = i, key
+        self._errors.restart(best)
         return best
 
-    def _index_at(self, i: int, slot: int) -> float:
-        """Loop i's (from 0) index at its age at ``slot``; ages past the table read as its last."""
-        return float(self._index[i, min(slot - self._last_generated[i], self._index.shape[1] - 1)])
+    def _pick(self, values: list[float]) -> int:
+        """The loop (from 0) of largest value, given each loop's value at its age (``max-error``: ``weight_i ·
+        f_i(Δ_i)``, ``index``: λ_i(Δ_i)), in Python: the faster below ``NUMPY_LOOPS`` loops.
 
-    def _pick_index(self, slot: int) -> int:
-        """``index``: the loop (from 0) of largest index at its age, ties as :meth:`_pick`, in O(N) numpy."""
-        ages = np.minimum(slot - np.asarray(self._last_generated), self._index.shape[1] - 1)
-        values = self._index[np.arange(ages.size), ages]
-        tied = np.flatnonzero(values == values.max())
-        if tied.size == 1:
-            return int(tied[0])
-        last = np.asarray(self._last_decision)[tied]
-        never = tied[last < 0]
-        return int(never[0]) if never.size else int(tied[np.argmin(last)])
+        Ties go to the loop never served (the lowest number first), then to the loop served least
+        recently: ``self._last_decision`` is -1 for a loop never served and otherwise distinct, so that
+        is the smallest last decision among the tied (the first, on equal ones).
+        """
+        best = max(values)
+        i = values.index(best)
+        if values.count(best) > 1:
+            last = self._last_decision
+            tied = [j for j, v in enumerate(values) if v == best]
+            i = min(tied, key=lambda j: last[j])
+        return i
+
+    def _pick_index(self, at: FloatArray, last: IntArray) -> int:
+        """:meth:`_pick` in numpy, O(N) with a small constant: ``at`` the loops' values, ``last`` their last
+        decisions."""
+        best = int(np.argmax(at))
+        if np.count_nonzero(at == at[best]) > 1:
+            tied = np.flatnonzero(at == at[best])
+            best = int(tied[np.argmin(last[tied])])  # never served (-1) first, by number, then least recently
+        return best
+
+    def _weighted_f(self, width: int) -> FloatArray:
+        """``max-error``: each loop's ``weight_i · f_i(a)`` (0 for weight 0) on ages a < ``width``, (N, width)."""
+        rows = []
+        for table, loop in zip(self._f, self.network.loops, strict=True):
+            if width > table.values.size:
+                table(np.array([width - 1], dtype=np.int64))  # extends the table
+            rows.append(loop.weight * table.values[:width] if loop.weight > 0.0 else np.zeros(width))  # no 0 · inf
+        return np.stack(rows)
 
     def _decide_by_state(self, until: int) -> tuple[IntArray, IntArray, IntArray]:
         """The schedules that look at the ages: one decision at a time until the channel frees at ``until`` or on.
 
         Returns the loops chosen (from 0), their delays and the slots their samples are generated
-        (an idle slot of ``optimal`` sends nothing); the ages and last decisions are updated as they
-        go, and :meth:`_decide_until` updates them again to the same values. ``self._free`` is left
-        for :meth:`_decide_until` to set.
+        (an idle slot of ``optimal`` or ``index`` sends nothing); the ages and last decisions are
+        updated as they go, and :meth:`_decide_until` updates them again to the same values.
+        ``self._free`` is left for :meth:`_decide_until` to set. ``max-error`` and ``index`` look the
+        loops' values up in a table of ages (``values[i, a]``: loop i's at age a; ``max-error``'s
+        widened when an age passes its end, ``index``'s ages past it read as its last), as Python
+        lists below ``NUMPY_LOOPS`` loops and as one numpy array from there on.
         """
         chosen: list[int] = []
         delays: list[int] = []
         slots: list[int] = []
         free, decided = self._free, self._decided
-        while free < until:
-            if self._table is not None:
-                pick = self._table.decide([free - g for g in self._last_generated])
+        gen, last = self._last_generated, self._last_decision
+        streams = self._delays
+        clip = bool(self._index.size)
+        idle = clip and self.network.schedule.idle  # index: idle one slot when every index is below 0
+        # index: the first age of each loop whose index is >= 0 (past the table: never), so that a run of idle slots
+        # is skipped at once: no loop's index reaches 0 before max(first, age + 1) (the slots in between idle too)
+        first = np.zeros(0, dtype=np.int64)
+        if idle:
+            nonneg = self._index >= 0
+            first = np.where(nonneg.any(axis=1), np.argmax(nonneg, axis=1), np.iinfo(np.int64).max // 4)
+        n_loops = len(gen)
+        if self._errors is not None:
+            while free < until:
+                i = self._pick_state(free)
+                y = streams[i].next()
+                chosen.append(i)
+                delays.append(y)
+                slots.append(free)
+                gen[i], last[i] = free, decided
+                decided += 1
+                free += max(y, 1)
+        elif self._table is not None:
+            table = self._table
+            while free < until:
+                pick = table.decide([free - g for g in gen])
                 if pick == IDLE:
                     free += 1
                     continue
                 i = pick - 1
-            else:
-                i = self._pick(free)
-                if self._index.size and self.network.schedule.idle and self._index_at(i, free) < 0:
-                    free += 1  # every index below 0: waiting beats sending, even with free airtime
+                y = streams[i].next()
+                chosen.append(i)
+                delays.append(y)
+                slots.append(free)
+                gen[i], last[i] = free, decided
+                decided += 1
+                free += max(y, 1)
+        elif n_loops >= NUMPY_LOOPS:
+            values = self._index if clip else self._weighted_f(min(t.values.size for t in self._f))
+            width = values.shape[1]
+            flat = values.ravel()
+            offsets = width * np.arange(n_loops, dtype=np.int64)
+            gen_a, last_a = np.array(gen, dtype=np.int64), np.array(last, dtype=np.int64)
+            ages = np.empty(n_loops, dtype=np.int64)
+            while free < until:
+                np.subtract(free, gen_a, out=ages)
+                if free - int(gen_a.min()) >= width:
+                    if clip:
+                        np.minimum(ages, width - 1, out=ages)
+                    else:
+                        values = self._weighted_f(max(free - int(gen_a.min()) + 1, 2 * width))
+                        width, flat = values.shape[1], values.ravel()
+                        offsets = width * np.arange(n_loops, dtype=np.int64)
+                at = np.take(flat, ages + offsets)
+                i = self._pick_index(at, last_a)
+                if idle and at[i] < 0:  # waiting beats sending, even with free airtime
+                    now = free - gen_a
+                    free += int(min(int((np.maximum(first, now + 1) - now).min()), until - free))
                     continue
-            y = self._delays[i].next()
-            chosen.append(i)
-            delays.append(y)
-            slots.append(free)
-            self._last_generated[i], self._last_decision[i] = free, decided
-            decided += 1
-            free += max(y, 1)
+                y = streams[i].next()
+                chosen.append(i)
+                delays.append(y)
+                slots.append(free)
+                gen_a[i], last_a[i] = free, decided
+                decided += 1
+                free += max(y, 1)
+            gen[:], last[:] = gen_a.tolist(), last_a.tolist()
+        else:
+            rows = (self._index if clip else self._weighted_f(min(t.values.size for t in self._f))).tolist()
+            width = len(rows[0])
+            pick_of = self._pick
+            while free < until:
+                if free - min(gen) < width:
+                    at = [row[free - g] for row, g in zip(rows, gen, strict=True)]
+                elif clip:
+                    at = [row[min(free - g, width - 1)] for row, g in zip(rows, gen, strict=True)]
+                else:
+                    rows = self._weighted_f(max(free - min(gen) + 1, 2 * width)).tolist()
+                    width = len(rows[0])
+                    at = [row[free - g] for row, g in zip(rows, gen, strict=True)]
+                i = pick_of(at)
+                if idle and at[i] < 0:  # waiting beats sending, even with free airtime
+                    now = free - np.array(gen, dtype=np.int64)
+                    free += int(min(int((np.maximum(first, now + 1) - now).min()), until - free))
+                    continue
+                y = streams[i].next()
+                chosen.append(i)
+                delays.append(y)
+                slots.append(free)
+                gen[i], last[i] = free, decided
+                decided += 1
+                free += max(y, 1)
         self._idle_until = free
         return tuple(np.array(v, dtype=np.int64) for v in (chosen, delays, slots))  # type: ignore[return-value]
 
@@ -431,7 +644,13 @@ class NetworkSimulator:
             self._free = int(departed[-1]) if self._period or self._choice is not None else self._idle_until
 
     def _block(self, s0: int, s1: int) -> NetworkBlock:
+        if self._errors is not None:  # the decisions look at the errors: the block's noise is drawn first
+            for run in self._runs:
+                run.ahead = run.noise(s1 - s0)
+            self._errors.set_noise(s0, [run.ahead for run in self._runs if run.ahead is not None])
         self._decide_until(s1)
+        if self._errors is not None:
+            self._errors.advance(s1)
         slot, loop, y = (np.concatenate(col) for col in zip(*self._decisions, strict=True))
         cut = int(np.searchsorted(slot, s1, side="left"))
         self._decisions = [(slot[cut:], loop[cut:], y[cut:])]
@@ -452,6 +671,7 @@ def simulate_network(
     block_slots: int = BLOCK_SLOTS,
     record_noise: bool = True,
     table: DecisionTable | None = None,
+    draws: NetworkDraws | None = None,
 ) -> Iterator[NetworkBlock]:
     """Simulate the network for ``slots`` slots from ``seed`` (see :class:`NetworkSimulator`)."""
     return iter(
@@ -463,5 +683,6 @@ def simulate_network(
             block_slots=block_slots,
             record_noise=record_noise,
             table=table,
+            draws=draws,
         )
     )

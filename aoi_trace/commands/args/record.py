@@ -69,6 +69,11 @@ def add(sub: Subparsers) -> None:
         help=f"chunk compression (default {COMPRESSION}, at level {ZSTD_LEVEL}; zstd:3 is zstandard's default level)",
     )
     p.add_argument("--no-noise", action="store_true", help="do not record /plant/noise")
+    p.add_argument(
+        "--table",
+        metavar="FILE.json",
+        help="--schedule optimal: follow the decision table that policy --table-out wrote, instead of solving again",
+    )
     add_force(p)
     add_quiet(p)
     add_output_format(p, "print the summary as one JSON object")
@@ -82,24 +87,10 @@ def add(sub: Subparsers) -> None:
 
 def invoke(args: argparse.Namespace, load: Load) -> int:
     record = load("record")
-    net = load("model_config").network_config(args)  # --loops, or a --config file with [[loop]] tables
-    if net is not None:
-        if args.view:
-            raise ConfigError("--view shows one loop; it does not show a network of loops yet")
-        res = record.run_network(
-            net.network,
-            output=args.output,
-            slots=args.slots,
-            seed=args.seed,
-            slot_ns=args.slot_ns,
-            compression=args.compression,
-            no_noise=args.no_noise,
-            force=args.force,
-            quiet=args.quiet,
-            objective=net.objective,
-        )
-        return _report(args, res)
-    cfg = load("model_config").model_config(args)
+    config = load("model_config")
+    net = config.network_config(args)  # --loops, or a --config file with [[loop]] tables
+    if net is None and args.table is not None:
+        raise ConfigError("--table is the decision table of a network's optimal schedule: give --loops FILE.toml too")
     flags: dict[str, Any] = {
         "output": args.output,
         "slots": args.slots,
@@ -110,11 +101,15 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
         "force": args.force,
         "quiet": args.quiet,
     }
-    if not args.view:
-        return _report(args, record.run(cfg, **flags))
-    live = load("record_live")  # --view: the viewer's module, which a plain record does not import
-    res = live.run(cfg, **flags, on_url=lambda url: print(f"open {url}", flush=True))
-    return _report(args, res, serve=live.serve)
+    # --view: the viewer's run module, which a plain record does not import
+    live = load("record_live") if args.view else None
+    on_url = {"on_url": lambda url: print(f"open {url}", flush=True)} if live is not None else {}
+    if net is not None:
+        table = None if args.table is None else config.read_table(args.table, net.network)
+        res = (live or record).run_network(net.network, **flags, objective=net.objective, table=table, **on_url)
+    else:
+        res = (live or record).run(config.model_config(args), **flags, **on_url)
+    return _report(args, res, serve=None if live is None else live.serve)
 
 
 def _report(args: argparse.Namespace, res: Any, serve: Callable[[Any], None] | None = None) -> int:
