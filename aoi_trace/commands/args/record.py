@@ -1,9 +1,11 @@
-"""``aoi-trace record``: its flags and its run (:mod:`aoi_trace.commands.record`)."""
+"""``aoi-trace record``: its flags and its run (:mod:`aoi_trace.commands.record`; with ``--view``,
+:mod:`aoi_trace.commands.record_live`)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from aoi_trace.commands.args.common import (
@@ -89,47 +91,35 @@ def invoke(args: argparse.Namespace, load: Load) -> int:
     net = config.network_config(args)  # --loops, or a --config file with [[loop]] tables
     if net is None and args.table is not None:
         raise ConfigError("--table is the decision table of a network's optimal schedule: give --loops FILE.toml too")
+    flags: dict[str, Any] = {
+        "output": args.output,
+        "slots": args.slots,
+        "seed": args.seed,
+        "slot_ns": args.slot_ns,
+        "compression": args.compression,
+        "no_noise": args.no_noise,
+        "force": args.force,
+        "quiet": args.quiet,
+    }
+    # --view: the viewer's run module, which a plain record does not import
+    live = load("record_live") if args.view else None
+    on_url = {"on_url": lambda url: print(f"open {url}", flush=True)} if live is not None else {}
     if net is not None:
         table = None if args.table is None else config.read_table(args.table, net.network)
-        res = record.run_network(
-            net.network,
-            output=args.output,
-            slots=args.slots,
-            seed=args.seed,
-            slot_ns=args.slot_ns,
-            compression=args.compression,
-            no_noise=args.no_noise,
-            force=args.force,
-            quiet=args.quiet,
-            objective=net.objective,
-            view=args.view,
-            on_url=lambda url: print(f"open {url}", flush=True),
-            table=table,
-        )
-        return _report(args, record, res)
-    res = record.run(
-        config.model_config(args),
-        output=args.output,
-        slots=args.slots,
-        seed=args.seed,
-        slot_ns=args.slot_ns,
-        compression=args.compression,
-        no_noise=args.no_noise,
-        force=args.force,
-        quiet=args.quiet,
-        view=args.view,
-        on_url=lambda url: print(f"open {url}", flush=True),
-    )
-    return _report(args, record, res)
+        res = (live or record).run_network(net.network, **flags, objective=net.objective, table=table, **on_url)
+    else:
+        res = (live or record).run(config.model_config(args), **flags, **on_url)
+    return _report(args, res, serve=None if live is None else live.serve)
 
 
-def _report(args: argparse.Namespace, record: Any, res: Any) -> int:
-    """Print a record run's summary and say when it stopped early."""
+def _report(args: argparse.Namespace, res: Any, serve: Callable[[Any], None] | None = None) -> int:
+    """Print a record run's summary, then ``serve`` (record --view's viewer), and say when it stopped early."""
     if args.json:
         print_json(res.to_json())
     elif not args.quiet:
         print(res.text())
-    record.serve(res)
+    if serve is not None:
+        serve(res)
     if res.interrupted:
         print(
             f"aoi-trace: {res.interrupted}: stopped after {res.slots:,} of {res.slots_requested:,} slots; "
