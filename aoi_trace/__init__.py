@@ -16,14 +16,9 @@ still import one way (tests/project/test_layers.py checks that every entry names
 """
 
 from importlib import import_module as _import_module
-from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
-from importlib.metadata import version as _version
 from typing import Any as _Any
 
-try:
-    __version__ = _version("aoi-trace")
-except _PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0"
+from aoi_trace._version import VERSION as __version__
 
 #: The public API: name → ``"module:attribute"``. No name is that of a module of the package
 #: (``aoi_trace.theory`` is the module; the exact values of a configuration are ``exact_theory``).

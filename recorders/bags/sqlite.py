@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 import zstandard
-from ruamel.yaml import YAML
 
 from aoi_trace.arrays import IntArray
 from aoi_trace.errors import ConfigError, LogError
@@ -83,6 +82,8 @@ def _metadata(directory: Path) -> dict[str, Any] | None:
     meta = directory / METADATA
     if not meta.is_file():
         return None
+    from ruamel.yaml import YAML  # a heavy import, paid only by a bag directory's metadata.yaml
+
     try:
         doc = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
         info = doc["rosbag2_bagfile_information"]

@@ -63,6 +63,24 @@ def test_the_wheel_holds_every_module(wheel: Path) -> None:
     assert "aoi_trace/py.typed" in names
 
 
+def test_the_wheels_version_is_the_one_the_package_reports(wheel: Path) -> None:
+    # pyproject reads the version from aoi_trace/_version.py, which the package imports (no importlib.metadata)
+    from aoi_trace._version import VERSION
+
+    metadata = next(n for n in zipfile.ZipFile(wheel).namelist() if n.endswith(".dist-info/METADATA"))
+    text = zipfile.ZipFile(wheel).read(metadata).decode()
+    assert re.search(r"^Version: (.+)$", text, re.M).group(1) == VERSION  # type: ignore[union-attr]
+    assert wheel.name.startswith(f"aoi_trace-{VERSION}-")
+    check = "import sys, aoi_trace; print(aoi_trace.__version__, 'importlib.metadata' in sys.modules)"
+    proc = subprocess.run(
+        [sys.executable, "-c", check],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.stdout.split() == [VERSION, "False"], proc.stderr
+
+
 def test_every_module_imports_from_the_unpacked_wheel(wheel: Path, tmp_path: Path) -> None:
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
