@@ -12,9 +12,26 @@
  * float64; restart_z, departure (n,) bool; departure_age (one per departure) int64. z and e hold
  * the carries z0 and e0 on entry and the last slot's z and e on return (d float64 each); x0 is the
  * carried x. The outputs x, x_hat (n, d), u (n, q) float64 and aoi (n,) int64 are written.
+ *
+ * decide(values, clip, idle, first, generated, last, delays, delay_at, delay_end, loop, transmission, slot,
+ *        count, free, decided, until) -> (free, decided, count, status)
+ *
+ * The network simulator's max-error and index decisions, one packet at a time
+ * (aoi_trace.network.simulator.NetworkSimulator._decide_by_state): while the channel frees before
+ * slot until, serve the loop i of largest values[i, free - generated[i]] (N rows of one width;
+ * with clip, ages past the width read its last column), ties to the loop never served (the lowest
+ * number first), then to the smallest last decision; with idle, when that value is below 0 the
+ * channel idles until some loop's index can reach 0 (first[i]: loop i's first age of index >= 0)
+ * or until. A served loop i takes delays[delay_at[i]] (delay_at[i] < delay_end[i]) and frees the
+ * channel max(Y, 1) slots later. generated, last, delay_at (N int64) are updated in place; the
+ * decisions are written to loop (from 0), transmission and slot from index count on. status is -1
+ * when the channel frees at or past until, -2 when an age reaches the width without clip (a wider
+ * table is needed), and i >= 0 when loop i is to be served but its delays are used up; the state
+ * returned is then the one before that decision.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <math.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -136,8 +153,129 @@ done:
     return result;
 }
 
+/* The decisions of decide() (the file's opening comment); returns the status. */
+static Py_ssize_t decide_loop(Py_ssize_t n, Py_ssize_t width, const double *values, int clip, int idle,
+                              const int64_t *first, int64_t *generated, int64_t *last, const int64_t *delays,
+                              int64_t *delay_at, const int64_t *delay_end, int64_t *out_loop, int64_t *out_y,
+                              int64_t *out_slot, Py_ssize_t capacity, Py_ssize_t *count, int64_t *free_slot,
+                              int64_t *decided, int64_t until) {
+    int64_t free = *free_slot, k = *decided;
+    Py_ssize_t c = *count, status = -1;
+    while (free < until) {
+        int64_t oldest = generated[0];
+        for (Py_ssize_t i = 1; i < n; i++) {
+            if (generated[i] < oldest) oldest = generated[i];
+        }
+        if (!clip && free - oldest >= width) {
+            status = -2;
+            break;
+        }
+        /* Python's max(): the first value, replaced by each one greater than it; then ties by last decision */
+        Py_ssize_t best = 0;
+        int64_t age = free - generated[0];
+        double top = values[clip && age >= width ? width - 1 : age];
+        if (!isnan(top)) {
+            for (Py_ssize_t i = 1; i < n; i++) {
+                age = free - generated[i];
+                double v = values[i * width + (clip && age >= width ? width - 1 : age)];
+                if (v > top) {
+                    top = v;
+                    best = i;
+                } else if (v == top && last[i] < last[best]) {
+                    best = i;
+                }
+            }
+        }
+        if (idle && top < 0.0) { /* waiting beats sending: idle until some loop's index can reach 0 */
+            int64_t skip = until - free;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                int64_t now = free - generated[i];
+                int64_t wait = (first[i] > now + 1 ? first[i] : now + 1) - now;
+                if (wait < skip) skip = wait;
+            }
+            free += skip;
+            continue;
+        }
+        if (delay_at[best] >= delay_end[best]) {
+            status = best;
+            break;
+        }
+        if (c >= capacity) {
+            status = -3;
+            break;
+        }
+        int64_t y = delays[delay_at[best]++];
+        out_loop[c] = best;
+        out_y[c] = y;
+        out_slot[c] = free;
+        c++;
+        generated[best] = free;
+        last[best] = k++;
+        free += y > 1 ? y : 1;
+    }
+    *free_slot = free;
+    *decided = k;
+    *count = c;
+    return status;
+}
+
+#define N_DECIDE 10
+
+static PyObject *decide(PyObject *self, PyObject *args) {
+    (void)self;
+    Py_buffer b[N_DECIDE];
+    int clip, idle;
+    Py_ssize_t count;
+    long long free, decided, until;
+    memset(b, 0, sizeof(b));
+    /* values | clip idle | first generated last delays delay_at delay_end loop transmission slot | count free
+     * decided until */
+    if (!PyArg_ParseTuple(args, "y*ppy*w*w*y*w*y*w*w*w*nLLL:decide", &b[0], &clip, &idle, &b[1], &b[2], &b[3], &b[4],
+                          &b[5], &b[6], &b[7], &b[8], &b[9], &count, &free, &decided, &until)) {
+        for (int i = 0; i < N_DECIDE; i++) {
+            if (b[i].obj != NULL) PyBuffer_Release(&b[i]);
+        }
+        return NULL;
+    }
+    PyObject *result = NULL;
+    const Py_ssize_t f = (Py_ssize_t)sizeof(double), g = (Py_ssize_t)sizeof(int64_t);
+    Py_ssize_t n = b[2].len / g;
+    Py_ssize_t width = n > 0 ? b[0].len / (f * n) : 0;
+    Py_ssize_t capacity = b[7].len / g;
+    Py_ssize_t n_delays = b[4].len / g;
+    if (n <= 0 || width <= 0 || b[0].len != n * width * f || b[2].len != n * g || b[1].len != n * g ||
+        b[3].len != n * g || b[5].len != n * g || b[6].len != n * g || b[4].len % g != 0 ||
+        b[7].len % g != 0 || b[8].len != capacity * g || b[9].len != capacity * g || count < 0 ||
+        count > capacity) {
+        PyErr_SetString(PyExc_ValueError, "decide: the buffers' sizes do not agree with one another");
+        goto done;
+    }
+    const int64_t *generated = b[2].buf, *at = b[5].buf, *end = b[6].buf;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (generated[i] > free || at[i] < 0 || at[i] > end[i] || end[i] > n_delays) {
+            PyErr_SetString(PyExc_ValueError, "decide: a loop's generation slot or delays are out of range");
+            goto done;
+        }
+    }
+    int64_t free_slot = free, k = decided;
+    Py_ssize_t status;
+    Py_BEGIN_ALLOW_THREADS
+    status = decide_loop(n, width, b[0].buf, clip, idle, b[1].buf, b[2].buf, b[3].buf, b[4].buf, b[5].buf, end,
+                         b[7].buf, b[8].buf, b[9].buf, capacity, &count, &free_slot, &k, (int64_t)until);
+    Py_END_ALLOW_THREADS
+    if (status == -3) {
+        PyErr_SetString(PyExc_ValueError, "decide: more decisions than the output holds");
+        goto done;
+    }
+    result = Py_BuildValue("LLnn", (long long)free_slot, (long long)k, count, status);
+done:
+    for (int i = 0; i < N_DECIDE; i++) PyBuffer_Release(&b[i]);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"slot_loop", slot_loop, METH_VARARGS, "The simulator's per-slot loop (aoi_trace.kernel.slot_loop), in C."},
+    {"decide", decide, METH_VARARGS, "The network simulator's max-error and index decisions (aoi_trace.kernel.decide)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,4 +1,7 @@
-"""The simulator's per-slot loop in C (aoi_trace/_kernel.c): aoi_trace.kernel.c_slot_loop calls it."""
+"""The simulator's per-slot loop and the network's max-error and index decisions in C (aoi_trace/_kernel.c).
+
+aoi_trace.kernel.c_slot_loop and aoi_trace.kernel.c_decide call them.
+"""
 
 from typing import Any
 
@@ -21,3 +24,22 @@ def slot_loop(
     aoi: Any,
     /,
 ) -> None: ...
+def decide(
+    values: Any,
+    clip: bool,
+    idle: bool,
+    first: Any,
+    generated: Any,
+    last: Any,
+    delays: Any,
+    delay_at: Any,
+    delay_end: Any,
+    loop: Any,
+    transmission: Any,
+    slot: Any,
+    count: int,
+    free: int,
+    decided: int,
+    until: int,
+    /,
+) -> tuple[int, int, int, int]: ...

@@ -232,3 +232,41 @@ def run_slots(
         # limit): the compiled code is loaded all the same, and the call goes through now
         x, x_hat, u, aoi, z_end, e_end = kernel(*args)
     return x, x_hat, u, aoi, Carry(z=z_end, e=e_end, x=x[-1].copy(), aoi=int(aoi[-1]))
+
+
+def c_decide(
+    values: FloatArray,
+    clip: bool,
+    idle: bool,
+    first: IntArray,
+    generated: IntArray,
+    last: IntArray,
+    delays: IntArray,
+    delay_at: IntArray,
+    delay_end: IntArray,
+    out: IntArray,
+    count: int,
+    free: int,
+    decided: int,
+    until: int,
+) -> tuple[int, int, int, int]:
+    """The network simulator's ``max-error`` and ``index`` decisions in C (``aoi_trace/_kernel.c``'s ``decide``).
+
+    ``values`` (N, width) float64 holds each loop's value at each age, ``first`` (N,) each loop's first
+    age of index >= 0 (read with ``idle``), ``generated`` and ``last`` each loop's newest generation
+    slot and last decision (-1: never), ``delays[delay_at[i]:delay_end[i]]`` loop i's next delays;
+    ``out`` (3, capacity) int64 receives the loops (from 0), delays and slots of the decisions from
+    column ``count`` on. ``generated``, ``last`` and ``delay_at`` are updated in place. Returns
+    ``(free, decided, count, status)``: status -1 when the channel frees at or past ``until``, -2 when
+    an age reaches the table's width without ``clip``, i >= 0 when loop i's delays are used up (the
+    state is then the one before that decision).
+
+    Raises ``RuntimeError`` if the C loop was not built (``compiled_c`` is None).
+    """
+    if compiled_c is None:
+        raise RuntimeError("aoi_trace._kernel was not built: the C loop is not available")
+    result: tuple[int, int, int, int] = compiled_c.decide(
+        values, clip, idle, first, generated, last, delays, delay_at, delay_end, out[0], out[1], out[2],
+        count, free, decided, until,
+    )  # fmt: skip
+    return result

@@ -45,7 +45,7 @@ from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.block import Block
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError, SimulationError
-from aoi_trace.kernel import Carry, run_slots
+from aoi_trace.kernel import Carry, c_decide, compiled_c, run_slots
 from aoi_trace.model import FTable, noise_factor, spectral_radius
 from aoi_trace.network.index import network_index
 from aoi_trace.network.model import Loop, Network
@@ -57,6 +57,9 @@ DELAY_BATCH = 1024
 CHOICE_BATCH = 4096
 #: from this many loops on, max-error and index compare the loops' values in numpy rather than a Python loop
 NUMPY_LOOPS = 32
+#: whether max-error and index are decided by the C loop (aoi_trace/_kernel.c's ``decide``) when it was built;
+#: the Python path below decides the same loops (tests set this False to compare the two)
+COMPILED_DECISIONS = compiled_c is not None
 
 
 class NetworkDraws(Protocol):
@@ -131,6 +134,19 @@ class _Stream:
         if len(parts) == 1:
             return parts[0]
         return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+    def left(self) -> IntArray:
+        """The values drawn and not yet taken (possibly none)."""
+        return self._values[self._at :]
+
+    def skip(self, n: int) -> None:
+        """Take the next n values of :meth:`left` (taken elsewhere)."""
+        self._at += n
+
+    def fill(self) -> None:
+        """Draw the next batch if every value drawn is taken (as :meth:`next` would before taking one)."""
+        if self._at == self._values.size:
+            self._values, self._at = np.asarray(self._draw(self._batch), dtype=np.int64), 0
 
     def next(self) -> int:
         """The next value (the same sequence as :meth:`take`)."""
@@ -527,6 +543,10 @@ class NetworkSimulator:
             nonneg = self._index >= 0
             first = np.where(nonneg.any(axis=1), np.argmax(nonneg, axis=1), np.iinfo(np.int64).max // 4)
         n_loops = len(gen)
+        if self._errors is None and self._table is None and COMPILED_DECISIONS:
+            compiled = self._decide_compiled(until, first)
+            if compiled is not None:
+                return compiled
         if self._errors is not None:
             while free < until:
                 i = self._pick_state(free)
@@ -609,6 +629,57 @@ class NetworkSimulator:
                 free += max(y, 1)
         self._idle_until = free
         return tuple(np.array(v, dtype=np.int64) for v in (chosen, delays, slots))  # type: ignore[return-value]
+
+    def _decide_compiled(self, until: int, first: IntArray) -> tuple[IntArray, IntArray, IntArray] | None:
+        """:meth:`_decide_by_state` for ``max-error`` and ``index``, by the C loop (:func:`aoi_trace.kernel.c_decide`).
+
+        The same decisions as the Python path, to the loop: the same tables (``max-error``'s widened at
+        the same ages, to the same widths), the same comparisons (Python's ``max``: the first value,
+        replaced by each greater one; so a NaN first value wins) and the same ties, and each loop's
+        delays taken from its stream, a batch drawn exactly when the Python path draws it. None when
+        the Python path is to decide from here: a table holding NaN from ``NUMPY_LOOPS`` loops on
+        (numpy's argmax compares NaN otherwise); decisions taken before a widened table held one are
+        returned, and the next call goes to the Python path.
+        """
+        clip = bool(self._index.size)
+        idle = clip and self.network.schedule.idle
+        values = self._index if clip else self._weighted_f(min(t.values.size for t in self._f))
+        n_loops = values.shape[0]
+        nan_differs = n_loops >= NUMPY_LOOPS
+        if nan_differs and bool(np.isnan(values).any()):
+            return None
+        if not idle:
+            first = np.zeros(n_loops, dtype=np.int64)
+        gen = np.array(self._last_generated, dtype=np.int64)
+        last = np.array(self._last_decision, dtype=np.int64)
+        free, decided, count = self._free, self._decided, 0
+        out = np.empty((3, until - free), dtype=np.int64)  # each decision takes a slot of its own
+        streams = self._delays
+        while True:
+            parts = [s.left() for s in streams]
+            sizes = np.array([p.size for p in parts], dtype=np.int64)
+            end = np.cumsum(sizes)
+            at = end - sizes
+            start = at.copy()
+            free, decided, count, status = c_decide(
+                values, clip, idle, first, gen, last, np.concatenate(parts), at, end, out, count, free, decided, until
+            )
+            for s, n in zip(streams, (at - start).tolist(), strict=True):
+                s.skip(n)
+            if status == -1:
+                break
+            if status == -2:  # max-error: an age reached the table's end, widened as the Python path widens it
+                values = self._weighted_f(max(free - int(gen.min()) + 1, 2 * values.shape[1]))
+                if nan_differs and bool(np.isnan(values).any()):
+                    break
+            else:
+                streams[status].fill()
+                if streams[status].left().size == 0:  # a source with nothing left: fails as the Python path does
+                    streams[status].next()
+        self._last_generated[:] = gen.tolist()
+        self._last_decision[:] = last.tolist()
+        self._idle_until = free
+        return out[0, :count].copy(), out[1, :count].copy(), out[2, :count].copy()
 
     def _decide_until(self, until: int) -> None:
         """Put packets on the channel until it frees at or after slot ``until``."""
