@@ -22,6 +22,10 @@ multiply-add; ``tests/core/test_kernel_c.py`` and ``tests/cli/test_startup.py`` 
   than a short run takes (docs/performance.md), so numba is imported only when a block is first
   simulated, and the first blocks of a process, up to ``INTERPRET_WORK`` work units, run
   :func:`slot_loop` interpreted.
+
+The C extension also decides the network simulator's ``max-error`` and ``index`` schedules
+(:func:`c_decide`, one packet at a time); where it was not built, the simulator decides them in
+Python (aoi_trace/network/simulator.py), with the same decisions.
 """
 
 from __future__ import annotations

@@ -19,7 +19,9 @@ loops first by number. ``optimal`` looks the ages up in its decision table
 (:class:`aoi_trace.network.optimal.DecisionTable`, ages past its cap clipped) and may idle the
 channel one slot, after which it decides again. ``index`` serves the largest index
 (:mod:`aoi_trace.network.index`) at the loops' ages, ties as above, and idles one slot when every
-index is below 0 (unless ``index:idle=false``). ``max-error-state`` serves the largest actual error
+index is below 0 (unless ``index:idle=false``). ``max-error`` and ``index`` are decided by a C loop
+(:func:`aoi_trace.kernel.c_decide`) where the extension was built, and otherwise in Python: the same
+decisions either way (tests/core/network/test_decide_compiled.py). ``max-error-state`` serves the largest actual error
 ``weight_i · ||x_i - x̂_i||²`` (``weight_i · e_iᵀ W_i e_i`` for the control objective), ties as
 ``max-error``: the sensors know x_i and, by the delivery feedback, x̂_i. The decisions of a block are
 taken before the loops' kernels run, so :class:`_StateErrors` follows the errors on the block's own
@@ -41,11 +43,12 @@ from typing import Protocol
 
 import numpy as np
 
+from aoi_trace import kernel
 from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.block import Block
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError, SimulationError
-from aoi_trace.kernel import Carry, c_decide, compiled_c, run_slots
+from aoi_trace.kernel import Carry, c_decide, run_slots
 from aoi_trace.model import FTable, noise_factor, spectral_radius
 from aoi_trace.network.index import network_index
 from aoi_trace.network.model import Loop, Network
@@ -57,9 +60,9 @@ DELAY_BATCH = 1024
 CHOICE_BATCH = 4096
 #: from this many loops on, max-error and index compare the loops' values in numpy rather than a Python loop
 NUMPY_LOOPS = 32
-#: whether max-error and index are decided by the C loop (aoi_trace/_kernel.c's ``decide``) when it was built;
-#: the Python path below decides the same loops (tests set this False to compare the two)
-COMPILED_DECISIONS = compiled_c is not None
+#: whether max-error and index are decided by the C loop (aoi_trace/_kernel.c's ``decide``) where it was built
+#: (``aoi_trace.kernel.compiled_c``); the Python path decides the same loops (tests set this False to compare)
+COMPILED_DECISIONS = True
 
 
 class NetworkDraws(Protocol):
@@ -526,7 +529,8 @@ class NetworkSimulator:
         ``self._free`` is left for :meth:`_decide_until` to set. ``max-error`` and ``index`` look the
         loops' values up in a table of ages (``values[i, a]``: loop i's at age a; ``max-error``'s
         widened when an age passes its end, ``index``'s ages past it read as its last), as Python
-        lists below ``NUMPY_LOOPS`` loops and as one numpy array from there on.
+        lists below ``NUMPY_LOOPS`` loops and as one numpy array from there on; both by the C loop
+        (:meth:`_decide_compiled`) where it was built.
         """
         chosen: list[int] = []
         delays: list[int] = []
@@ -543,7 +547,7 @@ class NetworkSimulator:
             nonneg = self._index >= 0
             first = np.where(nonneg.any(axis=1), np.argmax(nonneg, axis=1), np.iinfo(np.int64).max // 4)
         n_loops = len(gen)
-        if self._errors is None and self._table is None and COMPILED_DECISIONS:
+        if self._errors is None and self._table is None and COMPILED_DECISIONS and kernel.compiled_c is not None:
             compiled = self._decide_compiled(until, first)
             if compiled is not None:
                 return compiled
