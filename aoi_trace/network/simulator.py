@@ -658,28 +658,42 @@ class NetworkSimulator:
         last = np.array(self._last_decision, dtype=np.int64)
         free, decided, count = self._free, self._decided, 0
         out = np.empty((3, until - free), dtype=np.int64)  # each decision takes a slot of its own
+        # loop i's delays not yet taken in row i of one (N, room) array: delays[at[i]:end[i]], taken from start[i] on
         streams = self._delays
+        parts = [s.left() for s in streams]
+        room = max(DELAY_BATCH, *(p.size for p in parts))
+        delays = np.zeros((n_loops, room), dtype=np.int64)
+        for i, part in enumerate(parts):
+            delays[i, : part.size] = part
+        start = room * np.arange(n_loops, dtype=np.int64)
+        at = start.copy()
+        end = start + np.array([p.size for p in parts], dtype=np.int64)
         while True:
-            parts = [s.left() for s in streams]
-            sizes = np.array([p.size for p in parts], dtype=np.int64)
-            end = np.cumsum(sizes)
-            at = end - sizes
-            start = at.copy()
             free, decided, count, status = c_decide(
-                values, clip, idle, first, gen, last, np.concatenate(parts), at, end, out, count, free, decided, until
+                values, clip, idle, first, gen, last, delays, at, end, out, count, free, decided, until
             )
-            for s, n in zip(streams, (at - start).tolist(), strict=True):
-                s.skip(n)
             if status == -1:
                 break
             if status == -2:  # max-error: an age reached the table's end, widened as the Python path widens it
                 values = self._weighted_f(max(free - int(gen.min()) + 1, 2 * values.shape[1]))
                 if nan_differs and bool(np.isnan(values).any()):
                     break
-            else:
-                streams[status].fill()
-                if streams[status].left().size == 0:  # a source with nothing left: fails as the Python path does
-                    streams[status].next()
+                continue
+            i, stream = status, streams[status]  # loop i's delays are used up: its stream draws the next batch
+            stream.skip(int(at[i] - start[i]))
+            stream.fill()
+            batch = stream.left()
+            if batch.size == 0:
+                raise SimulationError(f"loop {i + 1}'s source of transmission times gave none")
+            if batch.size > room:
+                room = batch.size
+                delays = np.concatenate((delays, np.zeros((n_loops, room - delays.shape[1]), dtype=np.int64)), axis=1)
+                shift = room * np.arange(n_loops, dtype=np.int64) - start
+                start, at, end = start + shift, at + shift, end + shift
+            delays[i, : batch.size] = batch
+            at[i], end[i] = start[i], start[i] + batch.size
+        for stream, n in zip(streams, (at - start).tolist(), strict=True):
+            stream.skip(n)
         self._last_generated[:] = gen.tolist()
         self._last_decision[:] = last.tolist()
         self._idle_until = free

@@ -85,6 +85,21 @@ def test_the_c_loop_takes_the_python_paths_decisions(schedule: str, n: int, monk
     assert sum(b.decisions.slot.size for b in compiled) > 3_000 // 4
 
 
+def test_delay_batches_longer_than_the_c_loops_first_buffer(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the streams draw batches of 50; the C loop's buffer starts with room for DELAY_BATCH = 7 a loop and grows
+    net = Network.build(_loops(5), "max-error")
+
+    def make() -> Iterator[NetworkBlock]:
+        monkeypatch.setattr(simulator, "DELAY_BATCH", 50)
+        sim = NetworkSimulator(net, slots=2_000, seed=4, block_slots=500, record_noise=False)
+        monkeypatch.setattr(simulator, "DELAY_BATCH", 7)
+        return iter(sim)
+
+    compiled, python, calls = _both(monkeypatch, make)
+    _same(compiled, python)
+    assert calls > len(compiled)
+
+
 def test_ties_and_weights_0_go_the_same_way(monkeypatch: pytest.MonkeyPatch) -> None:
     # every weight 0: all values tie at 0 (round-robin by the ties); a mix: identical loops tie, and a loop of
     # weight 0 is never served once the others are, so its age passes the tables' 256 ages (widened)
