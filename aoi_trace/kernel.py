@@ -258,7 +258,8 @@ def c_decide(
 
     ``values`` (N, width) float64 holds each loop's value at each age, ``first`` (N,) each loop's first
     age of index >= 0 (read with ``idle``), ``generated`` and ``last`` each loop's newest generation
-    slot and last decision (-1: never), ``delays[delay_at[i]:delay_end[i]]`` loop i's next delays;
+    slot and last decision (-1: never), ``delays`` (C-contiguous, read flat) holding loop i's next
+    delays at ``delay_at[i] .. delay_end[i] - 1``;
     ``out`` (3, capacity) int64 receives the loops (from 0), delays and slots of the decisions from
     column ``count`` on. ``generated``, ``last`` and ``delay_at`` are updated in place. Returns
     ``(free, decided, count, status)``: status -1 when the channel frees at or past ``until``, -2 when

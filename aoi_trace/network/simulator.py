@@ -642,7 +642,7 @@ class NetworkSimulator:
         replaced by each greater one; so a NaN first value wins) and the same ties, and each loop's
         delays taken from its stream, a batch drawn exactly when the Python path draws it. None when
         the Python path is to decide from here: a table holding NaN from ``NUMPY_LOOPS`` loops on
-        (numpy's argmax compares NaN otherwise); decisions taken before a widened table held one are
+        (the numpy lookup there ranks NaN first wherever it is); decisions taken before a widened table held one are
         returned, and the next call goes to the Python path.
         """
         clip = bool(self._index.size)

@@ -14,7 +14,7 @@ import pytest
 
 from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.channels import parse_channel
-from aoi_trace.kernel import compiled_c
+from aoi_trace.kernel import c_decide, compiled_c
 from aoi_trace.model import System
 from aoi_trace.network import simulator
 from aoi_trace.network.model import Loop, Network
@@ -188,3 +188,22 @@ def test_max_error_state_is_not_decided_by_the_c_loop(monkeypatch: pytest.Monkey
     compiled, python, calls = _both(monkeypatch, _run(Network.build(_loops(4), "max-error-state"), 1_000, 300))
     _same(compiled, python)
     assert calls == 0 and sum(b.decisions.slot.size for b in compiled) > 100
+
+
+def test_the_c_loop_refuses_buffers_that_disagree() -> None:
+    values, zeros = np.zeros((2, 4)), np.zeros(2, dtype=np.int64)
+    out = np.zeros((3, 10), dtype=np.int64)
+    y, end = np.ones(3, dtype=np.int64), np.array([1, 3], dtype=np.int64)
+    with pytest.raises(ValueError, match="sizes do not agree"):  # three generation slots for two loops
+        c_decide(values, False, False, zeros, np.zeros(3, dtype=np.int64), zeros - 1, y, zeros.copy(), end, out, 0, 0,
+                 0, 10)  # fmt: skip
+    with pytest.raises(ValueError, match="out of range"):  # loop 2's delays end past the buffer
+        c_decide(values, False, False, zeros, zeros.copy(), zeros - 1, y, zeros.copy(), end + 1, out, 0, 0, 0, 10)
+    # and the same arguments, right, decide: two loops of equal values alternate (never served first, by number)
+    at = np.array([0, 1], dtype=np.int64)
+    free, decided, count, status = c_decide(values, True, False, zeros, zeros.copy(), zeros - 1, y, at, end, out, 0,
+                                            0, 0, 10)  # fmt: skip
+    # loop 1 (index 0), then loop 2; then loop 1 again, whose one delay is used up: it stops before that decision
+    assert (status, count, free, decided) == (0, 2, 2, 2)
+    assert out[:, :2].tolist() == [[0, 1], [1, 1], [0, 1]]  # loops from 0, delays, slots
+    assert at.tolist() == [1, 2]
