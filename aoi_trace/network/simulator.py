@@ -547,7 +547,8 @@ class NetworkSimulator:
             nonneg = self._index >= 0
             first = np.where(nonneg.any(axis=1), np.argmax(nonneg, axis=1), np.iinfo(np.int64).max // 4)
         n_loops = len(gen)
-        if self._errors is None and self._table is None and COMPILED_DECISIONS and kernel.compiled_c is not None:
+        # (an extension built from an older _kernel.c has no decide: the Python path decides)
+        if self._errors is None and self._table is None and COMPILED_DECISIONS and hasattr(kernel.compiled_c, "decide"):
             compiled = self._decide_compiled(until, first)
             if compiled is not None:
                 return compiled

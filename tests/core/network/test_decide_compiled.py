@@ -21,7 +21,9 @@ from aoi_trace.network.model import Loop, Network
 from aoi_trace.network.simulator import NetworkBlock, NetworkSimulator
 
 pytestmark = [
-    pytest.mark.skipif(compiled_c is None, reason="aoi_trace._kernel was not built"),
+    pytest.mark.skipif(
+        not hasattr(compiled_c, "decide"), reason="aoi_trace._kernel was not built (or built from an older _kernel.c)"
+    ),
     pytest.mark.filterwarnings("ignore:loop .* the closed loop A - BK is unstable"),
     pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning"),  # weight · f of unstable loops
 ]
