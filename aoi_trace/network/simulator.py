@@ -19,7 +19,9 @@ loops first by number. ``optimal`` looks the ages up in its decision table
 (:class:`aoi_trace.network.optimal.DecisionTable`, ages past its cap clipped) and may idle the
 channel one slot, after which it decides again. ``index`` serves the largest index
 (:mod:`aoi_trace.network.index`) at the loops' ages, ties as above, and idles one slot when every
-index is below 0 (unless ``index:idle=false``). ``max-error-state`` serves the largest actual error
+index is below 0 (unless ``index:idle=false``). ``max-error`` and ``index`` are decided by a C loop
+(:func:`aoi_trace.kernel.c_decide`) where the extension was built, and otherwise in Python: the same
+decisions either way (tests/core/network/test_decide_compiled.py). ``max-error-state`` serves the largest actual error
 ``weight_i · ||x_i - x̂_i||²`` (``weight_i · e_iᵀ W_i e_i`` for the control objective), ties as
 ``max-error``: the sensors know x_i and, by the delivery feedback, x̂_i. The decisions of a block are
 taken before the loops' kernels run, so :class:`_StateErrors` follows the errors on the block's own
@@ -41,11 +43,12 @@ from typing import Protocol
 
 import numpy as np
 
+from aoi_trace import kernel
 from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.block import Block
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError, SimulationError
-from aoi_trace.kernel import Carry, run_slots
+from aoi_trace.kernel import Carry, c_decide, run_slots
 from aoi_trace.model import FTable, noise_factor, spectral_radius
 from aoi_trace.network.index import network_index
 from aoi_trace.network.model import Loop, Network
@@ -57,6 +60,9 @@ DELAY_BATCH = 1024
 CHOICE_BATCH = 4096
 #: from this many loops on, max-error and index compare the loops' values in numpy rather than a Python loop
 NUMPY_LOOPS = 32
+#: whether max-error and index are decided by the C loop (aoi_trace/_kernel.c's ``decide``) where it was built
+#: (``aoi_trace.kernel.compiled_c``); the Python path decides the same loops (tests set this False to compare)
+COMPILED_DECISIONS = True
 
 
 class NetworkDraws(Protocol):
@@ -131,6 +137,19 @@ class _Stream:
         if len(parts) == 1:
             return parts[0]
         return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+    def left(self) -> IntArray:
+        """The values drawn and not yet taken (possibly none)."""
+        return self._values[self._at :]
+
+    def skip(self, n: int) -> None:
+        """Take the next n values of :meth:`left` (taken elsewhere)."""
+        self._at += n
+
+    def fill(self) -> None:
+        """Draw the next batch if every value drawn is taken (as :meth:`next` would before taking one)."""
+        if self._at == self._values.size:
+            self._values, self._at = np.asarray(self._draw(self._batch), dtype=np.int64), 0
 
     def next(self) -> int:
         """The next value (the same sequence as :meth:`take`)."""
@@ -510,7 +529,8 @@ class NetworkSimulator:
         ``self._free`` is left for :meth:`_decide_until` to set. ``max-error`` and ``index`` look the
         loops' values up in a table of ages (``values[i, a]``: loop i's at age a; ``max-error``'s
         widened when an age passes its end, ``index``'s ages past it read as its last), as Python
-        lists below ``NUMPY_LOOPS`` loops and as one numpy array from there on.
+        lists below ``NUMPY_LOOPS`` loops and as one numpy array from there on; both by the C loop
+        (:meth:`_decide_compiled`) where it was built.
         """
         chosen: list[int] = []
         delays: list[int] = []
@@ -527,6 +547,11 @@ class NetworkSimulator:
             nonneg = self._index >= 0
             first = np.where(nonneg.any(axis=1), np.argmax(nonneg, axis=1), np.iinfo(np.int64).max // 4)
         n_loops = len(gen)
+        # (an extension built from an older _kernel.c has no decide: the Python path decides)
+        if self._errors is None and self._table is None and COMPILED_DECISIONS and hasattr(kernel.compiled_c, "decide"):
+            compiled = self._decide_compiled(until, first)
+            if compiled is not None:
+                return compiled
         if self._errors is not None:
             while free < until:
                 i = self._pick_state(free)
@@ -609,6 +634,71 @@ class NetworkSimulator:
                 free += max(y, 1)
         self._idle_until = free
         return tuple(np.array(v, dtype=np.int64) for v in (chosen, delays, slots))  # type: ignore[return-value]
+
+    def _decide_compiled(self, until: int, first: IntArray) -> tuple[IntArray, IntArray, IntArray] | None:
+        """:meth:`_decide_by_state` for ``max-error`` and ``index``, by the C loop (:func:`aoi_trace.kernel.c_decide`).
+
+        The same decisions as the Python path, to the loop: the same tables (``max-error``'s widened at
+        the same ages, to the same widths), the same comparisons (Python's ``max``: the first value,
+        replaced by each greater one; so a NaN first value wins) and the same ties, and each loop's
+        delays taken from its stream, a batch drawn exactly when the Python path draws it. None when
+        the Python path is to decide from here: a table holding NaN from ``NUMPY_LOOPS`` loops on
+        (the numpy lookup there ranks NaN first wherever it is); decisions taken before a widened table held one are
+        returned, and the next call goes to the Python path.
+        """
+        clip = bool(self._index.size)
+        idle = clip and self.network.schedule.idle
+        values = self._index if clip else self._weighted_f(min(t.values.size for t in self._f))
+        n_loops = values.shape[0]
+        nan_differs = n_loops >= NUMPY_LOOPS
+        if nan_differs and bool(np.isnan(values).any()):
+            return None
+        if not idle:
+            first = np.zeros(n_loops, dtype=np.int64)
+        gen = np.array(self._last_generated, dtype=np.int64)
+        last = np.array(self._last_decision, dtype=np.int64)
+        free, decided, count = self._free, self._decided, 0
+        out = np.empty((3, until - free), dtype=np.int64)  # each decision takes a slot of its own
+        # loop i's delays not yet taken in row i of one (N, room) array: delays[at[i]:end[i]], taken from start[i] on
+        streams = self._delays
+        parts = [s.left() for s in streams]
+        room = max(DELAY_BATCH, *(p.size for p in parts))
+        delays = np.zeros((n_loops, room), dtype=np.int64)
+        for i, part in enumerate(parts):
+            delays[i, : part.size] = part
+        start = room * np.arange(n_loops, dtype=np.int64)
+        at = start.copy()
+        end = start + np.array([p.size for p in parts], dtype=np.int64)
+        while True:
+            free, decided, count, status = c_decide(
+                values, clip, idle, first, gen, last, delays, at, end, out, count, free, decided, until
+            )
+            if status == -1:
+                break
+            if status == -2:  # max-error: an age reached the table's end, widened as the Python path widens it
+                values = self._weighted_f(max(free - int(gen.min()) + 1, 2 * values.shape[1]))
+                if nan_differs and bool(np.isnan(values).any()):
+                    break
+                continue
+            i, stream = status, streams[status]  # loop i's delays are used up: its stream draws the next batch
+            stream.skip(int(at[i] - start[i]))
+            stream.fill()
+            batch = stream.left()
+            if batch.size == 0:
+                raise SimulationError(f"loop {i + 1}'s source of transmission times gave none")
+            if batch.size > room:
+                room = batch.size
+                delays = np.concatenate((delays, np.zeros((n_loops, room - delays.shape[1]), dtype=np.int64)), axis=1)
+                shift = room * np.arange(n_loops, dtype=np.int64) - start
+                start, at, end = start + shift, at + shift, end + shift
+            delays[i, : batch.size] = batch
+            at[i], end[i] = start[i], start[i] + batch.size
+        for stream, n in zip(streams, (at - start).tolist(), strict=True):
+            stream.skip(n)
+        self._last_generated[:] = gen.tolist()
+        self._last_decision[:] = last.tolist()
+        self._idle_until = free
+        return out[0, :count].copy(), out[1, :count].copy(), out[2, :count].copy()
 
     def _decide_until(self, until: int) -> None:
         """Put packets on the channel until it frees at or after slot ``until``."""
