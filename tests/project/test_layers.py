@@ -34,7 +34,9 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = {"aoi_trace": "aoi_trace", "aoi_trace.recorders": "recorders", "aoi_trace.analysis": "analysis"}
 LAYER_NAMES = ("core", "recorders", "analysis", "commands")
 # third-party packages heavy enough to import only where needed (each import says why, in a comment)
-HEAVY = {"numba", "scipy", "dask", "distributed", "rerun", "matplotlib", "pandas", "pyarrow", "tqdm", "rosbags", "ruamel"}
+HEAVY = {
+    "numba", "scipy", "dask", "distributed", "rerun", "matplotlib", "pandas", "pyarrow", "tqdm", "rosbags", "ruamel",
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
