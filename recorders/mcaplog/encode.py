@@ -21,7 +21,7 @@ from . import schema as sc
 from .records import MessageLayout, record_view
 
 
-def _scatter(buf: NDArray[np.uint8], offsets: NDArray[np.int64], recs: NDArray[np.void]) -> None:
+def scatter(buf: NDArray[np.uint8], offsets: NDArray[np.int64], recs: NDArray[np.void]) -> None:
     """Copy records of one length into buf at the given byte offsets, with one numpy call."""
     if offsets.size == 0:
         return
@@ -71,7 +71,7 @@ def add_records(
     times: NDArray[np.uint64],
 ) -> None:
     """Scatter one channel's records into ``buf`` at ``offsets`` and index them as (log_time, offset) pairs."""
-    _scatter(buf, offsets, recs)
+    scatter(buf, offsets, recs)
     pairs = np.empty((offsets.size, 2), dtype=np.uint64)
     pairs[:, 0] = times
     pairs[:, 1] = offsets
@@ -210,4 +210,4 @@ class BlockPlan:
             add(lay, recs, self.noise_off[start:stop] - base, log_time)
 
 
-__all__ = ["BlockPlan", "Segment", "add_records", "ranks"]
+__all__ = ["BlockPlan", "Segment", "add_records", "ranks", "scatter"]

@@ -9,8 +9,8 @@ packet put on the channel. The configuration Metadata records every loop and the
 
 :class:`NetworkRecorder` is :class:`.writer.McapRecorder` with other channels: the same chunking,
 compression threads, file lifecycle and summary. Its plan (:class:`NetworkPlan`) lays out each
-slot's messages as loop 1's (in topic order), loop 2's, ..., then the slot's decision, with every
-loop's messages encoded whole arrays at a time by that loop's :class:`.encode.BlockPlan`.
+slot's messages as loop 1's (in topic order), loop 2's, ..., then the slot's decision, every loop's
+messages of a range encoded together, whole arrays at a time.
 
 Channel ids: loop i's topics in contract order (``/plant/noise`` only with noise), loop after
 loop, then ``/channel/schedule``; schema ids: the contract's messages once each, then the
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -33,7 +34,7 @@ from aoi_trace.network.model import Network
 from aoi_trace.network.simulator import NetworkBlock
 
 from . import schema as sc
-from .encode import BlockPlan, Segment, add_records, ranks
+from .encode import Segment, add_records, ranks, scatter
 from .records import MessageLayout, message_layout
 from .writer import McapRecorder, check_integer
 
@@ -79,11 +80,90 @@ def loop_topics(loop: int, with_noise: bool) -> list[str]:
     return [sc.loop_topic(loop, t) for t in sc.TOPICS if t != sc.TOPIC_NOISE or with_noise]
 
 
+WINDOW_LOOP_SLOTS = 1 << 20
+"""Loop-slots of per-slot values a :class:`NetworkPlan` copies side by side at a time (at least one range's)."""
+
+
+@dataclass
+class _Group:
+    """Loops of equal dimensions: their per-slot topics' records differ in the channel id and the values only."""
+
+    loops: NDArray[np.int64]  # 0-based loop indexes, increasing
+    layouts: dict[str, MessageLayout]  # the first loop's, by topic
+    channel_ids: dict[str, NDArray[np.uint16]]  # every loop's channel of the topic, by topic
+
+
+@dataclass
+class _Events:
+    """One event topic's events of every loop, sorted by (slot, loop); within a loop's slot in table order."""
+
+    layout: MessageLayout  # loop 1's (every loop's records have the same length)
+    channel_id: NDArray[np.uint16]  # each event's channel
+    loop: NDArray[np.int64]
+    rel: NDArray[np.int64]  # block-relative slot
+    offset: NDArray[np.int64]  # block byte offset
+    columns: dict[str, NDArray[np.int64]]  # the table's columns, and "sequence", "publish" (slots)
+
+
+def _event_table(
+    tables: list[Any], layouts: list[dict[str, MessageLayout]], topic: str, publish: str, first: int
+) -> _Events:
+    """The events of every loop's table (``tables[i]`` is loop i + 1's) as one :class:`_Events`, offsets unset."""
+    layout = layouts[0][topic]
+    names = [name for name, _, _ in layout.fields]
+    for lay in layouts:
+        if lay[topic].dtype != layout.dtype:
+            raise AssertionError(f"{topic} records differ in length between loops")  # they do not depend on d, q
+    counts = np.array([len(t) for t in tables], dtype=np.int64)
+    loop = np.repeat(np.arange(len(tables), dtype=np.int64), counts)
+
+    def column(name: str) -> NDArray[np.int64]:
+        parts = [np.asarray(getattr(t, name), dtype=np.int64) for t in tables]
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+    cols = {name: column(name) for name in names}
+    cols["sequence"] = column("packet")
+    cols["publish"] = column(publish)
+    rel = column("slot") - first
+    order = np.lexsort((loop, rel))  # stable: a loop's events of a slot keep their order
+    cids = np.array([lay[topic].channel_id for lay in layouts], dtype=np.uint16)
+    return _Events(
+        layout,
+        cids[loop[order]],
+        loop[order],
+        rel[order],
+        np.zeros(order.size, dtype=np.int64),
+        {k: v[order] for k, v in cols.items()},
+    )
+
+
+def _channel_pairs(
+    index: dict[int, NDArray[np.uint64]],
+    channel_ids: NDArray[np.uint16],
+    times: NDArray[np.uint64],
+    offsets: NDArray[np.int64],
+) -> None:
+    """Index per-slot messages: ``offsets[t, j]`` is channel ``channel_ids[j]``'s message at ``times[t]``."""
+    pairs = np.empty((channel_ids.size, times.size, 2), dtype=np.uint64)
+    pairs[:, :, 0] = times
+    pairs[:, :, 1] = offsets.T
+    for j, cid in enumerate(channel_ids.tolist()):
+        index[cid] = pairs[j]
+
+
 class NetworkPlan:
     """Byte layout of one network block's messages, and their encoding slot range by slot range.
 
-    Slot i's messages start at ``slot_end[i-1]``: loop 1's (as a single loop's), loop 2's, ...,
-    then the slot's decision (at most one: a packet takes at least a slot).
+    Slot t's messages start at ``slot_end[t-1]``: loop 1's (as a single loop's: state, estimate,
+    the slot's samples, its departures, noise), loop 2's, ..., then the slot's decision (at most
+    one: a packet takes at least a slot).
+
+    Every loop is encoded at once, not loop by loop, so that a range costs its bytes and a number
+    of numpy calls that does not grow with the loops: the loops of equal dimensions share one
+    record array per per-slot topic (:class:`_Group`), and every loop's events of a topic are one
+    table sorted by (slot, loop) (:class:`_Events`). ``loop_end[t, i]`` is the block byte where
+    loop i + 1's messages of slot t end. The loops' per-slot values are copied side by side a
+    window of slots at a time (:data:`WINDOW_LOOP_SLOTS`).
     """
 
     def __init__(
@@ -95,24 +175,78 @@ class NetworkPlan:
     ) -> None:
         self.block = block
         self.schedule = schedule
+        self.with_noise = with_noise
         self.first = int(block.slot[0])
         n = len(block.slot)
-        self.plans = [BlockPlan(b, lay, with_noise) for b, lay in zip(block.loops, layouts, strict=True)]
+        loops = len(block.loops)
+        self.topics = [sc.TOPIC_STATE, sc.TOPIC_ESTIMATE] + ([sc.TOPIC_NOISE] if with_noise else [])
+        by_dtype: dict[tuple[np.dtype[np.void], ...], list[int]] = {}
+        for i, lay in enumerate(layouts):
+            by_dtype.setdefault(tuple(lay[t].dtype for t in self.topics), []).append(i)
+        self.groups = [
+            _Group(
+                np.array(members, dtype=np.int64),
+                layouts[members[0]],
+                {t: np.array([layouts[i][t].channel_id for i in members], dtype=np.uint16) for t in self.topics},
+            )
+            for members in by_dtype.values()
+        ]
+        ls = np.array([lay[sc.TOPIC_STATE].size for lay in layouts], dtype=np.int64)
+        le = np.array([lay[sc.TOPIC_ESTIMATE].size for lay in layouts], dtype=np.int64)
+        ln = np.array([lay[sc.TOPIC_NOISE].size if with_noise else 0 for lay in layouts], dtype=np.int64)
+        self.state_size, self.noise_size = ls, ln
+
+        self.samples = _event_table(
+            [b.samples for b in block.loops], layouts, sc.TOPIC_SAMPLE, "slot", self.first
+        )
+        self.departures = _event_table(
+            [b.departures for b in block.loops], layouts, sc.TOPIC_DEPARTURE, "generated_slot", self.first
+        )
+        lsa, ldp = self.samples.layout.size, self.departures.layout.size
+        # size[t, i]: loop i + 1's bytes in slot t; made loop_end in place.
+        size = np.empty((n, loops), dtype=np.int64)
+        size[:] = ls + le + ln
+        flat = size.reshape(-1)
+        skey = self.samples.rel * loops + self.samples.loop
+        dkey = self.departures.rel * loops + self.departures.loop
+        np.add.at(flat, skey, lsa)
+        np.add.at(flat, dkey, ldp)
+        total = size.sum(axis=1)
         self.decision_rel = np.asarray(block.decisions.slot, dtype=np.int64) - self.first
-        loops_size = np.zeros(n, dtype=np.int64)
-        for plan in self.plans:
-            loops_size += plan.size
-        size = loops_size.copy()
         if self.decision_rel.size:
-            size += np.bincount(self.decision_rel, minlength=n) * schedule.size
-        self.slot_end = np.cumsum(size)
-        slot_start = self.slot_end - size
-        self.slot_start = slot_start
-        at = slot_start.copy()
-        for plan in self.plans:
-            plan.place(at)
-            at = at + plan.size
-        self.decision_off = at[self.decision_rel] + ranks(self.decision_rel) * schedule.size
+            total += np.bincount(self.decision_rel, minlength=n) * schedule.size
+        self.slot_end = np.cumsum(total)
+        self.slot_start = self.slot_end - total
+        np.cumsum(size, axis=1, out=size)
+        size += self.slot_start[:, None]
+        self.loop_end = size
+
+        def loop_start(rel: NDArray[np.int64], loop: NDArray[np.int64]) -> NDArray[np.int64]:
+            before = self.loop_end.reshape(-1)[np.maximum(rel * loops + loop - 1, 0)]
+            return np.where(loop == 0, self.slot_start[rel], before)
+
+        ev = self.samples
+        ev.offset = loop_start(ev.rel, ev.loop) + (ls + le)[ev.loop] + ranks(skey) * lsa
+        ev = self.departures
+        n_samples = np.searchsorted(skey, dkey, side="right") - np.searchsorted(skey, dkey, side="left")
+        ev.offset = loop_start(ev.rel, ev.loop) + (ls + le)[ev.loop] + n_samples * lsa + ranks(dkey) * ldp
+        self.decision_off = self.loop_end[self.decision_rel, -1] + ranks(self.decision_rel) * schedule.size
+        self._window: tuple[int, int, list[dict[str, NDArray[Any]]]] = (0, 0, [])
+
+    def _values(self, start: int, stop: int) -> tuple[int, list[dict[str, NDArray[Any]]]]:
+        """Each group's per-slot values, loops side by side ((slots, loops, ...) arrays), of a window
+        of slots holding [start, stop); and the window's first slot."""
+        w0, w1, values = self._window
+        if not (w0 <= start and stop <= w1):
+            w0 = start
+            w1 = min(self.slot_end.size, max(stop, start + -(-WINDOW_LOOP_SLOTS // len(self.block.loops))))
+            names = ["x", "u", "x_hat", "aoi"] + (["w"] if self.with_noise else [])
+            values = []
+            for g in self.groups:
+                members = [self.block.loops[i] for i in g.loops.tolist()]
+                values.append({name: np.stack([getattr(b, name)[w0:w1] for b in members], axis=1) for name in names})
+            self._window = (w0, w1, values)
+        return w0, values
 
     def encode(self, start: int, stop: int, slot_ns: int) -> Segment:
         """Encode slots [start, stop) (block-relative) of every loop and the decisions into one records buffer."""
@@ -120,8 +254,66 @@ class NetworkPlan:
         total = int(self.slot_end[stop - 1]) - base
         buf = np.empty(total, dtype=np.uint8)
         index: dict[int, NDArray[np.uint64]] = {}
-        for plan in self.plans:
-            plan.fill(buf, index, start, stop, base, slot_ns)
+        n = stop - start
+        slot = np.arange(self.first + start, self.first + stop, dtype=np.uint64)
+        log_time = slot * np.uint64(slot_ns)
+        seq = slot.astype(np.uint32)  # wraps modulo 2**32, as the contract says
+        loop_end = self.loop_end[start:stop] - base
+        w0, values = self._values(start, stop)
+        for g, vals in zip(self.groups, values, strict=True):
+            m = g.loops.size
+            end = loop_end[:, g.loops]
+            begin = np.where(g.loops == 0, (self.slot_start[start:stop] - base)[:, None], loop_end[:, g.loops - 1])
+            val = {name: v[start - w0 : stop - w0] for name, v in vals.items()}
+            offsets = {
+                sc.TOPIC_STATE: begin,
+                sc.TOPIC_ESTIMATE: begin + self.state_size[g.loops],
+                sc.TOPIC_NOISE: end - self.noise_size[g.loops],
+            }
+            columns = {
+                sc.TOPIC_STATE: ("x", "u"),
+                sc.TOPIC_ESTIMATE: ("x_hat", "aoi"),
+                sc.TOPIC_NOISE: ("w",),
+            }
+            for topic in self.topics:
+                lay = g.layouts[topic]
+                recs = lay.records(n * m)
+                recs["channel_id"] = np.tile(g.channel_ids[topic], n)
+                recs["sequence"] = np.repeat(seq, m)
+                recs["log_time"] = np.repeat(log_time, m)
+                recs["publish_time"] = recs["log_time"]
+                recs["slot"] = np.repeat(slot, m)
+                for name in columns[topic]:
+                    v = val[name]
+                    recs[name] = v.reshape(n * m, *v.shape[2:])
+                scatter(buf, offsets[topic].reshape(-1), recs)
+                _channel_pairs(index, g.channel_ids[topic], log_time, offsets[topic])
+        # Events: the sequence is the packet; a departure's publish_time is its generation time,
+        # so that log minus publish time is the delay.
+        for ev in (self.samples, self.departures):
+            lo, hi = (int(v) for v in np.searchsorted(ev.rel, (start, stop), side="left"))
+            if hi > lo:
+                lay = ev.layout
+                cols = ev.columns
+                recs = lay.records(hi - lo)
+                times = cols["slot"][lo:hi].astype(np.uint64) * np.uint64(slot_ns)
+                recs["channel_id"] = ev.channel_id[lo:hi]
+                recs["sequence"] = cols["sequence"][lo:hi].astype(np.uint64).astype(np.uint32)
+                recs["log_time"] = times
+                recs["publish_time"] = cols["publish"][lo:hi].astype(np.uint64) * np.uint64(slot_ns)
+                for name, _, _ in lay.fields:
+                    recs[name] = cols[name][lo:hi]
+                event_off = ev.offset[lo:hi] - base
+                scatter(buf, event_off, recs)
+                # Each channel's pairs in time order: the events sorted by channel, stably.
+                order = np.argsort(ev.channel_id[lo:hi], kind="stable")
+                cids = ev.channel_id[lo:hi][order]
+                pairs = np.empty((hi - lo, 2), dtype=np.uint64)
+                pairs[:, 0] = times[order]
+                pairs[:, 1] = event_off[order]
+                cut = np.flatnonzero(np.diff(cids)) + 1
+                for cid, part in zip(cids[np.r_[0, cut]].tolist(), np.split(pairs, cut), strict=True):
+                    index[cid] = part
         lo, hi = (int(v) for v in np.searchsorted(self.decision_rel, (start, stop), side="left"))
         if hi > lo:
             dec = self.block.decisions

@@ -220,23 +220,38 @@ def message_index_head(body: RecordBody, length: int) -> tuple[int, int]:
     return channel_id, nbytes // 16
 
 
+_MESSAGE_INDEX_HEAD = np.dtype(
+    [("opcode", "u1"), ("record_length", "<u8"), ("channel_id", "<u2"), ("pairs_bytes", "<u4")]
+)
+
+
 def message_index_records(index: dict[int, NDArray[np.uint64]], at: int) -> tuple[bytes, dict[int, int]]:
     """MessageIndex records, by channel id, of (log_time, offset) pairs given as (n, 2) arrays.
 
     Returns the records and the file offset of each (``at`` is where the first one goes), as a
-    ChunkIndex lists them.
+    ChunkIndex lists them. Each record is opcode, body length, channel id, the pairs' byte length
+    and the pairs (``<u8``); all of them are laid out with a few numpy calls, however many channels.
     """
-    builder = RecordBuilder()
-    offsets: dict[int, int] = {}
-    for cid in sorted(index):
-        pairs = index[cid]
-        offsets[cid] = at + builder.count
-        builder.start_record(Opcode.MESSAGE_INDEX)
-        builder.write2(cid)
-        builder.write4(pairs.nbytes)
-        builder.write(np.ascontiguousarray(pairs, dtype="<u8").tobytes())
-        builder.finish_record()  # type: ignore[no-untyped-call]  # unannotated in mcap
-    return bytes(builder.end()), offsets  # type: ignore[no-untyped-call]
+    cids = sorted(index)
+    if not cids:
+        return b"", {}
+    pairs = np.ascontiguousarray(np.concatenate([index[c] for c in cids]), dtype="<u8").reshape(-1, 2)
+    counts = np.array([index[c].shape[0] for c in cids], dtype=np.int64)
+    head_size = _MESSAGE_INDEX_HEAD.itemsize
+    sizes = head_size + 16 * counts
+    starts = np.cumsum(sizes) - sizes
+    buf = np.empty(int(sizes.sum()), dtype=np.uint8)
+    heads = np.empty(len(cids), dtype=_MESSAGE_INDEX_HEAD)
+    heads["opcode"] = Opcode.MESSAGE_INDEX
+    heads["record_length"] = sizes - RECORD_HEADER_SIZE
+    heads["channel_id"] = cids
+    heads["pairs_bytes"] = 16 * counts
+    record_view(buf, head_size)[starts] = heads.view(np.dtype((np.void, head_size)))
+    if pairs.shape[0]:
+        first_pair = np.cumsum(counts) - counts
+        pair_at = np.repeat(starts + head_size - 16 * first_pair, counts) + 16 * np.arange(pairs.shape[0])
+        record_view(buf, 16)[pair_at] = pairs.view(np.dtype((np.void, 16))).reshape(-1)
+    return buf.tobytes(), dict(zip(cids, (starts + at).tolist(), strict=True))
 
 
 # --------------------------------------------------------------------------- the recorder's Message records
