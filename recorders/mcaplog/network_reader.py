@@ -9,7 +9,8 @@ decisions among those slots.
 
 Fast path, for logs the recorder wrote (:class:`.network_writer.NetworkRecorder`: the Header's
 ``library`` is aoi-trace's, every chunk indexed exactly): each chunk is decoded with no Python
-step per message (:func:`.fast.fast_columns`), read ahead by a child process
+step per message and the channels of one topic and dimensions together (as :func:`.fast.fast_columns`
+decodes one channel), read ahead by a child process
 (:mod:`.chunk_process`); memory is O(chunk). General path, for any other writer of the same
 topics (any chunking or order, protobuf by schema, or JSON): the whole log is decoded at open
 (:mod:`.decoding`) and sorted by slot, as the single-loop reader's general path does.
@@ -24,6 +25,7 @@ from typing import Any
 
 import numpy as np
 from mcap.records import Channel
+from numpy.typing import NDArray
 
 from aoi_trace.block import Block
 from aoi_trace.errors import ConfigError, LogError
@@ -34,14 +36,16 @@ from .assemble import Assembler
 from .chunk_process import loaded_chunks
 from .chunks import load_chunk, loose_batches, walk_messages
 from .decoding import Columns, Decoder, concat_columns, decoder
-from .fast import fast_columns, message_offsets
+from .fast import message_offsets
 from .logconfig import checked_config, config_dimensions, decode_values
 from .reader import RECORDER_LIBRARY_PREFIX, LogFileReader
-from .records import Malformed, MessageLayout, message_layout
+from .records import Malformed, MessageLayout, field_view, message_layout, record_view
 from .walk import LogFile, Scan, scan_file
 
 #: Slots per network block when the caller sets none.
 DEFAULT_BLOCK_SLOTS = 1 << 16
+#: Loop-slots of decoded chunks handed to the loops' assemblers at a time (at least one chunk's).
+BATCH_LOOP_SLOTS = 1 << 18
 _PER_SLOT = (sc.TOPIC_STATE, sc.TOPIC_ESTIMATE, sc.TOPIC_NOISE)
 _SCHEDULE_FIELDS = ("slot", "loop", "transmission")
 
@@ -207,6 +211,11 @@ class NetworkLogReader(LogFileReader):
         for cid, (i, _) in self._topics.items():
             d, q = self.dims[i - 1] if i else (1, 0)
             self._layouts[cid] = message_layout(scan.channels[cid].topic, cid, d, q)
+        # Channels of one contract topic and dimensions, decoded together (_fast_columns).
+        groups: dict[tuple[str, int, int], list[int]] = {}
+        for cid, (i, base) in sorted(self._topics.items()):
+            groups.setdefault((base, *(self.dims[i - 1] if i else (1, 0))), []).append(cid)
+        self._groups = [(self._layouts[cids[0]], cids) for cids in groups.values()]
         if scan.truncated and self._chunks and not self._indexes_fit(self._chunks[-1]):
             self._chunks = self._chunks[:-1]  # a torn last chunk
         if not all(self._indexes_fit(c) for c in self._chunks) or any(
@@ -294,19 +303,78 @@ class NetworkLogReader(LogFileReader):
             for chunk, buf in loaded:
                 cols = None
                 if self._indexes_fit(chunk):
-                    pairs = {}
-                    for cid, (offset, count) in chunk.message_indexes.items():
-                        pairs[cid] = np.frombuffer(self._file.read(offset, 16 * count), dtype="<i8")[1::2]
-                    cols = fast_columns(buf, pairs, self._layouts)
+                    pairs = self._message_offsets(chunk.message_indexes)
+                    cols = self._fast_columns(buf, pairs)
                 if cols is None:
                     records = bytes(buf)
                     walked = message_offsets(walk_messages(records, f"{self.path}: {chunk.describe()}"))
-                    cols = None if walked is None else fast_columns(records, walked, self._layouts)
+                    cols = None if walked is None else self._fast_columns(records, walked)
                     if cols is None:
                         cols = self._decode(records, f"{self.path}: {chunk.describe()}")
                 yield cols
         finally:
             loaded.close()
+
+    def _message_offsets(self, indexes: dict[int, tuple[int, int]]) -> dict[int, NDArray[np.int64]]:
+        """Each channel's message offsets from its MessageIndex pairs (file offset, count): one read
+        of the span that holds them all when it is little more than they are (the recorder's), else
+        one read a channel."""
+        if not indexes:
+            return {}
+        lo = min(offset for offset, _ in indexes.values())
+        hi = max(offset + 16 * count for offset, count in indexes.values())
+        needed = sum(16 * count for _, count in indexes.values())
+        if hi - lo > 2 * needed + 64 * len(indexes):
+            return {
+                cid: np.frombuffer(self._file.read(offset, 16 * count), dtype="<i8")[1::2]
+                for cid, (offset, count) in indexes.items()
+            }
+        span = self._file.read(lo, hi - lo)
+        return {
+            cid: np.frombuffer(span, dtype="<i8", count=2 * count, offset=offset - lo)[1::2]
+            for cid, (offset, count) in indexes.items()
+        }
+
+    def _fast_columns(
+        self, buf: bytes | memoryview, offsets: dict[int, NDArray[np.int64]]
+    ) -> dict[str, Columns] | None:
+        """:func:`.fast.fast_columns` of a chunk, the channels of one topic and dimensions (every loop's) at once.
+
+        The same columns and the same checks: every channel known, the indexed messages filling the
+        chunk exactly, each offset holding a Message record of its channel and length.
+        """
+        layouts = self._layouts
+        if any(cid not in layouts for cid in offsets):
+            return None
+        if sum(int(off.size) * layouts[cid].size for cid, off in offsets.items()) != len(buf):
+            return None  # some messages are not indexed (or other records are there): walk instead
+        arr = np.frombuffer(buf, dtype=np.uint8)
+        out: dict[str, Columns] = {}
+        for lay, cids in self._groups:
+            present = [cid for cid in cids if cid in offsets and offsets[cid].size]
+            if not present:
+                continue
+            parts = [offsets[cid] for cid in present]
+            counts = np.array([p.size for p in parts], dtype=np.int64)
+            off = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            if int(off.min()) < 0 or int(off.max()) > arr.size - lay.size:
+                return None
+            recs = record_view(arr, lay.size)[off]
+            channel = np.repeat(np.array(present, dtype=np.uint32) << 16, counts)
+            if not (
+                bool(np.all(field_view(recs, 0, np.dtype("<u8")) == lay.head8))
+                and bool(np.array_equal(field_view(recs, 7, np.dtype("<u4")), channel))
+            ):
+                return None
+            cols = lay.columns(recs)
+            if len(present) == 1:
+                out[layouts[present[0]].topic] = cols
+                continue
+            cuts = np.cumsum(counts)[:-1]
+            split = {name: np.split(col, cuts) for name, col in cols.items()}
+            for k, cid in enumerate(present):
+                out[layouts[cid].topic] = {name: pieces[k] for name, pieces in split.items()}
+        return out
 
     def _fail(self, loop: int, exc: LogError) -> LogError:
         """The assembler's sentence about a contract topic, said of loop ``loop``'s topic."""
@@ -357,14 +425,35 @@ class NetworkLogReader(LogFileReader):
                         )
                 yield NetworkBlock(slot=head.slot, loops=loops, decisions=decisions.take(head.end_slot))
 
-        for part in self._parts():
-            decisions.add(part.get(sc.TOPIC_SCHEDULE))
+        topics = [[(base, sc.loop_topic(i, base)) for base in sc.TOPICS] for i in range(1, self.loops + 1)]
+        state = sc.loop_topic(1, sc.TOPIC_STATE)
+
+        def add(parts: list[dict[str, Columns]]) -> None:
             for i, asm in enumerate(asms, start=1):
-                mine = {base: part[sc.loop_topic(i, base)] for base in sc.TOPICS if sc.loop_topic(i, base) in part}
+                mine = {}
+                for base, topic in topics[i - 1]:
+                    mine_parts = [p[topic] for p in parts if topic in p]
+                    if mine_parts:
+                        mine[base] = concat_columns(mine_parts)
                 try:
                     ready[i - 1].extend(asm.add(mine))
                 except LogError as exc:
                     raise self._fail(i, exc) from None
+
+        # Chunks are handed to the loops' assemblers a batch of BATCH_LOOP_SLOTS at a time, not one
+        # by one: an assembler's step costs about as much for a chunk's few slots as for a batch's.
+        batch: list[dict[str, Columns]] = []
+        batch_slots = 0
+        for part in self._parts():
+            decisions.add(part.get(sc.TOPIC_SCHEDULE))
+            batch.append(part)
+            batch_slots += int(part[state]["slot"].size) if state in part else 0
+            if batch_slots * self.loops >= BATCH_LOOP_SLOTS:
+                add(batch)
+                batch, batch_slots = [], 0
+                yield from emit()
+        if batch:
+            add(batch)
             yield from emit()
         for i, asm in enumerate(asms, start=1):
             try:
