@@ -235,9 +235,62 @@ def resume_scan(f: LogFile, out: Scan) -> int:
     return pos
 
 
+class _IndexRun:
+    """Reads of the record headers and MessageIndex heads after a chunk, from windows of the file.
+
+    A chunk is followed by one MessageIndex record per channel; reading each one's few head bytes
+    by itself costs a system call per channel per chunk. After a chunk, reads come from a window
+    of the file that doubles (from :data:`_RUN_WINDOW` to :data:`_RUN_WINDOW_MAX`) as long as the
+    run of records goes on; elsewhere, plain reads.
+    """
+
+    def __init__(self, f: LogFile) -> None:
+        self._f = f
+        self._start = 0
+        self._data = b""
+        self._window = _RUN_WINDOW
+
+    def read(self, offset: int, length: int, in_run: bool) -> bytes:
+        at = offset - self._start
+        if 0 <= at and at + length <= len(self._data):
+            return self._data[at : at + length]
+        if not in_run:
+            self._window = _RUN_WINDOW
+            return self._f.read(offset, length)
+        size = min(max(self._window, length), self._f.size - offset)
+        if size < length:
+            return self._f.read(offset, length)  # runs past the end: the file's own sentence
+        self._start, self._data = offset, self._f.read(offset, size)
+        self._window = min(2 * self._window, _RUN_WINDOW_MAX)
+        return self._data[:length]
+
+
+_RUN_WINDOW = 1 << 16
+_RUN_WINDOW_MAX = 1 << 22
+
+
+def _index_run(f: LogFile, run: _IndexRun, chunk: ChunkInfo, pos: int) -> int:
+    """Take the well-formed MessageIndex records from ``pos`` on into the chunk's indexes, as the walk
+    would, one :data:`_INDEX_HEAD` unpacked each; the offset of the first other record (or of a
+    malformed one, the walk's to judge)."""
+    while pos + _INDEX_HEAD.size <= f.size:
+        opcode, length, cid, nbytes = _INDEX_HEAD.unpack(run.read(pos, _INDEX_HEAD.size, True))
+        body = pos + RECORD_HEADER_SIZE
+        if opcode != Opcode.MESSAGE_INDEX or length > f.size - body or nbytes % 16 or 6 + nbytes > length:
+            break
+        chunk.message_indexes[cid] = (body + 6, nbytes // 16)
+        chunk.index_end = body + length
+        pos = body + length
+    return pos
+
+
+_INDEX_HEAD = struct.Struct("<BQHI")  # a MessageIndex record's opcode, body length, channel id, pairs' bytes
+
+
 def _walk(f: LogFile, out: Scan, pos: int, after_chunk: bool, strict: bool) -> None:
     """The walk from byte ``pos`` (``after_chunk``: a MessageIndex there belongs to the last chunk)."""
     path = f.path
+    run = _IndexRun(f)
 
     def stop(reason: str) -> None:
         if strict and not out.truncated:
@@ -245,13 +298,15 @@ def _walk(f: LogFile, out: Scan, pos: int, after_chunk: bool, strict: bool) -> N
         out.stop_offset, out.stop_reason = pos, reason
 
     while True:
+        if after_chunk and out.chunks and not out.data_end:
+            pos = _index_run(f, run, out.chunks[-1], pos)
         if pos + RECORD_HEADER_SIZE > f.size:
             if pos == f.size:
                 stop(f"it ends at byte {f.size}, after a whole record")
             else:
                 stop(f"it ends at byte {f.size}, inside the record header at byte {pos}")
             break
-        opcode, length = _HEAD.unpack(f.read(pos, RECORD_HEADER_SIZE))
+        opcode, length = _HEAD.unpack(run.read(pos, RECORD_HEADER_SIZE, after_chunk))
         body = pos + RECORD_HEADER_SIZE
         if opcode == 0:
             stop(f"the record at byte {pos} has the invalid opcode 0")
@@ -287,7 +342,7 @@ def _walk(f: LogFile, out: Scan, pos: int, after_chunk: bool, strict: bool) -> N
                 out.chunks.append(_chunk_info(f, len(out.chunks), pos, body, length))
             elif opcode == Opcode.MESSAGE_INDEX:
                 if after_chunk:
-                    cid, count = message_index_head(RecordBody(f.read(body, min(length, 6))), length)
+                    cid, count = message_index_head(RecordBody(run.read(body, min(length, 6), True)), length)
                     out.chunks[-1].message_indexes[cid] = (body + 6, count)
                     out.chunks[-1].index_end = body + length
             elif opcode == Opcode.MESSAGE:
