@@ -370,10 +370,9 @@ class NetworkLogReader(LogFileReader):
             if len(present) == 1:
                 out[layouts[present[0]].topic] = cols
                 continue
-            cuts = np.cumsum(counts)[:-1]
-            split = {name: np.split(col, cuts) for name, col in cols.items()}
-            for k, cid in enumerate(present):
-                out[layouts[cid].topic] = {name: pieces[k] for name, pieces in split.items()}
+            ends = np.cumsum(counts).tolist()
+            for cid, begin, end in zip(present, [0, *ends[:-1]], ends, strict=True):
+                out[layouts[cid].topic] = {name: col[begin:end] for name, col in cols.items()}
         return out
 
     def _fail(self, loop: int, exc: LogError) -> LogError:
