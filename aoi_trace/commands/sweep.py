@@ -441,6 +441,15 @@ def dask_client(
         client.close()
 
 
+class _SyncCancelFilter(logging.Filter):
+    """Drops distributed's own error when Ctrl-C lands inside ``Client.sync``: its ``cancel`` callback reads a
+    future not yet assigned (a NameError that tornado logs with a traceback); the interrupt itself is handled."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        return not (isinstance(exc, NameError) and "sync.<locals>.cancel" in record.getMessage())
+
+
 def run_sweep(
     sweep: Sweep,
     output: Path,
@@ -478,6 +487,9 @@ def run_sweep(
     token = uuid.uuid4().hex[:8]
     futures: list[Any] = []
     by_future: dict[Any, Point] = {}
+    quiet_cancel = _SyncCancelFilter()
+    tornado_log = logging.getLogger("tornado.application")
+    tornado_log.addFilter(quiet_cancel)
     try:
         with sigterm_as_interrupt():
             try:
@@ -512,6 +524,7 @@ def run_sweep(
                 interrupted = "interrupted"
                 client.cancel(list(by_future))
     finally:
+        tornado_log.removeFilter(quiet_cancel)
         if bar is not None:
             bar.close()
         if ran or force or not output.exists():

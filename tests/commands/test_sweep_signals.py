@@ -4,6 +4,7 @@ the client, with no KeyboardInterrupt traceback from the workers."""
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import subprocess
@@ -12,6 +13,8 @@ from pathlib import Path
 
 import pytest
 from logs import CLI
+
+from aoi_trace.commands.sweep import _SyncCancelFilter
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
@@ -81,3 +84,17 @@ def test_ctrl_c_gives_the_clients_sentence_and_no_worker_traceback(tmp_path: Pat
     assert "Traceback" not in res.stderr and "KeyboardInterrupt" not in res.stderr, res.stderr
     (line,) = res.stderr.splitlines()
     assert line.startswith("aoi-trace: interrupted")
+
+
+def test_distributeds_cancel_callback_error_is_dropped_and_other_errors_are_kept() -> None:
+    # distributed.utils.sync schedules `cancel` on Ctrl-C, which can read its future before it is assigned;
+    # tornado logs that NameError with a traceback (seen under load): the sweep drops exactly that record
+    def record(message: str, exc: BaseException) -> logging.LogRecord:
+        return logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, message, (), (type(exc), exc, None))
+
+    name_error = NameError("cannot access free variable 'future' where it is not associated with a value")
+    keep = _SyncCancelFilter().filter
+    cancel = "Exception in callback functools.partial(<function sync.<locals>.cancel at 0x1>)"
+    assert not keep(record(cancel, name_error))
+    assert keep(record("Exception in callback functools.partial(<function other at 0x1>)", name_error))
+    assert keep(record(cancel, OSError()))

@@ -211,7 +211,8 @@ def test_a_bound_that_cannot_be_computed_is_a_line_saying_why_and_the_theory_sta
     # 200 loops of mean delay 10: thresholds up to 4 · 8 · 2000, times 200 loops, past the limit
     many = network(tmp_path, 'channel = "geometric:p=0.1"\n' + "[[loop]]\nA = 0.5\n" * 200, "many.toml")
     rep = theory(capsys, "--loops", many, "--schedule", "max-error")
-    assert rep["lower_bound"]["value"] is None and f"{200 * (4 * 16_000 + 2):,} values" in rep["lower_bound"]["reason"]
+    assert rep["lower_bound"]["value"] is None
+    assert f"200 loops × 64,002 threshold policies = {200 * (4 * 16_000 + 2):,}, past" in rep["lower_bound"]["reason"]
     # f of A = 3 leaves the floating-point range before the bound's largest threshold; J itself is finite
     wild = network(tmp_path, '[[loop]]\nA = 3.0\nchannel = "geometric:p=0.9"\n' * 2, "wild.toml")
     code, out, err = run(capsys, "theory", "--loops", wild)
