@@ -70,6 +70,7 @@ def test_no_writable_cache_location_compiles_in_memory(tmp_path: Path) -> None:
     if shutil.which("unshare") is None:
         pytest.skip("unshare (util-linux) is needed for a read-only mount")
     pycache = Path(aoi_trace.kernel.__file__).parent / "__pycache__"
+    pycache.mkdir(exist_ok=True)  # a worker that writes no bytecode (pytest-xdist's) may not have made it
     not_a_dir = tmp_path / "a-file"
     not_a_dir.write_text("")
     out = tmp_path / "in-memory.mcap"
