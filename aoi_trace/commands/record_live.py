@@ -10,7 +10,7 @@ lines (the log reader, the analysis).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from aoi_trace.commands.args.record import COMPRESSION, SEED, SLOTS
@@ -52,10 +52,10 @@ def run(
     """
     check_run(slots, slot_ns)  # before a viewer is opened
     session = live_view(log_config(cfg, seed=seed, slots=slots, slot_ns=slot_ns), d=cfg.system.d, slots=slots)
-    if session.url and on_url is not None:
-        on_url(session.url)
-    try:
-        res = record_run(
+    return _recorded(
+        session,
+        on_url,
+        lambda: record_run(
             cfg,
             output=output,
             slots=slots,
@@ -66,11 +66,8 @@ def run(
             force=force,
             quiet=quiet,
             on_block=session.on_block,
-        )
-    except BaseException:
-        session.close()
-        raise
-    return _with_session(res, session)
+        ),
+    )
 
 
 def run_network(
@@ -96,10 +93,10 @@ def run_network(
     config = network_log_config(network, seed=seed, slots=slots, slot_ns=slot_ns, objective=objective)
     dims = [(lp.system.d, lp.system.q) for lp in network.loops]
     session = live_network_view(config, dims=dims, slots=slots)
-    if session.url and on_url is not None:
-        on_url(session.url)
-    try:
-        res = record_network_run(
+    return _recorded(
+        session,
+        on_url,
+        lambda: record_network_run(
             network,
             output=output,
             slots=slots,
@@ -112,24 +109,23 @@ def run_network(
             objective=objective,
             table=table,
             on_block=session.on_block,
-        )
+        ),
+    )
+
+
+def _recorded(
+    session: ViewSession, on_url: Callable[[str], None] | None, record: Callable[[], RecordResult]
+) -> LiveRecordResult:
+    """Run ``record`` (whose blocks go to ``session``) after announcing a served viewer's address; the
+    session is closed if the run fails, and kept with the result otherwise."""
+    if session.url and on_url is not None:
+        on_url(session.url)
+    try:
+        res = record()
     except BaseException:
         session.close()
         raise
-    return _with_session(res, session)
-
-
-def _with_session(res: RecordResult, session: ViewSession) -> LiveRecordResult:
-    return LiveRecordResult(
-        path=res.path,
-        slots=res.slots,
-        slots_requested=res.slots_requested,
-        packets=res.packets,
-        bytes=res.bytes,
-        seconds=res.seconds,
-        interrupted=res.interrupted,
-        session=session,
-    )
+    return LiveRecordResult(**{f.name: getattr(res, f.name) for f in fields(res)}, session=session)
 
 
 def serve(res: LiveRecordResult) -> None:
