@@ -496,3 +496,21 @@ def node_reader_ready() -> str | None:
     except subprocess.CalledProcessError as exc:
         pytest.fail(f"npm ci --prefix tests/js failed:\n{exc.stderr}")
     return None
+
+
+# the three-loop cell of docs/many-loops.md: a stable conveyor, an unstable arm, a two-state camera mount
+CELL = """
+[[loop]]
+name = "conveyor"
+A = 0.95
+channel = "geometric:p=0.5"
+[[loop]]
+name = "arm"
+A = 1.15
+channel = "uniform:low=1,high=3"
+[[loop]]
+name = "camera"
+A = [[1.0, 0.1], [0.0, 0.8]]
+sigma = [[0.5, 0.0], [0.0, 0.2]]
+channel = "poisson:mean=2"
+"""

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from logs import CELL
 
 from aoi_trace.analysis.network import logged_network
 from aoi_trace.analysis.network_replay import NetworkLogDraws, network_log_draws
@@ -21,21 +22,6 @@ from aoi_trace.network.model import Network, read_network
 from aoi_trace.network.simulator import NetworkBlock, simulate_network
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 
-CELL = """
-[[loop]]
-name = "conveyor"
-A = 0.95
-channel = "geometric:p=0.5"
-[[loop]]
-name = "arm"
-A = 1.15
-channel = "uniform:low=1,high=3"
-[[loop]]
-name = "camera"
-A = [[1.0, 0.1], [0.0, 0.8]]
-sigma = [[0.5, 0.0], [0.0, 0.2]]
-channel = "poisson:mean=2"
-"""
 SLOTS = 3000
 SEED = 7
 

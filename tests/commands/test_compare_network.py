@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import f_by_powers
-from logs import one_sentence
+from logs import CELL, one_sentence
 from scipy import stats
 
 from aoi_trace.commands.cli import main
@@ -26,21 +26,6 @@ from aoi_trace.network.model import read_network
 from aoi_trace.network.theory import network_theory
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 
-CELL = """
-[[loop]]
-name = "conveyor"
-A = 0.95
-channel = "geometric:p=0.5"
-[[loop]]
-name = "arm"
-A = 1.15
-channel = "uniform:low=1,high=3"
-[[loop]]
-name = "camera"
-A = [[1.0, 0.1], [0.0, 0.8]]
-sigma = [[0.5, 0.0], [0.0, 0.2]]
-channel = "poisson:mean=2"
-"""
 SLOTS = "20000"
 OTHER = "cyclic:1,2,3,2"
 

@@ -12,26 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from logs import one_sentence
+from logs import CELL, one_sentence
 
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 
-CELL = """
-[[loop]]
-name = "conveyor"
-A = 0.95
-channel = "geometric:p=0.5"
-[[loop]]
-name = "arm"
-A = 1.15
-channel = "uniform:low=1,high=3"
-[[loop]]
-name = "camera"
-A = [[1.0, 0.1], [0.0, 0.8]]
-sigma = [[0.5, 0.0], [0.0, 0.2]]
-channel = "poisson:mean=2"
-"""
 SLOTS = "3000"
 
 
