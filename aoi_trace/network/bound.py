@@ -89,7 +89,8 @@ def lower_bound(network: Network, *, objective: Objective | str = "error", top: 
         w = loop.weight
         # thresholds past the grid (top + 1 < t <= ∞, never sending included) cost at least the grid's last, with a
         # share of at least 0: the last point (0, C[-1]) keeps G_i a lower estimate for a loop that would wait longer
-        C = np.append(w * J if w > 0.0 else np.zeros_like(J), (w * J[-1]) if w > 0.0 else 0.0)
+        wJ = w * J if w > 0.0 else np.zeros_like(J)
+        C = np.append(wJ, wJ[-1])
         U = np.append(u, 0.0)
         h = lower_hull(U, C)
         if h.size == 0:  # no threshold of finite cost
