@@ -6,7 +6,7 @@ docs/theory.md §Slot conventions (the model), §The function f and §Finiteness
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -40,11 +40,37 @@ def as_matrix(value: ArrayLike, name: str, *, square: bool = False) -> Matrix:
     return arr
 
 
+class SolvedRiccati(Protocol):
+    """A store of DARE solutions solved before, on this installation (the command line's:
+    ``aoi_trace/commands/solved_riccati.py``, installed with :func:`remember_riccati`).
+
+    ``get`` returns the P that :func:`riccati` solved for these exact matrices, or None; ``put`` keeps
+    one. A store must return only what this installation's solver returned, bit for bit, for a log
+    depends on every bit of P; :func:`riccati` still takes a stored P only when it solves the
+    equation and stabilises the loop.
+    """
+
+    def get(self, A: Matrix, B: Matrix, Q: Matrix, R: Matrix) -> Matrix | None: ...
+
+    def put(self, A: Matrix, B: Matrix, Q: Matrix, R: Matrix, P: Matrix) -> None: ...
+
+
+_solved: SolvedRiccati | None = None
+
+
+def remember_riccati(store: SolvedRiccati | None) -> None:
+    """Let :func:`riccati` take its solutions from ``store`` and keep new ones there (None: solve every time)."""
+    global _solved
+    _solved = store
+
+
 def riccati(A: Matrix, B: Matrix, Q: Matrix, R: Matrix) -> Matrix:
     """The stabilising solution P of the discrete algebraic Riccati equation (DARE).
 
     ``P = Q + AᵀPA - AᵀPB (R + BᵀPB)⁻¹ BᵀPA``, the cost-to-go matrix of the infinite-horizon LQR
-    problem of (A, B, Q, R) (docs/theory.md §The control cost).
+    problem of (A, B, Q, R) (docs/theory.md §The control cost). Solved by scipy's
+    ``solve_discrete_are``, or taken from the store of :func:`remember_riccati` when it has these
+    matrices.
 
     Parameters
     ----------
@@ -57,13 +83,41 @@ def riccati(A: Matrix, B: Matrix, Q: Matrix, R: Matrix) -> Matrix:
     -------
     P : (d, d) array, symmetric PSD
     """
+    store = _solved
+    if store is not None:
+        P = store.get(A, B, Q, R)
+        if P is not None and solves_riccati(A, B, Q, R, P):
+            return P
     import scipy.linalg  # imported here: a quarter of a second at start-up
 
     try:
         P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     except (ValueError, np.linalg.LinAlgError) as exc:
         raise ConfigError(f"the LQR problem has no stabilising solution for these A, B, Q, R ({exc})") from exc
-    return np.asarray(P, dtype=np.float64)  # as solved, so that K is the same to the last bit as before
+    P = np.asarray(P, dtype=np.float64)  # as solved, so that K is the same to the last bit as before
+    if store is not None:
+        store.put(A, B, Q, R, P)
+    return P
+
+
+def solves_riccati(A: Matrix, B: Matrix, Q: Matrix, R: Matrix, P: Matrix) -> bool:
+    """Whether P is a finite symmetric solution of the DARE of (A, B, Q, R), to rounding, whose LQR
+    gain stabilises A (the spectral radius of A - BK below 1): the stabilising solution, which is unique."""
+    d = A.shape[0]
+    if P.shape != (d, d) or P.dtype != np.float64 or not np.all(np.isfinite(P)):
+        return False
+    scale = max(1.0, float(np.max(np.abs(P))))
+    if not np.allclose(P, P.T, rtol=0.0, atol=1e-12 * scale):
+        return False
+    try:
+        K = gain_of(A, B, R, P)
+    except np.linalg.LinAlgError:
+        return False
+    APA = A.T @ P @ A
+    residual = Q + APA - A.T @ P @ B @ K - P
+    if not float(np.max(np.abs(residual))) <= 1e-8 * max(scale, float(np.max(np.abs(Q))), float(np.max(np.abs(APA)))):
+        return False
+    return bool(np.max(np.abs(np.linalg.eigvals(A - B @ K))) < 1.0)
 
 
 def gain_of(A: Matrix, B: Matrix, R: Matrix, P: Matrix) -> Matrix:

@@ -15,9 +15,12 @@ the CPUs' time the hypervisor gave to other guests, which no run here controls):
 - **fixed costs**: the wall and CPU time of ``python -c pass`` (the interpreter alone), of
   ``python -c "import numpy"`` and ``python -c "import numpy, scipy.linalg"`` (the floors of
   start-up), of ``aoi-trace --help``, ``aoi-trace theory`` (its ratio to numpy and scipy.linalg's
-  import) and ``aoi-trace record --slots 1000`` (its excess over numpy's import: start-up, imports
-  and loading the compiled loop); the latter also with the loop of numba's compilation (the
-  fallback where the C loop was not built) and, for that, its first blocks interpreted or not;
+  import), ``aoi-trace record --slots 1000`` and ``aoi-trace replay`` of its log (their excess over
+  numpy's import: start-up, imports and loading the compiled loop); the record also as a first run,
+  which solves its DARE with scipy (``AOI_TRACE_CACHE=off``: the solutions kept nowhere; later runs
+  read P back from ``aoi_trace/commands/solved_riccati.py``'s store), with K given (no DARE), and
+  with the loop of numba's compilation (the fallback where the C loop was not built), its first
+  blocks interpreted or not;
 - where the imports go (``python -X importtime``, self times summed per top-level package, so they
   add up);
 - in one process, the steps of a record: importing the commands, building the configuration, the
@@ -59,7 +62,10 @@ NUMBA_COMPILED = (
     "exit(c.main())"
 )
 NUMBA_NAME = "  the same, numba's loop from block 1"
+RECORD_NAME = "aoi-trace record --slots 1000"
+SOLVED_NAME = "  the same, its DARE solved (as a first run: none kept)"
 GIVEN_K_NAME = "  the same, K given (--K 0.5: no DARE, no scipy)"
+REPLAY_NAME = "aoi-trace replay (that log, --policy zero-wait)"
 GROUPS = ("aoi_trace", "numpy", "scipy", "google", "mcap", "numba", "llvmlite", "zstandard", "lz4", "tqdm")
 
 STEPS = """
@@ -67,8 +73,10 @@ import time
 t0 = time.perf_counter()
 import aoi_trace.commands.cli
 import aoi_trace.kernel as kernel
+from aoi_trace.commands import solved_riccati
 from aoi_trace.config import RunConfig
 from aoi_trace.simulator import simulate
+solved_riccati.install()  # as the command line does
 t1 = time.perf_counter()
 cfg = RunConfig.build({})
 t2 = time.perf_counter()
@@ -118,9 +126,11 @@ def load_average() -> str:
     return f"load {os.getloadavg()[0]:.1f}"
 
 
-def environment(pycache: Path) -> dict[str, str]:
+def environment(tmp: Path) -> dict[str, str]:
+    """The user's environment with bytecode cached, and the solved Riccati equations kept in ``tmp``."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    env["PYTHONPYCACHEPREFIX"] = str(pycache)
+    env["PYTHONPYCACHEPREFIX"] = str(tmp / "pycache")
+    env["AOI_TRACE_CACHE"] = str(tmp / "cache")
     return env
 
 
@@ -216,34 +226,40 @@ def commands(env: dict[str, str], tmp: Path, repeat: int) -> None:
 
 def fixed_costs(env: dict[str, str], tmp: Path, repeat: int) -> None:
     out = ["-o", str(tmp / "startup.mcap")]
+    replayed = ["-o", str(tmp / "replayed.mcap"), "--force", "--quiet"]
     runs = {
         "python -c pass": [PY, "-c", "pass"],
         'python -c "import numpy"': [PY, "-c", "import numpy"],
         'python -c "import numpy, scipy.linalg"': [PY, "-c", "import numpy, scipy.linalg"],
         "aoi-trace --help": [*CLI, "--help"],
         "aoi-trace theory": [*CLI, "theory"],
-        "aoi-trace record --slots 1000": [*CLI, *RECORD_FLAGS, *out],
+        RECORD_NAME: [*CLI, *RECORD_FLAGS, *out],
+        SOLVED_NAME: [*CLI, *RECORD_FLAGS, *out],
         GIVEN_K_NAME: [*CLI, *RECORD_FLAGS, *out, "--K", "0.5"],
         "  the same, numba's loop (first blocks interpreted)": [PY, "-c", NUMBA, *RECORD_FLAGS, *out],
         NUMBA_NAME: [PY, "-c", NUMBA_COMPILED, *RECORD_FLAGS, *out],
+        REPLAY_NAME: [*CLI, "replay", out[1], "--policy", "zero-wait", *replayed],
     }
-    for cmd in runs.values():  # write the bytecode cache and numba's, outside the timing
-        subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+    # a first run's, solving the DARE: the solutions kept nowhere
+    envs = {name: {**env, "AOI_TRACE_CACHE": "off"} if name == SOLVED_NAME else env for name in runs}
+    for name, cmd in runs.items():  # write the bytecode cache, numba's and the solved DARE, outside the timing
+        subprocess.run(cmd, env=envs[name], check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(runs[RECORD_NAME], env=env, check=True)  # the log replay reads: the default loop's
     print(f"fixed costs: fresh processes, bytecode cached, median (spread) of {repeat}")
     results = {}
     steal = Steal()
     for name, cmd in runs.items():
-        results[name] = timed(cmd, env, repeat)
+        results[name] = timed(cmd, envs[name], repeat)
         print(f"  {name:52s} {results[name].describe()}")
     print(f"  ({steal.share()} over these runs)")
     numpy_s = results['python -c "import numpy"'].median
     scipy_s = results['python -c "import numpy, scipy.linalg"'].median
     print(
         f"  theory: {results['aoi-trace theory'].median / scipy_s:.2f}x numpy and scipy.linalg's import (target "
-        f"<= 1.5); record's fixed cost beyond numpy's import: "
-        f"{results['aoi-trace record --slots 1000'].median - numpy_s:.3f} s (target < 0.4), with K given "
-        f"{results[GIVEN_K_NAME].median - numpy_s:.3f} s, with numba's loop from block 1 "
-        f"{results[NUMBA_NAME].median - numpy_s:.3f} s"
+        f"<= 1.5); fixed cost beyond numpy's import (target < 0.4): record {results[RECORD_NAME].median - numpy_s:.3f}"
+        f" s, replay {results[REPLAY_NAME].median - numpy_s:.3f} s; record solving its DARE (a first run) "
+        f"{results[SOLVED_NAME].median - numpy_s:.3f} s, with K given {results[GIVEN_K_NAME].median - numpy_s:.3f} s,"
+        f" with numba's loop from block 1 {results[NUMBA_NAME].median - numpy_s:.3f} s"
     )
     print(f"  aoi-trace theory:               {breakdown(import_times(['-m', 'aoi_trace', 'theory'], env, 3))}")
     record_imports = import_times(["-m", "aoi_trace", *RECORD_FLAGS, *out], env, 3)
@@ -252,8 +268,8 @@ def fixed_costs(env: dict[str, str], tmp: Path, repeat: int) -> None:
     loop = "the C loop" if c_loop else "numba's loop (the C loop was not built)"
     print(
         f"  record's steps in one process ({loop}): import the commands {t_import:.3f} s, build the configuration "
-        f"(scipy's DARE) {t_config:.3f} s, first 1,000-slot block {t_first:.3f} s; loading the compiled loop and "
-        f"a second block {t_load:.3f} s"
+        f"(its DARE kept by an earlier run) {t_config:.3f} s, first 1,000-slot block {t_first:.3f} s; loading the "
+        f"compiled loop and a second block {t_load:.3f} s"
     )
 
 
@@ -308,7 +324,7 @@ def main() -> None:
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-startup-"))
     try:
-        env = environment(tmp / "pycache")
+        env = environment(tmp)
         print(f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, {load_average()} at the start")
         commands(env, tmp, args.repeat)
         if args.table_only:

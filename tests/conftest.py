@@ -3,12 +3,26 @@ small logs several test modules read (the fixtures `small` and `logs`)."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from logs import SAMPLE_LOGS, plain_log, small_chunk_log
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The command line keeps its solved Riccati equations (aoi_trace/commands/solved_riccati.py) in a folder of
+    the test run's own, never in the user's cache, in this process and the processes it starts."""
+    config.aoi_trace_cache = tempfile.mkdtemp(prefix="aoi-trace-cache-")  # type: ignore[attr-defined]
+    os.environ["AOI_TRACE_CACHE"] = config.aoi_trace_cache  # type: ignore[attr-defined]
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    shutil.rmtree(getattr(config, "aoi_trace_cache", ""), ignore_errors=True)
 
 
 def wait_for_size(path: Path, size: int, timeout: float) -> None:

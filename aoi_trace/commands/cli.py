@@ -29,8 +29,15 @@ EXIT_PIPE = 128 + int(getattr(signal, "SIGPIPE", 13))  # 141, as a shell reports
 
 
 def load(name: str) -> ModuleType:
-    """The run module ``aoi_trace.commands.<name>``: the one place a command's heavy module is imported."""
-    return importlib.import_module(f"aoi_trace.commands.{name}")
+    """The run module ``aoi_trace.commands.<name>``: the one place a command's heavy module is imported.
+
+    From then on the process keeps its Riccati solutions between runs
+    (:mod:`aoi_trace.commands.solved_riccati`), so that a later run with the same default controller
+    imports no scipy.
+    """
+    module = importlib.import_module(f"aoi_trace.commands.{name}")
+    importlib.import_module("aoi_trace.commands.solved_riccati").install()
+    return module
 
 
 def _show_warning(message: Warning | str, category: type[Warning], *_args: object, **_kwargs: object) -> None:

@@ -56,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Networked control over random-delay links: the exact theory of the Age of Information in a "
         "single-loop NCS (Champati et al.) and its exact optimal sampling policy; simulation recorded to MCAP; "
         "analysis of any log; Rerun views; replay under other policies; parameter sweeps on Dask.",
+        epilog="environment: AOI_TRACE_CACHE, the directory where solved Riccati equations (a default "
+        "controller's DARE) are kept between runs, so that a later run need not import scipy; default "
+        "$XDG_CACHE_HOME/aoi-trace or ~/.cache/aoi-trace; 'off' keeps none.",
     )
     parser.add_argument("--version", action="version", version=f"aoi-trace {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
