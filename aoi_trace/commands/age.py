@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from aoi_trace.analysis.age import Age, age, ef_delta, slotted_events
 from aoi_trace.commands.signals import sigterm_as_interrupt
-from aoi_trace.commands.view import open_recording, target_of
+from aoi_trace.commands.view_target import open_recording, target_of
 from aoi_trace.config import parse_matrix
 from aoi_trace.defaults import DEFAULT_ROS_DISTRO
 from aoi_trace.errors import ConfigError
