@@ -10,7 +10,9 @@ again for the logged objective, checked against the digest of the table the run 
 ``max-error``, ``max-error-state`` and ``index``, whose pattern of service is not fixed). An age-based
 schedule leaves Theorem 1 true loop by loop, so each loop's check is the single-loop one; under a
 state-aware schedule (``max-error-state``) it does not hold, and each loop's row says "Theorem 1 not
-applicable" instead of testing it.
+applicable" instead of testing it; a loop with ρ(A) >= 1 then has no interval for its E[f(Δ)]
+figures, which may be infinite (:func:`~aoi_trace.analysis.report.state_aware_no_interval`), nor has
+the total's Σ w E[f(Δ)] when such a loop is in it.
 
 The total is ``Σ_i weight_i · (per-slot value of loop i)`` averaged over the slots, with its own
 batch-means interval (the loops share the channel, so their averages are not independent; the
@@ -39,7 +41,7 @@ from aoi_trace.analysis.report import (
     nonnegative,
 )
 from aoi_trace.errors import AoiTraceError
-from aoi_trace.network.model import Loop, Network, build_loop
+from aoi_trace.network.model import Loop, Network, build_loop, parse_schedule
 from aoi_trace.network.theory import NetworkTheory, logged_table, network_theory
 from aoi_trace.policies import state_aware_reason
 from aoi_trace.recorders.log_delays import channel_of
@@ -98,6 +100,8 @@ class NetworkTotal:
     ef_delta_theory: float | None
     lq_cost: Interval | None = None
     lq_cost_theory: float | None = None
+    # why Σ w E[f(Δ)] has no interval: a loop in it may have an infinite E[f(Δ)] (total_no_interval)
+    ef_delta_no_interval: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -106,6 +110,7 @@ class NetworkTotal:
             "ef_delta_theory": self.ef_delta_theory,
             "lq_cost": None if self.lq_cost is None else self.lq_cost.to_json(),
             "lq_cost_theory": self.lq_cost_theory,
+            "ef_delta_no_interval": self.ef_delta_no_interval,
         }
 
 
@@ -142,10 +147,11 @@ class NetworkAnalyzeResult:
             lines += row[1:]  # the path is said once, above
         t = self.total
         theory = "—" if t.ef_delta_theory is None else f"{t.ef_delta_theory:.6g}"
+        ef = format_estimate(t.ef_delta_empirical, no_interval=t.ef_delta_no_interval)
         lines += [
             "total (weighted)",
             f"  time-average Σ w ||x - x̂||² {format_estimate(t.time_avg_sq_error)}",
-            f"  Σ w E[f(Δ)] empirical       {format_estimate(t.ef_delta_empirical)}",
+            f"  Σ w E[f(Δ)] empirical       {ef}",
             f"  Σ w E[f(Δ)] theory          {theory}",
         ]
         if t.lq_cost is not None:
@@ -171,6 +177,31 @@ def _loop_inputs(entry: Any, d: int) -> tuple[np.ndarray, np.ndarray, LoggedWeig
         return np.eye(d), np.eye(d) / d, logged_weights(None), notes
     A, Sigma = np.array(entry["A"], dtype=float), np.array(entry["Sigma"], dtype=float)
     return A, Sigma, logged_weights(entry), notes
+
+
+def schedule_reads_state(spec: object) -> bool:
+    """Whether a logged schedule decides from the loops' states (``max-error-state``)."""
+    if not isinstance(spec, str):
+        return False
+    try:
+        return parse_schedule(spec).state_aware
+    except AoiTraceError:
+        return False
+
+
+def total_no_interval(rows: list[tuple[float, str, str | None]]) -> str | None:
+    """Why the weighted total of f(Δ) has no interval, or None: ``rows`` are each loop's (weight,
+    label, why its E[f(Δ)] has no interval); a loop of positive weight without one takes the total's."""
+    without = [label for w, label, why in rows if w > 0.0 and why is not None]
+    if not without:
+        return None
+    loops = without[0] if len(without) == 1 else f"{', '.join(without[:-1])} and {without[-1]}"
+    return f"under a schedule that reads the state, E[f(Δ)] of {loops} may be infinite (ρ(A) >= 1)"
+
+
+def _label(lr: LoopResult) -> str:
+    """``loop i (name)``, or ``loop i`` for a loop without a name."""
+    return f"loop {lr.loop}" if lr.name == f"loop {lr.loop}" else f"loop {lr.loop} ({lr.name})"
 
 
 def _weighted(values: list[tuple[float, float | None]]) -> float | None:
@@ -255,6 +286,7 @@ def analyze_network_log(
     state_aware = None
     if network is not None and network.schedule.state_aware:
         state_aware = state_aware_reason(network.schedule.spec)
+    reader = "schedule" if state_aware or schedule_reads_state(config.get("schedule")) else None
     theory: NetworkTheory | None = None
     if network is not None:
         if network.size != len(metrics):
@@ -294,6 +326,7 @@ def analyze_network_log(
             policy=None,
             seed=config.get("seed"),
             theorem1_not_applicable=state_aware,
+            state_reader=reader,
         )
         name = str(entry["name"]) if isinstance(entry.get("name"), str) else f"loop {i}"
         rows_out.append(LoopResult(loop=i, name=name, weight=weight[i - 1], result=result))
@@ -303,6 +336,9 @@ def analyze_network_log(
     finite = theory is None or not theory.loops or all(lt.finite for lt in theory.loops if lt.weight > 0.0)
     if not finite:
         sq, fa = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa))
+    no_interval = total_no_interval([(lr.weight, _label(lr), lr.result.ef_delta_no_interval) for lr in rows_out])
+    if no_interval is not None:
+        fa = Interval(mean=fa.mean, ci95_low=None, ci95_high=None)
     cost = nonnegative(Interval.of(estimates[2])) if with_cost else None
     totals = NetworkTotal(
         time_avg_sq_error=sq,
@@ -314,6 +350,7 @@ def analyze_network_log(
         lq_cost_theory=None
         if theory is None or not theory.loops or not with_cost
         else _weighted([(lt.weight, lt.lq_cost) for lt in theory.loops]),
+        ef_delta_no_interval=no_interval,
     )
     warnings += [f"loop {lr.loop}: {w}" for lr in rows_out for w in lr.result.warnings]
     schedule = config.get("schedule")
@@ -336,4 +373,6 @@ __all__ = [
     "analyze_network_log",
     "logged_network",
     "logged_theory",
+    "schedule_reads_state",
+    "total_no_interval",
 ]

@@ -23,12 +23,45 @@ from aoi_trace.analysis.metrics import Estimate, LoggedWeights, LogMetrics, logg
 from aoi_trace.config import RunConfig
 from aoi_trace.control import cost_renewal, lq_cost
 from aoi_trace.errors import AoiTraceError
-from aoi_trace.policies import state_aware_reason
+from aoi_trace.policies import is_state_aware_spec, state_aware_reason
 from aoi_trace.recorders.log_delays import logged_channel, run_config
 from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.theory import e_delta, ef_delta
 
 ESTIMATE_KEYS = ("time_avg_sq_error", "ef_delta_empirical", "e_delta_empirical")
+RHO_TOL = 1e-12  # ρ(A) within this of 1 counts as 1: f(Δ) is then unbounded (a marginal mode)
+
+
+def spectral_radius(A: NDArray[np.float64]) -> float:
+    """ρ(A), the largest modulus of A's eigenvalues."""
+    return float(np.max(np.abs(np.linalg.eigvals(np.atleast_2d(np.asarray(A, dtype=np.float64))))))
+
+
+def state_aware_no_interval(A: NDArray[np.float64], reader: str | None) -> str | None:
+    """Why the time average of f(Δ) gets no interval under a state-aware rule, or None: it keeps one.
+
+    ``reader`` is what reads the state, ``"policy"`` (``error-threshold``) or ``"schedule"``
+    (``max-error-state``), or None for an age-based rule. With ρ(A) < 1, f is bounded and its
+    average converges; with ρ(A) >= 1, f(Δ) grows like ρ^{2Δ} while the age's tail is set by the
+    errors, which nothing in the log bounds, so E[f(Δ)] may be infinite and the batch-means
+    interval of its average would claim a limit that may not exist.
+    """
+    if reader is None:
+        return None
+    rho = spectral_radius(A)
+    if rho < 1.0 - RHO_TOL:
+        return None
+    return f"under a {reader} that reads the state, E[f(Δ)] may be infinite (ρ(A) = {rho:.3g})"
+
+
+def no_interval_note(reason: str) -> str:
+    """The warning that says why the E[f(Δ)] figures get no interval (``reason``: :func:`state_aware_no_interval`)."""
+    return (
+        f"E[f(Δ)], ||x - x̂||² - f(Δ) and tr(PΣ) + E[f_W(Δ)] get no interval: {reason}; with ρ(A) >= 1, f(Δ) "
+        "is unbounded (it grows like ρ^{2Δ}, like a power of Δ at ρ = 1) and, when the sampling follows the state, "
+        "the age's tail is not bounded by anything the log can show, so their time averages may not converge "
+        "(the squared error and the cost keep their intervals)"
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -87,6 +120,9 @@ class AnalyzeResult:
     lq_cost_consistent: bool | None = None  # the cost's and lq_cost_from_aoi's 95 % intervals overlap
     # why Theorem 1 does not apply (the sampling depends on the state), or None: then it is tested
     theorem1_not_applicable: str | None = None
+    # why the E[f(Δ)] figures (ef_delta_empirical, sq_error_minus_ef_delta, lq_cost_from_aoi) have no
+    # interval under a state-aware rule (ρ(A) >= 1: E[f(Δ)] may be infinite), or None
+    ef_delta_no_interval: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         """One object of ``analyze --json``: every field, in order."""
@@ -232,6 +268,7 @@ def analyze_log(
         policy=given.get("policy"),
         seed=given.get("seed"),
         theorem1_not_applicable=state_aware,
+        state_reader="policy" if state_aware or is_state_aware_spec(given.get("policy")) else None,
     )
 
 
@@ -260,11 +297,14 @@ def metrics_result(
     policy: str | None,
     seed: int | None,
     theorem1_not_applicable: str | None = None,
+    state_reader: str | None = None,
 ) -> AnalyzeResult:
     """One row of ``analyze`` from the metrics of one loop's blocks and its theory (``why`` there is none).
 
     ``theorem1_not_applicable`` is why Theorem 1 does not hold for the run (a state-aware policy or
-    schedule): it is then not tested, and the error keeps its interval.
+    schedule): it is then not tested, and the error keeps its interval. ``state_reader`` is what
+    reads the state (``"policy"``, ``"schedule"``) or None: with it and ρ(A) >= 1 the E[f(Δ)]
+    figures get no interval (:func:`state_aware_no_interval`).
     """
     report = metrics.report()
     sq, fa, aoi, diff = (Interval.of(e) for e in metrics.estimates())
@@ -288,6 +328,10 @@ def metrics_result(
                 "J = E[f(Δ)] is infinite for the logged configuration (docs/theory.md §Finiteness): the time "
                 "averages of ||x - x̂||² and f(Δ) do not converge, so they get no interval and Theorem 1 is not checked"
             )
+    no_interval = state_aware_no_interval(A, state_reader)
+    if no_interval is not None:
+        fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (fa, diff))
+        notes.append(no_interval_note(no_interval))
     cost = metrics.cost_report()
     if why_lq and why_lq != why:
         notes.append(why_lq)
@@ -322,10 +366,11 @@ def metrics_result(
         seed=seed,
         corollary_consistent=corollary,
         lq_cost=_cost_interval(cost["lq_cost"], converges=converges),
-        lq_cost_from_aoi=_cost_interval(cost["lq_cost_from_aoi"], converges=converges),
+        lq_cost_from_aoi=_cost_interval(cost["lq_cost_from_aoi"], converges=converges and no_interval is None),
         lq_cost_theory=lq_theory,
         lq_cost_consistent=None if infinite or theorem1_not_applicable else cost["lq_cost_consistent"],
         theorem1_not_applicable=theorem1_not_applicable,
+        ef_delta_no_interval=no_interval,
     )
 
 
@@ -337,6 +382,7 @@ CSV_COLUMNS = (
     "ef_delta_renewal", "ef_delta_theory", "e_delta_theory",
     "aoi_consistent", "theorem1_consistent", "corollary_consistent", "channel", "policy", "seed",
     "lq_cost", "lq_cost_ci95_low", "lq_cost_ci95_high", "lq_cost_theory", "lq_cost_consistent",
+    "ef_delta_no_interval",
 )  # fmt: skip
 
 
@@ -365,11 +411,13 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
-def format_estimate(e: Interval, *, signed: bool = False) -> str:
-    """``mean  [low, high]`` of an interval (— when there is no mean)."""
+def format_estimate(e: Interval, *, signed: bool = False, no_interval: str | None = None) -> str:
+    """``mean  [low, high]`` of an interval (— when there is no mean); ``mean  (no interval: why)`` given why."""
     if e.mean is None:
         return "—"
     fmt = "+.6g" if signed else ".6g"
+    if no_interval is not None:
+        return f"{e.mean:{fmt}}  (no interval: {no_interval})"
     if e.ci95_low is None or e.ci95_high is None:
         return f"{e.mean:{fmt}}"
     return f"{e.mean:{fmt}}  [{e.ci95_low:{fmt}}, {e.ci95_high:{fmt}}]"
@@ -382,7 +430,7 @@ def format_row(row: AnalyzeResult, *, warnings: bool = True) -> str:
         f"  slots {_fmt(row.slots)}, packets {_fmt(row.packets)}, channel {_fmt(row.channel)}, "
         f"policy {_fmt(row.policy)}",
         f"  time-average ||x - x̂||²   {format_estimate(row.time_avg_sq_error)}",
-        f"  E[f(Δ)] empirical         {format_estimate(row.ef_delta_empirical)}",
+        f"  E[f(Δ)] empirical         {format_estimate(row.ef_delta_empirical, no_interval=row.ef_delta_no_interval)}",
         f"  E[f(Δ)] renewal estimate  {_fmt(row.ef_delta_renewal)}",
         f"  E[f(Δ)] theory            {_fmt(row.ef_delta_theory)}",
         f"  E[Δ] empirical            {format_estimate(row.e_delta_empirical)}",
@@ -395,7 +443,8 @@ def format_row(row: AnalyzeResult, *, warnings: bool = True) -> str:
     if row.theorem1_consistent is False:
         lines.insert(-1, "  (Theorem 1: the 95 % intervals of ||x - x̂||² and of E[f(Δ)] do not overlap)")
     if row.lq_cost is not None:
-        aoi_part = "—" if row.lq_cost_from_aoi is None else format_estimate(row.lq_cost_from_aoi)
+        as_ef = None if row.ef_delta_no_interval is None else "as E[f(Δ)], E[f_W(Δ)] may be infinite"
+        aoi_part = "—" if row.lq_cost_from_aoi is None else format_estimate(row.lq_cost_from_aoi, no_interval=as_ef)
         lines[-1:-1] = [
             f"  cost x'Qx + u'Ru          {format_estimate(row.lq_cost)}",
             f"  tr(PΣ) + E[f_W(Δ)] from Δ {aoi_part}",

@@ -113,7 +113,9 @@ def test_json_has_the_single_loop_keys_per_loop_and_a_total(round_robin: tuple[P
         "ef_delta_theory",
         "lq_cost",
         "lq_cost_theory",
+        "ef_delta_no_interval",
     }
+    assert out["total"]["ef_delta_no_interval"] is None  # round-robin reads no state
 
 
 def test_a_one_loop_networks_analysis_equals_the_single_loop_analyze_of_the_same_draws(tmp_path: Path) -> None:
