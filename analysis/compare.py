@@ -40,13 +40,15 @@ short log they are merged, down to 8, until each spans 50 departures (or cycles)
 ``"second"`` when the whole interval of the difference is below 0, ``"first"`` when above, else
 null. When either log's policy is state-aware (``error-threshold``), Theorem 1 does not hold for
 it and E[f(Δ)] is not its error: **better** is then decided on the squared error, and
-``ranked_on`` says which (``"ef_delta"`` or ``"sq_error"``).
+``ranked_on`` says which (``"ef_delta"`` or ``"sq_error"``). If such a log's A has ρ(A) >= 1, its
+E[f(Δ)] may moreover be infinite: that log's E[f(Δ)] and the difference of E[f(Δ)] get no interval,
+and ``ef_delta_no_interval`` says why (:func:`~aoi_trace.analysis.report.state_aware_no_interval`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +56,13 @@ import numpy as np
 
 from aoi_trace.analysis.draws import aligned, sha256_of, slot_noise
 from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES, BatchMeans, t_quantile_975
-from aoi_trace.analysis.report import Interval, format_estimate, theory_of
+from aoi_trace.analysis.report import (
+    Interval,
+    format_estimate,
+    no_interval_note,
+    state_aware_no_interval,
+    theory_of,
+)
 from aoi_trace.arrays import FloatArray
 from aoi_trace.errors import LogError
 from aoi_trace.model import FTable
@@ -120,6 +128,7 @@ class LogSummary:
     time_avg_sq_error: Interval
     ef_delta: Interval  # the renewal estimate Σζ/ΣL over cycles
     ef_delta_theory: float | None
+    ef_delta_no_interval: str | None = None  # why ef_delta has no interval (a state-aware rule, ρ(A) >= 1)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -132,6 +141,7 @@ class LogSummary:
             "time_avg_sq_error": self.time_avg_sq_error.to_json(),
             "ef_delta": self.ef_delta.to_json(),
             "ef_delta_theory": self.ef_delta_theory,
+            "ef_delta_no_interval": self.ef_delta_no_interval,
         }
 
 
@@ -159,6 +169,8 @@ class CompareResult:
     warnings: list[str]
     unranked: str | None = None  # why the logs are not ranked: different systems or channels
     ranked_on: str = "ef_delta"  # what ``better`` is decided on: "sq_error" when a policy is state-aware
+    # why the differences of E[f(Δ)] have no interval: a log's E[f(Δ)] may be infinite (LogSummary's)
+    ef_delta_no_interval: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         """``compare --json``."""
@@ -350,13 +362,20 @@ def compare_logs(first: str | Path, second: str | Path, *, validate_crc: bool = 
 
 
 def compare_readers(
-    log_a: LogReader, log_b: LogReader, *, theories: tuple[float | None, float | None] | None = None
+    log_a: LogReader,
+    log_b: LogReader,
+    *,
+    theories: tuple[float | None, float | None] | None = None,
+    readers: tuple[str | None, str | None] | None = None,
 ) -> CompareResult:
     """:func:`compare_logs` on two open logs (anything with a LogReader's ``path``, ``config``, ``d``,
     ``q``, ``has_noise``, ``slots``, ``warnings`` and ``blocks()``: each log is read twice).
 
     ``theories``: the two logs' exact E[f(Δ)] when their configurations do not give it (a loop of a
-    network, whose theory is the network's); by default from each configuration."""
+    network, whose theory is the network's); by default from each configuration. ``readers``: what
+    reads the state in each log (``"policy"``, ``"schedule"`` or None, as for
+    :func:`~aoi_trace.analysis.report.state_aware_no_interval`); by default ``"policy"`` for a
+    state-aware logged policy."""
 
     pa, pb = Path(log_a.path), Path(log_b.path)
     a, b = _side(pa, log_a), _side(pb, log_b)
@@ -408,6 +427,21 @@ def compare_readers(
 
     sq_diff = sq_paired if noise_shared else sq_unpaired
     ef_diff = ef_paired if channel_shared and ef_paired is not None else ef_unpaired
+    reader_a, reader_b = (
+        ("policy" if is_state_aware_spec(c.get("policy")) else None for c in (config_a, config_b))
+        if readers is None
+        else readers
+    )
+    why_a, why_b = (
+        state_aware_no_interval(side.A if side.A is not None else np.eye(log.d), reader)
+        for side, log, reader in ((a, log_a, reader_a), (b, log_b, reader_b))
+    )
+    for key, why_side in (("first", why_a), ("second", why_b)):
+        if why_side is not None:
+            notes.append(f"{key}: {no_interval_note(why_side, 'its E[f(Δ)] and the difference of E[f(Δ)]')}")
+    why_diff = "; ".join(dict.fromkeys(w for w in (why_a, why_b) if w is not None)) or None
+    if why_diff is not None:  # a difference with a possibly infinite term: no interval
+        ef_diff, ef_unpaired = (replace(d, ci95_low=math.nan, ci95_high=math.nan) for d in (ef_diff, ef_unpaired))
     if theories is None:
         theory_a, theory_b = theory_of(config_a, log=log_a.path)[0], theory_of(config_b, log=log_b.path)[0]
     else:
@@ -425,8 +459,8 @@ def compare_readers(
             "not its error: the logs are ranked on the squared error"
         )
     return CompareResult(
-        first=_summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a),
-        second=_summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b),
+        first=_summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a, why_a),
+        second=_summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b, why_b),
         paired=noise_shared and channel_shared,
         noise_shared=noise_shared,
         channel_shared=channel_shared,
@@ -445,6 +479,7 @@ def compare_readers(
         warnings=notes,
         unranked=unranked,
         ranked_on="sq_error" if aware else "ef_delta",
+        ef_delta_no_interval=why_diff,
     )
 
 
@@ -495,8 +530,16 @@ def _cycle_pass(a: _Side, b: _Side) -> _Pass:
 
 
 def _summary(
-    side: _Side, config: dict[str, Any], packets: int, e: _MeanSE, r: _MeanSE, noise: str, ef_t: float | None
+    side: _Side,
+    config: dict[str, Any],
+    packets: int,
+    e: _MeanSE,
+    r: _MeanSE,
+    noise: str,
+    ef_t: float | None,
+    no_interval: str | None,
 ) -> LogSummary:
+    ef = _estimate(r)
     return LogSummary(
         path=str(side.path),
         policy=config.get("policy"),
@@ -505,8 +548,9 @@ def _summary(
         packets=packets,
         noise=noise,
         time_avg_sq_error=_estimate(e),
-        ef_delta=_estimate(r),
+        ef_delta=ef if no_interval is None else Interval(mean=ef.mean, ci95_low=None, ci95_high=None),
         ef_delta_theory=ef_t,
+        ef_delta_no_interval=no_interval,
     )
 
 
@@ -571,18 +615,20 @@ def format_comparison(rep: CompareResult) -> str:
 
     def block(
         title: str, diff: Difference, unpaired: Difference, first: Interval, second: Interval, how: str,
-        ratio: float | None, theory: bool,
+        ratio: float | None, theory: bool, why: tuple[str | None, str | None, str | None] = (None, None, None),
     ) -> None:  # fmt: skip
         lines.append(title)
-        lines.append(f"  first            {format_estimate(first)}")
-        lines.append(f"  second           {format_estimate(second)}")
+        lines.append(f"  first            {format_estimate(first, no_interval=why[0])}")
+        lines.append(f"  second           {format_estimate(second, no_interval=why[1])}")
         tail = ""
-        if diff.paired:
+        if diff.paired and why[2] is None:
             tail = f"   {how}; unpaired [{_g(_num(unpaired.ci95_low))}, {_g(_num(unpaired.ci95_high))}]"
             if ratio is not None:
                 tail += f", {ratio:.3g}× wider"
+        elif diff.paired:
+            tail = f"   {how}"
         shown = Interval(mean=_num(diff.mean), ci95_low=_num(diff.ci95_low), ci95_high=_num(diff.ci95_high))
-        lines.append(f"  second − first   {format_estimate(shown, signed=True)}{tail}")
+        lines.append(f"  second − first   {format_estimate(shown, signed=True, no_interval=why[2])}{tail}")
         t_a, t_b, t_d = rep.first.ef_delta_theory, rep.second.ef_delta_theory, rep.ef_delta_theory_difference
         if theory and t_a is not None and t_b is not None and t_d is not None:
             lines.append(f"  theory           {t_a:.6g}, {t_b:.6g}; difference {t_d:+.6g}")
@@ -606,6 +652,7 @@ def format_comparison(rep: CompareResult) -> str:
         "paired by packet",
         rep.ef_delta_width_ratio,
         True,
+        (rep.first.ef_delta_no_interval, rep.second.ef_delta_no_interval, rep.ef_delta_no_interval),
     )
     names = {"first": rep.first.policy, "second": rep.second.policy}
     better = rep.better

@@ -18,7 +18,10 @@ and its k-th packet the same delay, so:
   else the Welch difference of the two averages.
 
 ``better`` (per loop and for the total) is decided on E[f(Δ)], as for one loop; on the squared error
-when a schedule is state-aware (``max-error-state``), whose loops' error is not E[f(Δ)].
+when a schedule is state-aware (``max-error-state``), whose loops' error is not E[f(Δ)]. Under such
+a schedule a loop with ρ(A) >= 1 may have an infinite E[f(Δ)]: its E[f(Δ)] (and the difference) get
+no interval, and so do the total's Σ w E[f(Δ)] and its difference when such a loop is in it
+(``ef_delta_no_interval`` says why, :func:`~aoi_trace.analysis.network.total_no_interval`).
 """
 
 from __future__ import annotations
@@ -34,12 +37,11 @@ import numpy as np
 from aoi_trace.analysis.compare import CompareResult, Difference, compare_readers, different_systems, series_comparison
 from aoi_trace.analysis.draws import aligned
 from aoi_trace.analysis.metrics import BatchMeans
-from aoi_trace.analysis.network import logged_network
-from aoi_trace.analysis.report import Interval, format_estimate
+from aoi_trace.analysis.network import logged_network, schedule_reads_state, total_no_interval
+from aoi_trace.analysis.report import Interval, format_estimate, no_interval_note
 from aoi_trace.block import Block
 from aoi_trace.errors import AoiTraceError, ConfigError
 from aoi_trace.model import FTable
-from aoi_trace.network.model import parse_schedule
 from aoi_trace.network.theory import NetworkTheory, network_theory
 from aoi_trace.recorders.mcaplog.network_reader import NetworkLogReader, open_network_log
 
@@ -71,6 +73,7 @@ class NetworkSide:
     time_avg_sq_error: Interval  # Σ w ||x - x̂||², averaged over the slots
     ef_delta_empirical: Interval  # Σ w f(Δ), averaged over the slots
     ef_delta_theory: float | None  # Σ w J
+    ef_delta_no_interval: str | None = None  # why Σ w E[f(Δ)] has no interval (total_no_interval)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -81,6 +84,7 @@ class NetworkSide:
             "time_avg_sq_error": self.time_avg_sq_error.to_json(),
             "ef_delta_empirical": self.ef_delta_empirical.to_json(),
             "ef_delta_theory": self.ef_delta_theory,
+            "ef_delta_no_interval": self.ef_delta_no_interval,
         }
 
 
@@ -112,6 +116,7 @@ class NetworkTotalComparison:
     better: str | None
     better_by_sq_error: str | None
     ranked_on: str = "ef_delta"  # what ``better`` is decided on: "sq_error" under a state-aware schedule
+    ef_delta_no_interval: str | None = None  # why the differences of Σ w E[f(Δ)] have no interval
 
     @property
     def sq_error_width_ratio(self) -> float | None:
@@ -137,6 +142,7 @@ class NetworkTotalComparison:
             "better": self.better,
             "better_by_sq_error": self.better_by_sq_error,
             "ranked_on": self.ranked_on,
+            "ef_delta_no_interval": self.ef_delta_no_interval,
         }
 
 
@@ -229,7 +235,8 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
     th_a, th_b = _theory(config_a), _theory(config_b)
     entries_a, entries_b = _entries(log_a), _entries(log_b)
     notes = [f"first: {w}" for w in log_a.warnings] + [f"second: {w}" for w in log_b.warnings]
-    aware = next((s for s in (sched_a, sched_b) if _state_aware(s)), None)
+    aware = next((s for s in (sched_a, sched_b) if schedule_reads_state(s)), None)
+    readers = tuple("schedule" if schedule_reads_state(s) else None for s in (sched_a, sched_b))
     if aware is not None:
         notes.append(
             f"{aware} decides from the loops' states, so Theorem 1 does not hold for it and E[f(Δ)] is not their "
@@ -244,6 +251,7 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
             _LoopLog(log_a, i, entries_a[i - 1], sched_a),  # type: ignore[arg-type]
             _LoopLog(log_b, i, entries_b[i - 1], sched_b),  # type: ignore[arg-type]
             theories=(theories[0], theories[1]),
+            readers=(readers[0], readers[1]),
         )
         if aware is not None and res.unranked is None:
             res = replace(res, better=res.better_by_sq_error, ranked_on="sq_error")
@@ -261,6 +269,18 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
     )
     sq = series_comparison(sides[0][0], sides[1][0], diffs[0], rate, is_paired=paired)
     ef = series_comparison(sides[0][1], sides[1][1], diffs[1], rate, is_paired=paired)
+    why_a, why_b = (
+        total_no_interval([(lc.weight, _label(lc), getattr(lc.result, side).ef_delta_no_interval) for lc in loops])
+        for side in ("first", "second")
+    )
+    why_total = "; ".join(dict.fromkeys(w for w in (why_a, why_b) if w is not None)) or None
+    for key, why_side in (("first", why_a), ("second", why_b)):
+        if why_side is not None:
+            notes.append(f"{key}: {no_interval_note(why_side, 'its Σ w E[f(Δ)] and the difference of the totals')}")
+    if why_total is not None:  # a difference with a possibly infinite term: no interval
+        ef = (_no_interval(ef[0], why_a), _no_interval(ef[1], why_b),
+              replace(ef[2], ci95_low=math.nan, ci95_high=math.nan),
+              replace(ef[3], ci95_low=math.nan, ci95_high=math.nan))  # fmt: skip
     t_a = None if th_a is None else _finite(th_a.ef_delta)
     t_b = None if th_b is None else _finite(th_b.ef_delta)
     total = NetworkTotalComparison(
@@ -274,6 +294,7 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
         better=(sq[2] if aware is not None else ef[2]).better(),
         better_by_sq_error=sq[2].better(),
         ranked_on="sq_error" if aware is not None else "ef_delta",
+        ef_delta_no_interval=why_total,
     )
     if not paired:
         notes.append("the logs do not share every loop's noise and delays: the totals are compared unpaired")
@@ -282,10 +303,12 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
         first=NetworkSide(
             path=str(log_a.path), schedule=sched_a, seed=seed_a if isinstance(seed_a, int) else None,
             slots=log_a.slots, time_avg_sq_error=sq[0], ef_delta_empirical=ef[0], ef_delta_theory=t_a,
+            ef_delta_no_interval=why_a,
         ),  # fmt: skip
         second=NetworkSide(
             path=str(log_b.path), schedule=sched_b, seed=seed_b if isinstance(seed_b, int) else None,
             slots=log_b.slots, time_avg_sq_error=sq[1], ef_delta_empirical=ef[1], ef_delta_theory=t_b,
+            ef_delta_no_interval=why_b,
         ),  # fmt: skip
         paired=paired,
         loops=tuple(loops),
@@ -294,14 +317,14 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
     )
 
 
-def _state_aware(spec: str | None) -> bool:
-    """Whether a logged schedule decides from the loops' states (``max-error-state``)."""
-    if spec is None:
-        return False
-    try:
-        return parse_schedule(spec).state_aware
-    except AoiTraceError:
-        return False
+def _label(lc: LoopComparison) -> str:
+    """``loop i (name)``, or ``loop i`` for a loop without a name."""
+    return f"loop {lc.loop}" if lc.name == f"loop {lc.loop}" else f"loop {lc.loop} ({lc.name})"
+
+
+def _no_interval(i: Interval, why: str | None) -> Interval:
+    """``i`` without its interval when there is a reason (``why``) it has none."""
+    return i if why is None else Interval(mean=i.mean, ci95_low=None, ci95_high=None)
 
 
 def _finite(x: float | None) -> float | None:
@@ -355,22 +378,25 @@ def format_network_comparison(rep: NetworkCompareResult) -> str:
         lines += ["  " + line for line in lc.result.text().splitlines()[2:]]  # the paths are said once, above
     t = rep.total
     lines.append("total (weighted)")
-    for title, first, second, diff, unpaired, ratio, theory in (
+    for title, first, second, diff, unpaired, ratio, theory, why in (
         ("time-average Σ w ||x - x̂||²", rep.first.time_avg_sq_error, rep.second.time_avg_sq_error,
-         t.sq_error_difference, t.sq_error_difference_unpaired, t.sq_error_width_ratio, False),
+         t.sq_error_difference, t.sq_error_difference_unpaired, t.sq_error_width_ratio, False, (None, None, None)),
         ("Σ w E[f(Δ)], the per-slot average", rep.first.ef_delta_empirical, rep.second.ef_delta_empirical,
-         t.ef_delta_difference, t.ef_delta_difference_unpaired, t.ef_delta_width_ratio, True),
+         t.ef_delta_difference, t.ef_delta_difference_unpaired, t.ef_delta_width_ratio, True,
+         (rep.first.ef_delta_no_interval, rep.second.ef_delta_no_interval, t.ef_delta_no_interval)),
     ):  # fmt: skip
         lines.append(f"  {title}")
-        lines.append(f"    first            {format_estimate(first)}")
-        lines.append(f"    second           {format_estimate(second)}")
+        lines.append(f"    first            {format_estimate(first, no_interval=why[0])}")
+        lines.append(f"    second           {format_estimate(second, no_interval=why[1])}")
         shown = Interval(mean=_num(diff.mean), ci95_low=_num(diff.ci95_low), ci95_high=_num(diff.ci95_high))
         tail = ""
-        if diff.paired:
+        if diff.paired and why[2] is None:
             tail = f"   paired by slot; unpaired [{_g(unpaired.ci95_low)}, {_g(unpaired.ci95_high)}]"
             if ratio is not None:
                 tail += f", {ratio:.3g}× wider"
-        lines.append(f"    second − first   {format_estimate(shown, signed=True)}{tail}")
+        elif diff.paired:
+            tail = "   paired by slot"
+        lines.append(f"    second − first   {format_estimate(shown, signed=True, no_interval=why[2])}{tail}")
         t_a, t_b = rep.first.ef_delta_theory, rep.second.ef_delta_theory
         if theory and t_a is not None and t_b is not None and t.ef_delta_theory_difference is not None:
             lines.append(f"    theory           {t_a:.6g}, {t_b:.6g}; difference {t.ef_delta_theory_difference:+.6g}")

@@ -54,14 +54,16 @@ def state_aware_no_interval(A: NDArray[np.float64], reader: str | None) -> str |
     return f"under a {reader} that reads the state, E[f(Δ)] may be infinite (ρ(A) = {rho:.3g})"
 
 
-def no_interval_note(reason: str) -> str:
-    """The warning that says why the E[f(Δ)] figures get no interval (``reason``: :func:`state_aware_no_interval`)."""
-    return (
-        f"E[f(Δ)], ||x - x̂||² - f(Δ) and tr(PΣ) + E[f_W(Δ)] get no interval: {reason}; with ρ(A) >= 1, f(Δ) "
-        "is unbounded (it grows like ρ^{2Δ}, like a power of Δ at ρ = 1) and, when the sampling follows the state, "
-        "the age's tail is not bounded by anything the log can show, so their time averages may not converge "
-        "(the squared error and the cost keep their intervals)"
-    )
+NO_INTERVAL_WHY = (
+    "with ρ(A) >= 1, f(Δ) is unbounded (it grows like ρ^{2Δ}, like a power of Δ at ρ = 1) and, when the sampling "
+    "follows the state, the age's tail is not bounded by anything the log can show, so the time average of f(Δ) "
+    "may not converge (the squared error keeps its interval)"
+)
+
+
+def no_interval_note(reason: str, figures: str = "E[f(Δ)], ||x - x̂||² - f(Δ) and tr(PΣ) + E[f_W(Δ)]") -> str:
+    """The warning that says why ``figures`` get no interval (``reason``: :func:`state_aware_no_interval`)."""
+    return f"{figures} get no interval: {reason}; {NO_INTERVAL_WHY}"
 
 
 @dataclass(frozen=True, kw_only=True)
