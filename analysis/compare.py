@@ -59,6 +59,7 @@ from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES, 
 from aoi_trace.analysis.report import (
     Interval,
     format_estimate,
+    logged_run,
     no_interval_note,
     state_aware_no_interval,
     theory_of,
@@ -433,8 +434,8 @@ def compare_readers(
         else readers
     )
     why_a, why_b = (
-        state_aware_no_interval(side.A if side.A is not None else np.eye(log.d), reader)
-        for side, log, reader in ((a, log_a, reader_a), (b, log_b, reader_b))
+        state_aware_no_interval(side.f.A, side.f.Sigma, reader, finite=_finite_terms(config, log.path))
+        for side, log, config, reader in ((a, log_a, config_a, reader_a), (b, log_b, config_b, reader_b))
     )
     for key, why_side in (("first", why_a), ("second", why_b)):
         if why_side is not None:
@@ -552,6 +553,14 @@ def _summary(
         ef_delta_theory=ef_t,
         ef_delta_no_interval=no_interval,
     )
+
+
+def _finite_terms(config: dict[str, Any], log: str | Path) -> bool | None:
+    """Whether E[f(Δ)] is finite for the logged configuration's A, channel and largest wait (None: unknown)."""
+    if not is_state_aware_spec(config.get("policy")):
+        return None  # a loop of a network: its schedule's waits have no bound
+    cfg, _ = logged_run(config, log=log)
+    return None if cfg is None else cfg.terms.finite
 
 
 def different_systems(config_a: dict[str, Any], config_b: dict[str, Any], d_a: int, d_b: int) -> str | None:

@@ -23,41 +23,57 @@ from aoi_trace.analysis.metrics import Estimate, LoggedWeights, LogMetrics, logg
 from aoi_trace.config import RunConfig
 from aoi_trace.control import cost_renewal, lq_cost
 from aoi_trace.errors import AoiTraceError
+from aoi_trace.model import excited_spectral_radius
 from aoi_trace.policies import is_state_aware_spec, state_aware_reason
 from aoi_trace.recorders.log_delays import logged_channel, run_config
 from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.theory import e_delta, ef_delta
 
 ESTIMATE_KEYS = ("time_avg_sq_error", "ef_delta_empirical", "e_delta_empirical")
-RHO_TOL = 1e-12  # ρ(A) within this of 1 counts as 1: f(Δ) is then unbounded (a marginal mode)
+RHO_TOL = 1e-9  # ρ within this of 1 counts as 1: f(Δ) is then unbounded (a marginal mode)
+IS_INFINITE = "E[f(Δ)] is infinite"  # how state_aware_no_interval's reason starts when it is not merely possible
 
 
-def spectral_radius(A: NDArray[np.float64]) -> float:
-    """ρ(A), the largest modulus of A's eigenvalues."""
-    return float(np.max(np.abs(np.linalg.eigvals(np.atleast_2d(np.asarray(A, dtype=np.float64))))))
-
-
-def state_aware_no_interval(A: NDArray[np.float64], reader: str | None) -> str | None:
+def state_aware_no_interval(
+    A: NDArray[np.float64], Sigma: NDArray[np.float64], reader: str | None, *, finite: bool | None = None
+) -> str | None:
     """Why the time average of f(Δ) gets no interval under a state-aware rule, or None: it keeps one.
 
     ``reader`` is what reads the state, ``"policy"`` (``error-threshold``) or ``"schedule"``
-    (``max-error-state``), or None for an age-based rule. With ρ(A) < 1, f is bounded and its
-    average converges; with ρ(A) >= 1, f(Δ) grows like ρ^{2Δ} while the age's tail is set by the
-    errors, which nothing in the log bounds, so E[f(Δ)] may be infinite and the batch-means
-    interval of its average would claim a limit that may not exist.
+    (``max-error-state``), or None for an age-based rule (None is returned: its finiteness is the
+    theory's). ρ is A's spectral radius on the subspace the noise excites (the growth rate of f,
+    :func:`aoi_trace.model.excited_spectral_radius`; ρ(A) where Σ is of full rank). With ρ < 1, f is
+    bounded and its average converges. With ρ >= 1, f(Δ) grows like ρ^{2Δ}:
+
+    - a schedule that reads the state bounds no loop's wait: a loop waits while its error is small,
+      and its error can stay small at a large age (when the noise happens to cancel), so the age's
+      tail follows the errors, which nothing in the log bounds; E[f(Δ)] may be infinite.
+    - ``error-threshold`` waits at most M slots after a delivery, so Δ <= Y_{k-1} + M + Y_k and E[f(Δ)]
+      is finite exactly when it is for the age-based policies with waits <= M (docs/theory.md
+      §Finiteness): ``finite`` says whether (the logged configuration's renewal terms); True, the
+      interval stays; False, E[f(Δ)] is infinite; None (not known), it may be.
     """
     if reader is None:
         return None
-    rho = spectral_radius(A)
-    if rho < 1.0 - RHO_TOL:
+    rho = excited_spectral_radius(np.atleast_2d(A), np.atleast_2d(Sigma))
+    if rho < 1.0 - RHO_TOL or (reader == "policy" and finite is True):
         return None
+    if reader == "policy" and finite is False:
+        return (
+            f"{IS_INFINITE}: with ρ(A) = {rho:.3g}, the channel's delays are too long for any waits, "
+            "the policy's of at most --max-wait slots included (docs/theory.md §Finiteness)"
+        )
     return f"under a {reader} that reads the state, E[f(Δ)] may be infinite (ρ(A) = {rho:.3g})"
 
 
 NO_INTERVAL_WHY = (
     "with ρ(A) >= 1, f(Δ) is unbounded (it grows like ρ^{2Δ}, like a power of Δ at ρ = 1) and, when the sampling "
-    "follows the state, the age's tail is not bounded by anything the log can show, so the time average of f(Δ) "
-    "may not converge (the squared error keeps its interval)"
+    "follows the state with no bound on the waits, the age's tail is not bounded by anything the log can show, so "
+    "the time average of f(Δ) may not converge (the squared error keeps its interval)"
+)
+INFINITE_WHY = (
+    "the time averages of ||x - x̂||² and f(Δ) do not converge (the error during a transmission grows as f(Δ) "
+    "does, whatever the sampling), so they get no interval"
 )
 
 
@@ -271,6 +287,7 @@ def analyze_log(
         seed=given.get("seed"),
         theorem1_not_applicable=state_aware,
         state_reader="policy" if state_aware or is_state_aware_spec(given.get("policy")) else None,
+        state_finite=cfg.terms.finite if cfg is not None and cfg.policy.state_aware else None,
     )
 
 
@@ -300,13 +317,15 @@ def metrics_result(
     seed: int | None,
     theorem1_not_applicable: str | None = None,
     state_reader: str | None = None,
+    state_finite: bool | None = None,
 ) -> AnalyzeResult:
     """One row of ``analyze`` from the metrics of one loop's blocks and its theory (``why`` there is none).
 
     ``theorem1_not_applicable`` is why Theorem 1 does not hold for the run (a state-aware policy or
     schedule): it is then not tested, and the error keeps its interval. ``state_reader`` is what
-    reads the state (``"policy"``, ``"schedule"``) or None: with it and ρ(A) >= 1 the E[f(Δ)]
-    figures get no interval (:func:`state_aware_no_interval`).
+    reads the state (``"policy"``, ``"schedule"``) or None, ``state_finite`` whether the logged
+    policy's E[f(Δ)] is finite: with them and ρ(A) >= 1 the E[f(Δ)] figures may get no interval
+    (:func:`state_aware_no_interval`), and where E[f(Δ)] is infinite the squared error none either.
     """
     report = metrics.report()
     sq, fa, aoi, diff = (Interval.of(e) for e in metrics.estimates())
@@ -330,8 +349,11 @@ def metrics_result(
                 "J = E[f(Δ)] is infinite for the logged configuration (docs/theory.md §Finiteness): the time "
                 "averages of ||x - x̂||² and f(Δ) do not converge, so they get no interval and Theorem 1 is not checked"
             )
-    no_interval = state_aware_no_interval(A, state_reader)
-    if no_interval is not None:
+    no_interval = state_aware_no_interval(A, Sigma, state_reader, finite=state_finite)
+    if no_interval is not None and no_interval.startswith(IS_INFINITE):
+        sq, fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa, diff))
+        notes.append(f"{no_interval}: {INFINITE_WHY}")
+    elif no_interval is not None:
         fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (fa, diff))
         notes.append(no_interval_note(no_interval))
     cost = metrics.cost_report()
@@ -345,7 +367,7 @@ def metrics_result(
         corollary = bool(
             ef is not None and ed is not None and math.isclose(ef, float(np.trace(Sigma)) * ed, rel_tol=1e-9)
         )
-    converges = exact is None or exact.finite
+    converges = (exact is None or exact.finite) and state_finite is not False
     return AnalyzeResult(
         path=path,
         slots=report["slots"],
@@ -445,7 +467,10 @@ def format_row(row: AnalyzeResult, *, warnings: bool = True) -> str:
     if row.theorem1_consistent is False:
         lines.insert(-1, "  (Theorem 1: the 95 % intervals of ||x - x̂||² and of E[f(Δ)] do not overlap)")
     if row.lq_cost is not None:
-        as_ef = None if row.ef_delta_no_interval is None else "as E[f(Δ)], E[f_W(Δ)] may be infinite"
+        as_ef = None
+        if row.ef_delta_no_interval is not None:
+            is_ = "is" if row.ef_delta_no_interval.startswith(IS_INFINITE) else "may be"
+            as_ef = f"as E[f(Δ)], E[f_W(Δ)] {is_} infinite"
         aoi_part = "—" if row.lq_cost_from_aoi is None else format_estimate(row.lq_cost_from_aoi, no_interval=as_ef)
         lines[-1:-1] = [
             f"  cost x'Qx + u'Ru          {format_estimate(row.lq_cost)}",
