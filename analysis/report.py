@@ -139,7 +139,7 @@ class AnalyzeResult:
     # why Theorem 1 does not apply (the sampling depends on the state), or None: then it is tested
     theorem1_not_applicable: str | None = None
     # why the E[f(Δ)] figures (ef_delta_empirical, sq_error_minus_ef_delta, lq_cost_from_aoi) have no
-    # interval under a state-aware rule (ρ(A) >= 1: E[f(Δ)] may be infinite), or None
+    # interval under a state-aware rule (ρ(A) >= 1: E[f(Δ)] may be, or is, infinite), or None
     ef_delta_no_interval: str | None = None
 
     def to_json(self) -> dict[str, Any]:
