@@ -32,6 +32,7 @@ from aoi_trace.theory import e_delta, ef_delta
 ESTIMATE_KEYS = ("time_avg_sq_error", "ef_delta_empirical", "e_delta_empirical")
 RHO_TOL = 1e-9  # ρ within this of 1 counts as 1: f(Δ) is then unbounded (a marginal mode)
 IS_INFINITE = "E[f(Δ)] is infinite"  # how state_aware_no_interval's reason starts when it is not merely possible
+J_INFINITE = "J = E[f(Δ)] is infinite for the logged configuration (docs/theory.md §Finiteness)"  # by the exact theory
 
 
 def state_aware_no_interval(
@@ -191,9 +192,15 @@ def theory_of(
     if cfg is None:
         return None, None, why
     if cfg.policy.state_aware:
-        return None, None, state_aware_reason(cfg.policy.spec)
+        return None, None, theorem1_reason(cfg)
     ef = ef_delta(cfg.terms, cfg.policy.waits)
     return (ef if math.isfinite(ef) else None), e_delta(cfg.channel.pair_law(), cfg.policy.waits), None
+
+
+def theorem1_reason(cfg: RunConfig) -> str:
+    """Why Theorem 1 does not hold for a run of a state-aware policy, saying whether its error's average
+    has an interval (not where E[f(Δ)] is infinite, past docs/theory.md §Finiteness's boundary)."""
+    return state_aware_reason(cfg.policy.spec, error_converges=cfg.terms.finite)
 
 
 def cost_theory_of(cfg: RunConfig | None, weights: LoggedWeights) -> tuple[float | None, str | None]:
@@ -201,7 +208,7 @@ def cost_theory_of(cfg: RunConfig | None, weights: LoggedWeights) -> tuple[float
     if weights.lq is None or cfg is None:
         return None, weights.note
     if cfg.policy.state_aware:
-        return None, state_aware_reason(cfg.policy.spec)
+        return None, theorem1_reason(cfg)
     terms = cfg.cost_terms if cfg.cost_terms is not None else cost_renewal(cfg.system, cfg.channel, cfg.max_wait)
     value = lq_cost(cfg.system, terms, cfg.policy.waits)
     if not math.isfinite(value):
@@ -265,7 +272,7 @@ def analyze_log(
     exact = None
     state_aware: str | None = None
     if cfg is not None and cfg.policy.state_aware:
-        state_aware = why = state_aware_reason(cfg.policy.spec)
+        state_aware = why = theorem1_reason(cfg)
     elif cfg is not None:
         ef = ef_delta(cfg.terms, cfg.policy.waits)
         exact = Exact(ef_delta=ef, e_delta=e_delta(cfg.channel.pair_law(), cfg.policy.waits), finite=cfg.terms.finite)
@@ -346,8 +353,8 @@ def metrics_result(
             sq, fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa, diff))
             theorem1 = None
             notes.append(
-                "J = E[f(Δ)] is infinite for the logged configuration (docs/theory.md §Finiteness): the time "
-                "averages of ||x - x̂||² and f(Δ) do not converge, so they get no interval and Theorem 1 is not checked"
+                f"{J_INFINITE}: the time averages of ||x - x̂||² and f(Δ) do not converge, so they get no interval "
+                "and Theorem 1 is not checked"
             )
     no_interval = state_aware_no_interval(A, Sigma, state_reader, finite=state_finite)
     if no_interval is not None and no_interval.startswith(IS_INFINITE):

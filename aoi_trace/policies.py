@@ -84,12 +84,21 @@ def is_state_aware_spec(spec: object) -> bool:
     return isinstance(spec, str) and spec.strip().partition(":")[0].strip().lower() in STATE_AWARE_POLICIES
 
 
-def state_aware_reason(spec: str) -> str:
-    """Why Theorem 1 does not hold for a state-aware policy or schedule (``error-threshold``, ``max-error-state``)."""
+def state_aware_reason(spec: str, *, error_converges: bool = True) -> str:
+    """Why Theorem 1 does not hold for a state-aware policy or schedule (``error-threshold``, ``max-error-state``).
+
+    ``error_converges`` is False where E[f(Δ)] is infinite for the run (past docs/theory.md
+    §Finiteness's boundary): the error's average then has no interval either, and the sentence says so.
+    """
+    measured = (
+        "the error's interval is the measurement"
+        if error_converges
+        else "the error is known only from the measurement, whose average does not converge here (E[f(Δ)] is "
+        "infinite), so it has no interval"
+    )
     return (
         f"{spec} decides when to sample from the estimation error, which the sensor knows, so the error given "
-        "the AoI is not f(Δ) and Theorem 1 (error = E[f(Δ)]) does not hold; there is no closed form, and the "
-        "error's interval is the measurement"
+        f"the AoI is not f(Δ) and Theorem 1 (error = E[f(Δ)]) does not hold; there is no closed form, and {measured}"
     )
 
 
