@@ -43,11 +43,19 @@ it and E[f(Δ)] is not its error: **better** is then decided on the squared erro
 ``ranked_on`` says which (``"ef_delta"`` or ``"sq_error"``). If such a log's A has ρ(A) >= 1, its
 E[f(Δ)] may moreover be infinite: that log's E[f(Δ)] and the difference of E[f(Δ)] get no interval,
 and ``ef_delta_no_interval`` says why (:func:`~aoi_trace.analysis.report.state_aware_no_interval`).
+
+**Where J is infinite** (docs/theory.md §Finiteness: by the exact theory of the logged
+configuration, or for ``error-threshold`` past the same boundary, as ``analyze`` decides), the
+time averages of ||x - x̂||² and f(Δ) do not converge: that log's averages, and the differences
+(paired and unpaired) of both, get no interval and no width ratio, and ``sq_error_no_interval`` and
+``ef_delta_no_interval`` say why. A difference without an interval ranks nothing: ``better`` is
+then null and ``unranked`` says that the data show neither log better.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -57,6 +65,9 @@ import numpy as np
 from aoi_trace.analysis.draws import aligned, sha256_of, slot_noise
 from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES, BatchMeans, t_quantile_975
 from aoi_trace.analysis.report import (
+    INFINITE_WHY,
+    IS_INFINITE,
+    J_INFINITE,
     Interval,
     format_estimate,
     logged_run,
@@ -129,7 +140,8 @@ class LogSummary:
     time_avg_sq_error: Interval
     ef_delta: Interval  # the renewal estimate Σζ/ΣL over cycles
     ef_delta_theory: float | None
-    ef_delta_no_interval: str | None = None  # why ef_delta has no interval (a state-aware rule, ρ(A) >= 1)
+    ef_delta_no_interval: str | None = None  # why ef_delta has no interval (J infinite, or a state-aware rule, ρ >= 1)
+    sq_error_no_interval: str | None = None  # why time_avg_sq_error has no interval (J infinite)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -143,6 +155,7 @@ class LogSummary:
             "ef_delta": self.ef_delta.to_json(),
             "ef_delta_theory": self.ef_delta_theory,
             "ef_delta_no_interval": self.ef_delta_no_interval,
+            "sq_error_no_interval": self.sq_error_no_interval,
         }
 
 
@@ -168,10 +181,12 @@ class CompareResult:
     better: str | None  # "first", "second" or None, on E[f(Δ)]; None too when ``unranked``
     better_by_sq_error: str | None
     warnings: list[str]
-    unranked: str | None = None  # why the logs are not ranked: different systems or channels
+    # why the logs are not ranked: different systems or channels, or no interval for the difference ranked on
+    unranked: str | None = None
     ranked_on: str = "ef_delta"  # what ``better`` is decided on: "sq_error" when a policy is state-aware
-    # why the differences of E[f(Δ)] have no interval: a log's E[f(Δ)] may be infinite (LogSummary's)
+    # why the differences of E[f(Δ)] have no interval: a log's E[f(Δ)] is or may be infinite (LogSummary's)
     ef_delta_no_interval: str | None = None
+    sq_error_no_interval: str | None = None  # why the differences of the squared error have no interval
 
     def to_json(self) -> dict[str, Any]:
         """``compare --json``."""
@@ -368,6 +383,8 @@ def compare_readers(
     *,
     theories: tuple[float | None, float | None] | None = None,
     readers: tuple[str | None, str | None] | None = None,
+    finite: tuple[bool | None, bool | None] | None = None,
+    rank_on: str | None = None,
 ) -> CompareResult:
     """:func:`compare_logs` on two open logs (anything with a LogReader's ``path``, ``config``, ``d``,
     ``q``, ``has_noise``, ``slots``, ``warnings`` and ``blocks()``: each log is read twice).
@@ -376,7 +393,9 @@ def compare_readers(
     network, whose theory is the network's); by default from each configuration. ``readers``: what
     reads the state in each log (``"policy"``, ``"schedule"`` or None, as for
     :func:`~aoi_trace.analysis.report.state_aware_no_interval`); by default ``"policy"`` for a
-    state-aware logged policy."""
+    state-aware logged policy. ``finite``: whether each log's J is finite by its exact theory (None:
+    not known), by default from each configuration. ``rank_on``: what ``better`` is decided on
+    (``"ef_delta"``, ``"sq_error"``), by default the squared error when a logged policy is state-aware."""
 
     pa, pb = Path(log_a.path), Path(log_b.path)
     a, b = _side(pa, log_a), _side(pb, log_b)
@@ -433,35 +452,59 @@ def compare_readers(
         if readers is None
         else readers
     )
-    why_a, why_b = (
-        state_aware_no_interval(side.f.A, side.f.Sigma, reader, finite=_finite_terms(config, log.path))
-        for side, log, config, reader in ((a, log_a, config_a, reader_a), (b, log_b, config_b, reader_b))
+    finite_a, finite_b = (
+        (_finite_j(config_a, log_a.path), _finite_j(config_b, log_b.path)) if finite is None else finite
     )
-    for key, why_side in (("first", why_a), ("second", why_b)):
-        if why_side is not None:
+    (sq_why_a, why_a), (sq_why_b, why_b) = (
+        _no_interval(side, config, log.path, reader, finite_j)
+        for side, log, config, reader, finite_j in (
+            (a, log_a, config_a, reader_a, finite_a),
+            (b, log_b, config_b, reader_b, finite_b),
+        )
+    )
+    for key, sq_why, why_side in (("first", sq_why_a, why_a), ("second", sq_why_b, why_b)):
+        if sq_why is not None:
+            notes.append(f"{key}: {sq_why}: {INFINITE_WHY}, and neither do the differences of them")
+        elif why_side is not None:
             notes.append(f"{key}: {no_interval_note(why_side, 'its E[f(Δ)] and the difference of E[f(Δ)]')}")
-    why_diff = "; ".join(dict.fromkeys(w for w in (why_a, why_b) if w is not None)) or None
+    why_diff = _joined(why_a, why_b)
+    sq_why_diff = _joined(sq_why_a, sq_why_b)
     if why_diff is not None:  # a difference with a possibly infinite term: no interval
         ef_diff, ef_unpaired = (replace(d, ci95_low=math.nan, ci95_high=math.nan) for d in (ef_diff, ef_unpaired))
+    if sq_why_diff is not None:  # a difference of averages that do not converge: no interval
+        sq_diff, sq_unpaired = (replace(d, ci95_low=math.nan, ci95_high=math.nan) for d in (sq_diff, sq_unpaired))
     if theories is None:
         theory_a, theory_b = theory_of(config_a, log=log_a.path)[0], theory_of(config_b, log=log_b.path)[0]
     else:
         theory_a, theory_b = theories
     relation = _relation(pa, pb, config_a, config_b)
-    unranked = different_systems(config_a, config_b, log_a.d, log_b.d)
+    systems = different_systems(config_a, config_b, log_a.d, log_b.d)
+    aware = [c.get("policy") for c in (config_a, config_b) if is_state_aware_spec(c.get("policy"))]
+    on = rank_on or ("sq_error" if aware else "ef_delta")
+    ranked, why_ranked = (sq_diff, sq_why_diff) if on == "sq_error" else (ef_diff, why_diff)
+    unranked = systems
+    if unranked is None and why_ranked is not None:
+        whose = (
+            _whose(sq_why_a, sq_why_b, "J = E[f(Δ)] is infinite")
+            if on == "sq_error"
+            else _whose(why_a, why_b, _ef_what(why_a, why_b))
+        )
+        unranked = (
+            f"the difference of {'||x - x̂||²' if on == 'sq_error' else 'E[f(Δ)]'} has no interval ({whose}), "
+            "so the data show neither log better"
+        )
     if unranked:
         notes.append(f"the logs are not ranked: {unranked}")
     if relation and not (noise_shared and channel_shared):
         notes.append(f"{relation} by its replay_of metadata, but the draws differ")
-    aware = [c.get("policy") for c in (config_a, config_b) if is_state_aware_spec(c.get("policy"))]
     if aware:
         notes.append(
             f"{aware[0]} decides when to sample from the state, so Theorem 1 does not hold for it and E[f(Δ)] is "
-            "not its error: the logs are ranked on the squared error"
+            f"not its error: the logs {'would be' if unranked else 'are'} ranked on the squared error"
         )
     return CompareResult(
-        first=_summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a, why_a),
-        second=_summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b, why_b),
+        first=_summary(a, config_a, cy_a.n, ea, ra_, noise_a, theory_a, why_a, sq_why_a),
+        second=_summary(b, config_b, cy_b.n, eb, rb_, noise_b, theory_b, why_b, sq_why_b),
         paired=noise_shared and channel_shared,
         noise_shared=noise_shared,
         channel_shared=channel_shared,
@@ -475,12 +518,13 @@ def compare_readers(
         sq_error_width_ratio=_num(sq_unpaired.width / sq_diff.width) if sq_diff.width > 0 else None,
         ef_delta_width_ratio=_num(ef_unpaired.width / ef_diff.width) if ef_diff.width > 0 else None,
         ef_delta_theory_difference=None if theory_a is None or theory_b is None else theory_b - theory_a,
-        better=None if unranked else (sq_diff if aware else ef_diff).better(),
-        better_by_sq_error=None if unranked else sq_diff.better(),
+        better=None if unranked else ranked.better(),
+        better_by_sq_error=None if systems else sq_diff.better(),
         warnings=notes,
         unranked=unranked,
-        ranked_on="sq_error" if aware else "ef_delta",
+        ranked_on=on,
         ef_delta_no_interval=why_diff,
+        sq_error_no_interval=sq_why_diff,
     )
 
 
@@ -539,8 +583,9 @@ def _summary(
     noise: str,
     ef_t: float | None,
     no_interval: str | None,
+    sq_no_interval: str | None,
 ) -> LogSummary:
-    ef = _estimate(r)
+    ef, sq = _estimate(r), _estimate(e)
     return LogSummary(
         path=str(side.path),
         policy=config.get("policy"),
@@ -548,11 +593,55 @@ def _summary(
         slots=side.log.slots,
         packets=packets,
         noise=noise,
-        time_avg_sq_error=_estimate(e),
+        time_avg_sq_error=sq if sq_no_interval is None else Interval(mean=sq.mean, ci95_low=None, ci95_high=None),
         ef_delta=ef if no_interval is None else Interval(mean=ef.mean, ci95_low=None, ci95_high=None),
         ef_delta_theory=ef_t,
         ef_delta_no_interval=no_interval,
+        sq_error_no_interval=sq_no_interval,
     )
+
+
+def _finite_j(config: dict[str, Any], log: str | Path) -> bool | None:
+    """Whether J = E[f(Δ)] is finite by the exact theory of a logged age-based policy (None: not known,
+    or a state-aware policy, which :func:`_finite_terms` decides)."""
+    if is_state_aware_spec(config.get("policy")):
+        return None
+    cfg, _ = logged_run(config, log=log)
+    return None if cfg is None else cfg.terms.finite
+
+
+def _no_interval(
+    side: _Side, config: dict[str, Any], log: str | Path, reader: str | None, finite_j: bool | None
+) -> tuple[str | None, str | None]:
+    """Why one log's squared error and why its E[f(Δ)] have no interval (None: they keep one).
+
+    Both have none where J is infinite by the exact theory (``finite_j`` False) or, for a
+    state-aware policy, past the same boundary (analyze's rule); E[f(Δ)] alone where a state-aware
+    rule may make it infinite (:func:`~aoi_trace.analysis.report.state_aware_no_interval`)."""
+    if finite_j is False:
+        return J_INFINITE, J_INFINITE
+    why = state_aware_no_interval(side.f.A, side.f.Sigma, reader, finite=_finite_terms(config, log))
+    if why is not None and why.startswith(IS_INFINITE):
+        return why, why
+    return None, why
+
+
+def _whose(first: str | None, second: str | None, what: str) -> str:
+    """``what`` said of the log(s) with a reason: "the first log's ...", "the second log's ...", "both logs' ..."."""
+    whose = "both logs'" if first and second else ("the first log's" if first else "the second log's")
+    return f"{whose} {what}"
+
+
+def _ef_what(*reasons: str | None) -> str:
+    """What the reasons say of E[f(Δ)]: that it is infinite, or that it may be."""
+    given = [w == J_INFINITE or w.startswith(IS_INFINITE) for w in reasons if w is not None]
+    said = "is infinite" if all(given) else "may be infinite" if not any(given) else "is or may be infinite"
+    return f"E[f(Δ)] {said}"
+
+
+def _joined(*reasons: str | None) -> str | None:
+    """The distinct reasons, in order, joined by "; " (None when there are none)."""
+    return "; ".join(dict.fromkeys(w for w in reasons if w is not None)) or None
 
 
 def _finite_terms(config: dict[str, Any], log: str | Path) -> bool | None:
@@ -624,7 +713,8 @@ def format_comparison(rep: CompareResult) -> str:
 
     def block(
         title: str, diff: Difference, unpaired: Difference, first: Interval, second: Interval, how: str,
-        ratio: float | None, theory: bool, why: tuple[str | None, str | None, str | None] = (None, None, None),
+        ratio: float | None, theory: bool, why: tuple[str | None, str | None, str | None],
+        what: Callable[[str | None, str | None], str],
     ) -> None:  # fmt: skip
         lines.append(title)
         lines.append(f"  first            {format_estimate(first, no_interval=why[0])}")
@@ -637,7 +727,8 @@ def format_comparison(rep: CompareResult) -> str:
         elif diff.paired:
             tail = f"   {how}"
         shown = Interval(mean=_num(diff.mean), ci95_low=_num(diff.ci95_low), ci95_high=_num(diff.ci95_high))
-        lines.append(f"  second − first   {format_estimate(shown, signed=True, no_interval=why[2])}{tail}")
+        diff_why = None if why[2] is None else _whose(why[0], why[1], what(why[0], why[1])) + ", above"
+        lines.append(f"  second − first   {format_estimate(shown, signed=True, no_interval=diff_why)}{tail}")
         t_a, t_b, t_d = rep.first.ef_delta_theory, rep.second.ef_delta_theory, rep.ef_delta_theory_difference
         if theory and t_a is not None and t_b is not None and t_d is not None:
             lines.append(f"  theory           {t_a:.6g}, {t_b:.6g}; difference {t_d:+.6g}")
@@ -651,6 +742,8 @@ def format_comparison(rep: CompareResult) -> str:
         "paired by slot",
         rep.sq_error_width_ratio,
         False,
+        (rep.first.sq_error_no_interval, rep.second.sq_error_no_interval, rep.sq_error_no_interval),
+        lambda a, b: "averages do not converge" if a and b else "average does not converge",
     )
     block(
         "E[f(Δ)], the renewal estimate Σζ/ΣL over cycles",
@@ -662,6 +755,7 @@ def format_comparison(rep: CompareResult) -> str:
         rep.ef_delta_width_ratio,
         True,
         (rep.first.ef_delta_no_interval, rep.second.ef_delta_no_interval, rep.ef_delta_no_interval),
+        _ef_what,
     )
     names = {"first": rep.first.policy, "second": rep.second.policy}
     better = rep.better

@@ -22,6 +22,11 @@ when a schedule is state-aware (``max-error-state``), whose loops' error is not 
 a schedule a loop with ρ(A) >= 1 may have an infinite E[f(Δ)]: its E[f(Δ)] (and the difference) get
 no interval, and so do the total's Σ w E[f(Δ)] and its difference when such a loop is in it
 (``ef_delta_no_interval`` says why, :func:`~aoi_trace.analysis.network.total_no_interval`).
+A loop whose J is infinite by the exact theory (docs/theory.md §Finiteness) has no interval for
+its squared error and E[f(Δ)] (as for one loop, :mod:`aoi_trace.analysis.compare`), and a total
+with such a loop of positive weight none for either of its sums (``sq_error_no_interval``,
+``ef_delta_no_interval``); a difference without an interval ranks nothing (``better`` null,
+``unranked`` says why).
 """
 
 from __future__ import annotations
@@ -74,6 +79,7 @@ class NetworkSide:
     ef_delta_empirical: Interval  # Σ w f(Δ), averaged over the slots
     ef_delta_theory: float | None  # Σ w J
     ef_delta_no_interval: str | None = None  # why Σ w E[f(Δ)] has no interval (total_no_interval)
+    sq_error_no_interval: str | None = None  # why Σ w ||x - x̂||² has no interval (a loop's J is infinite)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -85,6 +91,7 @@ class NetworkSide:
             "ef_delta_empirical": self.ef_delta_empirical.to_json(),
             "ef_delta_theory": self.ef_delta_theory,
             "ef_delta_no_interval": self.ef_delta_no_interval,
+            "sq_error_no_interval": self.sq_error_no_interval,
         }
 
 
@@ -117,6 +124,8 @@ class NetworkTotalComparison:
     better_by_sq_error: str | None
     ranked_on: str = "ef_delta"  # what ``better`` is decided on: "sq_error" under a state-aware schedule
     ef_delta_no_interval: str | None = None  # why the differences of Σ w E[f(Δ)] have no interval
+    sq_error_no_interval: str | None = None  # why the differences of Σ w ||x - x̂||² have no interval
+    unranked: str | None = None  # why the totals are not ranked: the difference ranked on has no interval
 
     @property
     def sq_error_width_ratio(self) -> float | None:
@@ -143,6 +152,8 @@ class NetworkTotalComparison:
             "better_by_sq_error": self.better_by_sq_error,
             "ranked_on": self.ranked_on,
             "ef_delta_no_interval": self.ef_delta_no_interval,
+            "sq_error_no_interval": self.sq_error_no_interval,
+            "unranked": self.unranked,
         }
 
 
@@ -237,24 +248,21 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
     notes = [f"first: {w}" for w in log_a.warnings] + [f"second: {w}" for w in log_b.warnings]
     aware = next((s for s in (sched_a, sched_b) if schedule_reads_state(s)), None)
     readers = tuple("schedule" if schedule_reads_state(s) else None for s in (sched_a, sched_b))
-    if aware is not None:
-        notes.append(
-            f"{aware} decides from the loops' states, so Theorem 1 does not hold for it and E[f(Δ)] is not their "
-            "error: the loops and the total are ranked on the squared error"
-        )
     loops = []
     for i in range(1, log_a.loops + 1):
         ja = None if th_a is None else th_a.loops[i - 1].ef_delta
         jb = None if th_b is None else th_b.loops[i - 1].ef_delta
         theories = tuple(None if j is None or not math.isfinite(j) else j for j in (ja, jb))
+        fa = None if th_a is None else th_a.loops[i - 1].finite
+        fb = None if th_b is None else th_b.loops[i - 1].finite
         res = compare_readers(
             _LoopLog(log_a, i, entries_a[i - 1], sched_a),  # type: ignore[arg-type]
             _LoopLog(log_b, i, entries_b[i - 1], sched_b),  # type: ignore[arg-type]
             theories=(theories[0], theories[1]),
             readers=(readers[0], readers[1]),
+            finite=(fa, fb),
+            rank_on="sq_error" if aware is not None else "ef_delta",
         )
-        if aware is not None and res.unranked is None:
-            res = replace(res, better=res.better_by_sq_error, ranked_on="sq_error")
         notes += [f"loop {i}: {w}" for w in res.warnings]
         entry = entries_a[i - 1]
         name = str(entry["name"]) if isinstance(entry.get("name"), str) else f"loop {i}"
@@ -269,18 +277,44 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
     )
     sq = series_comparison(sides[0][0], sides[1][0], diffs[0], rate, is_paired=paired)
     ef = series_comparison(sides[0][1], sides[1][1], diffs[1], rate, is_paired=paired)
-    why_a, why_b = (
-        total_no_interval([(lc.weight, _label(lc), getattr(lc.result, side).ef_delta_no_interval) for lc in loops])
-        for side in ("first", "second")
-    )
+    (sq_why_a, why_a), (sq_why_b, why_b) = (_total_why(loops, side) for side in ("first", "second"))
     why_total = "; ".join(dict.fromkeys(w for w in (why_a, why_b) if w is not None)) or None
-    for key, why_side in (("first", why_a), ("second", why_b)):
-        if why_side is not None:
+    sq_why_total = "; ".join(dict.fromkeys(w for w in (sq_why_a, sq_why_b) if w is not None)) or None
+    for key, sq_why, why_side in (("first", sq_why_a, why_a), ("second", sq_why_b, why_b)):
+        if sq_why is not None:
+            notes.append(
+                f"{key}: {sq_why}: the totals Σ w ||x - x̂||² and Σ w f(Δ) hold it, so their time averages do not "
+                "converge and get no interval, and neither do the differences of them"
+            )
+        elif why_side is not None:
             notes.append(f"{key}: {no_interval_note(why_side, 'its Σ w E[f(Δ)] and the difference of the totals')}")
     if why_total is not None:  # a difference with a possibly infinite term: no interval
         ef = (_no_interval(ef[0], why_a), _no_interval(ef[1], why_b),
               replace(ef[2], ci95_low=math.nan, ci95_high=math.nan),
               replace(ef[3], ci95_low=math.nan, ci95_high=math.nan))  # fmt: skip
+    if sq_why_total is not None:  # a difference of averages that do not converge: no interval
+        sq = (_no_interval(sq[0], sq_why_a), _no_interval(sq[1], sq_why_b),
+              replace(sq[2], ci95_low=math.nan, ci95_high=math.nan),
+              replace(sq[3], ci95_low=math.nan, ci95_high=math.nan))  # fmt: skip
+    unranked = None
+    if aware is not None and sq_why_total is not None:
+        unranked = (
+            f"the difference of Σ w ||x - x̂||² has no interval ({_whose(sq_why_a, sq_why_b)} "
+            f"{_converges(sq_why_a, sq_why_b)}), so the data show neither log better"
+        )
+    elif aware is None and why_total is not None:
+        unranked = (
+            f"the difference of Σ w E[f(Δ)] has no interval ({_whose(why_a, why_b)} Σ w E[f(Δ)] has none), "
+            "so the data show neither log better"
+        )
+        notes.append(f"the totals are not ranked: {unranked}")
+    if aware is not None:
+        ranked_all = unranked is None and all(lc.result.unranked is None for lc in loops)
+        where = "" if ranked_all else " where its difference has an interval"
+        notes.append(
+            f"{aware} decides from the loops' states, so Theorem 1 does not hold for it and E[f(Δ)] is not their "
+            f"error: the loops and the total are ranked on the squared error{where}"
+        )
     t_a = None if th_a is None else _finite(th_a.ef_delta)
     t_b = None if th_b is None else _finite(th_b.ef_delta)
     total = NetworkTotalComparison(
@@ -291,10 +325,12 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
         sq_error_difference_unpaired=sq[3],
         ef_delta_difference_unpaired=ef[3],
         ef_delta_theory_difference=None if t_a is None or t_b is None else t_b - t_a,
-        better=(sq[2] if aware is not None else ef[2]).better(),
+        better=None if unranked else (sq[2] if aware is not None else ef[2]).better(),
         better_by_sq_error=sq[2].better(),
         ranked_on="sq_error" if aware is not None else "ef_delta",
         ef_delta_no_interval=why_total,
+        sq_error_no_interval=sq_why_total,
+        unranked=unranked,
     )
     if not paired:
         notes.append("the logs do not share every loop's noise and delays: the totals are compared unpaired")
@@ -303,18 +339,32 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
         first=NetworkSide(
             path=str(log_a.path), schedule=sched_a, seed=seed_a if isinstance(seed_a, int) else None,
             slots=log_a.slots, time_avg_sq_error=sq[0], ef_delta_empirical=ef[0], ef_delta_theory=t_a,
-            ef_delta_no_interval=why_a,
+            ef_delta_no_interval=why_a, sq_error_no_interval=sq_why_a,
         ),  # fmt: skip
         second=NetworkSide(
             path=str(log_b.path), schedule=sched_b, seed=seed_b if isinstance(seed_b, int) else None,
             slots=log_b.slots, time_avg_sq_error=sq[1], ef_delta_empirical=ef[1], ef_delta_theory=t_b,
-            ef_delta_no_interval=why_b,
+            ef_delta_no_interval=why_b, sq_error_no_interval=sq_why_b,
         ),  # fmt: skip
         paired=paired,
         loops=tuple(loops),
         total=total,
         warnings=notes,
     )
+
+
+def _total_why(loops: list[LoopComparison], side: str) -> tuple[str | None, str | None]:
+    """Why one log's total Σ w ||x - x̂||² and why its Σ w E[f(Δ)] have no interval (None: they keep one):
+    a loop of positive weight whose J is infinite takes both; one whose E[f(Δ)] may be infinite the latter."""
+    summaries = [(lc.weight, _label(lc), getattr(lc.result, side)) for lc in loops]
+    infinite = [label for w, label, s in summaries if w > 0.0 and s.sq_error_no_interval is not None]
+    sq_why = None
+    if infinite:
+        which = infinite[0] if len(infinite) == 1 else f"{', '.join(infinite[:-1])} and {infinite[-1]}"
+        sq_why = f"J = E[f(Δ)] of {which} is infinite for the logged configuration (docs/theory.md §Finiteness)"
+    may = total_no_interval([(w, label, s.ef_delta_no_interval if s.sq_error_no_interval is None else None)
+                             for w, label, s in summaries])  # fmt: skip
+    return sq_why, "; ".join(w for w in (sq_why, may) if w is not None) or None
 
 
 def _label(lc: LoopComparison) -> str:
@@ -378,12 +428,15 @@ def format_network_comparison(rep: NetworkCompareResult) -> str:
         lines += ["  " + line for line in lc.result.text().splitlines()[2:]]  # the paths are said once, above
     t = rep.total
     lines.append("total (weighted)")
-    for title, first, second, diff, unpaired, ratio, theory, why in (
+    for title, first, second, diff, unpaired, ratio, theory, why, what in (
         ("time-average Σ w ||x - x̂||²", rep.first.time_avg_sq_error, rep.second.time_avg_sq_error,
-         t.sq_error_difference, t.sq_error_difference_unpaired, t.sq_error_width_ratio, False, (None, None, None)),
+         t.sq_error_difference, t.sq_error_difference_unpaired, t.sq_error_width_ratio, False,
+         (rep.first.sq_error_no_interval, rep.second.sq_error_no_interval, t.sq_error_no_interval),
+         _converges(rep.first.sq_error_no_interval, rep.second.sq_error_no_interval)),
         ("Σ w E[f(Δ)], the per-slot average", rep.first.ef_delta_empirical, rep.second.ef_delta_empirical,
          t.ef_delta_difference, t.ef_delta_difference_unpaired, t.ef_delta_width_ratio, True,
-         (rep.first.ef_delta_no_interval, rep.second.ef_delta_no_interval, t.ef_delta_no_interval)),
+         (rep.first.ef_delta_no_interval, rep.second.ef_delta_no_interval, t.ef_delta_no_interval),
+         "Σ w E[f(Δ)] has no interval"),
     ):  # fmt: skip
         lines.append(f"  {title}")
         lines.append(f"    first            {format_estimate(first, no_interval=why[0])}")
@@ -396,10 +449,14 @@ def format_network_comparison(rep: NetworkCompareResult) -> str:
                 tail += f", {ratio:.3g}× wider"
         elif diff.paired:
             tail = "   paired by slot"
-        lines.append(f"    second − first   {format_estimate(shown, signed=True, no_interval=why[2])}{tail}")
+        diff_why = None if why[2] is None else f"{_whose(why[0], why[1])} {what}, above"
+        lines.append(f"    second − first   {format_estimate(shown, signed=True, no_interval=diff_why)}{tail}")
         t_a, t_b = rep.first.ef_delta_theory, rep.second.ef_delta_theory
         if theory and t_a is not None and t_b is not None and t.ef_delta_theory_difference is not None:
             lines.append(f"    theory           {t_a:.6g}, {t_b:.6g}; difference {t.ef_delta_theory_difference:+.6g}")
+    if t.unranked:
+        lines.append(f"not ranked: {t.unranked}")
+        return "\n".join(lines)
     names = {"first": rep.first.schedule, "second": rep.second.schedule}
     on = "Σ w ||x - x̂||²" if t.ranked_on == "sq_error" else "Σ w E[f(Δ)]"
     lines.append(
@@ -408,6 +465,16 @@ def format_network_comparison(rep: NetworkCompareResult) -> str:
         else f"better at 95 % (on {on}): neither (the interval of the difference contains 0)"
     )
     return "\n".join(lines)
+
+
+def _whose(first: str | None, second: str | None) -> str:
+    """Whose total has a reason: "the first log's", "the second log's" or "both logs'"."""
+    return "both logs'" if first and second else ("the first log's" if first else "the second log's")
+
+
+def _converges(first: str | None, second: str | None) -> str:
+    """That the total of the log(s) with a reason does not converge."""
+    return "totals do not converge" if first and second else "total does not converge"
 
 
 def _ratio(unpaired: Difference, paired: Difference) -> float | None:
