@@ -15,11 +15,12 @@ Each (grid point, seed) is one Dask task: build the :class:`~aoi_trace.config.Ru
 and record the run to MCAP, and analyze that file with
 :func:`~aoi_trace.analysis.report.analyze_log` (so every number comes from the log, as with
 ``aoi-trace analyze``). The task returns one flat row: the point's parameters, the analysis and
-theory columns of ``analyze --csv``, and ``error`` (null, or the message of a point that failed; a
-failure never stops the sweep). Rows are gathered as they complete and the Parquet file is
-rewritten atomically every second or so, so an interrupted sweep keeps what it finished; running
-the same command again runs only the points that are missing (or failed), keyed by the ``point``
-column: the canonical JSON of every model key, the seed and the slot count.
+theory columns of ``analyze --csv`` (with its ``ef_delta_no_interval``), and ``error`` (null, or the
+message of a point that failed; a failure never stops the sweep). Rows are gathered as they
+complete and the Parquet file is rewritten atomically every second or so, so an interrupted sweep
+keeps what it finished; running the same command again runs only the points that are missing (or
+failed), keyed by the ``point`` column: the canonical JSON of every model key, the seed and the
+slot count. Rows read back from an older results file without a column have it empty.
 
 A ``[base]`` with ``[[base.loop]]`` tables is a network of loops (docs/sweeps.md §Sweeping a network):
 its axes are ``schedule``, ``objective`` and ``"loop.N.KEY"``; each point's network log is analyzed
@@ -56,6 +57,7 @@ from aoi_trace.commands.sweep_grid import (
     CHECK_COLUMNS,
     LOOP_COLUMNS,
     METRIC_COLUMNS,
+    REASON_COLUMNS,
     Point,
     PointRow,
     Sweep,
@@ -87,6 +89,7 @@ def _column_order(sweep_keys: Sequence[str]) -> list[str]:
         "packets",
         *METRIC_COLUMNS,
         *CHECK_COLUMNS,
+        *REASON_COLUMNS,
         "error",
         "seconds",
         "cpu_seconds",

@@ -47,6 +47,8 @@ METRIC_COLUMNS = (
     "lq_cost_theory",
 )
 CHECK_COLUMNS = ("aoi_consistent", "theorem1_consistent", "corollary_consistent", "lq_cost_consistent")
+#: why ef_delta_empirical has no interval (analyze --csv's column; empty where it has one, and in older results)
+REASON_COLUMNS = ("ef_delta_no_interval",)
 #: a network point's row of one loop: which loop, and that loop's name, weight, channel and p (then the metrics)
 LOOP_COLUMNS = ("loop", "name", "weight", "channel", "p")
 
@@ -343,7 +345,7 @@ def network_rows(result: NetworkAnalyzeResult, network: NetworkConfig) -> tuple[
             {
                 "loop": lr.loop, "name": lr.name, "weight": lr.weight, "channel": loop.channel.spec,
                 "p": None if p is None else float(p), "packets": analysis["packets"],
-                **{col: analysis[col] for col in (*METRIC_COLUMNS, *CHECK_COLUMNS)},
+                **{col: analysis[col] for col in (*METRIC_COLUMNS, *CHECK_COLUMNS, *REASON_COLUMNS)},
             }
         )  # fmt: skip
     total = result.total
@@ -358,6 +360,7 @@ def network_rows(result: NetworkAnalyzeResult, network: NetworkConfig) -> tuple[
         row[f"{name}_ci95_low"] = None if est is None else est.ci95_low
         row[f"{name}_ci95_high"] = None if est is None else est.ci95_high
     row["ef_delta_theory"], row["lq_cost_theory"] = total.ef_delta_theory, total.lq_cost_theory
+    row["ef_delta_no_interval"] = total.ef_delta_no_interval
     return (*rows, row)
 
 
@@ -377,7 +380,7 @@ def _worker_address() -> str | None:
 class PointRow:
     """One point's row of the results: its parameters, the analysis of its log, and how it ran.
 
-    ``analysis`` holds the ``METRIC_COLUMNS`` and ``CHECK_COLUMNS`` (empty for a failed point);
+    ``analysis`` holds the ``METRIC_COLUMNS``, ``CHECK_COLUMNS`` and ``REASON_COLUMNS`` (empty for a failed point);
     ``error`` is None, or the message of a point that failed.
     """
 
@@ -466,7 +469,7 @@ def run_point(point: Point, log_dir: str | None = None) -> PointRow:
                     analysis = flat(analyze_log(out))
             if not point.network:
                 packets = analysis["packets"]
-                columns = {col: analysis[col] for col in (*METRIC_COLUMNS, *CHECK_COLUMNS)}
+                columns = {col: analysis[col] for col in (*METRIC_COLUMNS, *CHECK_COLUMNS, *REASON_COLUMNS)}
         except Exception as exc:  # a failed point is data, never the end of the sweep
             error, log, packets, columns, loops = error_text(exc), None, None, {}, ()
     return PointRow(
