@@ -30,7 +30,9 @@ the CPUs' time the hypervisor gave to other guests, which no run here controls):
   ``aoi-trace record`` against the one-core zstd-3 compression of the same chunk bytes (the difference
   of the two logs' floors), and ``aoi-trace analyze`` against the one-core decompression of the
   chunks, each ratio floor time ÷ command time (targets: record >= 1.5, analyze >= 0.6). The floor
-  is measured after each command run, on that run's log (``floors.py``), and the median kept.
+  is measured after each command run, on that run's log (``floors.py``), and the median kept; the
+  two lengths alternate, and the fixed cost is the intercept of the line through the two medians
+  (``timing.cold_command``, which every benchmark's command-line section uses).
 """
 
 from __future__ import annotations
@@ -38,21 +40,19 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import resource
 import shutil
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
 
 from bench_age import make_bag
-from floors import measure_floors
+from floors import compression_floor, decompression_floor
+from timing import AOI_TRACE, PY, cold_command, cold_runs, environment, load_average
 
-PY = sys.executable
-CLI = [PY, "-m", "aoi_trace"]
+CLI = AOI_TRACE
 RECORD_FLAGS = ["record", "--slots", "1000", "--force", "--quiet"]
 CASE = ["--A", "1.0", "--channel", "geometric:p=0.1", "--policy", "meas", "--seed", "1"]
 # aoi-trace with the loop of numba's compilation (the C loop's fallback), interpreted or not for a short run
@@ -93,81 +93,6 @@ print(t1 - t0, t2 - t1, t3 - t2, t4 - t3, kernel.compiled_c is not None)
 
 TABLE_SLOTS = 1_000_000
 TABLE_MESSAGES = 1_000_000
-
-
-class Steal:
-    """The host's steal time between :meth:`start` and :meth:`share` (``/proc/stat``'s all-CPU line)."""
-
-    def __init__(self) -> None:
-        self.start()
-
-    @staticmethod
-    def _read() -> tuple[int, int]:
-        """(steal, total) jiffies of all CPUs; (0, 0) where /proc/stat has no steal field."""
-        try:
-            fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
-        except OSError:
-            return 0, 0
-        ticks = [int(f) for f in fields[:8]]  # user nice system idle iowait irq softirq steal
-        return (ticks[7], sum(ticks)) if len(ticks) == 8 else (0, 0)
-
-    def start(self) -> None:
-        self.steal, self.total = self._read()
-
-    def share(self) -> str:
-        steal, total = self._read()
-        if total <= self.total:
-            return "steal n/a"
-        return f"steal {100 * (steal - self.steal) / (total - self.total):.0f} %"
-
-
-def load_average() -> str:
-    """The 1-minute load average now (on a 2-core machine, above 2 means the runs shared their cores)."""
-    return f"load {os.getloadavg()[0]:.1f}"
-
-
-def environment(tmp: Path) -> dict[str, str]:
-    """The user's environment with bytecode cached, and the solved Riccati equations kept in ``tmp``."""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    env["PYTHONPYCACHEPREFIX"] = str(tmp / "pycache")
-    env["AOI_TRACE_CACHE"] = str(tmp / "cache")
-    return env
-
-
-class Runs:
-    """Wall and CPU seconds of fresh processes, with the load average at the end of each."""
-
-    def __init__(self) -> None:
-        self.wall: list[float] = []
-        self.cpu: list[float] = []
-        self.loads: list[float] = []
-
-    def run(self, cmd: list[str], env: dict[str, str]) -> None:
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t = time.perf_counter()
-        subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
-        self.wall.append(time.perf_counter() - t)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        self.cpu.append((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
-        self.loads.append(os.getloadavg()[0])
-
-    @property
-    def median(self) -> float:
-        return statistics.median(self.wall)
-
-    def describe(self) -> str:
-        return (
-            f"{self.median:6.3f} s wall ({min(self.wall):.3f}–{max(self.wall):.3f})  "
-            f"{statistics.median(self.cpu):6.3f} s CPU  load {statistics.median(self.loads):.1f}"
-        )
-
-
-def timed(cmd: list[str], env: dict[str, str], repeat: int) -> Runs:
-    """``repeat`` fresh processes of ``cmd``."""
-    runs = Runs()
-    for _ in range(repeat):
-        runs.run(cmd, env)
-    return runs
 
 
 def import_times(cmd: list[str], env: dict[str, str], repeat: int) -> dict[str, float]:
@@ -215,13 +140,8 @@ def commands(env: dict[str, str], tmp: Path, repeat: int) -> None:
         f"aoi-trace analyze (a {TABLE_SLOTS:,}-slot log)": [*CLI, "analyze", str(log)],
         f"aoi-trace age (a {TABLE_MESSAGES:,}-message bag)": [*CLI, "age", str(bag), "--topic", "/reading"],
     }  # fmt: skip
-    for cmd in runs.values():  # the bytecode cache, and the log analyze reads
-        subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
-    steal = Steal()
-    print(f"the commands a user runs: fresh processes, bytecode cached, median (spread) of {repeat}")
-    for name, cmd in runs.items():
-        print(f"  {name:52s} {timed(cmd, env, repeat).describe()}")
-    print(f"  ({steal.share()} over these runs)")
+    cold_runs(f"the commands a user runs: fresh processes, bytecode cached, median (spread) of {repeat}", runs,
+              env=env, repeat=repeat)  # fmt: skip
 
 
 def fixed_costs(env: dict[str, str], tmp: Path, repeat: int) -> None:
@@ -242,16 +162,10 @@ def fixed_costs(env: dict[str, str], tmp: Path, repeat: int) -> None:
     }
     # a first run's, solving the DARE: the solutions kept nowhere
     envs = {name: {**env, "AOI_TRACE_CACHE": "off"} if name == SOLVED_NAME else env for name in runs}
-    for name, cmd in runs.items():  # write the bytecode cache, numba's and the solved DARE, outside the timing
-        subprocess.run(cmd, env=envs[name], check=True, stdout=subprocess.DEVNULL)
-    subprocess.run(runs[RECORD_NAME], env=env, check=True)  # the log replay reads: the default loop's
-    print(f"fixed costs: fresh processes, bytecode cached, median (spread) of {repeat}")
-    results = {}
-    steal = Steal()
-    for name, cmd in runs.items():
-        results[name] = timed(cmd, envs[name], repeat)
-        print(f"  {name:52s} {results[name].describe()}")
-    print(f"  ({steal.share()} over these runs)")
+    subprocess.run(runs[RECORD_NAME], env=env, check=True)  # the log replay reads, before its warm-up run
+    # each run once first (outside the timing): the bytecode cache, numba's cache and the solved DARE
+    title = f"fixed costs: fresh processes, bytecode cached, median (spread) of {repeat}"
+    results = cold_runs(title, runs, env=env, repeat=repeat, envs=envs)
     numpy_s = results['python -c "import numpy"'].median
     scipy_s = results['python -c "import numpy, scipy.linalg"'].median
     print(
@@ -275,43 +189,21 @@ def fixed_costs(env: dict[str, str], tmp: Path, repeat: int) -> None:
 
 def marginal(env: dict[str, str], tmp: Path, lengths: tuple[int, int], repeat: int) -> None:
     """record and analyze at two lengths, cold, against their floors on the same logs."""
-    short, long = lengths
-    print(f"marginal rates: t({long:,}) - t({short:,}) slots, cold, median of {repeat}; floors on the same logs")
-    record: dict[int, Runs] = {}
-    analyze: dict[int, Runs] = {}
-    compress: dict[int, list[float]] = {}
-    decompress: dict[int, list[float]] = {}
-    chunk_bytes: dict[int, int] = {}
-    steal = Steal()
-    for n in lengths:
-        log = tmp / f"marginal-{n}.mcap"
-        record[n], analyze[n], compress[n], decompress[n] = Runs(), Runs(), [], []
-        for _ in range(repeat):
-            record[n].run([*CLI, "record", *CASE, "--slots", str(n), "-o", str(log), "--force", "--quiet"], env)
-            floors = measure_floors(log, level=3, repeat=1)
-            compress[n].append(floors.compress_s)
-            decompress[n].append(floors.decompress_s)
-            chunk_bytes[n] = floors.uncompressed_bytes
-            analyze[n].run([*CLI, "analyze", str(log)], env)
-        print(
-            f"  {n:>11,} slots: record {record[n].describe()}; zstd-3 floor {statistics.median(compress[n]):.3f} s; "
-            f"analyze {analyze[n].describe()}; decompression floor {statistics.median(decompress[n]):.3f} s"
-        )
-    mb = (chunk_bytes[long] - chunk_bytes[short]) / 1e6
-    for name, runs, floor, target in (
-        ("record", record, compress, 1.5),
-        ("analyze", analyze, decompress, 0.6),
-    ):
-        t_cmd = runs[long].median - runs[short].median
-        t_floor = statistics.median(floor[long]) - statistics.median(floor[short])
-        fixed = runs[short].median - t_cmd * short / (long - short)
-        rate = (long - short) / t_cmd / 1e6
-        print(
-            f"  {name}: marginal {t_cmd:.3f} s per {long - short:,} slots ({rate:.2f} M slots/s, "
-            f"{mb / t_cmd:.0f} MB/s of chunk records), floor {t_floor:.3f} s: ratio {t_floor / t_cmd:.2f}x "
-            f"(target >= {target}); fixed cost (the line's intercept) {fixed:.2f} s"
-        )
-    print(f"  ({steal.share()} over these runs)")
+
+    def log(n: int) -> Path:
+        return tmp / f"marginal-{n}.mcap"
+
+    print(f"marginal rates: t(N2) - t(N1), cold, median of {repeat}; floors on the same logs, after each run")
+    cold_command(
+        "aoi-trace record (d = 1, A = 1, geometric:p=0.1, MEAS)",
+        lambda n: ["record", *CASE, "--slots", str(n), "-o", str(log(n)), "--force", "--quiet"],
+        lengths, repeat=repeat, env=env, floor=compression_floor(log),
+    )  # fmt: skip
+    cold_command(
+        "aoi-trace analyze (the logs that record wrote)",
+        lambda n: ["analyze", str(log(n))],
+        lengths, repeat=repeat, env=env, floor=decompression_floor(log),
+    )  # fmt: skip
 
 
 def main() -> None:

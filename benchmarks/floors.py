@@ -11,7 +11,8 @@ nothing else running in the process:
 
 Message indexes and the summary are not compressed, so they are not in either floor. A pass over
 the file is repeated and the best total of each kept (the machine is shared). The compressed size
-at ``level`` is reported too, to set a log's size against it.
+at ``level`` is reported too, to set a log's size against it. :func:`compression_floor` and
+:func:`decompression_floor` are the two as ``timing.Floor``s, for the cold command-line runs.
 
 usage: python benchmarks/floors.py LOG.mcap [--level N] [--repeat R]
 """
@@ -29,6 +30,7 @@ from pathlib import Path
 import zstandard
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
+from timing import Floor
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -183,6 +185,28 @@ def describe(f: Floors) -> str:
         f"floors over {f.chunks:,} chunks, {f.uncompressed_bytes / 1e6:,.0f} MB of records ({stored}), one core\n"
         f"  {compressed}decompression alone {f.decompress_s:6.2f} s = {f.decompress_rate / 1e6:6.0f} MB/s"
     )
+
+
+def compression_floor(log_of: Callable[[int], Path], *, level: int = 3, target: float | None = 1.5) -> Floor:
+    """record's floor for :func:`timing.cold_command`: zstd ``level`` on one core over the chunk records of
+    the log the run of length n wrote (``log_of(n)``), measured right after that run."""
+
+    def measure(n: int) -> tuple[float, int]:
+        f = measure_floors(log_of(n), level=level, repeat=1)
+        return f.compress_s, f.uncompressed_bytes
+
+    return Floor(name=f"zstd-{level} floor", measure=measure, target=target, bytes_name="chunk records")
+
+
+def decompression_floor(log_of: Callable[[int], Path], *, target: float | None = 0.6) -> Floor:
+    """analyze's floor for :func:`timing.cold_command`: the decompression of the chunks of the log the run
+    of length n read (``log_of(n)``), on one core, measured right after that run."""
+
+    def measure(n: int) -> tuple[float, int]:
+        f = measure_floors(log_of(n), repeat=1, compress=False)
+        return f.decompress_s, f.uncompressed_bytes
+
+    return Floor(name="decompression floor", measure=measure, target=target, bytes_name="chunk records")
 
 
 def main() -> None:
