@@ -1,6 +1,7 @@
 """Record throughput, end to end, against its floor and the baselines measured in the same run.
 
 usage: python benchmarks/bench_record.py [--slots N] [--repeat R] [--memory-slots N] [--baseline-slots N]
+       [--no-cli] [--cli-lengths N1 N2] [--cli-repeat R] [--cli-d D ...]
 
 Prints, on this machine:
 - ``aoi-trace record`` throughput (simulate + encode + compress + write, zstd) for d = 1 and
@@ -16,7 +17,16 @@ Prints, on this machine:
 - the one-time cost of the first simulated block in a process (a 1,000-slot block) and of loading
   the compiled loop (nothing more for the C loop; numba and its cached loop without it), which
   longer runs pay once; the timed runs come after;
-- the peak memory of a ``--memory-slots`` record (10^8 by default) from ``/usr/bin/time -v``.
+- the peak memory of a ``--memory-slots`` record (10^8 by default) from ``/usr/bin/time -v``;
+- then, unless ``--no-cli``, ``aoi-trace record`` as a user runs it, cold (fresh processes,
+  bytecode cached, ``timing.cold_command``), for d = 1 (``--cli-d 1 4`` for both cases) at two
+  lengths (``--cli-lengths``, 2·10⁵ and 8·10⁵ slots by default; issue 24 measures 4·10⁶ and
+  8·10⁶), ``--cli-repeat`` runs each: per length the median wall time, its spread, the CPU time,
+  the load average and the zstd-3 floor measured on that run's log right after it; then the
+  marginal rate (t(N2) − t(N1)) / (N2 − N1) in slots/s and MB/s of chunk records, the floor's
+  marginal on the same logs and the ratio floor ÷ command (target >= 1.5), the fixed cost
+  (start-up, imports, the DARE, loading the compiled loop: the line's intercept), the host's steal
+  share over the runs, and the marginal rate against the in-process rate above.
 Targets: >= 1.5x the one-core zstd-3 floor; >= 10x the per-message path; the simulator within 5x
 of the floor; < 500 MB peak for 10^8 slots.
 """
@@ -34,7 +44,8 @@ from typing import Any
 
 import numpy as np
 from bench_mcap_writer import bench_baseline, encoded_messages
-from floors import describe, measure_floors, scaling
+from floors import compression_floor, describe, measure_floors, scaling
+from timing import add_cli_flags, cold_command, environment
 
 from aoi_trace import kernel
 from aoi_trace.commands.memory import keep_freed_memory
@@ -125,6 +136,31 @@ def peak_memory(slots: int, tmp: Path) -> str:
     return "; ".join(keep) + f"; record said {proc.stdout.strip()}"
 
 
+def cli_section(args: argparse.Namespace, tmp: Path, in_process: dict[int, float]) -> None:
+    """``aoi-trace record`` of each case, cold, at two lengths, against the zstd-3 floor of the same logs."""
+    env = environment(tmp)
+    lengths = tuple(args.cli_lengths)
+    for d in args.cli_d:
+        case = CASES[d]
+
+        def log(n: int, d: int = d) -> Path:
+            return tmp / f"cli-d{d}-{n}.mcap"
+
+        def argv(n: int, d: int = d, case: dict[str, Any] = case) -> list[str]:
+            flags = ["--A", str(case["A"]), "--channel", case["channel"], "--policy", case["policy"], "--seed", "1"]
+            return ["record", *flags, "--slots", str(n), "-o", str(log(n)), "--force", "--quiet"]
+
+        cold = cold_command(f"aoi-trace record, d = {d}", argv, lengths, repeat=args.cli_repeat, env=env,
+                            floor=compression_floor(log))  # fmt: skip
+        if cold.marginal_s > 0:
+            rate = 1 / cold.marginal_s
+            if d in in_process:
+                print(f"  marginal rate {rate / 1e6:.2f} M slots/s: {rate / in_process[d]:.2f}x the in-process rate "
+                      f"({in_process[d] / 1e6:.2f} M slots/s)")  # fmt: skip
+        for n in lengths:
+            log(n).unlink(missing_ok=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slots", type=int, default=4_000_000)
@@ -133,6 +169,8 @@ def main() -> None:
     ap.add_argument("--baseline-slots", type=int, default=200_000)
     ap.add_argument("--oracle-slots", type=int, default=20_000)
     ap.add_argument("--memory-slots", type=int, default=100_000_000, help="0 to skip the memory run")
+    add_cli_flags(ap, (200_000, 800_000))
+    ap.add_argument("--cli-d", type=int, nargs="+", choices=sorted(CASES), default=[1], help="cases of the cold runs")
     args = ap.parse_args()
     keep_freed_memory()  # as the command line does (aoi_trace/commands/memory.py)
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-"))
@@ -149,11 +187,12 @@ def main() -> None:
             f"({'the C loop, loaded with the module' if kernel.compiled_c else 'numba and its cached loop'}), "
             f"which longer runs pay: {time.perf_counter() - t:.2f} s"
         )
+        in_process: dict[int, float] = {}
         for d in args.d:
             cfg = RunConfig.build(CASES[d])
             print(f"d={d}:")
             dt, size = bench_record(cfg, args.slots, tmp, f"d{d}", args.repeat)
-            rate = args.slots / dt
+            rate = in_process[d] = args.slots / dt
             print(f"      record {dt:6.2f} s = {rate / 1e6:5.2f} M slots/s, {size / args.slots:5.1f} bytes/slot")
             if d == 1:
                 # the per-message path on a slice of the same run, scaled to the full slot count
@@ -182,6 +221,8 @@ def main() -> None:
             print(
                 f"peak memory of a {args.memory_slots:,}-slot record (d=1, zstd): {peak_memory(args.memory_slots, tmp)}"
             )
+        if not args.no_cli:
+            cli_section(args, tmp, in_process)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
