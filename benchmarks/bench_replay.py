@@ -1,6 +1,7 @@
 """Replay and compare, against record and analyze measured in the same run.
 
 usage: python benchmarks/bench_replay.py [--slots N] [--repeat R] [--memory-slots N]
+       [--no-cli] [--cli-lengths N1 N2] [--cli-repeat R]
 
 Records the paper's A = 0.9, p = 0.2 case under zero-wait (with and without /plant/noise) and
 prints, on this machine: the time of ``record`` (the baseline: simulate and write), of
@@ -9,8 +10,19 @@ it, simulate and write), of the replay of the noise-less twin (noise recovered f
 control), and of ``compare`` of the log and its replay (two passes over each log) next to
 ``analyze_log`` of both (one pass each), as ratios. With ``--memory-slots N`` it also records an
 N-slot log and reports the peak memory of ``aoi-trace replay`` on it (``/usr/bin/time -v``):
-memory is O(block), so it must not grow with N. Targets: replay within 3x record, compare within
-3x analyzing both, the paired E[f(Δ)] interval >= 5x narrower than the unpaired one.
+memory is O(block), so it must not grow with N.
+
+Then, unless ``--no-cli``, the two commands as a user runs them, cold (fresh processes, bytecode
+cached, ``timing.cold_command``) at two lengths (``--cli-lengths``, 2·10⁵ and 8·10⁵ slots by
+default), ``--cli-repeat`` runs each: ``aoi-trace record`` of the zero-wait case (the baseline;
+its logs are the ones replayed), then ``aoi-trace replay --policy optimal`` of them; for each, per
+length the median wall time, its spread, the CPU time and the load average, then the marginal rate
+(t(N2) − t(N1)) / (N2 − N1) in slots/s, the fixed cost (start-up, imports, the optimum's theory for
+replay, loading the compiled loop: the line's intercept) and the host's steal share over the runs;
+last, replay's marginal time per slot against record's and its fixed cost beyond record's.
+
+Targets: replay within 3x record, compare within 3x analyzing both, the paired E[f(Δ)] interval
+>= 5x narrower than the unpaired one.
 """
 
 from __future__ import annotations
@@ -20,7 +32,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from timing import best_of, peak_memory
+from timing import add_cli_flags, best_of, cold_command, environment, peak_memory
 
 from aoi_trace.analysis.compare import compare_logs
 from aoi_trace.analysis.report import analyze_log
@@ -31,11 +43,33 @@ from aoi_trace.config import RunConfig
 CASE = {"A": 0.9, "channel": "geometric:p=0.2", "policy": "zero-wait"}
 
 
+def cli_section(args: argparse.Namespace, tmp: Path) -> None:
+    """``aoi-trace record`` and ``aoi-trace replay --policy optimal`` of its logs, cold, at two lengths."""
+    env, lengths = environment(tmp), tuple(args.cli_lengths)
+
+    def log(n: int) -> Path:
+        return tmp / f"cli-{n}.mcap"
+
+    flags = ["--A", str(CASE["A"]), "--channel", str(CASE["channel"]), "--policy", str(CASE["policy"]), "--seed", "1"]
+    record_cold = cold_command("aoi-trace record (zero-wait; the baseline, and the logs replayed)",
+                               lambda n: ["record", *flags, "--slots", str(n), "-o", str(log(n)), "--force", "--quiet"],
+                               lengths, repeat=args.cli_repeat, env=env)  # fmt: skip
+    replayed = ["--policy", "optimal", "-o", str(tmp / "cli-replayed.mcap"), "--force", "--quiet"]
+    replay_cold = cold_command("aoi-trace replay --policy optimal (those logs)",
+                               lambda n: ["replay", str(log(n)), *replayed],
+                               lengths, repeat=args.cli_repeat, env=env)  # fmt: skip
+    if record_cold.marginal_s > 0 and replay_cold.marginal_s > 0:
+        print(f"  replay's marginal time per slot {replay_cold.marginal_s / record_cold.marginal_s:.2f}x record's "
+              f"(target within 3x); its fixed cost {replay_cold.fixed_s - record_cold.fixed_s:+.2f} s beyond "
+              "record's")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slots", type=int, default=1_000_000)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--memory-slots", type=int, default=0, help="also measure peak memory of replay on a log this long")
+    add_cli_flags(ap, (200_000, 800_000))
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-"))
     try:
@@ -76,6 +110,8 @@ def main() -> None:
             )
             small = ["replay", str(src), "--policy", "optimal", "-o", str(tmp / "small-opt.mcap"), "--quiet"]
             print(f"peak memory of replay on {args.slots:,} slots: {peak_memory(small)}")
+        if not args.no_cli:
+            cli_section(args, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
