@@ -1,6 +1,7 @@
 """Streaming a log into a Rerun ``.rrd`` with the columnar API, against a loop of per-slot ``rr.log`` calls.
 
 usage: python benchmarks/bench_view.py [--slots N] [--baseline-slots N] [--repeat R]
+       [--no-cli] [--cli-lengths N1 N2] [--cli-repeat R] [--cli-max-points N]
 
 Records a 10⁶-slot log (d = 1, A = 0.9, geometric:p=0.2, the exact optimum) and times
 ``aoi_trace.commands.view.view_log`` writing every slot of it (``max_points=0``: no decimation, so both
@@ -8,6 +9,15 @@ sides send the same rows) into an ``.rrd``, log reading included. The baseline s
 entities and values with one ``rr.log`` call per entity per slot (``set_time`` on both timelines
 first), on the first ``--baseline-slots`` slots (the values precomputed, reading excluded), scaled
 to the whole log. The default decimated view (``--max-points`` 10⁵) is timed too. Target: >= 50x.
+
+Then, unless ``--no-cli``, ``aoi-trace view LOG --save OUT.rrd`` as a user runs it, cold (fresh
+processes, bytecode cached, ``timing.cold_command``), on logs of the same case at two lengths
+(``--cli-lengths``, 2·10⁵ and 6·10⁵ slots by default: both decimated at the default
+``--max-points``; ``--cli-max-points 0`` sends every slot, as the in-process figure above does),
+``--cli-repeat`` runs each: per length the median wall time, its spread, the CPU time and the load
+average; then the marginal rate (t(N2) − t(N1)) / (N2 − N1) in slots/s, the fixed cost (start-up,
+imports, rerun's among them, the recording's set-up: the line's intercept) and the host's steal
+share over the runs.
 """
 
 from __future__ import annotations
@@ -20,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
+from timing import add_cli_flags, cold_command, environment
 
 from aoi_trace.commands.record import record
 from aoi_trace.commands.view import Target, view_log
@@ -82,11 +93,28 @@ def per_slot_baseline(log_path: Path, slots: int, out: Path) -> tuple[float, int
     return time.perf_counter() - t, int(slot.size), calls
 
 
+def cli_section(args: argparse.Namespace, tmp: Path) -> None:
+    """``aoi-trace view LOG --save OUT.rrd`` cold, at two lengths."""
+    lengths = tuple(args.cli_lengths)
+
+    def log(n: int) -> Path:
+        return tmp / f"cli-{n}.mcap"
+
+    for n in lengths:
+        record(RunConfig.build(CASE), out=log(n), slots=n, seed=1, force=True)
+    points = [] if args.cli_max_points is None else ["--max-points", str(args.cli_max_points)]
+    name = "aoi-trace view --save OUT.rrd" + (f" --max-points {args.cli_max_points}" if points else "")
+    save = ["--save", str(tmp / "cli.rrd"), "--force", *points]
+    cold_command(name, lambda n: ["view", str(log(n)), *save], lengths, repeat=args.cli_repeat, env=environment(tmp))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slots", type=int, default=1_000_000)
     ap.add_argument("--baseline-slots", type=int, default=10_000)
     ap.add_argument("--repeat", type=int, default=3)
+    add_cli_flags(ap, (200_000, 600_000))
+    ap.add_argument("--cli-max-points", type=int, default=None, help="view's --max-points in the cold runs")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-view-"))
     try:
@@ -121,6 +149,8 @@ def main() -> None:
             f"{t_base / calls * 1e6:.1f} µs per call)"
         )
         print(f"ratio: columnar streaming is {t_scaled / best_full:5.0f}x faster than per-slot rr.log (target >= 50x)")
+        if not args.no_cli:
+            cli_section(args, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

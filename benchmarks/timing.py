@@ -119,7 +119,7 @@ class Runs:
         """Run ``cmd`` once (its output discarded; a failure raises) and keep its times."""
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t = time.perf_counter()
-        subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+        run_quietly(cmd, env)
         self.wall.append(time.perf_counter() - t)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         self.cpu.append((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
@@ -150,9 +150,18 @@ def timed(cmd: list[str], env: Mapping[str, str], repeat: int) -> Runs:
     return runs
 
 
+def run_quietly(cmd: list[str], env: Mapping[str, str]) -> None:
+    """Run ``cmd``, its output discarded (a command's notes on stderr would repeat at every run); if it fails,
+    its stderr is printed and :class:`subprocess.CalledProcessError` raised."""
+    proc = subprocess.run(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if proc.returncode:
+        sys.stderr.write(proc.stderr)
+        raise subprocess.CalledProcessError(proc.returncode, cmd)
+
+
 def warm(cmd: list[str], env: Mapping[str, str]) -> None:
     """One run of ``cmd`` outside the timing: it writes the bytecode cache (and the solved DAREs)."""
-    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+    run_quietly(cmd, env)
 
 
 def cold_runs(
