@@ -1,6 +1,7 @@
 """Speed of ``aoi-trace age`` on a ROS 2 bag, against per-message reading measured in the same run.
 
 usage: python benchmarks/bench_age.py [--messages N] [--baseline-messages N] [--repeat N] [--libraries]
+       [--no-cli] [--cli-lengths N1 N2] [--cli-repeat R]
 
 Writes one zstd MCAP bag of ``--messages`` (default 10⁶) messages of a custom ROS 2 type
 (``std_msgs/Header header``, ``float64 value``; serialized by rosbags, every stamp different,
@@ -17,6 +18,14 @@ machine:
   and the ratio;
 - with ``--libraries``: mcap-ros2-support's decoder (``mcap_ros2.decoder.DecoderFactory``) on the
   same payloads, next to rosbags' (the library choice in :mod:`aoi_trace.recorders.bags.ros`).
+
+Then, unless ``--no-cli``, ``aoi-trace age BAG --topic /reading`` as a user runs it, cold (fresh
+processes, bytecode cached, ``timing.cold_command``), on bags of the same kind at two lengths
+(``--cli-lengths``, 2·10⁵ and 10⁶ messages of /reading by default; a length equal to
+``--messages`` reads the bag above), ``--cli-repeat`` runs each: per length the median wall time,
+its spread, the CPU time and the load average; then the marginal rate (t(N2) − t(N1)) / (N2 − N1)
+in messages/s, the fixed cost (start-up, imports, opening the bag: the line's intercept), the
+host's steal share over the runs, and the marginal rate against the in-process rate above.
 
 Targets: age >= 1,000,000 messages/s, >= 10x baseline 1 and >= 10x baseline 2.
 """
@@ -37,6 +46,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from timing import add_cli_flags, cold_command, environment
 
 from aoi_trace.commands.age import run as age
 
@@ -131,12 +141,29 @@ def bench_mcap_ros2(path: Path, payloads: list[bytes]) -> float | None:
     return time.perf_counter() - t
 
 
+def cli_section(args: argparse.Namespace, tmp: Path, bag: Path, in_process: float) -> None:
+    """``aoi-trace age`` of an MCAP bag, cold, at two lengths in messages."""
+    lengths = tuple(args.cli_lengths)
+    bags = {n: bag if n == args.messages else tmp / f"cli-{n}.mcap" for n in lengths}
+    for n, path in bags.items():
+        if not path.exists():
+            make_bag(path, n)
+    cold = cold_command("aoi-trace age (a ROS 2 MCAP bag) --topic /reading",
+                        lambda n: ["age", str(bags[n]), "--topic", "/reading"], lengths, repeat=args.cli_repeat,
+                        env=environment(tmp), unit="messages")  # fmt: skip
+    if cold.marginal_s > 0:
+        rate = 1 / cold.marginal_s
+        print(f"  marginal rate {rate / 1e6:.2f} M messages/s: {rate / in_process:.2f}x the in-process rate "
+              f"({in_process / 1e6:.2f} M messages/s)")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--messages", type=int, default=1_000_000)
     ap.add_argument("--baseline-messages", type=int, default=200_000)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--libraries", action="store_true", help="also time mcap-ros2-support's decoder")
+    add_cli_flags(ap, (200_000, 1_000_000), unit="messages")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bench-age-") as tmp:
         path = Path(tmp) / "bag.mcap"
@@ -174,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         ok = rate >= 1e6 and rate >= 10 * base and rate >= 10 * ros
         print(f"ratios: age / mcap iteration = {rate / base:.1f}x, age / rosbags decoding = {rate / ros:.1f}x")
         print(f"targets: >= 1 M messages/s, >= 10x both: {'met' if ok else 'NOT met'}")
+        if not args.no_cli:
+            cli_section(args, Path(tmp), path, rate)
     return 0 if ok else 1
 
 
