@@ -1,6 +1,7 @@
 """Speed of reading the stamps of a rosbag2 SQLite3 bag and of a ROS 1 bag, against rosbags in the same run.
 
 usage: python benchmarks/bench_bags.py [--messages N] [--baseline-messages N] [--repeat N]
+       [--no-cli] [--cli-lengths N1 N2] [--cli-repeat R]
 
 Writes, with rosbags' own writers, a rosbag2 bag with SQLite3 storage and a ROS 1 bag (lz4
 chunks) of ``--messages`` (default 10⁶) messages of a custom type (``std_msgs/Header header``,
@@ -15,6 +16,15 @@ machine:
   ``header.stamp`` read, over the first ``--baseline-messages`` messages, in messages/s;
 - the ratio ours / rosbags (the target: >= 10x at 10⁶ messages), after checking that both read the
   same stamps.
+
+Then, unless ``--no-cli``, ``aoi-trace age BAG --topic /reading`` of each kind as a user runs it,
+cold (fresh processes, bytecode cached, ``timing.cold_command``), on bags of two lengths
+(``--cli-lengths``, 2·10⁵ and 10⁶ messages by default; a length equal to ``--messages`` reads the
+bag above), ``--cli-repeat`` runs each: per length the median wall time, its spread, the CPU time
+and the load average; then the marginal rate (t(N2) − t(N1)) / (N2 − N1) in messages/s, the fixed
+cost (start-up, imports, opening the bag: the line's intercept), the host's steal share over the
+runs, and the marginal rate against the in-process rate above (which reads the stamps only; the
+command computes every figure of them too).
 """
 
 from __future__ import annotations
@@ -33,6 +43,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
+from timing import add_cli_flags, cold_command, environment
 
 from aoi_trace.recorders.bags.stamps import read_stamps
 
@@ -119,23 +130,51 @@ def rosbags_ros1(path: Path, limit: int) -> tuple[float, np.ndarray]:
     return time.perf_counter() - t0, np.array(out, dtype=np.int64)
 
 
+def stamps(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(generation, reception) times in ns of ``n`` messages: every stamp different, delays of 1..40 ms."""
+    rng = np.random.default_rng(1)
+    g = T0 + 10_000_000 * np.arange(n, dtype=np.int64) + rng.integers(0, 1_000_000, size=n)
+    return g, g + rng.integers(1_000_000, 40_000_000, size=n)
+
+
+MAKERS = {"db3": (make_db3, "bag"), "ros1": (make_ros1, "bag.bag")}
+
+
+def cli_section(args: argparse.Namespace, tmp: Path, bags: dict[str, Path], in_process: dict[str, float]) -> None:
+    """``aoi-trace age`` of each kind of bag, cold, at two lengths in messages."""
+    env, lengths = environment(tmp), tuple(args.cli_lengths)
+    for kind, (make, name) in MAKERS.items():
+        paths = {n: bags[kind] if n == args.messages else tmp / f"cli-{n}" / name for n in lengths}
+        for n, path in paths.items():
+            if not path.exists():
+                path.parent.mkdir(exist_ok=True)
+                make(path, *stamps(n))
+        cold = cold_command(f"aoi-trace age (a {'rosbag2 SQLite3' if kind == 'db3' else 'ROS 1'} bag) --topic /reading",
+                            lambda n, paths=paths: ["age", str(paths[n]), "--topic", "/reading"], lengths,
+                            repeat=args.cli_repeat, env=env, unit="messages")  # fmt: skip
+        if cold.marginal_s > 0:
+            rate = 1 / cold.marginal_s
+            print(f"  marginal rate {rate / 1e6:.2f} M messages/s: {rate / in_process[kind]:.2f}x the in-process "
+                  f"rate ({in_process[kind] / 1e6:.2f} M messages/s)")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--messages", type=int, default=1_000_000, help="messages per bag (default 10^6)")
     ap.add_argument("--baseline-messages", type=int, default=None, help="messages rosbags reads (default all)")
     ap.add_argument("--repeat", type=int, default=2, help="runs of ours, the best kept (default 2)")
+    add_cli_flags(ap, (200_000, 1_000_000), unit="messages")
     args = ap.parse_args(argv)
     n = args.messages
     limit = n if args.baseline_messages is None else min(n, args.baseline_messages)
-    rng = np.random.default_rng(1)
-    g = T0 + 10_000_000 * np.arange(n, dtype=np.int64) + rng.integers(0, 1_000_000, size=n)
-    r = g + rng.integers(1_000_000, 40_000_000, size=n)
+    g, r = stamps(n)
     with tempfile.TemporaryDirectory(prefix="bench-bags-") as tmp:
         bags = {
             "db3": (make_db3(Path(tmp) / "bag", g, r), rosbags_db3),
             "ros1": (make_ros1(Path(tmp) / "bag.bag", g, r), rosbags_ros1),
         }
         print(f"{n:,} messages per bag; rosbags reads {limit:,}")
+        rates: dict[str, float] = {}
         for name, (path, baseline) in bags.items():
             t_ours, g_ours = ours(path, args.repeat)
             t_base, g_base = baseline(path, limit)
@@ -144,10 +183,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name}: the stamps read differ from those written", file=sys.stderr)
                 return 1
             rate_ours, rate_base = n / t_ours, limit / t_base
+            rates[name] = rate_ours
             print(
                 f"{name:<5} ours {rate_ours:>13,.0f} messages/s   rosbags {rate_base:>11,.0f} messages/s   "
                 f"ratio {rate_ours / rate_base:,.1f}x"
             )
+        if not args.no_cli:
+            cli_section(args, Path(tmp), {name: path for name, (path, _) in bags.items()}, rates)
     return 0
 
 
