@@ -1,6 +1,7 @@
 """Network simulator speed and memory: loop-slots per second against one loop's slots per second, in the same run.
 
 usage: python benchmarks/bench_network.py [--loop-slots N] [--repeat R] [--big-slots N] [--memory]
+       [--no-cli] [--cli-lengths N1 N2] [--cli-repeat R] [--cli-schedules S ...]
 
 Prints, on this machine:
 
@@ -19,7 +20,16 @@ Prints, on this machine:
   tables and the network writer both growing as N² (docs/performance.md §Many loops);
 - with ``--memory``: the simulator's peak of traced allocations (tracemalloc, numpy's included)
   at two lengths and two N, which must be flat in slots and linear in N, and the peak resident
-  memory of ``aoi-trace record --loops`` at the same points (``/usr/bin/time -v``).
+  memory of ``aoi-trace record --loops`` at the same points (``/usr/bin/time -v``);
+- then, unless ``--no-cli``, ``aoi-trace record --loops`` of a cell of 10 such loops (a TOML file of
+  ``[[loop]]`` tables) as a user runs it, cold (fresh processes, bytecode cached,
+  ``timing.cold_command``), under round-robin and max-age (``--cli-schedules``), at two lengths
+  (``--cli-lengths``, 2·10⁴ and 8·10⁴ slots of the network by default), ``--cli-repeat`` runs each:
+  per length the median wall time, its spread, the CPU time and the load average; then the
+  marginal rate (t(N2) − t(N1)) / (N2 − N1) in slots/s, the fixed cost (start-up, imports, the
+  loops' DAREs, the schedule's set-up, loading the compiled loop: the line's intercept), the host's
+  steal share over the runs, and the marginal rate in loop-slots/s against the simulator's rate
+  above for N = 10 under that schedule (the command also writes the log, /plant/noise included).
 
 The machine is shared: figures vary from run to run; the ratios, against a baseline measured
 beside each case, vary less. Theory times of networks are in bench_theory.py.
@@ -37,7 +47,7 @@ import tracemalloc
 from collections.abc import Iterator
 from pathlib import Path
 
-from timing import best_of, peak_memory
+from timing import add_cli_flags, best_of, cold_command, environment, peak_memory
 
 from aoi_trace.commands.record import record_network
 from aoi_trace.config import RunConfig
@@ -69,10 +79,11 @@ def single_rate(cfg: RunConfig, slots: int, repeat: int) -> float:
     return slots / best_of(lambda: drain(simulate(cfg, slots=slots, seed=1, record_noise=False)), repeat)
 
 
-def rates(loop_slots: int, repeat: int) -> None:
+def rates(loop_slots: int, repeat: int) -> dict[tuple[int, str], float]:
     cfg = RunConfig.build(SINGLE)
     drain(simulate(cfg, slots=1000, seed=1))  # load the compiled loop
     baselines = []
+    found: dict[tuple[int, str], float] = {}
     print(f"simulated loop-slots per second, about {loop_slots:,} loop-slots per case (best of {repeat}); baseline: "
           f"one loop of {SINGLE}, measured before each case")  # fmt: skip
     print(f"{'N':>5} {'schedule':<12} {'slots':>9} {'loop-slots/s':>13} {'baseline':>10} {'ratio':>6} "
@@ -85,7 +96,7 @@ def rates(loop_slots: int, repeat: int) -> None:
             net = network(n, schedule)
             t = best_of(lambda net=net, slots=slots: drain(simulate_network(net, slots=slots, seed=1,
                                                                              record_noise=False)), repeat)  # fmt: skip
-            rate = n * slots / t
+            rate = found[n, schedule] = n * slots / t
             note = ""
             if schedule in ("max-error", "index"):
                 decisions = slots / net.loops[0].channel.mean
@@ -98,6 +109,30 @@ def rates(loop_slots: int, repeat: int) -> None:
         t_index = best_of(lambda n=n: network_index(network(n, "index")), repeat)
         print(f"{n:>5} index tables alone (network_index): {t_index * 1e3:.1f} ms")
     print(f"baseline over the run: best {max(baselines) / 1e6:.2f} M slots/s, worst {min(baselines) / 1e6:.2f}")
+    return found
+
+
+CLI_LOOPS = 10
+
+
+def cli_section(args: argparse.Namespace, tmp: Path, in_process: dict[tuple[int, str], float]) -> None:
+    """``aoi-trace record --loops`` of :data:`CLI_LOOPS` loops of :data:`LOOP`, cold, at two lengths."""
+    cell = tmp / "cell.toml"
+    cell.write_text("".join(f'[[loop]]\nA = {LOOP["A"]}\nchannel = "{LOOP["channel"]}"\n\n' for _ in range(CLI_LOOPS)))
+    env, out = environment(tmp), str(tmp / "cli-network.mcap")
+    what = ", ".join(f"{k} = {v}" for k, v in LOOP.items())
+    for schedule in args.cli_schedules:
+        argv = ["record", "--loops", str(cell), "--schedule", schedule, "-o", out, "--seed", "1", "--force", "--quiet"]
+        cold = cold_command(f"aoi-trace record --loops (N = {CLI_LOOPS} loops of {what}) --schedule {schedule}",
+                            lambda n, argv=argv: [*argv, "--slots", str(n)], tuple(args.cli_lengths),
+                            repeat=args.cli_repeat, env=env)  # fmt: skip
+        if cold.marginal_s > 0:
+            rate = CLI_LOOPS / cold.marginal_s
+            simulated = in_process.get((CLI_LOOPS, schedule))
+            against = ""
+            if simulated:
+                against = f": {rate / simulated:.2f}x the simulator's above ({simulated / 1e6:.2f} M loop-slots/s)"
+            print(f"  marginal {rate / 1e6:.2f} M loop-slots/s{against}")
 
 
 def big_index(slots: int, tmp: Path) -> None:
@@ -142,14 +177,19 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--big-slots", type=int, default=0, help="slots of the 1000-loop index record (0: skip)")
     ap.add_argument("--memory", action="store_true", help="also measure the peak memory at two lengths and two N")
+    add_cli_flags(ap, (20_000, 80_000))
+    ap.add_argument("--cli-schedules", nargs="+", default=["round-robin", "max-age"], metavar="SPEC",
+                    help="schedules of the cold runs (default round-robin max-age)")  # fmt: skip
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-network-"))
     try:
-        rates(args.loop_slots, args.repeat)
+        in_process = rates(args.loop_slots, args.repeat)
         if args.big_slots:
             big_index(args.big_slots, tmp)
         if args.memory:
             memory(tmp)
+        if not args.no_cli:
+            cli_section(args, tmp, in_process)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
