@@ -1,5 +1,7 @@
 """Theory speed: ``theory`` + the exact optimum, i.i.d. and under the pair law of delays with memory.
 
+usage: python benchmarks/bench_theory.py [--network] [--no-cli] [--cli-repeat R]
+
 Cases:
 
 - ``geometric:p=0.01``, A = 1 (a support of thousands of points): the vectorised Dinkelbach optimum
@@ -24,12 +26,24 @@ Networks of loops (``--network`` runs only these), against a baseline in the sam
   (tracemalloc), and one capped solve at caps 16, 32, 64 (N = 2) and 12, 24 (N = 3);
 - the lower bound for N = 3, 10, 100 and 300.
 
+The command line, unless ``--no-cli``: ``aoi-trace theory`` as a user runs it, cold (fresh
+processes, bytecode cached, ``timing.cold_runs``), ``--cli-repeat`` runs each, beside
+``python -c "import numpy, scipy.linalg"`` (the floor of its start-up) measured in the same run:
+per command the median wall time, its spread, the CPU time and the load average, then the steal
+share of the host over the runs and each command's median as a multiple of the floor's (target for
+the default ``aoi-trace theory``: <= 1.5x). The commands: the default ``theory`` (d = 1,
+geometric:p=0.1), ``theory --policy optimal`` of the two pair-law cases above (not with
+``--network``), and ``theory --loops`` of the N = 10 loops under round-robin. It has no length:
+the command's time is its fixed cost.
+
 Run: make bench (or python benchmarks/bench_theory.py).
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
+import tempfile
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -37,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from timing import best_of
+from timing import AOI_TRACE, PY, add_cli_flags, best_of, cold_runs, environment
 
 from aoi_trace.channels import Geometric, parse_channel
 from aoi_trace.errors import ConfigError
@@ -170,13 +184,47 @@ def network_main() -> None:
         print(f"  lower bound, N = 100 with unstable arms: refused: {exc}")
 
 
+def cli_section(args: argparse.Namespace) -> None:
+    """``aoi-trace theory`` cold, beside the import of numpy and scipy.linalg, in the same run."""
+    tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-theory-"))
+    try:
+        cell = tmp / "cell.toml"
+        cell.write_text("".join(f"[[loop]]\n{toml_table(NETWORK_LOOPS[i % len(NETWORK_LOOPS)])}\n" for i in range(10)))
+        floor = 'python -c "import numpy, scipy.linalg"'
+        commands = {floor: [PY, "-c", "import numpy, scipy.linalg"], "aoi-trace theory": [*AOI_TRACE, "theory"]}
+        if not args.network:
+            for _, a, spec in PAIR_CASES:
+                kind, path = spec.split(":path=")
+                commands[f"aoi-trace theory --A {a:g} --channel {kind}:path={Path(path).name} --policy optimal"] = [
+                    *AOI_TRACE, "theory", "--A", str(a), "--channel", spec, "--policy", "optimal", "--max-wait", "200"
+                ]  # fmt: skip
+        commands["aoi-trace theory --loops (N = 10, round-robin)"] = [*AOI_TRACE, "theory", "--loops", str(cell)]
+        title = f"the command line, cold: fresh processes, bytecode cached, median (spread) of {args.cli_repeat}"
+        runs = cold_runs(title, commands, env=environment(tmp), repeat=args.cli_repeat, width=72)
+        base = runs[floor].median
+        for name, r in runs.items():
+            if name != floor:
+                target = " (target <= 1.5)" if name == "aoi-trace theory" else ""
+                print(f"  {name}: {r.median / base:.2f}x numpy and scipy.linalg's import{target}")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def toml_table(loop: dict[str, Any]) -> str:
+    """A ``[[loop]]`` table's keys in TOML (numbers, nested lists of numbers, strings)."""
+    return "".join(f'{k} = "{v}"\n' if isinstance(v, str) else f"{k} = {v}\n" for k, v in loop.items())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--network", action="store_true", help="only the network cases")
+    add_cli_flags(ap, None)
     args = ap.parse_args()
     if not args.network:
         single_main()
     network_main()
+    if not args.no_cli:
+        cli_section(args)
 
 
 def single_main() -> None:
