@@ -1,6 +1,7 @@
 """Sweep scaling on Dask: a 24-point grid on two local worker processes against one, and Dask's overhead.
 
 usage: python benchmarks/bench_sweep.py [--slots N] [--repeat R]
+       [--no-cli] [--cli-lengths N1 N2] [--cli-repeat R] [--cli-slots S]
 
 The grid: A = 0.9, geometric(p) for 6 values of p, zero-wait / MEAS / optimal / constant:g=2, one
 seed: 24 tasks, each simulating, recording to MCAP (a temporary file) and analyzing the log. It
@@ -19,6 +20,17 @@ prints, on this machine:
 The three are interleaved ``--repeat`` times and the best of each is kept, so that the load of a
 shared machine weighs on all alike. With the default 10⁶ slots a task takes about 0.6 s; at 2·10⁵
 slots (0.14 s) the ratio is within the noise of a shared 2-core machine (1.5x to 1.8x seen).
+
+Then, unless ``--no-cli``, ``aoi-trace sweep SWEEP.toml -o OUT.parquet --workers 2 --force`` as a
+user runs it, cold (fresh processes, bytecode cached, ``timing.cold_command``), on sweeps of two
+sizes (``--cli-lengths``, 2 and 26 points by default: MEAS, A = 0.9, geometric:p=0.3, one point
+per seed, ``--cli-slots`` slots each, 10⁵ by default), ``--cli-repeat`` runs each (2 by default:
+each run starts a local cluster): per size the median wall time, its spread, the CPU time (the
+workers' included once the command has reaped them) and the load average; then the marginal cost
+per point (t(N2) − t(N1)) / (N2 − N1) on 2 workers, the fixed cost (start-up, imports, the local
+cluster's start and its workers' imports: the line's intercept), the host's steal share over the
+runs, and the marginal cost per point times the workers against one such task's time in this
+process (best of 3; 1.00 means the cluster costs nothing per point).
 """
 
 from __future__ import annotations
@@ -29,6 +41,8 @@ import tempfile
 import time
 from contextlib import ExitStack
 from pathlib import Path
+
+from timing import add_cli_flags, best_of, cold_command, environment
 
 from aoi_trace.commands.sweep import Sweep, dask_client, load_sweep, run_point, run_sweep
 
@@ -81,10 +95,36 @@ def on_dask(client: object, sweep: Sweep, tmp: Path, tag: str) -> tuple[float, f
     return res.seconds, float(df["seconds"].sum()), float(df["cpu_seconds"].sum())
 
 
+CLI_WORKERS = 2
+
+
+def cli_section(args: argparse.Namespace, tmp: Path) -> None:
+    """``aoi-trace sweep`` on a local cluster, cold, at two numbers of points."""
+    lengths = tuple(args.cli_lengths)
+    for n in lengths:
+        seeds = ", ".join(str(s) for s in range(1, n + 1))
+        (tmp / f"cli-{n}.toml").write_text(
+            f'slots = {args.cli_slots}\nseeds = [{seeds}]\n[base]\nA = 0.9\nchannel = "geometric:p=0.3"\n'
+            '[grid]\npolicy = ["meas"]\n'
+        )
+    point = load_sweep(tmp / f"cli-{lengths[0]}.toml").points[0]
+    task_s = best_of(lambda: run_point(point), 3)  # one task in this process, warm: what a point costs a worker
+    out = ["-o", str(tmp / "cli.parquet"), "--workers", str(CLI_WORKERS), "--force"]
+    cold = cold_command(f"aoi-trace sweep --workers {CLI_WORKERS} ({args.cli_slots:,} slots per point)",
+                        lambda n: ["sweep", str(tmp / f"cli-{n}.toml"), *out], lengths, repeat=args.cli_repeat,
+                        env=environment(tmp), unit="points")  # fmt: skip
+    if cold.marginal_s > 0:
+        print(f"  marginal {cold.marginal_s:.3f} s per point on {CLI_WORKERS} workers: x {CLI_WORKERS} workers = "
+              f"{cold.marginal_s * CLI_WORKERS / task_s:.2f}x one task's time in this process ({task_s:.3f} s, "
+              "best of 3; 1.00 = the cluster costs nothing per point)")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slots", type=int, default=1_000_000, help="slots per point (default 1000000)")
     ap.add_argument("--repeat", type=int, default=2, help="runs per measurement, best kept (default 2)")
+    add_cli_flags(ap, (2, 26), unit="points", repeat=2)
+    ap.add_argument("--cli-slots", type=int, default=100_000, help="slots per point of the cold sweeps")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-sweep-"))
     try:
@@ -125,6 +165,8 @@ def main() -> None:
             )
         print(f"speed-up, 2 workers over 1: {best[1][0] / best[2][0]:.2f}x (target >= 1.7x)")
         print(f"1 worker against serial:    {best[1][0] / s_wall:.2f} (wall ratio; 1.00 = Dask costs nothing)")
+        if not args.no_cli:
+            cli_section(args, tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -50,12 +50,14 @@ def peak_memory(argv: list[str]) -> str:
     return "; ".join(ln for ln in lines if ln.startswith(("Maximum resident", "Elapsed (wall")))
 
 
-def add_cli_flags(ap: argparse.ArgumentParser, lengths: tuple[int, int] | None, unit: str = "slots") -> None:
+def add_cli_flags(
+    ap: argparse.ArgumentParser, lengths: tuple[int, int] | None, unit: str = "slots", repeat: int = 3
+) -> None:
     """A benchmark's flags for its command-line section: ``--no-cli``, ``--cli-repeat``, and ``--cli-lengths``
     (unless the command has no length)."""
     group = ap.add_argument_group("the command line, cold (after the in-process figures)")
     group.add_argument("--no-cli", action="store_true", help="skip the cold command-line runs")
-    group.add_argument("--cli-repeat", type=int, default=3, help="cold runs per figure (default 3)")
+    group.add_argument("--cli-repeat", type=int, default=repeat, help=f"cold runs per figure (default {repeat})")
     if lengths is not None:
         group.add_argument("--cli-lengths", type=int, nargs=2, default=lengths, metavar=("N1", "N2"),
                            help=f"the two lengths in {unit} (default {lengths[0]} {lengths[1]})")  # fmt: skip
