@@ -1,6 +1,6 @@
 """Speed of ``info``, ``info --check`` and ``recover``, against baselines measured in the same run.
 
-usage: python benchmarks/bench_doctor.py [--slots N] [--repeat N]
+usage: python benchmarks/bench_doctor.py [--slots N] [--repeat N] [--no-cli] [--cli-lengths N1 N2] [--cli-repeat R]
 
 Records one zstd log (d = 1, with noise) and prints, best of ``--repeat``:
 - ``describe`` (``aoi-trace info``), against one pass of the reader (``open_log(...).blocks()``);
@@ -8,6 +8,14 @@ Records one zstd log (d = 1, with noise) and prints, best of ``--repeat``:
   CRCs, every message header and the contract), against the same reader pass;
 - ``recover`` of the log cut in the middle of a chunk, against copying the file (``shutil.copyfile``)
   and against the reader pass (recover reads the kept chunks back whole before renaming).
+
+Then, unless ``--no-cli``, the three as a user runs them, cold (fresh processes, bytecode cached,
+``timing.cold_command``): ``aoi-trace info LOG``, ``aoi-trace info --check LOG`` and ``aoi-trace
+recover CUT -o FIXED --force`` (the log cut as above), on logs of the same case at two lengths
+(``--cli-lengths``, 2·10⁵ and 8·10⁵ slots by default), ``--cli-repeat`` runs each: per length the
+median wall time, its spread, the CPU time and the load average; then the marginal rate
+(t(N2) − t(N1)) / (N2 − N1) in slots/s, the fixed cost (start-up and imports: the line's
+intercept) and the host's steal share over the runs.
 """
 
 from __future__ import annotations
@@ -17,7 +25,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from timing import best_of
+from timing import add_cli_flags, best_of, cold_command, environment
 
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
@@ -32,18 +40,46 @@ def read_all(path: Path) -> int:
         return sum(len(b) for b in log.blocks())
 
 
+def cut_copy(path: Path, cut: Path) -> None:
+    """``path`` cut in the middle of a chunk (half its bytes and some), written to ``cut``."""
+    data = path.read_bytes()
+    cut.write_bytes(data[: len(data) // 2 + 12345])
+
+
+def cli_section(args: argparse.Namespace, tmp: Path) -> None:
+    """``aoi-trace info``, ``info --check`` and ``recover``, cold, at two lengths."""
+    env, lengths = environment(tmp), tuple(args.cli_lengths)
+
+    def log(n: int) -> Path:
+        return tmp / f"cli-{n}.mcap"
+
+    def cut(n: int) -> Path:
+        return tmp / f"cli-{n}-cut.mcap"
+
+    for n in lengths:
+        record(RunConfig.build(CASE), out=log(n), slots=n, seed=1, force=True)
+        cut_copy(log(n), cut(n))
+    fixed = str(tmp / "cli-fixed.mcap")
+    for name, argv in (
+        ("aoi-trace info", lambda n: ["info", str(log(n))]),
+        ("aoi-trace info --check", lambda n: ["info", "--check", str(log(n))]),
+        ("aoi-trace recover (the log cut at half)", lambda n: ["recover", str(cut(n)), "-o", fixed, "--force"]),
+    ):
+        cold_command(name, argv, lengths, repeat=args.cli_repeat, env=env)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--slots", type=int, default=1_000_000)
     ap.add_argument("--repeat", type=int, default=3)
+    add_cli_flags(ap, (200_000, 800_000))
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.mcap"
         record(RunConfig.build(CASE), out=path, slots=args.slots, seed=1)
         size = path.stat().st_size
-        data = path.read_bytes()
         cut = Path(tmp) / "cut.mcap"
-        cut.write_bytes(data[: len(data) // 2 + 12345])
+        cut_copy(path, cut)
         out = Path(tmp) / "fixed.mcap"
         copy = Path(tmp) / "copy.mcap"
 
@@ -62,6 +98,9 @@ def main() -> None:
         f"recover of the log cut at half        {t_recover:8.3f} s  {t_recover / t_copy:6.2f} x copying the cut "
         f"file ({t_copy:.3f} s), {t_recover / (t_read / 2):.2f} x reading its half; kept {kept:,} slots"
     )
+    if not args.no_cli:
+        with tempfile.TemporaryDirectory() as tmp:
+            cli_section(args, Path(tmp))
 
 
 if __name__ == "__main__":

@@ -307,8 +307,9 @@ def summary(cold: Cold, floor: Floor | None) -> str:
     n1, n2 = cold.lengths
     if cold.marginal_s <= 0:
         return (
-            f"marginal not resolved (t({n2:,}) <= t({n1:,}): the lengths are too close for this machine's noise); "
-            f"fixed cost at most {cold.runs[n1].median:.2f} s; {cold.steal} over these runs"
+            f"no marginal cost measured: t({n2:,}) <= t({n1:,}) (the command does not grow with the length, or the "
+            f"lengths are too close for the machine's noise); fixed cost about {cold.runs[n1].median:.2f} s; "
+            f"{cold.steal} over these runs"
         )
     t_cmd = cold.marginal_s * (n2 - n1)
     rate = per_unit(cold.marginal_s, cold.unit)
