@@ -14,6 +14,14 @@ applicable" instead of testing it; a loop with ρ(A) >= 1 then has no interval f
 figures, which may be infinite (:func:`~aoi_trace.analysis.report.state_aware_no_interval`), nor has
 the total's Σ w E[f(Δ)] when such a loop is in it.
 
+A loop whose own delays are past docs/theory.md §Finiteness's boundary (``E[ρ^{2Y}] = ∞``: for
+geometric(p), ``(1-p) ρ² >= 1``) has an infinite J under every schedule, its age at a delivery
+being at least that packet's delay (:func:`own_delays_infinite`): where the schedule has no exact
+theory, this says so instead, and its error, E[f(Δ)] and cost get no interval (``ef_delta_no_interval``
+says why, as for ``error-threshold`` past the same boundary). A total that holds a loop of positive
+weight whose J is infinite (by the exact theory or by its delays) has no interval for any of its
+sums (``sq_error_no_interval``, ``ef_delta_no_interval``, ``lq_cost_no_interval``).
+
 The total is ``Σ_i weight_i · (per-slot value of loop i)`` averaged over the slots, with its own
 batch-means interval (the loops share the channel, so their averages are not independent; the
 interval of the sum of the series accounts for that), next to ``Σ_i weight_i J_i``.
@@ -32,6 +40,7 @@ import numpy as np
 
 from aoi_trace.analysis.metrics import BatchMeans, LoggedWeights, LogMetrics, logged_weights
 from aoi_trace.analysis.report import (
+    IS_INFINITE,
     AnalyzeResult,
     Exact,
     Interval,
@@ -41,6 +50,7 @@ from aoi_trace.analysis.report import (
     nonnegative,
 )
 from aoi_trace.errors import AoiTraceError
+from aoi_trace.model import excited_spectral_radius
 from aoi_trace.network.model import Loop, Network, build_loop, parse_schedule
 from aoi_trace.network.theory import NetworkTheory, logged_table, network_theory
 from aoi_trace.policies import state_aware_reason
@@ -100,8 +110,11 @@ class NetworkTotal:
     ef_delta_theory: float | None
     lq_cost: Interval | None = None
     lq_cost_theory: float | None = None
-    # why Σ w E[f(Δ)] has no interval: a loop in it may have an infinite E[f(Δ)] (total_no_interval)
+    # why Σ w E[f(Δ)] has no interval: a loop in it has (total_infinite) or may have (total_no_interval) an
+    # infinite E[f(Δ)]
     ef_delta_no_interval: str | None = None
+    sq_error_no_interval: str | None = None  # why Σ w ||x - x̂||² has no interval: a loop's J is infinite
+    lq_cost_no_interval: str | None = None  # why the cost has no interval: the same
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -111,6 +124,8 @@ class NetworkTotal:
             "lq_cost": None if self.lq_cost is None else self.lq_cost.to_json(),
             "lq_cost_theory": self.lq_cost_theory,
             "ef_delta_no_interval": self.ef_delta_no_interval,
+            "sq_error_no_interval": self.sq_error_no_interval,
+            "lq_cost_no_interval": self.lq_cost_no_interval,
         }
 
 
@@ -150,14 +165,14 @@ class NetworkAnalyzeResult:
         ef = format_estimate(t.ef_delta_empirical, no_interval=t.ef_delta_no_interval)
         lines += [
             "total (weighted)",
-            f"  time-average Σ w ||x - x̂||² {format_estimate(t.time_avg_sq_error)}",
+            f"  time-average Σ w ||x - x̂||² {format_estimate(t.time_avg_sq_error, no_interval=t.sq_error_no_interval)}",
             f"  Σ w E[f(Δ)] empirical       {ef}",
             f"  Σ w E[f(Δ)] theory          {theory}",
         ]
         if t.lq_cost is not None:
             cost_theory = "—" if t.lq_cost_theory is None else f"{t.lq_cost_theory:.6g}"
             lines += [
-                f"  cost Σ w (x'Qx + u'Ru)      {format_estimate(t.lq_cost)}",
+                f"  cost Σ w (x'Qx + u'Ru)      {format_estimate(t.lq_cost, no_interval=t.lq_cost_no_interval)}",
                 f"  cost theory                 {cost_theory}",
             ]
         if warnings:
@@ -189,6 +204,33 @@ def schedule_reads_state(spec: object) -> bool:
         return False
 
 
+def own_delays_infinite(loop: Loop) -> str | None:
+    """Why loop's J = E[f(Δ)] is infinite under every schedule, or None: it may be finite.
+
+    Its age at the delivery of a packet is at least that packet's delay Y, and f(Y) grows like
+    ``r^Y`` with ``r = max(1, ρ_exc(A)²)``, so J is infinite whenever ``E[r^Y]`` is, whichever loops
+    the channel serves in between (docs/theory.md §Finiteness: for geometric(p), ``(1-p) ρ² >= 1``).
+    The reason starts with :data:`~aoi_trace.analysis.report.IS_INFINITE`.
+    """
+    rho = excited_spectral_radius(loop.system.A, loop.system.Sigma)
+    if loop.channel.moment_finite(max(1.0, rho * rho)):
+        return None
+    return (
+        f"{IS_INFINITE}: with ρ(A) = {rho:.3g}, the delays of {loop.channel.spec} are too long for any schedule "
+        "(the age at a delivery is at least its delay Y, and E[ρ^{2Y}] = ∞; docs/theory.md §Finiteness)"
+    )
+
+
+def total_infinite(rows: list[tuple[float, str, bool]]) -> str | None:
+    """Why a weighted total has no interval for any of its sums, or None: ``rows`` are each loop's (weight,
+    label, whether its J is infinite); a loop of positive weight with an infinite J makes the total's."""
+    infinite = [label for w, label, inf in rows if w > 0.0 and inf]
+    if not infinite:
+        return None
+    which = infinite[0] if len(infinite) == 1 else f"{', '.join(infinite[:-1])} and {infinite[-1]}"
+    return f"J = E[f(Δ)] of {which} is infinite for the logged configuration (docs/theory.md §Finiteness)"
+
+
 def total_no_interval(rows: list[tuple[float, str, str | None]]) -> str | None:
     """Why the weighted total of f(Δ) has no interval, or None: ``rows`` are each loop's (weight,
     label, why its E[f(Δ)] has no interval); a loop of positive weight without one takes the total's."""
@@ -202,6 +244,10 @@ def total_no_interval(rows: list[tuple[float, str, str | None]]) -> str | None:
 def _label(lr: LoopResult) -> str:
     """``loop i (name)``, or ``loop i`` for a loop without a name."""
     return f"loop {lr.loop}" if lr.name == f"loop {lr.loop}" else f"loop {lr.loop} ({lr.name})"
+
+
+def _without_interval(i: Interval) -> Interval:
+    return Interval(mean=i.mean, ci95_low=None, ci95_high=None)
 
 
 def _weighted(values: list[tuple[float, float | None]]) -> float | None:
@@ -288,19 +334,24 @@ def analyze_network_log(
         state_aware = state_aware_reason(network.schedule.spec)
     reader = "schedule" if state_aware or schedule_reads_state(config.get("schedule")) else None
     theory: NetworkTheory | None = None
+    own: list[str | None] = [None] * len(metrics)  # why a loop's J is infinite under any schedule
     if network is not None:
         if network.size != len(metrics):
             why = f"the configuration has {network.size} loops, the log {len(metrics)}: no theory columns"
         else:
             theory, why = logged_theory(network, config)
+            own = [own_delays_infinite(lp) for lp in network.loops]
     rows_out = []
+    infinite_j = []  # whether each loop's J is infinite (by the exact theory, or by its own delays)
     for i, (m, (A, Sigma, w, notes)) in enumerate(zip(metrics, inputs, strict=True), start=1):
         entry = entries[i - 1] if isinstance(entries[i - 1], dict) else {}
         exact = None
         lq_theory: float | None = None
         why_lq = w.note
+        infinite = None  # why J is infinite where no exact theory of the schedule says so
         if theory is not None and theory.loops:
             lt = theory.loops[i - 1]
+            infinite_j.append(not lt.finite)
             exact = Exact(
                 ef_delta=lt.ef_delta, e_delta=lt.e_delta if math.isfinite(lt.e_delta) else None, finite=lt.finite
             )
@@ -311,6 +362,9 @@ def analyze_network_log(
                     lq_theory = lt.lq_cost
                 else:
                     why_lq = "the control cost of the logged configuration is infinite (E[f_W(Δ)] diverges)"
+        else:
+            infinite = own[i - 1]
+            infinite_j.append(infinite is not None)
         result = metrics_result(
             str(path),
             m,
@@ -327,19 +381,26 @@ def analyze_network_log(
             seed=config.get("seed"),
             theorem1_not_applicable=state_aware,
             state_reader=reader,
+            infinite=infinite,
         )
         name = str(entry["name"]) if isinstance(entry.get("name"), str) else f"loop {i}"
         rows_out.append(LoopResult(loop=i, name=name, weight=weight[i - 1], result=result))
     merges = max((m._merges() for m in metrics), default=0)  # the longest batches any loop needs
     estimates = total.estimates(merges)
     sq, fa = (nonnegative(Interval.of(e)) for e in estimates[:2])
-    finite = theory is None or not theory.loops or all(lt.finite for lt in theory.loops if lt.weight > 0.0)
-    if not finite:
-        sq, fa = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa))
-    no_interval = total_no_interval([(lr.weight, _label(lr), lr.result.ef_delta_no_interval) for lr in rows_out])
-    if no_interval is not None:
-        fa = Interval(mean=fa.mean, ci95_low=None, ci95_high=None)
     cost = nonnegative(Interval.of(estimates[2])) if with_cost else None
+    # a loop of positive weight whose J is infinite: none of the sums converges
+    sq_why = total_infinite([(lr.weight, _label(lr), inf) for lr, inf in zip(rows_out, infinite_j, strict=True)])
+    may = total_no_interval(
+        [(lr.weight, _label(lr), None if inf else lr.result.ef_delta_no_interval)
+         for lr, inf in zip(rows_out, infinite_j, strict=True)]
+    )  # fmt: skip
+    no_interval = "; ".join(w for w in (sq_why, may) if w is not None) or None
+    if sq_why is not None:
+        sq = _without_interval(sq)
+        cost = None if cost is None else _without_interval(cost)
+    if no_interval is not None:
+        fa = _without_interval(fa)
     totals = NetworkTotal(
         time_avg_sq_error=sq,
         ef_delta_empirical=fa,
@@ -351,6 +412,8 @@ def analyze_network_log(
         if theory is None or not theory.loops or not with_cost
         else _weighted([(lt.weight, lt.lq_cost) for lt in theory.loops]),
         ef_delta_no_interval=no_interval,
+        sq_error_no_interval=sq_why,
+        lq_cost_no_interval=sq_why if cost is not None else None,
     )
     warnings += [f"loop {lr.loop}: {w}" for lr in rows_out for w in lr.result.warnings]
     schedule = config.get("schedule")
@@ -373,6 +436,8 @@ __all__ = [
     "analyze_network_log",
     "logged_network",
     "logged_theory",
+    "own_delays_infinite",
     "schedule_reads_state",
+    "total_infinite",
     "total_no_interval",
 ]

@@ -140,7 +140,8 @@ class AnalyzeResult:
     # why Theorem 1 does not apply (the sampling depends on the state), or None: then it is tested
     theorem1_not_applicable: str | None = None
     # why the E[f(Δ)] figures (ef_delta_empirical, sq_error_minus_ef_delta, lq_cost_from_aoi) have no
-    # interval under a state-aware rule (ρ(A) >= 1: E[f(Δ)] may be, or is, infinite), or None
+    # interval under a state-aware rule (ρ(A) >= 1: E[f(Δ)] may be, or is, infinite), or under a network
+    # schedule without a theory for a loop whose own delays make it infinite (metrics_result's infinite), or None
     ef_delta_no_interval: str | None = None
 
     def to_json(self) -> dict[str, Any]:
@@ -325,6 +326,7 @@ def metrics_result(
     theorem1_not_applicable: str | None = None,
     state_reader: str | None = None,
     state_finite: bool | None = None,
+    infinite: str | None = None,
 ) -> AnalyzeResult:
     """One row of ``analyze`` from the metrics of one loop's blocks and its theory (``why`` there is none).
 
@@ -333,6 +335,11 @@ def metrics_result(
     reads the state (``"policy"``, ``"schedule"``) or None, ``state_finite`` whether the logged
     policy's E[f(Δ)] is finite: with them and ρ(A) >= 1 the E[f(Δ)] figures may get no interval
     (:func:`state_aware_no_interval`), and where E[f(Δ)] is infinite the squared error none either.
+    ``infinite`` is why E[f(Δ)] is infinite whatever the sampling where no exact theory of the logged
+    rule says so (a loop of a network whose own delays are past docs/theory.md §Finiteness's
+    boundary, :func:`aoi_trace.analysis.network.own_delays_infinite`; it starts with
+    :data:`IS_INFINITE`), or None: given, it is the row's ``ef_delta_no_interval``, and the error,
+    E[f(Δ)] and the cost get no interval.
     """
     report = metrics.report()
     sq, fa, aoi, diff = (Interval.of(e) for e in metrics.estimates())
@@ -356,9 +363,10 @@ def metrics_result(
                 f"{J_INFINITE}: the time averages of ||x - x̂||² and f(Δ) do not converge, so they get no interval "
                 "and Theorem 1 is not checked"
             )
-    no_interval = state_aware_no_interval(A, Sigma, state_reader, finite=state_finite)
+    no_interval = infinite or state_aware_no_interval(A, Sigma, state_reader, finite=state_finite)
     if no_interval is not None and no_interval.startswith(IS_INFINITE):
         sq, fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa, diff))
+        theorem1 = None  # no converging averages to compare
         notes.append(f"{no_interval}: {INFINITE_WHY}")
     elif no_interval is not None:
         fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (fa, diff))
@@ -366,7 +374,8 @@ def metrics_result(
     cost = metrics.cost_report()
     if why_lq and why_lq != why:
         notes.append(why_lq)
-    infinite = weights.lq is not None and exact is not None and lq_theory is None  # no converging average to check
+    # no converging average to check
+    unchecked = weights.lq is not None and ((exact is not None and lq_theory is None) or infinite is not None)
     corollary = None
     if is_orthogonal(A):
         # Corollary 1: f(j) = tr(Σ) j, so E[f(Δ)] = tr(Σ) E[Δ] and J = tr(Σ) E[Δ]
@@ -374,7 +383,7 @@ def metrics_result(
         corollary = bool(
             ef is not None and ed is not None and math.isclose(ef, float(np.trace(Sigma)) * ed, rel_tol=1e-9)
         )
-    converges = (exact is None or exact.finite) and state_finite is not False
+    converges = (exact is None or exact.finite) and state_finite is not False and infinite is None
     return AnalyzeResult(
         path=path,
         slots=report["slots"],
@@ -399,7 +408,7 @@ def metrics_result(
         lq_cost=_cost_interval(cost["lq_cost"], converges=converges),
         lq_cost_from_aoi=_cost_interval(cost["lq_cost_from_aoi"], converges=converges and no_interval is None),
         lq_cost_theory=lq_theory,
-        lq_cost_consistent=None if infinite or theorem1_not_applicable else cost["lq_cost_consistent"],
+        lq_cost_consistent=None if unchecked or theorem1_not_applicable else cost["lq_cost_consistent"],
         theorem1_not_applicable=theorem1_not_applicable,
         ef_delta_no_interval=no_interval,
     )

@@ -114,8 +114,11 @@ def test_json_has_the_single_loop_keys_per_loop_and_a_total(round_robin: tuple[P
         "lq_cost",
         "lq_cost_theory",
         "ef_delta_no_interval",
+        "sq_error_no_interval",
+        "lq_cost_no_interval",
     }
     assert out["total"]["ef_delta_no_interval"] is None  # round-robin reads no state
+    assert out["total"]["sq_error_no_interval"] is None and out["total"]["lq_cost_no_interval"] is None
 
 
 def test_a_one_loop_networks_analysis_equals_the_single_loop_analyze_of_the_same_draws(tmp_path: Path) -> None:
