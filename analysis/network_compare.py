@@ -22,8 +22,9 @@ when a schedule is state-aware (``max-error-state``), whose loops' error is not 
 a schedule a loop with ρ(A) >= 1 may have an infinite E[f(Δ)]: its E[f(Δ)] (and the difference) get
 no interval, and so do the total's Σ w E[f(Δ)] and its difference when such a loop is in it
 (``ef_delta_no_interval`` says why, :func:`~aoi_trace.analysis.network.total_no_interval`).
-A loop whose J is infinite by the exact theory (docs/theory.md §Finiteness) has no interval for
-its squared error and E[f(Δ)] (as for one loop, :mod:`aoi_trace.analysis.compare`), and a total
+A loop whose J is infinite by the exact theory (docs/theory.md §Finiteness), or, under a schedule
+without one, by its own delays (:func:`~aoi_trace.analysis.network.own_delays_infinite`), has no
+interval for its squared error and E[f(Δ)] (as for one loop, :mod:`aoi_trace.analysis.compare`), and a total
 with such a loop of positive weight none for either of its sums (``sq_error_no_interval``,
 ``ef_delta_no_interval``); a difference without an interval ranks nothing (``better`` null,
 ``unranked`` says why).
@@ -42,7 +43,13 @@ import numpy as np
 from aoi_trace.analysis.compare import CompareResult, Difference, compare_readers, different_systems, series_comparison
 from aoi_trace.analysis.draws import aligned
 from aoi_trace.analysis.metrics import BatchMeans
-from aoi_trace.analysis.network import logged_network, schedule_reads_state, total_no_interval
+from aoi_trace.analysis.network import (
+    logged_network,
+    own_delays_infinite,
+    schedule_reads_state,
+    total_infinite,
+    total_no_interval,
+)
 from aoi_trace.analysis.report import Interval, format_estimate, no_interval_note
 from aoi_trace.block import Block
 from aoi_trace.errors import AoiTraceError, ConfigError
@@ -199,6 +206,17 @@ def _weight(entry: dict[str, Any]) -> float:
     return float(w) if isinstance(w, int | float) and not isinstance(w, bool) else 1.0
 
 
+def _loops_finite(config: dict[str, Any] | None, theory: NetworkTheory | None, size: int) -> list[bool | None]:
+    """Whether each loop's J is finite: by the exact theory where there is one, else False for a loop
+    whose own delays make it infinite under any schedule (:func:`own_delays_infinite`), None (not known)."""
+    if theory is not None:
+        return [lt.finite for lt in theory.loops]
+    network, _ = logged_network(config)
+    if network is None or network.size != size:
+        return [None] * size
+    return [False if own_delays_infinite(lp) is not None else None for lp in network.loops]
+
+
 def _theory(config: dict[str, Any] | None) -> NetworkTheory | None:
     network, _ = logged_network(config)
     if network is None:
@@ -244,6 +262,7 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
     config_a, config_b = log_a.config or {}, log_b.config or {}
     sched_a, sched_b = (c.get("schedule") if isinstance(c.get("schedule"), str) else None for c in (config_a, config_b))
     th_a, th_b = _theory(config_a), _theory(config_b)
+    finite_a, finite_b = _loops_finite(config_a, th_a, log_a.loops), _loops_finite(config_b, th_b, log_b.loops)
     entries_a, entries_b = _entries(log_a), _entries(log_b)
     notes = [f"first: {w}" for w in log_a.warnings] + [f"second: {w}" for w in log_b.warnings]
     aware = next((s for s in (sched_a, sched_b) if schedule_reads_state(s)), None)
@@ -253,8 +272,7 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
         ja = None if th_a is None else th_a.loops[i - 1].ef_delta
         jb = None if th_b is None else th_b.loops[i - 1].ef_delta
         theories = tuple(None if j is None or not math.isfinite(j) else j for j in (ja, jb))
-        fa = None if th_a is None else th_a.loops[i - 1].finite
-        fb = None if th_b is None else th_b.loops[i - 1].finite
+        fa, fb = finite_a[i - 1], finite_b[i - 1]
         res = compare_readers(
             _LoopLog(log_a, i, entries_a[i - 1], sched_a),  # type: ignore[arg-type]
             _LoopLog(log_b, i, entries_b[i - 1], sched_b),  # type: ignore[arg-type]
@@ -357,11 +375,7 @@ def _total_why(loops: list[LoopComparison], side: str) -> tuple[str | None, str 
     """Why one log's total Σ w ||x - x̂||² and why its Σ w E[f(Δ)] have no interval (None: they keep one):
     a loop of positive weight whose J is infinite takes both; one whose E[f(Δ)] may be infinite the latter."""
     summaries = [(lc.weight, _label(lc), getattr(lc.result, side)) for lc in loops]
-    infinite = [label for w, label, s in summaries if w > 0.0 and s.sq_error_no_interval is not None]
-    sq_why = None
-    if infinite:
-        which = infinite[0] if len(infinite) == 1 else f"{', '.join(infinite[:-1])} and {infinite[-1]}"
-        sq_why = f"J = E[f(Δ)] of {which} is infinite for the logged configuration (docs/theory.md §Finiteness)"
+    sq_why = total_infinite([(w, label, s.sq_error_no_interval is not None) for w, label, s in summaries])
     may = total_no_interval([(w, label, s.ef_delta_no_interval if s.sq_error_no_interval is None else None)
                              for w, label, s in summaries])  # fmt: skip
     return sq_why, "; ".join(w for w in (sq_why, may) if w is not None) or None
