@@ -264,8 +264,7 @@ def test_network_compare_drops_the_intervals_of_a_loop_and_total_whose_j_is_infi
     aware = second == "mes"
     rep = json.loads(run(["compare", str(logs[f"rr{weight}"]), str(logs[f"{second}{weight}"]), "--json"], capsys))
     # loop 1 under max-error-state: its own delays are past the boundary, so its J is infinite under any
-    # schedule; analyze gives max-error-state's squared error an interval (its rule for schedules), so
-    # compare drops the squared error's interval for the round-robin side, which the theory says
+    # schedule, and both sides' squared error lose their interval (tests/commands/test_compare_network_infinite.py)
     for a, b, past, loop in zip(la, lb, pasts, rep["loops"], strict=True):
         assert loop["ranked_on"] == ("sq_error" if aware else "ef_delta")
         if aware and past:
