@@ -34,7 +34,7 @@ import numpy as np
 from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError
-from aoi_trace.model import f_table
+from aoi_trace.model import excited_spectral_radius, f_table
 from aoi_trace.network.model import Network
 
 #: the largest age grid (states) the solver builds
@@ -374,6 +374,19 @@ def _tables(network: Network, objective: Objective, top: int) -> tuple[list[Floa
     return f, offsets
 
 
+def _check_finite(network: Network, what: str) -> None:
+    """ConfigError when a loop of positive weight has an infinite J under every schedule: its age at a delivery is at
+    least that packet's delay Y and f grows like ``ρ^{2Y}``, so ``E[ρ^{2Y}] = ∞`` leaves no finite value to bracket
+    (docs/theory.md §Finiteness; the cap would double until the state limit)."""
+    for number, loop in enumerate(network.loops, start=1):
+        rho = excited_spectral_radius(loop.system.A, loop.system.Sigma)
+        if loop.weight > 0.0 and not loop.channel.moment_finite(max(1.0, rho * rho)):
+            raise ConfigError(
+                f"loop {number} ({loop.name}): with ρ(A) = {rho:.3g}, the delays of {loop.channel.spec} are too long "
+                f"for any schedule (E[ρ^(2Y)] is infinite), so every schedule's J is infinite and {what}"
+            )
+
+
 def _states_sentence(states: int, what: str) -> str:
     return (
         f"the optimal schedule needs {states:,} states ({what}), past the limit of {STATE_LIMIT:,}; "
@@ -404,6 +417,7 @@ def optimal_schedule(
     obj = parse_objective(objective)
     if not (0.0 < rtol < 1.0):
         raise ConfigError(f"the tolerance must be in (0, 1), got {rtol}")
+    _check_finite(network, "there is no optimal schedule to compute")
     N = network.size
     C = initial_cap(network) if cap is None else int(cap)
     weights = [loop.weight for loop in network.loops]
@@ -483,6 +497,7 @@ def table_value(
     past ``state_limit`` states. :func:`aoi_trace.network.index.index_table` gives the index policy's tables.
     """
     obj = parse_objective(objective)
+    _check_finite(network, "the schedule's value is infinite")
     N = network.size
     C = initial_cap(network) if cap is None else int(cap)
     weights = [loop.weight for loop in network.loops]
