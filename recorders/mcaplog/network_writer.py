@@ -86,11 +86,39 @@ WINDOW_LOOP_SLOTS = 1 << 20
 
 @dataclass
 class _Group:
-    """Loops of equal dimensions: their per-slot topics' records differ in the channel id and the values only."""
+    """Loops of equal dimensions: their per-slot topics' records differ in the channel id and the values only.
+
+    A loop's per-slot messages of a slot (state, estimate, noise) are encoded as one *unit*
+    record: the three records side by side, fields named ``topic/field`` (``unit``), so that a
+    range's units are scattered with one copy each, not three. The unit is what the log holds
+    when the loop has no event in the slot; otherwise the events go between the estimate and
+    the noise, and the noise is copied again to its place (:meth:`NetworkPlan.encode`).
+    """
 
     loops: NDArray[np.int64]  # 0-based loop indexes, increasing
     layouts: dict[str, MessageLayout]  # the first loop's, by topic
     channel_ids: dict[str, NDArray[np.uint16]]  # every loop's channel of the topic, by topic
+    unit: np.dtype[np.void]  # a loop's per-slot records of a slot, in topic order
+    unit_template: NDArray[np.uint8]  # (loops, unit size): every loop's constant bytes, channel ids included
+
+
+def _unit(topics: list[str], layouts: list[dict[str, MessageLayout]]) -> tuple[np.dtype[np.void], NDArray[np.uint8]]:
+    """The unit dtype of ``topics``' records (fields ``topic/field``) and the loops' unit templates."""
+    names: list[str] = []
+    formats: list[Any] = []
+    offsets: list[int] = []
+    at = 0
+    for topic in topics:
+        dtype = layouts[0][topic].dtype
+        for name in dtype.names or ():
+            field_dtype, position = dtype.fields[name][:2]  # type: ignore[index]
+            names.append(f"{topic}/{name}")
+            formats.append(field_dtype)
+            offsets.append(at + position)
+        at += dtype.itemsize
+    unit = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": at})
+    template = np.stack([np.concatenate([lay[t].template for t in topics]) for lay in layouts])
+    return unit, template
 
 
 @dataclass
@@ -188,6 +216,7 @@ class NetworkPlan:
                 np.array(members, dtype=np.int64),
                 layouts[members[0]],
                 {t: np.array([layouts[i][t].channel_id for i in members], dtype=np.uint16) for t in self.topics},
+                *_unit(self.topics, [layouts[i] for i in members]),
             )
             for members in by_dtype.values()
         ]
@@ -275,19 +304,33 @@ class NetworkPlan:
                 sc.TOPIC_ESTIMATE: ("x_hat", "aoi"),
                 sc.TOPIC_NOISE: ("w",),
             }
+            unit_size = g.unit.itemsize
+            units = np.empty((n, m), dtype=g.unit)
+            units.view(np.uint8).reshape(n, m, unit_size)[...] = g.unit_template
             for topic in self.topics:
-                lay = g.layouts[topic]
-                recs = lay.records(n * m)
-                recs["channel_id"] = np.tile(g.channel_ids[topic], n)
-                recs["sequence"] = np.repeat(seq, m)
-                recs["log_time"] = np.repeat(log_time, m)
-                recs["publish_time"] = recs["log_time"]
-                recs["slot"] = np.repeat(slot, m)
+                units[f"{topic}/sequence"] = seq[:, None]
+                units[f"{topic}/log_time"] = log_time[:, None]
+                units[f"{topic}/publish_time"] = log_time[:, None]
+                units[f"{topic}/slot"] = slot[:, None]
                 for name in columns[topic]:
-                    v = val[name]
-                    recs[name] = v.reshape(n * m, *v.shape[2:])
-                scatter(buf, offsets[topic].reshape(-1), recs)
+                    units[f"{topic}/{name}"] = val[name]
                 _channel_pairs(index, g.channel_ids[topic], log_time, offsets[topic])
+            flat = units.reshape(-1)
+            scatter(buf, begin.reshape(-1), flat)
+            if self.with_noise:
+                # A loop-slot with events: the unit's noise landed where the events go (they
+                # overwrite it below); copy the noise again to its place after them.
+                moved = np.flatnonzero((end - begin).reshape(-1) != unit_size)
+                if moved.size:
+                    noise_size = int(self.noise_size[g.loops[0]])
+                    noise = np.ndarray(
+                        (flat.size,),
+                        dtype=np.dtype((np.void, noise_size)),
+                        buffer=flat,
+                        offset=unit_size - noise_size,
+                        strides=(unit_size,),
+                    )
+                    scatter(buf, offsets[sc.TOPIC_NOISE].reshape(-1)[moved], noise[moved])
         # Events: the sequence is the packet; a departure's publish_time is its generation time,
         # so that log minus publish time is the delay.
         for ev in (self.samples, self.departures):
