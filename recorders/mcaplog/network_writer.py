@@ -102,6 +102,23 @@ class _Group:
     unit_template: NDArray[np.uint8]  # (loops, unit size): every loop's constant bytes, channel ids included
 
 
+_STAMP_FIELDS = ("sequence", "log_time", "publish_time", "_tag1", "slot")
+"""A per-slot record's fields that every loop's records of a slot share, side by side in each record."""
+
+
+def _stamp(layout: MessageLayout) -> tuple[np.dtype[np.void], int, int]:
+    """The packed dtype of :data:`_STAMP_FIELDS`, their byte position in a record of ``layout`` and the tag byte."""
+    fields = layout.dtype.fields
+    assert fields is not None
+    stamp = np.dtype([(name, fields[name][0]) for name in _STAMP_FIELDS])
+    at = int(fields[_STAMP_FIELDS[0]][1])
+    for name in _STAMP_FIELDS:  # the writer relies on it: the fields are adjacent, in this order
+        if int(fields[name][1]) != at + int(stamp.fields[name][1]):  # type: ignore[index]
+            raise AssertionError(f"{layout.topic}: the per-slot fields are not adjacent")
+    tag = int(layout.template[at + int(stamp.fields["_tag1"][1])])  # type: ignore[index]
+    return stamp, at, tag
+
+
 def _unit(topics: list[str], layouts: list[dict[str, MessageLayout]]) -> tuple[np.dtype[np.void], NDArray[np.uint8]]:
     """The unit dtype of ``topics``' records (fields ``topic/field``) and the loops' unit templates."""
     names: list[str] = []
@@ -261,6 +278,7 @@ class NetworkPlan:
         ev.offset = loop_start(ev.rel, ev.loop) + (ls + le)[ev.loop] + n_samples * lsa + ranks(dkey) * ldp
         self.decision_off = self.loop_end[self.decision_rel, -1] + ranks(self.decision_rel) * schedule.size
         self._window: tuple[int, int, list[dict[str, NDArray[Any]]]] = (0, 0, [])
+        self._events: dict[tuple[str, int], tuple[NDArray[np.void], NDArray[np.uint64]]] = {}
 
     def _values(self, start: int, stop: int) -> tuple[int, list[dict[str, NDArray[Any]]]]:
         """Each group's per-slot values, loops side by side ((slots, loops, ...) arrays), of a window
@@ -277,6 +295,26 @@ class NetworkPlan:
             self._window = (w0, w1, values)
         return w0, values
 
+    def _event_records(self, ev: _Events, slot_ns: int) -> tuple[NDArray[np.void], NDArray[np.uint64]]:
+        """The records of every event of a table in the block, and their log times (ns), encoded once.
+
+        The sequence is the packet; a departure's publish_time is its generation time, so that
+        log minus publish time is the delay.
+        """
+        key = (ev.layout.topic, slot_ns)
+        if key not in self._events:
+            lay, cols = ev.layout, ev.columns
+            recs = lay.records(ev.rel.size)
+            times = cols["slot"].astype(np.uint64) * np.uint64(slot_ns)
+            recs["channel_id"] = ev.channel_id
+            recs["sequence"] = cols["sequence"].astype(np.uint64).astype(np.uint32)
+            recs["log_time"] = times
+            recs["publish_time"] = cols["publish"].astype(np.uint64) * np.uint64(slot_ns)
+            for name, _, _ in lay.fields:
+                recs[name] = cols[name]
+            self._events[key] = (recs, times)
+        return self._events[key]
+
     def encode(self, start: int, stop: int, slot_ns: int) -> Segment:
         """Encode slots [start, stop) (block-relative) of every loop and the decisions into one records buffer."""
         base = int(self.slot_start[start])
@@ -289,6 +327,7 @@ class NetworkPlan:
         seq = slot.astype(np.uint32)  # wraps modulo 2**32, as the contract says
         loop_end = self.loop_end[start:stop] - base
         w0, values = self._values(start, stop)
+        stamp_of: dict[tuple[np.dtype[np.void], int], NDArray[np.void]] = {}  # the slots' stamps, by layout
         for g, vals in zip(self.groups, values, strict=True):
             m = g.loops.size
             end = loop_end[:, g.loops]
@@ -307,11 +346,22 @@ class NetworkPlan:
             unit_size = g.unit.itemsize
             units = np.empty((n, m), dtype=g.unit)
             units.view(np.uint8).reshape(n, m, unit_size)[...] = g.unit_template
+            topic_at = 0
             for topic in self.topics:
-                units[f"{topic}/sequence"] = seq[:, None]
-                units[f"{topic}/log_time"] = log_time[:, None]
-                units[f"{topic}/publish_time"] = log_time[:, None]
-                units[f"{topic}/slot"] = slot[:, None]
+                stamp_dtype, at, tag = _stamp(g.layouts[topic])
+                stamps = stamp_of.get((stamp_dtype, tag))
+                if stamps is None:
+                    stamps = stamp_of[stamp_dtype, tag] = np.empty(n, dtype=stamp_dtype)
+                    stamps["sequence"] = seq
+                    stamps["log_time"] = log_time
+                    stamps["publish_time"] = log_time
+                    stamps["_tag1"] = tag
+                    stamps["slot"] = slot
+                # Every loop's stamp of the slot at once: a view of the units' stamp bytes.
+                void = np.dtype((np.void, stamp_dtype.itemsize))
+                where = np.ndarray((n, m), void, units, topic_at + at, (m * unit_size, unit_size))
+                where[...] = stamps.view(void)[:, None]
+                topic_at += g.layouts[topic].size
                 for name in columns[topic]:
                     units[f"{topic}/{name}"] = val[name]
                 _channel_pairs(index, g.channel_ids[topic], log_time, offsets[topic])
@@ -331,28 +381,18 @@ class NetworkPlan:
                         strides=(unit_size,),
                     )
                     scatter(buf, offsets[sc.TOPIC_NOISE].reshape(-1)[moved], noise[moved])
-        # Events: the sequence is the packet; a departure's publish_time is its generation time,
-        # so that log minus publish time is the delay.
+        # Events: encoded once for the block (_event_records), copied range by range.
         for ev in (self.samples, self.departures):
             lo, hi = (int(v) for v in np.searchsorted(ev.rel, (start, stop), side="left"))
             if hi > lo:
-                lay = ev.layout
-                cols = ev.columns
-                recs = lay.records(hi - lo)
-                times = cols["slot"][lo:hi].astype(np.uint64) * np.uint64(slot_ns)
-                recs["channel_id"] = ev.channel_id[lo:hi]
-                recs["sequence"] = cols["sequence"][lo:hi].astype(np.uint64).astype(np.uint32)
-                recs["log_time"] = times
-                recs["publish_time"] = cols["publish"][lo:hi].astype(np.uint64) * np.uint64(slot_ns)
-                for name, _, _ in lay.fields:
-                    recs[name] = cols[name][lo:hi]
+                recs, times = self._event_records(ev, slot_ns)
                 event_off = ev.offset[lo:hi] - base
-                scatter(buf, event_off, recs)
+                scatter(buf, event_off, recs[lo:hi])
                 # Each channel's pairs in time order: the events sorted by channel, stably.
                 order = np.argsort(ev.channel_id[lo:hi], kind="stable")
                 cids = ev.channel_id[lo:hi][order]
                 pairs = np.empty((hi - lo, 2), dtype=np.uint64)
-                pairs[:, 0] = times[order]
+                pairs[:, 0] = times[lo:hi][order]
                 pairs[:, 1] = event_off[order]
                 cut = np.flatnonzero(np.diff(cids)) + 1
                 for cid, part in zip(cids[np.r_[0, cut]].tolist(), np.split(pairs, cut), strict=True):
