@@ -100,6 +100,7 @@ class _Group:
     channel_ids: dict[str, NDArray[np.uint16]]  # every loop's channel of the topic, by topic
     unit: np.dtype[np.void]  # a loop's per-slot records of a slot, in topic order
     unit_template: NDArray[np.uint8]  # (loops, unit size): every loop's constant bytes, channel ids included
+    stamps: dict[str, tuple[np.dtype[np.void], int, int]]  # by topic: :func:`_stamp` of the first loop's layout
 
 
 _STAMP_FIELDS = ("sequence", "log_time", "publish_time", "_tag1", "slot")
@@ -234,6 +235,7 @@ class NetworkPlan:
                 layouts[members[0]],
                 {t: np.array([layouts[i][t].channel_id for i in members], dtype=np.uint16) for t in self.topics},
                 *_unit(self.topics, [layouts[i] for i in members]),
+                {t: _stamp(layouts[members[0]][t]) for t in self.topics},
             )
             for members in by_dtype.values()
         ]
@@ -348,7 +350,7 @@ class NetworkPlan:
             units.view(np.uint8).reshape(n, m, unit_size)[...] = g.unit_template
             topic_at = 0
             for topic in self.topics:
-                stamp_dtype, at, tag = _stamp(g.layouts[topic])
+                stamp_dtype, at, tag = g.stamps[topic]
                 stamps = stamp_of.get((stamp_dtype, tag))
                 if stamps is None:
                     stamps = stamp_of[stamp_dtype, tag] = np.empty(n, dtype=stamp_dtype)
