@@ -86,11 +86,57 @@ WINDOW_LOOP_SLOTS = 1 << 20
 
 @dataclass
 class _Group:
-    """Loops of equal dimensions: their per-slot topics' records differ in the channel id and the values only."""
+    """Loops of equal dimensions: their per-slot topics' records differ in the channel id and the values only.
+
+    A loop's per-slot messages of a slot (state, estimate, noise) are encoded as one *unit*
+    record: the three records side by side, fields named ``topic/field`` (``unit``), so that a
+    range's units are scattered with one copy each, not three. The unit is what the log holds
+    when the loop has no event in the slot; otherwise the events go between the estimate and
+    the noise, and the noise is copied again to its place (:meth:`NetworkPlan.encode`).
+    """
 
     loops: NDArray[np.int64]  # 0-based loop indexes, increasing
     layouts: dict[str, MessageLayout]  # the first loop's, by topic
     channel_ids: dict[str, NDArray[np.uint16]]  # every loop's channel of the topic, by topic
+    unit: np.dtype[np.void]  # a loop's per-slot records of a slot, in topic order
+    unit_template: NDArray[np.uint8]  # (loops, unit size): every loop's constant bytes, channel ids included
+    stamps: dict[str, tuple[np.dtype[np.void], int, int]]  # by topic: :func:`_stamp` of the first loop's layout
+
+
+_STAMP_FIELDS = ("sequence", "log_time", "publish_time", "_tag1", "slot")
+"""A per-slot record's fields that every loop's records of a slot share, side by side in each record."""
+
+
+def _stamp(layout: MessageLayout) -> tuple[np.dtype[np.void], int, int]:
+    """The packed dtype of :data:`_STAMP_FIELDS`, their byte position in a record of ``layout`` and the tag byte."""
+    fields = layout.dtype.fields
+    assert fields is not None
+    stamp = np.dtype([(name, fields[name][0]) for name in _STAMP_FIELDS])
+    at = int(fields[_STAMP_FIELDS[0]][1])
+    for name in _STAMP_FIELDS:  # the writer relies on it: the fields are adjacent, in this order
+        if int(fields[name][1]) != at + int(stamp.fields[name][1]):  # type: ignore[index]
+            raise AssertionError(f"{layout.topic}: the per-slot fields are not adjacent")
+    tag = int(layout.template[at + int(stamp.fields["_tag1"][1])])  # type: ignore[index]
+    return stamp, at, tag
+
+
+def _unit(topics: list[str], layouts: list[dict[str, MessageLayout]]) -> tuple[np.dtype[np.void], NDArray[np.uint8]]:
+    """The unit dtype of ``topics``' records (fields ``topic/field``) and the loops' unit templates."""
+    names: list[str] = []
+    formats: list[Any] = []
+    offsets: list[int] = []
+    at = 0
+    for topic in topics:
+        dtype = layouts[0][topic].dtype
+        for name in dtype.names or ():
+            field_dtype, position = dtype.fields[name][:2]  # type: ignore[index]
+            names.append(f"{topic}/{name}")
+            formats.append(field_dtype)
+            offsets.append(at + position)
+        at += dtype.itemsize
+    unit = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": at})
+    template = np.stack([np.concatenate([lay[t].template for t in topics]) for lay in layouts])
+    return unit, template
 
 
 @dataclass
@@ -188,6 +234,8 @@ class NetworkPlan:
                 np.array(members, dtype=np.int64),
                 layouts[members[0]],
                 {t: np.array([layouts[i][t].channel_id for i in members], dtype=np.uint16) for t in self.topics},
+                *_unit(self.topics, [layouts[i] for i in members]),
+                {t: _stamp(layouts[members[0]][t]) for t in self.topics},
             )
             for members in by_dtype.values()
         ]
@@ -232,6 +280,7 @@ class NetworkPlan:
         ev.offset = loop_start(ev.rel, ev.loop) + (ls + le)[ev.loop] + n_samples * lsa + ranks(dkey) * ldp
         self.decision_off = self.loop_end[self.decision_rel, -1] + ranks(self.decision_rel) * schedule.size
         self._window: tuple[int, int, list[dict[str, NDArray[Any]]]] = (0, 0, [])
+        self._events: dict[tuple[str, int], tuple[NDArray[np.void], NDArray[np.uint64]]] = {}
 
     def _values(self, start: int, stop: int) -> tuple[int, list[dict[str, NDArray[Any]]]]:
         """Each group's per-slot values, loops side by side ((slots, loops, ...) arrays), of a window
@@ -248,6 +297,26 @@ class NetworkPlan:
             self._window = (w0, w1, values)
         return w0, values
 
+    def _event_records(self, ev: _Events, slot_ns: int) -> tuple[NDArray[np.void], NDArray[np.uint64]]:
+        """The records of every event of a table in the block, and their log times (ns), encoded once.
+
+        The sequence is the packet; a departure's publish_time is its generation time, so that
+        log minus publish time is the delay.
+        """
+        key = (ev.layout.topic, slot_ns)
+        if key not in self._events:
+            lay, cols = ev.layout, ev.columns
+            recs = lay.records(ev.rel.size)
+            times = cols["slot"].astype(np.uint64) * np.uint64(slot_ns)
+            recs["channel_id"] = ev.channel_id
+            recs["sequence"] = cols["sequence"].astype(np.uint64).astype(np.uint32)
+            recs["log_time"] = times
+            recs["publish_time"] = cols["publish"].astype(np.uint64) * np.uint64(slot_ns)
+            for name, _, _ in lay.fields:
+                recs[name] = cols[name]
+            self._events[key] = (recs, times)
+        return self._events[key]
+
     def encode(self, start: int, stop: int, slot_ns: int) -> Segment:
         """Encode slots [start, stop) (block-relative) of every loop and the decisions into one records buffer."""
         base = int(self.slot_start[start])
@@ -260,6 +329,7 @@ class NetworkPlan:
         seq = slot.astype(np.uint32)  # wraps modulo 2**32, as the contract says
         loop_end = self.loop_end[start:stop] - base
         w0, values = self._values(start, stop)
+        stamp_of: dict[tuple[np.dtype[np.void], int], NDArray[np.void]] = {}  # the slots' stamps, by layout
         for g, vals in zip(self.groups, values, strict=True):
             m = g.loops.size
             end = loop_end[:, g.loops]
@@ -275,41 +345,56 @@ class NetworkPlan:
                 sc.TOPIC_ESTIMATE: ("x_hat", "aoi"),
                 sc.TOPIC_NOISE: ("w",),
             }
+            unit_size = g.unit.itemsize
+            units = np.empty((n, m), dtype=g.unit)
+            units.view(np.uint8).reshape(n, m, unit_size)[...] = g.unit_template
+            topic_at = 0
             for topic in self.topics:
-                lay = g.layouts[topic]
-                recs = lay.records(n * m)
-                recs["channel_id"] = np.tile(g.channel_ids[topic], n)
-                recs["sequence"] = np.repeat(seq, m)
-                recs["log_time"] = np.repeat(log_time, m)
-                recs["publish_time"] = recs["log_time"]
-                recs["slot"] = np.repeat(slot, m)
+                stamp_dtype, at, tag = g.stamps[topic]
+                stamps = stamp_of.get((stamp_dtype, tag))
+                if stamps is None:
+                    stamps = stamp_of[stamp_dtype, tag] = np.empty(n, dtype=stamp_dtype)
+                    stamps["sequence"] = seq
+                    stamps["log_time"] = log_time
+                    stamps["publish_time"] = log_time
+                    stamps["_tag1"] = tag
+                    stamps["slot"] = slot
+                # Every loop's stamp of the slot at once: a view of the units' stamp bytes.
+                void = np.dtype((np.void, stamp_dtype.itemsize))
+                where = np.ndarray((n, m), void, units, topic_at + at, (m * unit_size, unit_size))
+                where[...] = stamps.view(void)[:, None]
+                topic_at += g.layouts[topic].size
                 for name in columns[topic]:
-                    v = val[name]
-                    recs[name] = v.reshape(n * m, *v.shape[2:])
-                scatter(buf, offsets[topic].reshape(-1), recs)
+                    units[f"{topic}/{name}"] = val[name]
                 _channel_pairs(index, g.channel_ids[topic], log_time, offsets[topic])
-        # Events: the sequence is the packet; a departure's publish_time is its generation time,
-        # so that log minus publish time is the delay.
+            flat = units.reshape(-1)
+            scatter(buf, begin.reshape(-1), flat)
+            if self.with_noise:
+                # A loop-slot with events: the unit's noise landed where the events go (they
+                # overwrite it below); copy the noise again to its place after them.
+                moved = np.flatnonzero((end - begin).reshape(-1) != unit_size)
+                if moved.size:
+                    noise_size = int(self.noise_size[g.loops[0]])
+                    noise = np.ndarray(
+                        (flat.size,),
+                        dtype=np.dtype((np.void, noise_size)),
+                        buffer=flat,
+                        offset=unit_size - noise_size,
+                        strides=(unit_size,),
+                    )
+                    scatter(buf, offsets[sc.TOPIC_NOISE].reshape(-1)[moved], noise[moved])
+        # Events: encoded once for the block (_event_records), copied range by range.
         for ev in (self.samples, self.departures):
             lo, hi = (int(v) for v in np.searchsorted(ev.rel, (start, stop), side="left"))
             if hi > lo:
-                lay = ev.layout
-                cols = ev.columns
-                recs = lay.records(hi - lo)
-                times = cols["slot"][lo:hi].astype(np.uint64) * np.uint64(slot_ns)
-                recs["channel_id"] = ev.channel_id[lo:hi]
-                recs["sequence"] = cols["sequence"][lo:hi].astype(np.uint64).astype(np.uint32)
-                recs["log_time"] = times
-                recs["publish_time"] = cols["publish"][lo:hi].astype(np.uint64) * np.uint64(slot_ns)
-                for name, _, _ in lay.fields:
-                    recs[name] = cols[name][lo:hi]
+                recs, times = self._event_records(ev, slot_ns)
                 event_off = ev.offset[lo:hi] - base
-                scatter(buf, event_off, recs)
+                scatter(buf, event_off, recs[lo:hi])
                 # Each channel's pairs in time order: the events sorted by channel, stably.
                 order = np.argsort(ev.channel_id[lo:hi], kind="stable")
                 cids = ev.channel_id[lo:hi][order]
                 pairs = np.empty((hi - lo, 2), dtype=np.uint64)
-                pairs[:, 0] = times[order]
+                pairs[:, 0] = times[lo:hi][order]
                 pairs[:, 1] = event_off[order]
                 cut = np.flatnonzero(np.diff(cids)) + 1
                 for cid, part in zip(cids[np.r_[0, cut]].tolist(), np.split(pairs, cut), strict=True):
