@@ -1,17 +1,112 @@
-"""Shared helpers for the tests: independent, plain implementations to check the fast paths against, and the
-small logs several test modules read (the fixtures `small` and `logs`)."""
+"""Shared helpers for the tests: independent, plain implementations to check the fast paths against, the
+small logs several test modules read (the fixtures `small` and `logs`), and the command line run in this
+process (:func:`cli` for the command tests, :func:`console` for the documentation's examples)."""
 
 from __future__ import annotations
 
+import io
 import os
 import shutil
+import signal
+import sys
 import tempfile
 import time
+import warnings
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
-from logs import SAMPLE_LOGS, plain_log, small_chunk_log
+from logs import CLI, SAMPLE_LOGS, plain_log, small_chunk_log
+
+from aoi_trace.commands.cli import main
+
+
+def exit_status(exc: SystemExit) -> int:
+    """The status the interpreter exits with for ``exc`` (None: 0; a message: printed by it, 1)."""
+    if exc.code is None:
+        return 0
+    if isinstance(exc.code, int):
+        return exc.code
+    print(exc.code, file=sys.stderr)
+    return 1
+
+
+def cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    """``aoi-trace ARGV`` in this process (the console script's ``main``): its exit status, argparse's
+    ``SystemExit`` included, and what it wrote to stdout and to stderr."""
+    try:
+        code = main(list(argv))
+    except SystemExit as exc:  # argparse's errors and --help
+        code = exit_status(exc)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@contextmanager
+def python_default_warnings() -> Iterator[None]:
+    """The warning filters of a plain ``python`` (no -W, no PYTHONWARNINGS) instead of pytest's, which
+    show DeprecationWarnings a user never sees; the filters and ``warnings.showwarning`` restored after."""
+    with warnings.catch_warnings():
+        warnings.resetwarnings()
+        for category in (ResourceWarning, ImportWarning, PendingDeprecationWarning, DeprecationWarning):
+            warnings.filterwarnings("ignore", category=category)  # each put first: the list ends as Python's
+        warnings.filterwarnings("default", category=DeprecationWarning, module="__main__")
+        yield
+
+
+def console(argv: Sequence[str], cwd: Path, env: Mapping[str, str]) -> tuple[int, str]:
+    """``aoi-trace ARGV`` run in this process as the console script runs it with stdout and stderr on one
+    pipe (``2>&1``) and PYTHONUNBUFFERED: its exit status and the text written to either, in order.
+
+    As in that process: the working directory ``cwd``, the environment ``env``, ``sys.argv``, Python's
+    own warning filters, and stdout and stderr as the interpreter makes them for a pipe (UTF-8, errors
+    strict and backslashreplace, not a terminal, written through) on file descriptors 1 and 2, which
+    point at one file meanwhile, so that what a library writes to them directly is read too. What the
+    run changes in this process is put back: those, the SIGINT and SIGTERM handlers, numpy's error state.
+    """
+    saved_env, saved_cwd, saved_argv = dict(os.environ), os.getcwd(), sys.argv
+    saved_streams = sys.stdout, sys.stderr
+    saved_signals = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    saved_numpy = np.geterr()
+    for stream in saved_streams:
+        stream.flush()
+    saved_fds = os.dup(1), os.dup(2)
+    with tempfile.TemporaryFile() as out, python_default_warnings():
+        try:
+            os.dup2(out.fileno(), 1)
+            os.dup2(out.fileno(), 2)
+            os.environ.clear()
+            os.environ.update(env)
+            os.chdir(cwd)
+            sys.argv = [CLI, *argv]
+            sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), "utf-8", "strict", write_through=True)
+            sys.stderr = io.TextIOWrapper(
+                io.FileIO(2, "w", closefd=False), "utf-8", "backslashreplace", write_through=True
+            )
+            try:
+                code = main(list(argv))
+            except SystemExit as exc:  # argparse's errors and --help
+                code = exit_status(exc)
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            sys.stdout, sys.stderr = saved_streams
+            for fd, saved in zip((1, 2), saved_fds, strict=True):
+                os.dup2(saved, fd)
+                os.close(saved)
+            sys.argv = saved_argv
+            os.chdir(saved_cwd)
+            os.environ.clear()
+            os.environ.update(saved_env)
+            for s, handler in saved_signals.items():
+                if signal.getsignal(s) is not handler:
+                    signal.signal(s, handler)
+            np.seterr(**saved_numpy)
+        out.seek(0)
+        text = out.read().decode("utf-8", "replace")
+    return code, text
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -14,14 +14,17 @@ What is an example
 How a page runs
     The examples of one page run in order, in one fresh temporary directory holding symbolic links
     ``sample_logs`` and ``scripts`` to the repository's folders, so that earlier examples may
-    create files that later ones use. ``aoi-trace`` is the console script installed next to
-    ``sys.executable``; stdout and stderr are read together, unbuffered, as a terminal shows them
-    (no progress bars: the output is a pipe). A fence whose info string holds ``slow:`` and a reason
-    (e.g. ```` ```console slow: a local Dask cluster, about a minute ````) makes its page a slow one:
-    the whole page, in order (its later examples may need the slow one's files), is run by
-    ``test_slow_page_examples``, marked ``slow``, instead of ``test_page_examples``; at most five
-    fences may be slow. ``make test`` runs the slow tests too, as it runs every test;
-    ``-m 'not slow'`` leaves them out.
+    create files that later ones use. stdout and stderr are read together, unbuffered, as a terminal
+    shows them (no progress bars: the output is a pipe). An ``aoi-trace`` command runs in this process
+    as the console script runs it (:func:`conftest.console`: its entry function, with the page's
+    directory, environment, warning filters and standard streams as the console script has them, file
+    descriptors 1 and 2 read too); the console script installed next to ``sys.executable`` runs as a
+    process of its own for what needs one (:func:`needs_a_process`: sweeps, following, viewers).
+    A fence whose info string holds ``slow:`` and a reason (e.g. ```` ```console slow: a local Dask
+    cluster, about a minute ````) makes its page a slow one: the whole page, in order (its later
+    examples may need the slow one's files), is run by ``test_slow_page_examples``, marked ``slow``,
+    instead of ``test_page_examples``; at most five fences may be slow. ``make test`` runs the slow
+    tests too, as it runs every test; ``-m 'not slow'`` leaves them out.
 
 How output is compared
     - A line ``...`` (any indentation) stands for any number of lines, none included.
@@ -52,12 +55,14 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
+from conftest import console
 
 ROOT = Path(__file__).resolve().parents[2]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 AOI_TRACE = Path(sys.executable).parent / "aoi-trace"
 MAX_SLOW_FENCES = 5
 MACHINE = "# machine-dependent"
+SUBPROCESS_FLAGS = {"--follow", "--view", "--serve", "--spawn", "--connect"}
 
 FENCE = re.compile(r"^\s*```(.*)$")
 PROGRAMS = ("aoi-trace ", ".venv/bin/aoi-trace ")
@@ -203,6 +208,14 @@ def workdir(tmp_path: Path) -> Path:
     return tmp_path
 
 
+def needs_a_process(argv: list[str]) -> bool:
+    """Whether an example runs as a process of its own rather than in this one (:func:`conftest.console`):
+    a script, a sweep (its Dask cluster starts worker processes and a scheduler, and sets up logging and
+    SIGINT masks), and what follows a recording, serves or spawns a viewer (servers, child processes,
+    signals); the rest only read and write files and print."""
+    return argv[0] != str(AOI_TRACE) or argv[1] == "sweep" or not SUBPROCESS_FLAGS.isdisjoint(argv)
+
+
 def run(example: Example, cwd: Path) -> None:
     """Run one example in ``cwd`` and fail, naming its page and line, unless it prints what the page shows."""
     where = f"{example.page}:{example.line}: $ {example.command}"
@@ -217,12 +230,16 @@ def run(example: Example, cwd: Path) -> None:
         return
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "100", "NO_COLOR": "1"}
     env.pop("DASK_SCHEDULER_ADDRESS", None)
-    proc = subprocess.run(argv, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, check=False)
-    printed = proc.stdout.decode("utf-8", "replace").splitlines()
+    if needs_a_process(argv):
+        proc = subprocess.run(argv, cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, check=False)
+        returncode, text = proc.returncode, proc.stdout.decode("utf-8", "replace")
+    else:
+        returncode, text = console(argv[1:], cwd, env)
+    printed = text.splitlines()
     status = expected_status(example, asked)
     shown = "\n".join(example.expected)
     got = "\n".join(printed)
-    assert proc.returncode == status, f"{where}\nexit status {proc.returncode}, the page expects {status}:\n{got}"
+    assert returncode == status, f"{where}\nexit status {returncode}, the page expects {status}:\n{got}"
     lone = (s for s in example.expected if s.strip() != "..." and not any(line_matches(s, p) for p in printed))
     unmatched = next(lone, None)
     hint = f"\nno printed line matches the shown line:\n{unmatched}" if unmatched is not None else ""
