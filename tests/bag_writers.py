@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import cli
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from numpy.typing import NDArray
@@ -24,8 +25,6 @@ from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as Ros2Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
-
-from aoi_trace.commands.cli import main
 
 READING = "demo_msgs/msg/Reading"  # std_msgs/Header header, float64 value
 TAGGED = "demo_msgs/msg/Tagged"  # string id, builtin_interfaces/Time stamp: no fixed offset
@@ -128,15 +127,6 @@ def rosbags_stamps(path: Path, topic: str) -> tuple[NDArray[np.int64], NDArray[n
             gs.append(int(stamp.sec) * 10**9 + int(stamp.nanosec))
             rs.append(int(log_time))
     return np.array(gs, dtype=np.int64), np.array(rs, dtype=np.int64)
-
-
-def cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exc:  # argparse's errors
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def age_json(capsys: pytest.CaptureFixture[str], *argv: str) -> list[dict[str, Any]]:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import cli
 from logs import MS, T0
 from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as McapWriter
@@ -29,7 +30,6 @@ from rosbags.typesys.store import Typestore
 
 from aoi_trace.analysis.age import age, ef_delta, mean_aoi, peak_aoi
 from aoi_trace.channels import parse_channel
-from aoi_trace.commands.cli import main
 from aoi_trace.errors import ConfigError, LogError
 from aoi_trace.model import FTable, f_table
 from aoi_trace.recorders.bags.stamps import read_stamps
@@ -124,12 +124,6 @@ def periodic(n: int, period: int, delay: int | NDArray[np.int64]) -> tuple[NDArr
 
 def rows_of(g: NDArray[np.int64], r: NDArray[np.int64], topic: str = "/reading") -> list[tuple[str, str, int, bytes]]:
     return [(topic, READING, int(ri), reading(int(gi), float(i))) for i, (gi, ri) in enumerate(zip(g, r, strict=True))]
-
-
-def cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def known_delays(n: int, seed: int = 3) -> NDArray[np.int64]:

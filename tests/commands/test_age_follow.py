@@ -21,7 +21,8 @@ from typing import IO, Any
 
 import numpy as np
 import pytest
-from bag_writers import GrowingBag, age_json, cli, mixed_rows
+from bag_writers import GrowingBag, age_json, mixed_rows
+from conftest import cli
 from logs import CLI
 
 import aoi_trace.commands.age as age_command

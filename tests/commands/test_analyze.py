@@ -8,6 +8,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from conftest import cli
 from geometric_closed_forms import zero_wait_e_delta
 from logs import (
     CLI,
@@ -25,12 +26,6 @@ from aoi_trace.recorders.mcaplog.reader import open_log
 from aoi_trace.simulator import concat_blocks, simulate
 
 SAMPLES = sorted((Path(__file__).resolve().parents[2] / "sample_logs").glob("*.mcap"))
-
-
-def run_cli(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 @pytest.mark.parametrize("path", SAMPLES, ids=lambda p: p.name)
@@ -91,7 +86,7 @@ def test_general_path_gives_the_fast_path_numbers(tmp_path, kw):
 
 
 def test_json_and_csv_for_several_files(capsys):
-    code, out, _ = run_cli(capsys, "analyze", *map(str, SAMPLES[:2]), "--json")
+    code, out, _ = cli(capsys, "analyze", *map(str, SAMPLES[:2]), "--json")
     rows = json.loads(out)
     assert code == 0 and isinstance(rows, list) and len(rows) == 2
     keys = {
@@ -108,11 +103,11 @@ def test_json_and_csv_for_several_files(capsys):
     }
     assert keys <= rows[0].keys()
     assert set(rows[0]["ef_delta_empirical"]) == {"mean", "ci95_low", "ci95_high"}
-    code, out, _ = run_cli(capsys, "analyze", *map(str, SAMPLES), "--csv")
+    code, out, _ = cli(capsys, "analyze", *map(str, SAMPLES), "--csv")
     lines = out.strip().splitlines()
     assert code == 0 and len(lines) == len(SAMPLES) + 1
     assert lines[0].startswith("path,slots,packets,time_avg_sq_error,time_avg_sq_error_ci95_low")
-    code, out, _ = run_cli(capsys, "analyze", str(SAMPLES[0]))
+    code, out, _ = cli(capsys, "analyze", str(SAMPLES[0]))
     assert code == 0 and "Theorem 1" in out and "E[f(Δ)] theory" in out
 
 
@@ -120,7 +115,7 @@ def test_log_without_configuration_still_analyzes_with_null_theory(tmp_path, cap
     with open_log(SAMPLES[0]) as log:
         block = concat_blocks(list(log.blocks()))
     other = write_other(tmp_path / "noconfig.mcap", block, config=None)
-    code, out, err = run_cli(capsys, "analyze", str(other), "--json")
+    code, out, err = cli(capsys, "analyze", str(other), "--json")
     row = json.loads(out)
     assert code == 0
     assert row["ef_delta_theory"] is None and row["e_delta_theory"] is None
@@ -146,7 +141,7 @@ def test_truncated_log_is_analyzed_up_to_its_last_chunk_with_a_warning(tmp_path,
     record(cfg, out=full, slots=200_000, seed=3)
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(full.read_bytes()[: full.stat().st_size * 2 // 3])
-    code, out, err = run_cli(capsys, "analyze", str(cut), "--json")
+    code, out, err = cli(capsys, "analyze", str(cut), "--json")
     row = json.loads(out)
     assert code == 0 and 0 < row["slots"] < 200_000
     assert "truncated" in err and f"recovered {row['slots']:,} slots" in err
@@ -165,7 +160,7 @@ def test_truncated_log_is_analyzed_up_to_its_last_chunk_with_a_warning(tmp_path,
 def test_files_that_are_not_logs_exit_2_with_one_sentence(tmp_path, capsys, content, match):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(content)
-    code, out, err = run_cli(capsys, "analyze", str(bad))
+    code, out, err = cli(capsys, "analyze", str(bad))
     assert code == 2 and out.strip() == ""
     assert match in err and err.count("\n") == 1 and "Traceback" not in err
 
@@ -175,18 +170,18 @@ def test_missing_topic_and_wrong_schema_exit_2(tmp_path, capsys):
         block = concat_blocks(list(log.blocks()))
     config = json_config(1, len(block))
     missing = write_other(tmp_path / "missing.mcap", block, drop_topics=("/estimator/estimate",), config=config)
-    code, _, err = run_cli(capsys, "analyze", str(missing))
+    code, _, err = cli(capsys, "analyze", str(missing))
     assert code == 2 and "/estimator/estimate" in err
     wrong = tmp_path / "wrong.mcap"
     write_other(wrong, block, config=config, edit=lambda msgs: [m[3].pop("aoi", None) for m in msgs], encoding="json")
-    code, _, err = run_cli(capsys, "analyze", str(wrong))
+    code, _, err = cli(capsys, "analyze", str(wrong))
     assert code == 2 and "aoi" in err
 
 
 def test_one_bad_file_among_several_still_reports_the_others(tmp_path, capsys):
     bad = tmp_path / "bad.mcap"
     bad.write_text("nope")
-    code, out, err = run_cli(capsys, "analyze", str(SAMPLES[0]), str(bad), "--json")
+    code, out, err = cli(capsys, "analyze", str(SAMPLES[0]), str(bad), "--json")
     assert code == 2 and len(json.loads(out)) == 1 and "bad.mcap" in err
 
 

@@ -8,6 +8,7 @@ import re
 from pathlib import Path
 
 import pytest
+from conftest import cli
 from logs import (
     SAMPLE_LOGS,
     SLOT_NS,
@@ -45,12 +46,6 @@ def write_bag(path: Path) -> Path:
                        temperature=20.0 + i, variance=0.0)  # fmt: skip
             w.write(temp, t + 3_000_000, bytes(STORE.serialize_cdr(msg, Temp.__msgtype__)))
     return path / f"{path.name}.mcap"
-
-
-def cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_a_valid_ros2_bag_is_described_and_sound(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import f_by_powers
+from conftest import cli, f_by_powers
 from mcap.writer import Writer
 
 from aoi_trace.analysis.compare import compare_readers, paired_ratio_difference
@@ -136,12 +136,6 @@ def write_json_log(
     return path
 
 
-def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 def theory(values: dict[str, Any]) -> float:
     cfg = RunConfig.build(values)
     return ef_delta(cfg.terms, cfg.policy.waits)
@@ -190,7 +184,7 @@ def test_replay_that_samples_more_often_draws_past_the_log_and_says_so(
     tmp_path: Path, paper_logs: dict[str, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
     src = paper_logs["optimal"]
-    code, out, err = run_cli(
+    code, out, err = cli(
         capsys, "replay", str(src), "--policy", "zero-wait", "-o", str(tmp_path / "r.mcap"), "--json"
     )
     assert code == 0
@@ -394,7 +388,7 @@ def test_compare_optimal_against_zero_wait_on_the_papers_case(
 ) -> None:
     zw = record_log(tmp_path / "zw.mcap", {**PAPER, "policy": "zero-wait"}, slots=1_000_000, seed=1)
     assert main(["replay", str(zw), "--policy", "optimal", "-o", str(tmp_path / "opt.mcap"), "--quiet"]) == 0
-    code, out, err = run_cli(capsys, "compare", str(zw), str(tmp_path / "opt.mcap"), "--json")
+    code, out, err = cli(capsys, "compare", str(zw), str(tmp_path / "opt.mcap"), "--json")
     assert code == 0
     rep = json.loads(out)
     assert rep["paired"] and rep["noise_shared"] and rep["channel_shared"]
@@ -426,13 +420,13 @@ def test_per_log_ef_delta_is_analyzes_renewal_estimate(paper_logs: dict[str, Pat
 def test_unrelated_logs_are_compared_unpaired(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     a = record_log(tmp_path / "a.mcap", {**PAPER, "policy": "zero-wait"}, slots=20_000, seed=1)
     b = record_log(tmp_path / "b.mcap", {**PAPER, "policy": "optimal"}, slots=20_000, seed=2)
-    code, out, err = run_cli(capsys, "compare", str(a), str(b), "--json")
+    code, out, err = cli(capsys, "compare", str(a), str(b), "--json")
     rep = json.loads(out)
     assert code == 0 and not rep["paired"] and not rep["noise_shared"] and not rep["channel_shared"]
     assert rep["ef_delta_difference"] == rep["ef_delta_difference_unpaired"]
     assert rep["sq_error_difference"] == rep["sq_error_difference_unpaired"]
     assert "do not share their noise" in err and "do not share their transmission times" in err
-    code, out, _ = run_cli(capsys, "compare", str(a), str(b))
+    code, out, _ = cli(capsys, "compare", str(a), str(b))
     assert "unpaired: the logs do not share their noise and transmission times" in out
 
 
@@ -542,7 +536,7 @@ def test_logs_that_cannot_be_replayed_fail_in_one_sentence(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], config: dict[str, Any], argv: list[str], message: str
 ) -> None:
     src = write_log(tmp_path / "s.mcap", {**PAPER, "policy": "optimal"}, config, slots=6_000, seed=3)
-    code, out, err = run_cli(capsys, "replay", str(src), *argv, "-o", str(tmp_path / "r.mcap"))
+    code, out, err = cli(capsys, "replay", str(src), *argv, "-o", str(tmp_path / "r.mcap"))
     assert code == 2 and out == ""
     assert err.startswith("aoi-trace: error: ") and err.count("\n") == 1
     assert re.search(message, err), err
@@ -556,7 +550,7 @@ def test_a_log_without_a_channel_replays_on_its_own_transmission_times(
     src = write_log(
         tmp_path / "s.mcap", {**PAPER, "policy": "zero-wait"}, _paper_config(channel=None), slots=6_000, seed=3
     )
-    code, _, err = run_cli(capsys, "replay", str(src), "--policy", "constant:g=4", "-o", str(tmp_path / "r.mcap"))
+    code, _, err = cli(capsys, "replay", str(src), "--policy", "constant:g=4", "-o", str(tmp_path / "r.mcap"))
     assert code == 0 and "names no channel; the replay runs on the log's own transmission times" in err
     got, config = read_all(tmp_path / "r.mcap")
     assert config["channel"] == f"trace:path={src}"
@@ -582,14 +576,14 @@ def test_logs_missing_topics_or_their_start_cannot_be_replayed(
     src = write_json_log(
         tmp_path / "s.mcap", block, log_config(cfg, seed=1, slots=3_000, slot_ns=1), drop=drop, shift=shift
     )
-    code, _, err = run_cli(capsys, "replay", str(src), "-o", str(tmp_path / "r.mcap"))
+    code, _, err = cli(capsys, "replay", str(src), "-o", str(tmp_path / "r.mcap"))
     assert code == 2 and message in err
 
 
 def test_replay_refuses_to_overwrite_its_source(capsys: pytest.CaptureFixture[str]) -> None:
     src = SAMPLES / "d1_meas.mcap"
     before = src.read_bytes()
-    code, _, err = run_cli(capsys, "replay", str(src), "-o", str(src), "--force")
+    code, _, err = cli(capsys, "replay", str(src), "-o", str(src), "--force")
     assert code == 2 and "is the log being replayed" in err
     assert src.read_bytes() == before
 
@@ -616,5 +610,5 @@ def test_bad_delay_files_fail_in_one_sentence(
         ["theory", "--channel", f"trace:path={bad}"],
         ["replay", str(SAMPLES / "d1_meas.mcap"), "--channel", f"trace:path={bad}", "-o", str(tmp_path / "r.mcap")],
     ):
-        code, out, err = run_cli(capsys, *argv)
+        code, out, err = cli(capsys, *argv)
         assert code == 2 and out == "" and message in err and err.count("\n") == 1

@@ -17,11 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import f_by_powers
+from conftest import cli, f_by_powers
 from logs import CASES, json_config, read_rrd, write_other
 from rerun.chunk import RrdReader
 
-from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import log_config, record
 from aoi_trace.commands.view import Target, live_view, save_rrd
 from aoi_trace.config import RunConfig
@@ -37,12 +36,6 @@ SAMPLE_D1 = ROOT / "sample_logs" / "d1_meas.mcap"
 # The flags scripts/make_sample_logs.py recorded them with: the theory is recomputed from these, not from the log.
 D2_CONFIG = CASES[2]
 PER_SLOT = [rs.ENTITY_AOI, rs.ENTITY_SQ_ERROR, rs.ENTITY_SQ_ERROR_AVG, rs.ENTITY_F_AOI_AVG]
-
-
-def run_cli(capsys, *argv):
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def log_tables(path: Path):
@@ -200,7 +193,7 @@ def test_bucket_size_keeps_series_under_max_points():
 
 def test_decimated_view_keeps_every_bucket_extreme_and_says_so(tmp_path, capsys):
     out = tmp_path / "dec.rrd"
-    code, stdout, err = run_cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--max-points", "500")
+    code, stdout, err = cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--max-points", "500")
     assert code == 0 and "every 24-slot bucket" in err and "--max-points 0 keeps every slot" in err
     series, static = read_rrd(out)
     tables, _ = log_tables(SAMPLE_D1)
@@ -219,7 +212,7 @@ def test_decimated_view_keeps_every_bucket_extreme_and_says_so(tmp_path, capsys)
 # --------------------------------------------------------------------------- windows
 def test_slots_window_restarts_the_averages(tmp_path, capsys):
     out = tmp_path / "win.rrd"
-    code, stdout, _ = run_cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--slots", "1000:2500")
+    code, stdout, _ = cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--slots", "1000:2500")
     assert code == 0 and "slots 1,000 to 2,499" in stdout
     series, _ = read_rrd(out)
     tables, _ = log_tables(SAMPLE_D1)
@@ -238,7 +231,7 @@ def test_open_ended_window_and_json(tmp_path, capsys):
     import json
 
     out = tmp_path / "tail.rrd"
-    code, stdout, _ = run_cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--slots", "5000:", "--json")
+    code, stdout, _ = cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--slots", "5000:", "--json")
     row = json.loads(stdout)
     assert code == 0 and row["first_slot"] == 5000 and row["last_slot"] == 5999 and row["slots"] == 1000
     assert row["rows"][rs.ENTITY_AOI] == 1000 and row["decimated"] is False and row["rrd"] == str(out)
@@ -250,7 +243,7 @@ def test_open_ended_window_and_json(tmp_path, capsys):
 )
 def test_bad_windows_exit_2_with_one_sentence(tmp_path, capsys, flag, match):
     out = tmp_path / "w.rrd"
-    code, stdout, err = run_cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--slots", flag)
+    code, stdout, err = cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--slots", flag)
     assert code == 2 and match in err and err.count("\n") == 1 and stdout == ""
     assert list(tmp_path.iterdir()) == []  # no .rrd, no .partial
 
@@ -264,7 +257,7 @@ def test_bad_windows_exit_2_with_one_sentence(tmp_path, capsys, flag, match):
 def test_files_that_are_not_logs_exit_2_and_leave_nothing(tmp_path, capsys, content, match):
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(content)
-    code, out, err = run_cli(capsys, "view", str(bad), "--save", str(tmp_path / "bad.rrd"))
+    code, out, err = cli(capsys, "view", str(bad), "--save", str(tmp_path / "bad.rrd"))
     assert code == 2 and out == "" and match in err and err.count("\n") == 1 and "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.mcap"]
 
@@ -276,7 +269,7 @@ def test_truncated_log_views_the_recovered_slots_with_a_warning(tmp_path, capsys
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(full.read_bytes()[: full.stat().st_size // 2])
     out = tmp_path / "cut.rrd"
-    code, stdout, err = run_cli(capsys, "view", str(cut), "--save", str(out), "--max-points", "0")
+    code, stdout, err = cli(capsys, "view", str(cut), "--save", str(out), "--max-points", "0")
     with open_log(cut) as log:
         recovered = log.slots
     assert code == 0 and 0 < recovered < 200_000 and "truncated" in err
@@ -284,7 +277,7 @@ def test_truncated_log_views_the_recovered_slots_with_a_warning(tmp_path, capsys
     assert len(series[rs.ENTITY_AOI]["slot"]) == recovered
     tiny = tmp_path / "tiny.mcap"
     tiny.write_bytes(full.read_bytes()[:300])
-    code, _, err = run_cli(capsys, "view", str(tiny), "--save", str(tmp_path / "tiny.rrd"))
+    code, _, err = cli(capsys, "view", str(tiny), "--save", str(tmp_path / "tiny.rrd"))
     assert code == 2 and "truncated" in err and err.count("\n") == 1
     assert not (tmp_path / "tiny.rrd").exists() and not (tmp_path / "tiny.rrd.partial").exists()
 
@@ -295,7 +288,7 @@ def test_wrong_topics_exit_2_naming_the_topic(tmp_path, capsys):
     missing = write_other(
         tmp_path / "missing.mcap", block, drop_topics=("/estimator/estimate",), config=json_config(1, len(block))
     )
-    code, out, err = run_cli(capsys, "view", str(missing), "--save", str(tmp_path / "m.rrd"))
+    code, out, err = cli(capsys, "view", str(missing), "--save", str(tmp_path / "m.rrd"))
     assert code == 2 and "/estimator/estimate" in err and err.count("\n") == 1
 
 
@@ -306,7 +299,7 @@ def test_log_from_another_writer_views_with_its_slot_length(tmp_path, capsys):
     config["slot_ns"] = "2500000"
     other = write_other(tmp_path / "other.mcap", block, encoding="json", shuffle=50, config=config)
     out = tmp_path / "other.rrd"
-    code, _, _ = run_cli(capsys, "view", str(other), "--save", str(out))
+    code, _, _ = cli(capsys, "view", str(other), "--save", str(out))
     series, _ = read_rrd(out)
     assert code == 0
     np.testing.assert_array_equal(series[rs.ENTITY_AOI]["value"], block.aoi)
@@ -316,9 +309,9 @@ def test_log_from_another_writer_views_with_its_slot_length(tmp_path, capsys):
 def test_save_refuses_to_overwrite_without_force(tmp_path, capsys):
     out = tmp_path / "x.rrd"
     out.write_text("keep me")
-    code, _, err = run_cli(capsys, "view", str(SAMPLE_D1), "--save", str(out))
+    code, _, err = cli(capsys, "view", str(SAMPLE_D1), "--save", str(out))
     assert code == 2 and "--force" in err and out.read_text() == "keep me"
-    code, _, _ = run_cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--force")
+    code, _, _ = cli(capsys, "view", str(SAMPLE_D1), "--save", str(out), "--force")
     assert code == 0 and out.stat().st_size > 10_000
 
 
@@ -329,10 +322,10 @@ def test_without_a_display_it_saves_next_to_the_log(tmp_path, capsys, monkeypatc
         pytest.skip("a display is always assumed on macOS and Windows")
     log = tmp_path / "run.mcap"
     shutil.copy(SAMPLE_D1, log)
-    code, out, _ = run_cli(capsys, "view", str(log))
+    code, out, _ = cli(capsys, "view", str(log))
     assert code == 0 and f"wrote {tmp_path / 'run.rrd'} (no display here)" in out
     assert (tmp_path / "run.rrd").stat().st_size > 10_000
-    code, _, err = run_cli(capsys, "view", str(log), "--spawn")
+    code, _, err = cli(capsys, "view", str(log), "--spawn")
     assert code == 2 and "display" in err
 
 
@@ -347,7 +340,7 @@ def test_without_a_display_it_saves_next_to_the_log(tmp_path, capsys, monkeypatc
 )
 def test_bad_targets_exit_2(tmp_path, capsys, monkeypatch, argv, match):
     monkeypatch.chdir(tmp_path)
-    code, out, err = run_cli(capsys, "view", str(SAMPLE_D1), *argv)
+    code, out, err = cli(capsys, "view", str(SAMPLE_D1), *argv)
     assert code == 2 and match in err and err.count("\n") == 1
 
 
@@ -518,7 +511,7 @@ def test_connect_streams_to_a_running_viewer(capsys):
 
     viewer = ServedViewer()  # the Rerun binary's gRPC server, on 127.0.0.1
     try:
-        code, out, err = run_cli(capsys, "view", str(SAMPLE_D1), "--connect", viewer.grpc_url, "--slots", ":100")
+        code, out, err = cli(capsys, "view", str(SAMPLE_D1), "--connect", viewer.grpc_url, "--slots", ":100")
         assert code == 0 and out.startswith(f"sent slots 0 to 99 of {SAMPLE_D1}") and viewer.grpc_url in out
         assert "ERROR" not in err
     finally:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import cli
 from logs import read_rrd
 
 from aoi_trace.commands import view as view_command
@@ -48,12 +49,6 @@ sigma = [[0.5, 0.0], [0.0, 0.2]]
 channel = "poisson:mean=2"
 """
 SLOTS = 3_000
-
-
-def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def record_cell(tmp: Path, text: str = CELL, *, slots: int = SLOTS, seed: int = 3) -> Path:
@@ -208,7 +203,7 @@ def test_one_loop_network_view_is_the_single_loop_view_of_the_same_slots(tmp_pat
 def test_window_starts_with_the_packet_in_flight(cell: tuple[Path, dict, dict], tmp_path: Path, capsys) -> None:
     log, full, _ = cell
     out = tmp_path / "w.rrd"
-    code, text, _ = run_cli(capsys, "view", str(log), "--slots", "1001:2000", "-o", str(out))
+    code, text, _ = cli(capsys, "view", str(log), "--slots", "1001:2000", "-o", str(out))
     assert code == 0 and f"wrote {out}: slots 1,001 to 1,999 of {log} (3 loops), " in text
     series, _ = read_rrd(out)
     np.testing.assert_array_equal(series[nv.ENTITY_HOLDER]["slot"], np.arange(1001, 2000))
@@ -221,7 +216,7 @@ def test_window_starts_with_the_packet_in_flight(cell: tuple[Path, dict, dict], 
 def test_json_counts_every_loops_rows_and_decimation_notes(cell: tuple[Path, dict, dict], tmp_path: Path, capsys):
     log, _, _ = cell
     out = tmp_path / "j.rrd"
-    code, text, err = run_cli(capsys, "view", str(log), "-o", str(out), "--max-points", "500", "--json")
+    code, text, err = cli(capsys, "view", str(log), "-o", str(out), "--max-points", "500", "--json")
     assert code == 0
     row = json.loads(text)
     assert row["loops"] == 3 and row["rrd"] == str(out) and row["slots"] == SLOTS and row["decimated"] is True
@@ -237,7 +232,7 @@ def test_save_refuses_to_overwrite_a_network_view_without_force(cell: tuple[Path
     log, _, _ = cell
     out = tmp_path / "keep.rrd"
     out.write_text("keep me")
-    code, _, err = run_cli(capsys, "view", str(log), "-o", str(out))
+    code, _, err = cli(capsys, "view", str(log), "-o", str(out))
     assert code == 2 and "--force" in err and err.count("\n") == 1 and out.read_text() == "keep me"
 
 
@@ -266,7 +261,7 @@ def test_record_loops_view_streams_the_network(tmp_path: Path, monkeypatch, caps
     monkeypatch.setattr(view_command, "default_target", lambda _: Target(kind="save", path=rrd))  # no display here
     (tmp_path / "cell.toml").write_text(CELL)
     log = tmp_path / "rec.mcap"
-    code, text, err = run_cli(
+    code, text, err = cli(
         capsys, "record", "--loops", str(tmp_path / "cell.toml"), "--slots", "500", "-o", str(log), "--view"
     )
     assert code == 0 and err == "" and text.startswith("recorded 500 slots, ")
@@ -280,7 +275,7 @@ def test_record_loops_view_streams_the_network(tmp_path: Path, monkeypatch, caps
 def test_a_window_past_the_network_log_is_refused_in_a_sentence(cell: tuple[Path, dict, dict], tmp_path: Path, capsys):
     log, _, _ = cell
     out = tmp_path / "none.rrd"
-    code, _, err = run_cli(capsys, "view", str(log), "--slots", "5000:6000", "-o", str(out))
+    code, _, err = cli(capsys, "view", str(log), "--slots", "5000:6000", "-o", str(out))
     assert code == 2 and err.count("\n") == 1
     assert err.startswith("aoi-trace: error: --slots 5000:6000 selects no slot of ")
     assert f"which has slots 0 to {SLOTS - 1}" in err and not out.exists() and not Path(f"{out}.partial").exists()

@@ -16,12 +16,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import cli
 from logs import CASES, read_rrd
 from numpy.typing import NDArray
 
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.channels import parse_channel
-from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import record
 from aoi_trace.commands.replay import replay_log
 from aoi_trace.commands.view import save_rrd
@@ -303,37 +303,32 @@ def test_replay_of_a_cost_optimal_log_reproduces_it_and_keeps_q_r(tmp_path: Path
 
 
 # --------------------------------------------------------------------------- the commands
-def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
 
 def test_cli_objective_control_with_k_is_one_sentence_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     for command in ("theory", "policy"):
-        code, out, err = run_cli(capsys, command, "--A", "0.9", "--K", "0.5", "--objective", "control")
+        code, out, err = cli(capsys, command, "--A", "0.9", "--K", "0.5", "--objective", "control")
         assert code == 2 and out == ""
         assert err.count("\n") == 1 and "K was given" in err and "Traceback" not in err
 
 
 def test_cli_theory_control_prints_the_cost_and_error_is_unchanged(capsys: pytest.CaptureFixture[str]) -> None:
     flags = ("--A", "0.9", "--channel", "geometric:p=0.2")
-    code, out, _ = run_cli(capsys, "theory", *flags, "--objective", "control", "--json")
+    code, out, _ = cli(capsys, "theory", *flags, "--objective", "control", "--json")
     rep = json.loads(out)
     assert code == 0 and round(rep["lq_cost"], 4) == 4.2749 and rep["objective"] == "control"
     assert rep["ef_delta"] == pytest.approx(3.88688, abs=1e-5)
-    _, plain, _ = run_cli(capsys, "theory", *flags, "--json")
-    _, error, _ = run_cli(capsys, "theory", *flags, "--objective", "error", "--json")
+    _, plain, _ = cli(capsys, "theory", *flags, "--json")
+    _, error, _ = cli(capsys, "theory", *flags, "--objective", "error", "--json")
     assert plain == error and "lq_cost" not in json.loads(plain)
-    _, text, _ = run_cli(capsys, "theory", *flags, "--objective", "control")
+    _, text, _ = cli(capsys, "theory", *flags, "--objective", "control")
     assert "cost      4.274909259" in text
 
 
 def test_cli_policy_optimal_control_is_the_cost_optimal_table(capsys: pytest.CaptureFixture[str]) -> None:
     flags = ["--A", D2["A"], "--B", D2["B"], "--sigma", D2["sigma"], "--Q", D2["Q"], "--channel", SMALL_CHANNEL]
     flags += ["--max-wait", "6", "--policy", "optimal", "--json"]
-    _, error, _ = run_cli(capsys, "policy", *flags)
-    _, control, _ = run_cli(capsys, "policy", *flags, "--objective", "control")
+    _, error, _ = cli(capsys, "policy", *flags)
+    _, control, _ = cli(capsys, "policy", *flags, "--objective", "control")
     g_error = dict(map(tuple, json.loads(error)["waits"]))
     g_control = dict(map(tuple, json.loads(control)["waits"]))
     assert (g_error[1], g_error[2], g_error[4]) == (0, 0, 0)

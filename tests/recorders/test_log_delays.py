@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import cli
 from logs import read_rrd
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as BagWriter
@@ -37,12 +38,6 @@ from aoi_trace.theory import ef_delta
 ROOT = Path(__file__).resolve().parents[2]
 SLOT_NS = 2_000_000  # the bag's delays in slots of 2 ms
 POINT = "geometry_msgs/msg/PointStamped"
-
-
-def cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def departures_of(path: Path) -> np.ndarray:

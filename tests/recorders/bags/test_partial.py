@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bag_writers import GrowingBag, Row, cli, mixed_rows, truth, write_ros2
+from bag_writers import GrowingBag, Row, mixed_rows, truth, write_ros2
+from conftest import cli
 
 from aoi_trace.recorders.bags.live import Db3Live, McapLive, follow_stamps
 from aoi_trace.recorders.bags.recording import Recording

@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from bag_writers import age_json, cli, mixed_rows, rosbags_stamps, truth, write_ros1, write_ros2
+from bag_writers import age_json, mixed_rows, rosbags_stamps, truth, write_ros1, write_ros2
+from conftest import cli
 
 from aoi_trace.recorders.bags.stamps import read_stamps
 from aoi_trace.recorders.log_delays import logged_transmissions

@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from bag_writers import READING, TAGGED, age_json, cli, mixed_rows, rosbags_stamps, truth, write_ros2
+from bag_writers import READING, TAGGED, age_json, mixed_rows, rosbags_stamps, truth, write_ros2
+from conftest import cli
 
 from aoi_trace.errors import ConfigError, LogError
 from aoi_trace.recorders.bags.stamps import read_stamps
