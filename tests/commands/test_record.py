@@ -35,6 +35,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from oracle import oracle
 
+import aoi_trace.commands.record as record_command
 from aoi_trace.commands.cli import main
 from aoi_trace.commands.record import record
 from aoi_trace.config import RunConfig
@@ -45,6 +46,16 @@ from aoi_trace.simulator import simulate
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "sample_logs"
+# the command line, whose record ends with status 1 ("work started") once it simulates or opens a writer
+NO_WORK_CLI = """
+import sys
+import aoi_trace.commands.record as record_command
+from aoi_trace.commands.cli import main
+def no_work(*args, **kwargs):
+    raise SystemExit("work started")
+record_command.simulate = record_command.McapRecorder = no_work
+sys.exit(main(sys.argv[1:]))
+"""
 
 
 def decode_all(path: Path) -> dict:
@@ -185,11 +196,14 @@ def test_existing_output_is_refused_unless_force(tmp_path, capsys):
     assert path.read_bytes() != before
 
 
-def test_missing_directory_is_an_error_before_any_work(tmp_path, capsys):
-    t0 = time.perf_counter()
+def test_missing_directory_is_an_error_before_any_work(tmp_path, capsys, monkeypatch):
+    """Refused before the simulation starts or a writer opens: neither is called."""
+    started: list[str] = []
+    monkeypatch.setattr(record_command, "simulate", lambda *a, **k: started.append("simulate"))
+    monkeypatch.setattr(record_command, "McapRecorder", lambda *a, **k: started.append("writer"))
     assert main(["record", "--slots", "100000000", "-o", str(tmp_path / "nope" / "x.mcap")]) == 2
-    assert time.perf_counter() - t0 < 5
     assert "does not exist" in capsys.readouterr().err
+    assert started == [] and not (tmp_path / "nope").exists()
 
 
 def test_read_only_directory_is_an_error_before_any_work(tmp_path):
@@ -200,15 +214,14 @@ def test_read_only_directory_is_an_error_before_any_work(tmp_path):
     ro = tmp_path / "ro"
     ro.mkdir()
     script = f'mount -t tmpfs -o ro tmpfs "{ro}" || exit 99; exec "$@"'
-    cmd = ["unshare", "-m", "sh", "-c", script, "sh", CLI, "record", "--slots", "100000000", "-o", str(ro / "x.mcap")]
-    t0 = time.perf_counter()
+    argv = ["record", "--slots", "100000000", "-o", str(ro / "x.mcap")]
+    cmd = ["unshare", "-m", "sh", "-c", script, "sh", sys.executable, "-c", NO_WORK_CLI, *argv]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     if proc.returncode == 99 or "unshare failed" in proc.stderr:
         pytest.skip(f"a private read-only mount is not permitted here: {proc.stderr.strip()}")
-    assert proc.returncode == 2, proc.stderr
+    assert proc.returncode == 2, proc.stderr  # the simulation or a writer started: status 1 and "work started"
     assert "cannot create" in proc.stderr and "Read-only file system" in proc.stderr
     assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
-    assert time.perf_counter() - t0 < 20
     assert list(ro.iterdir()) == []  # outside the namespace: nothing was written to the directory
 
 

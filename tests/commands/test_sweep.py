@@ -284,18 +284,35 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_an_unreachable_scheduler_is_exit_2_within_the_timeout(tmp_path, capsys):
+def test_an_unreachable_scheduler_is_exit_2_within_the_timeout(tmp_path, capsys, monkeypatch):
+    """--timeout bounds the connection: the one Client made gets it and gives up by it, in distributed's own
+    words ("after 2 s"; its default is 30 s, with retries); no local cluster is started instead."""
+    distributed = pytest.importorskip("distributed")
     spec = _write(tmp_path / "s.toml", "slots = 1000\n")
     out = tmp_path / "results.parquet"
-    t0 = time.monotonic()
-    code = main(
-        ["sweep", str(spec), "-o", str(out), "--scheduler", f"tcp://127.0.0.1:{_free_port()}", "--timeout", "2"]
-    )
-    elapsed = time.monotonic() - t0
+    timeouts, raised = [], []
+    real_client = distributed.Client
+
+    def client(*args, **kwargs):
+        timeouts.append(kwargs.get("timeout"))
+        try:
+            return real_client(*args, **kwargs)
+        except Exception as exc:
+            raised.append(exc)
+            raise
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a local cluster was started")
+
+    monkeypatch.setattr(distributed, "Client", client)
+    monkeypatch.setattr(distributed, "LocalCluster", no_cluster)
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    code = main(["sweep", str(spec), "-o", str(out), "--scheduler", address, "--timeout", "2"])
     err = capsys.readouterr().err
     assert code == 2
-    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:" in err and "within 2 s" in err
-    assert elapsed < 30  # bounded by --timeout, not by distributed's default retries
+    assert timeouts == [2.0] and len(raised) == 1 and isinstance(raised[0], OSError | TimeoutError)
+    assert f"cannot reach the Dask scheduler at {address} within 2 s" in err
+    assert f"({raised[0]})" in err and f"Timed out trying to connect to {address} after 2 s" in err
     assert not out.exists()
 
 
