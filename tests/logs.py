@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -514,3 +515,31 @@ A = [[1.0, 0.1], [0.0, 0.8]]
 sigma = [[0.5, 0.0], [0.0, 0.2]]
 channel = "poisson:mean=2"
 """
+
+
+# --------------------------------------------------------------------------- Dask clusters of processes
+def scheduler_address(sched_file: Path, scheduler: subprocess.Popen[bytes], timeout_s: float = 60) -> str:
+    """The address a ``dask scheduler --scheduler-file`` process writes, once the file is whole (it exists
+    before its JSON is written)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        assert scheduler.poll() is None, "the scheduler exited"
+        try:
+            return str(json.loads(sched_file.read_text())["address"])
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            assert time.monotonic() < deadline, f"no scheduler file after {timeout_s:g} s"
+            time.sleep(0.05)
+
+
+def stop_cluster(scheduler: subprocess.Popen[bytes], workers: Sequence[subprocess.Popen[bytes]]) -> None:
+    """Stop the workers, then the scheduler (a worker told to stop while its scheduler goes away retries
+    the connection for many seconds before it exits); a process that outlives SIGTERM by 20 s is killed."""
+    for group in (workers, [scheduler]):
+        for p in group:
+            p.terminate()
+        for p in group:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from logs import scheduler_address, stop_cluster
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
@@ -64,11 +65,7 @@ def cluster(tmp_path_factory):
         )
     ]  # fmt: skip
     try:
-        deadline = time.monotonic() + 60
-        while not sched_file.exists():
-            assert procs[0].poll() is None, "the scheduler exited"
-            assert time.monotonic() < deadline, "no scheduler file after 60 s"
-            time.sleep(0.05)
+        scheduler_address(sched_file, procs[0])
         for _ in range(2):
             procs.append(
                 subprocess.Popen(
@@ -82,14 +79,7 @@ def cluster(tmp_path_factory):
             info = client.scheduler_info()
         yield {"address": info["address"], "workers": set(info["workers"])}
     finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in reversed(procs):
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_cluster(procs[0], procs[1:])
 
 
 def _write(path: Path, text: str) -> Path:

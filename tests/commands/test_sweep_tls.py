@@ -9,11 +9,11 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from logs import scheduler_address, stop_cluster
 
 from aoi_trace.analysis.report import analyze_log
 from aoi_trace.commands.cli import main
@@ -68,12 +68,7 @@ def tls_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, 
         )
     ]  # fmt: skip
     try:
-        deadline = time.monotonic() + 60
-        while not sched_file.exists():
-            assert procs[0].poll() is None, "the scheduler exited"
-            assert time.monotonic() < deadline, "no scheduler file after 60 s"
-            time.sleep(0.05)
-        address = json.loads(sched_file.read_text())["address"]
+        address = scheduler_address(sched_file, procs[0])
         assert address.startswith("tls://127.0.0.1:")
         procs.append(
             subprocess.Popen(
@@ -84,14 +79,7 @@ def tls_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, 
         )  # fmt: skip
         yield {"address": address, **{k: str(v) for k, v in files.items()}}
     finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in reversed(procs):
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_cluster(procs[0], procs[1:])
 
 
 def _flags(c: dict[str, str]) -> list[str]:
