@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 from pathlib import Path
 
 import pytest
 from conftest import cli
 from geometric_closed_forms import zero_wait_e_delta
 from logs import (
-    CLI,
     json_config,
     write_other,
 )
@@ -254,7 +252,7 @@ def test_no_interval_of_a_non_negative_quantity_has_a_negative_end(tmp_path: Pat
         assert cost is not None and cost.ci95_low is not None and cost.ci95_low >= 0.0
 
 
-def test_a_truncated_log_warns_once_with_thousands_separators(tmp_path: Path) -> None:
+def test_a_truncated_log_warns_once_with_thousands_separators(tmp_path: Path, capsys) -> None:
     log = tmp_path / "run.mcap"
     record(RunConfig.build({"A": 0.9, "channel": "geometric:p=0.3"}), out=log, slots=200_000, seed=2)
     cut = tmp_path / "cut.mcap"
@@ -262,8 +260,7 @@ def test_a_truncated_log_warns_once_with_thousands_separators(tmp_path: Path) ->
     with open_log(cut) as reader:
         recovered = reader.slots
     assert recovered > 1000
-    proc = subprocess.run([CLI, "analyze", str(cut)], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0
-    both = proc.stdout + proc.stderr
-    assert both.count("the log is truncated") == 1 and "the log is truncated" in proc.stderr
-    assert f"recovered {recovered:,} slots from" in proc.stderr
+    code, out, err = cli(capsys, "analyze", str(cut))
+    assert code == 0
+    assert (out + err).count("the log is truncated") == 1 and "the log is truncated" in err
+    assert f"recovered {recovered:,} slots from" in err

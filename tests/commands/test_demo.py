@@ -7,7 +7,8 @@ import signal
 import subprocess
 from pathlib import Path
 
-from conftest import wait_for_size
+import pytest
+from conftest import cli, wait_for_size
 from logs import CLI
 
 from aoi_trace.analysis.metrics import DEPARTURES_PER_BATCH, MIN_FINAL_BATCHES
@@ -42,17 +43,14 @@ def test_ctrl_c_during_a_run_stops_the_demo_and_leaves_the_cut_log_as_partial(tm
         assert 0 < log.slots < 20_000_000
 
 
-def test_table_slots_too_few_for_an_interval_is_one_warning_line(tmp_path: Path) -> None:
-    proc = subprocess.run(
-        [CLI, "demo", "--runs", str(tmp_path / "runs"), "--slots", "2000", "--table-slots", "10"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr
-    (line,) = [w for w in proc.stderr.splitlines() if "Table 1" in w]
+def test_table_slots_too_few_for_an_interval_is_one_warning_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = cli(capsys, "demo", "--runs", str(tmp_path / "runs"), "--slots", "2000", "--table-slots", "10")
+    assert code == 0, err
+    (line,) = [w for w in err.splitlines() if "Table 1" in w]
     assert line.startswith("aoi-trace: warning: 12 of Table 1's 12 simulated cells are too short")
-    assert "--table-slots" in line and "Traceback" not in proc.stderr
+    assert "--table-slots" in line and "Traceback" not in err
 
 
 def test_short_cells_names_the_fewest_and_is_silent_from_the_batch_rule_on() -> None:

@@ -8,7 +8,6 @@ with a single compressing thread: the same bytes, whatever the number of threads
 from __future__ import annotations
 
 import struct
-import subprocess
 import zlib
 from pathlib import Path
 
@@ -16,7 +15,8 @@ import lz4.frame
 import numpy as np
 import pytest
 import zstandard
-from logs import CLI, assert_blocks_equal, read_all, sim_blocks, small_chunk_log
+from conftest import cli
+from logs import assert_blocks_equal, read_all, sim_blocks, small_chunk_log
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
 
@@ -92,19 +92,18 @@ def test_the_file_does_not_depend_on_the_number_of_compressing_threads(
     assert_blocks_equal(read_all(many), concat_blocks(list(sim_blocks(2, True, 6_000, 1_000))))
 
 
-def test_record_takes_a_level_and_refuses_a_bad_one(tmp_path: Path) -> None:
+def test_record_takes_a_level_and_refuses_a_bad_one(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     flags = ["record", "--slots", "2000", "--seed", "5", "--quiet", "--force"]
     three = tmp_path / "three.mcap"
-    proc = subprocess.run([CLI, *flags, "--compression", "zstd:3", "-o", str(three)], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
+    code, _, err = cli(capsys, *flags, "--compression", "zstd:3", "-o", str(three))
+    assert code == 0, err
     assert all(c.data == zstandard.ZstdCompressor(level=3).compress(
         zstandard.ZstdDecompressor().decompress(c.data)) for c in chunks(three))  # fmt: skip
-    bad = subprocess.run([CLI, *flags, "--compression", "zstd:40", "-o", str(tmp_path / "x.mcap")],
-                         capture_output=True, text=True)  # fmt: skip
-    assert bad.returncode == 2
-    last = bad.stderr.strip().splitlines()[-1]  # after argparse's usage lines, one sentence
+    code, _, err = cli(capsys, *flags, "--compression", "zstd:40", "-o", str(tmp_path / "x.mcap"))
+    assert code == 2
+    last = err.strip().splitlines()[-1]  # after argparse's usage lines, one sentence
     assert last.endswith("zstd:LEVEL takes an integer level from -131072 (fastest) to 22 (smallest), got '40'")
-    assert "Traceback" not in bad.stderr
+    assert "Traceback" not in err
     assert not (tmp_path / "x.mcap").exists()
 
 
