@@ -223,11 +223,16 @@ def mcap_python_counts(path: Path) -> Counter[str]:
 def test_cut_anywhere_analyze_recovers_or_says_why(
     logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """220 cuts over two logs: analyze and recover agree with the chunks the mcap package sees whole."""
+    """175 evenly spaced cuts over two logs, and their first chunk ends: analyze and recover agree with the
+    chunks the mcap package sees whole.
+
+    The sample log is two chunks and its summary: a cut's outcome depends only on the record it falls
+    in, so 15 cuts (8 in the first chunk, 6 in the second, the last byte in the summary) and the two
+    chunk ends cover it; the small log (dozens of 8 KiB chunks, their message indexes between) takes 160."""
     cut = tmp_path / "cut.mcap"
     fixed = tmp_path / "fixed.mcap"
     cases = 0
-    for name, count in (("sample", 60), ("small", 160)):
+    for name, count in (("sample", 15), ("small", 160)):
         src = logs[name]
         data = src.read_bytes()
         full = read_all(src)
