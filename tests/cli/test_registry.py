@@ -24,15 +24,22 @@ from aoi_trace.errors import ConfigError
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLE = ROOT / "sample_logs" / "d1_meas.mcap"
 HEAVY = ("numpy", "scipy", "numba", "pandas", "matplotlib", "rerun", "mcap", "dask")
+# every help in one fresh interpreter, in turn: after each, the heavy modules loaded so far (none, if that help
+# and the ones before it imported none) and whether it printed a usage
 PROBE = """
-import sys
+import contextlib, io, json, sys
 from aoi_trace.commands.cli import main
-try:
-    main(sys.argv[1:])
-except SystemExit:
-    pass
-heavy = {heavy!r}
-print(sorted(m for m in sys.modules if m.split(".")[0] in heavy), file=sys.stderr)
+heavy, seen = {heavy!r}, []
+for words in json.loads(sys.argv[1]):
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        try:
+            main([*words, "--help"])
+        except SystemExit:
+            pass
+    loaded = sorted(m for m in sys.modules if m.split(".")[0] in heavy)
+    seen.append({{"words": words, "usage": "usage: aoi-trace" in out.getvalue(), "heavy": loaded}})
+print(json.dumps(seen))
 """
 
 
@@ -51,17 +58,30 @@ def help_cases() -> list[list[str]]:
     return cases
 
 
-@pytest.mark.parametrize("words", help_cases(), ids=lambda w: " ".join(w) or "aoi-trace")
-def test_help_imports_no_numerical_library(words: list[str]) -> None:
+@pytest.fixture(scope="module")
+def helps() -> dict[str, dict[str, object]]:
+    """Each help case's usage and the heavy modules loaded once it was printed, from one fresh interpreter."""
+    cases = help_cases()
     proc = subprocess.run(
-        [sys.executable, "-c", PROBE.format(heavy=HEAVY), *words, "--help"],
+        [sys.executable, "-c", PROBE.format(heavy=HEAVY), json.dumps(cases)],
         capture_output=True,
         text=True,
         timeout=120,
         cwd=ROOT,
     )
-    assert "usage: aoi-trace" in proc.stdout  # the help was printed
-    assert proc.stderr.strip().splitlines()[-1] == "[]", proc.stderr
+    assert proc.returncode == 0, proc.stderr
+    seen = json.loads(proc.stdout)
+    assert [c["words"] for c in seen] == cases
+    return {" ".join(c["words"]): c for c in seen}
+
+
+@pytest.mark.parametrize("words", help_cases(), ids=lambda w: " ".join(w) or "aoi-trace")
+def test_help_imports_no_numerical_library(words: list[str], helps: dict[str, dict[str, object]]) -> None:
+    """The help was printed, and no heavy module is loaded after it (nor after the helps printed before it
+    in the same interpreter: imports only add, so an empty list vouches for this help and those)."""
+    case = helps[" ".join(words)]
+    assert case["usage"]
+    assert case["heavy"] == []
 
 
 def test_every_json_flag_is_the_shared_declaration(monkeypatch: pytest.MonkeyPatch) -> None:
