@@ -26,6 +26,7 @@ from __future__ import annotations
 import ast
 from collections.abc import Iterator
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -92,8 +93,18 @@ def _commented(lines: list[str], lineno: int) -> bool:
     return i >= 0 and lines[i].strip().startswith("#")
 
 
-def imports(root: Path = ROOT) -> Iterator[Import]:
-    """Every import statement of every module, one entry per imported name."""
+def imports(root: Path = ROOT) -> tuple[Import, ...]:
+    """Every import statement of every module under ``root``, one entry per imported name (the repository's
+    walked once per process: three tests read them)."""
+    return _repository_imports() if root == ROOT else tuple(_walk_imports(root))
+
+
+@cache
+def _repository_imports() -> tuple[Import, ...]:
+    return tuple(_walk_imports(ROOT))
+
+
+def _walk_imports(root: Path) -> Iterator[Import]:
     files = sources(root)
     modules = {module_of(p, root) for p in files}
     for path in files:
