@@ -19,7 +19,7 @@ How a page runs
     as the console script runs it (:func:`conftest.console`: its entry function, with the page's
     directory, environment, warning filters and standard streams as the console script has them, file
     descriptors 1 and 2 read too); the console script installed next to ``sys.executable`` runs as a
-    process of its own for what needs one (:func:`needs_a_process`: sweeps, following, viewers).
+    process of its own for what needs one (:func:`needs_a_process`: sweeps that run, following, viewers).
     A fence whose info string holds ``slow:`` and a reason (e.g. ```` ```console slow: a local Dask
     cluster, about a minute ````) makes its page a slow one: the whole page, in order (its later
     examples may need the slow one's files), is run by ``test_slow_page_examples``, marked ``slow``,
@@ -210,10 +210,11 @@ def workdir(tmp_path: Path) -> Path:
 
 def needs_a_process(argv: list[str]) -> bool:
     """Whether an example runs as a process of its own rather than in this one (:func:`conftest.console`):
-    a script, a sweep (its Dask cluster starts worker processes and a scheduler, and sets up logging and
-    SIGINT masks), and what follows a recording, serves or spawns a viewer (servers, child processes,
-    signals); the rest only read and write files and print."""
-    return argv[0] != str(AOI_TRACE) or argv[1] == "sweep" or not SUBPROCESS_FLAGS.isdisjoint(argv)
+    a script, a sweep that runs (its Dask cluster starts worker processes and a scheduler, and sets up
+    logging and SIGINT masks; ``--dry-run`` only reads its files), and what follows a recording, serves
+    or spawns a viewer (servers, child processes, signals); the rest only read and write files and print."""
+    sweep = argv[1] == "sweep" and "--dry-run" not in argv
+    return argv[0] != str(AOI_TRACE) or sweep or not SUBPROCESS_FLAGS.isdisjoint(argv)
 
 
 def run(example: Example, cwd: Path) -> None:
