@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import cli
 from logs import scheduler_address, stop_cluster
 
 pytest.importorskip("distributed")
@@ -207,7 +208,7 @@ A = [0.9, 2.0]   # J is finite for both, but without control the plant with A = 
 """
 
 
-def test_a_failed_point_is_recorded_and_the_sweep_completes(cluster, tmp_path):
+def test_a_failed_point_is_recorded_and_the_sweep_completes(cluster, tmp_path, capsys):
     spec = _write(tmp_path / "sweep.toml", FAILING_SWEEP)
     out = tmp_path / "results.parquet"
     res = _cli("sweep", str(spec), "-o", str(out), "--workers", "1", "--json")  # a LocalCluster of one process
@@ -220,10 +221,10 @@ def test_a_failed_point_is_recorded_and_the_sweep_completes(cluster, tmp_path):
     assert pd.isna(df.loc[0.9, "error"])
     cfg = RunConfig.build({"A": 0.9, "K": 0, "channel": "geometric:p=0.9"})
     assert df.loc[0.9, "ef_delta_theory"] == pytest.approx(ef_delta(cfg.terms, cfg.policy.waits), rel=1e-12)
-    # a rerun runs the failed point again, and only it
-    res = _cli("sweep", str(spec), "-o", str(out), "--scheduler", cluster["address"], "--json")
-    summary = json.loads(res.stdout)
-    assert (summary["skipped"], summary["ran"], summary["failed"]) == (1, 1, 1)
+    # a rerun (on the module's cluster, from this process) runs the failed point again, and only it
+    code, stdout, _ = cli(capsys, "sweep", str(spec), "-o", str(out), "--scheduler", cluster["address"], "--json")
+    summary = json.loads(stdout)
+    assert code == 1 and (summary["skipped"], summary["ran"], summary["failed"]) == (1, 1, 1)
     assert len(pd.read_parquet(out)) == 2
 
 
