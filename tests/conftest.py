@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from logs import CLI, SAMPLE_LOGS, plain_log, small_chunk_log
 
+from aoi_trace import model
 from aoi_trace.commands.cli import main
 
 
@@ -64,12 +65,13 @@ def console(argv: Sequence[str], cwd: Path, env: Mapping[str, str]) -> tuple[int
     own warning filters, and stdout and stderr as the interpreter makes them for a pipe (UTF-8, errors
     strict and backslashreplace, not a terminal, written through) on file descriptors 1 and 2, which
     point at one file meanwhile, so that what a library writes to them directly is read too. What the
-    run changes in this process is put back: those, the SIGINT and SIGTERM handlers, numpy's error state.
+    run changes in this process is put back: those, the SIGINT and SIGTERM handlers, numpy's error state,
+    the store of solved Riccati equations the command line installs.
     """
     saved_env, saved_cwd, saved_argv = dict(os.environ), os.getcwd(), sys.argv
     saved_streams = sys.stdout, sys.stderr
     saved_signals = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
-    saved_numpy = np.geterr()
+    saved_numpy, saved_riccati = np.geterr(), model._solved  # the command line's store of Riccati solutions
     for stream in saved_streams:
         stream.flush()
     saved_fds = os.dup(1), os.dup(2)
@@ -104,6 +106,7 @@ def console(argv: Sequence[str], cwd: Path, env: Mapping[str, str]) -> tuple[int
                 if signal.getsignal(s) is not handler:
                     signal.signal(s, handler)
             np.seterr(**saved_numpy)
+            model.remember_riccati(saved_riccati)
         out.seek(0)
         text = out.read().decode("utf-8", "replace")
     return code, text

@@ -17,6 +17,8 @@ import pytest
 from conftest import console
 from logs import CLI, SAMPLE_LOGS
 
+from aoi_trace import model
+
 CASES = {
     "theory": ["theory", "--A", "0.9", "--channel", "geometric:p=0.2", "--policy", "optimal"],
     "theory-json": ["theory", "--A", "1.05", "--channel", "geometric:p=0.8", "--json"],
@@ -68,7 +70,8 @@ def test_what_is_written_to_the_file_descriptors_is_read_in_order(
 
 
 def test_the_run_leaves_this_process_as_it_found_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Directory, environment, argv, streams, signal handlers, numpy's error state and the warning filters."""
+    """Directory, environment, argv, streams, signal handlers, numpy's error state, the warning filters and
+    the store of Riccati solutions."""
 
     def fake_main(argv: list[str]) -> int:
         assert os.getcwd() == str(tmp_path) and os.environ["AOI_TEST_ONLY"] == "1"
@@ -80,12 +83,17 @@ def test_the_run_leaves_this_process_as_it_found_it(tmp_path: Path, monkeypatch:
         warnings.simplefilter("error")
         warnings.showwarning = lambda *a, **k: None
         sys.argv = ["changed"]
+        model.remember_riccati(None)  # as the command line installs its store
         return 0
 
     before = (os.getcwd(), dict(os.environ), sys.argv, sys.stdout, sys.stderr, signal.getsignal(signal.SIGTERM))
     numpy_before, filters_before, show_before = np.geterr(), list(warnings.filters), warnings.showwarning
+    store = object()
+    model.remember_riccati(store)  # type: ignore[arg-type]
     monkeypatch.setattr(conftest, "main", fake_main)
     assert console([], tmp_path, {**os.environ, "AOI_TEST_ONLY": "1"}) == (0, "")
     after = (os.getcwd(), dict(os.environ), sys.argv, sys.stdout, sys.stderr, signal.getsignal(signal.SIGTERM))
     assert after == before
     assert (np.geterr(), list(warnings.filters), warnings.showwarning) == (numpy_before, filters_before, show_before)
+    assert model._solved is store
+    model.remember_riccati(None)
