@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import cli
+from logs import scheduler_address, stop_cluster
 
 pytest.importorskip("distributed")
 pytest.importorskip("pyarrow")
@@ -64,11 +66,7 @@ def cluster(tmp_path_factory):
         )
     ]  # fmt: skip
     try:
-        deadline = time.monotonic() + 60
-        while not sched_file.exists():
-            assert procs[0].poll() is None, "the scheduler exited"
-            assert time.monotonic() < deadline, "no scheduler file after 60 s"
-            time.sleep(0.05)
+        scheduler_address(sched_file, procs[0])
         for _ in range(2):
             procs.append(
                 subprocess.Popen(
@@ -82,14 +80,7 @@ def cluster(tmp_path_factory):
             info = client.scheduler_info()
         yield {"address": info["address"], "workers": set(info["workers"])}
     finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in reversed(procs):
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_cluster(procs[0], procs[1:])
 
 
 def _write(path: Path, text: str) -> Path:
@@ -217,7 +208,7 @@ A = [0.9, 2.0]   # J is finite for both, but without control the plant with A = 
 """
 
 
-def test_a_failed_point_is_recorded_and_the_sweep_completes(cluster, tmp_path):
+def test_a_failed_point_is_recorded_and_the_sweep_completes(cluster, tmp_path, capsys):
     spec = _write(tmp_path / "sweep.toml", FAILING_SWEEP)
     out = tmp_path / "results.parquet"
     res = _cli("sweep", str(spec), "-o", str(out), "--workers", "1", "--json")  # a LocalCluster of one process
@@ -230,10 +221,10 @@ def test_a_failed_point_is_recorded_and_the_sweep_completes(cluster, tmp_path):
     assert pd.isna(df.loc[0.9, "error"])
     cfg = RunConfig.build({"A": 0.9, "K": 0, "channel": "geometric:p=0.9"})
     assert df.loc[0.9, "ef_delta_theory"] == pytest.approx(ef_delta(cfg.terms, cfg.policy.waits), rel=1e-12)
-    # a rerun runs the failed point again, and only it
-    res = _cli("sweep", str(spec), "-o", str(out), "--scheduler", cluster["address"], "--json")
-    summary = json.loads(res.stdout)
-    assert (summary["skipped"], summary["ran"], summary["failed"]) == (1, 1, 1)
+    # a rerun (on the module's cluster, from this process) runs the failed point again, and only it
+    code, stdout, _ = cli(capsys, "sweep", str(spec), "-o", str(out), "--scheduler", cluster["address"], "--json")
+    summary = json.loads(stdout)
+    assert code == 1 and (summary["skipped"], summary["ran"], summary["failed"]) == (1, 1, 1)
     assert len(pd.read_parquet(out)) == 2
 
 
@@ -284,18 +275,35 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_an_unreachable_scheduler_is_exit_2_within_the_timeout(tmp_path, capsys):
+def test_an_unreachable_scheduler_is_exit_2_within_the_timeout(tmp_path, capsys, monkeypatch):
+    """--timeout bounds the connection: the one Client made gets it and gives up by it, in distributed's own
+    words ("after 2 s"; its default is 30 s, with retries); no local cluster is started instead."""
+    distributed = pytest.importorskip("distributed")
     spec = _write(tmp_path / "s.toml", "slots = 1000\n")
     out = tmp_path / "results.parquet"
-    t0 = time.monotonic()
-    code = main(
-        ["sweep", str(spec), "-o", str(out), "--scheduler", f"tcp://127.0.0.1:{_free_port()}", "--timeout", "2"]
-    )
-    elapsed = time.monotonic() - t0
+    timeouts, raised = [], []
+    real_client = distributed.Client
+
+    def client(*args, **kwargs):
+        timeouts.append(kwargs.get("timeout"))
+        try:
+            return real_client(*args, **kwargs)
+        except Exception as exc:
+            raised.append(exc)
+            raise
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a local cluster was started")
+
+    monkeypatch.setattr(distributed, "Client", client)
+    monkeypatch.setattr(distributed, "LocalCluster", no_cluster)
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    code = main(["sweep", str(spec), "-o", str(out), "--scheduler", address, "--timeout", "2"])
     err = capsys.readouterr().err
     assert code == 2
-    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:" in err and "within 2 s" in err
-    assert elapsed < 30  # bounded by --timeout, not by distributed's default retries
+    assert timeouts == [2.0] and len(raised) == 1 and isinstance(raised[0], OSError | TimeoutError)
+    assert f"cannot reach the Dask scheduler at {address} within 2 s" in err
+    assert f"({raised[0]})" in err and f"Timed out trying to connect to {address} after 2 s" in err
     assert not out.exists()
 
 
