@@ -22,16 +22,19 @@ $(STAMP): $(RUNTIME_STAMP) pyproject.toml
 # the whole suite on every core (pytest-xdist, one worker per core): each worker starts on a contiguous
 # share of the tests (a file's module fixtures built once per worker) and takes over the rest of
 # another's share when its own runs out (--dist worksteal)
+# Bytecode is cached for the run even where the environment says not to (PYTHONDONTWRITEBYTECODE unset):
+# the suite starts hundreds of interpreters, and without the cache each one compiles the package again and
+# pytest rewrites every test module again (half of the collection's time); __pycache__/ is ignored by git.
 PYTEST_WORKERS ?= auto
 test: $(STAMP)
 	$(BIN)/ruff check aoi_trace recorders analysis tests benchmarks scripts
 	$(BIN)/python scripts/typecheck.py
-	$(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal
+	env -u PYTHONDONTWRITEBYTECODE $(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal
 
 # the edit-test loop: no lint, no slow examples, no end-to-end runs of the console script (tests/cli);
 # stops at the first failure. `make test` (what CI runs) runs everything.
 test-fast: $(STAMP)
-	$(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal -x -m 'not slow' --ignore=tests/cli
+	env -u PYTHONDONTWRITEBYTECODE $(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal -x -m 'not slow' --ignore=tests/cli
 
 demo: $(RUNTIME_STAMP)
 	$(BIN)/aoi-trace demo

@@ -25,8 +25,9 @@ def recipe(target: str) -> list[list[str]]:
 
 
 def pytest_command(target: str) -> list[str]:
-    (command,) = [words for words in recipe(target) if words[0].endswith("/pytest")]
-    return command
+    """The recipe's pytest command, from the pytest executable on (past an ``env`` that sets its environment)."""
+    (command,) = [words for words in recipe(target) if any(w.endswith("/pytest") for w in words)]
+    return command[next(i for i, w in enumerate(command) if w.endswith("/pytest")) :]
 
 
 def test_make_test_runs_the_suite_on_xdist_workers_which_the_test_extras_install() -> None:
