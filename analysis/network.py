@@ -50,7 +50,6 @@ from aoi_trace.analysis.report import (
     nonnegative,
 )
 from aoi_trace.errors import AoiTraceError
-from aoi_trace.model import excited_spectral_radius
 from aoi_trace.network.model import Loop, Network, build_loop, parse_schedule
 from aoi_trace.network.theory import NetworkTheory, logged_table, network_theory
 from aoi_trace.policies import state_aware_reason
@@ -205,15 +204,11 @@ def schedule_reads_state(spec: object) -> bool:
 
 
 def own_delays_infinite(loop: Loop) -> str | None:
-    """Why loop's J = E[f(Δ)] is infinite under every schedule, or None: it may be finite.
-
-    Its age at the delivery of a packet is at least that packet's delay Y, and f(Y) grows like
-    ``r^Y`` with ``r = max(1, ρ_exc(A)²)``, so J is infinite whenever ``E[r^Y]`` is, whichever loops
-    the channel serves in between (docs/theory.md §Finiteness: for geometric(p), ``(1-p) ρ² >= 1``).
-    The reason starts with :data:`~aoi_trace.analysis.report.IS_INFINITE`.
+    """Why loop's J = E[f(Δ)] is infinite under every schedule (:meth:`Loop.delays_too_long`), or None: it may be
+    finite. The reason starts with :data:`~aoi_trace.analysis.report.IS_INFINITE`.
     """
-    rho = excited_spectral_radius(loop.system.A, loop.system.Sigma)
-    if loop.channel.moment_finite(max(1.0, rho * rho)):
+    rho = loop.delays_too_long()
+    if rho is None:
         return None
     return (
         f"{IS_INFINITE}: with ρ(A) = {rho:.3g}, the delays of {loop.channel.spec} are too long for any schedule "

@@ -23,7 +23,7 @@ from typing import Any, Literal, get_args
 
 from aoi_trace.channels import Channel, Markov, Trace, parse_channel
 from aoi_trace.errors import ConfigError
-from aoi_trace.model import System, as_matrix
+from aoi_trace.model import System, as_matrix, excited_spectral_radius
 
 ScheduleKind = Literal[
     "round-robin", "cyclic", "random", "max-age", "max-error", "max-error-state", "optimal", "index"
@@ -178,6 +178,16 @@ class Loop:
     channel: Channel
     name: str
     weight: float = 1.0
+
+    def delays_too_long(self) -> float | None:
+        """ρ_exc(A) when the loop's own delays make its J infinite under every schedule, else None.
+
+        Its age at the delivery of a packet is at least that packet's delay Y, and f(Y) grows like
+        ``r^Y`` with ``r = max(1, ρ_exc(A)²)``, so J is infinite whenever ``E[r^Y]`` is, whichever
+        loops the channel serves in between (docs/theory.md §Finiteness: for geometric(p), ``(1-p) ρ² >= 1``).
+        """
+        rho = excited_spectral_radius(self.system.A, self.system.Sigma)
+        return None if self.channel.moment_finite(max(1.0, rho * rho)) else rho
 
 
 @dataclass(frozen=True, kw_only=True)

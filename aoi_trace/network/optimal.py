@@ -34,7 +34,7 @@ import numpy as np
 from aoi_trace.arrays import FloatArray, IntArray
 from aoi_trace.control import Objective, parse_objective
 from aoi_trace.errors import ConfigError
-from aoi_trace.model import excited_spectral_radius, f_table
+from aoi_trace.model import f_table
 from aoi_trace.network.model import Network
 
 #: the largest age grid (states) the solver builds
@@ -375,12 +375,11 @@ def _tables(network: Network, objective: Objective, top: int) -> tuple[list[Floa
 
 
 def _check_finite(network: Network, what: str) -> None:
-    """ConfigError when a loop of positive weight has an infinite J under every schedule: its age at a delivery is at
-    least that packet's delay Y and f grows like ``ρ^{2Y}``, so ``E[ρ^{2Y}] = ∞`` leaves no finite value to bracket
-    (docs/theory.md §Finiteness; the cap would double until the state limit)."""
+    """ConfigError when a loop of positive weight has an infinite J under every schedule (:meth:`Loop.delays_too_long`):
+    there is no finite value to bracket, and the cap would double until the state limit."""
     for number, loop in enumerate(network.loops, start=1):
-        rho = excited_spectral_radius(loop.system.A, loop.system.Sigma)
-        if loop.weight > 0.0 and not loop.channel.moment_finite(max(1.0, rho * rho)):
+        rho = loop.delays_too_long()
+        if loop.weight > 0.0 and rho is not None:
             raise ConfigError(
                 f"loop {number} ({loop.name}): with ρ(A) = {rho:.3g}, the delays of {loop.channel.spec} are too long "
                 f"for any schedule (E[ρ^(2Y)] is infinite), so every schedule's J is infinite and {what}"
