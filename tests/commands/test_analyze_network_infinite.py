@@ -22,13 +22,12 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 from pathlib import Path
 from typing import Any
 
+import intervals
 import numpy as np
 import pytest
-from scipy import stats
 
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
@@ -105,11 +104,7 @@ def series(entry: dict[str, Any], block: Any) -> dict[str, np.ndarray]:
 
 def batch_interval(values: np.ndarray, length: int) -> list[float]:
     """The mean of a non-negative per-slot series and its 95 % interval from batches of ``length`` slots."""
-    batches = len(values) // length
-    means = values[: batches * length].reshape(batches, length).mean(axis=1)
-    half = float(stats.t.ppf(0.975, batches - 1) * means.std(ddof=1) / math.sqrt(batches))
-    mean = float(values.mean())
-    return [mean, max(mean - half, 0.0), mean + half]
+    return list(intervals.batch_interval(values, len(values) // length, length, cut=True))
 
 
 def assert_has(got: dict[str, Any], want: list[float]) -> None:

@@ -10,12 +10,11 @@ batch-means interval of the logged squared error, recomputed with numpy) and the
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy import stats
+from intervals import batch_interval
 
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog.reader import open_log
@@ -52,10 +51,8 @@ def test_the_sentence_says_the_error_has_an_interval_exactly_where_it_has_one(
     if past:
         assert sq["ci95_low"] is None and sq["ci95_high"] is None
     else:
-        b, m = row["batches"], row["batch_slots"]
-        means = series[: b * m].reshape(b, m).mean(axis=1)
-        half = float(stats.t.ppf(0.975, b - 1) * means.std(ddof=1) / math.sqrt(b))
-        assert [sq["ci95_low"], sq["ci95_high"]] == pytest.approx([max(sq["mean"] - half, 0.0), sq["mean"] + half])
+        _, low, high = batch_interval(series, row["batches"], row["batch_slots"], cut=True)
+        assert [sq["ci95_low"], sq["ci95_high"]] == pytest.approx([low, high])
     # the warnings on stderr: the one sentence, once (the cost's theory gives the same reason)
     warned = [w for w in captured.err.splitlines() if "Theorem 1 (error = E[f(Δ)]) does not hold" in w]
     assert len(warned) == 1 and (MEASURED in warned[0]) == (not past)

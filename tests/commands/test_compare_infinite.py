@@ -17,15 +17,13 @@ holds it with a positive weight; a loop short of it, and a total without the oth
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from scipy import stats
+from intervals import LoggedLoop, batch_interval, paired_ratio
 
-from aoi_trace.block import Block
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 from aoi_trace.recorders.mcaplog.reader import open_log
@@ -92,68 +90,15 @@ def infinite(config: dict[str, Any]) -> bool:
     return (1.0 - p) * rho**2 >= 1.0
 
 
-class Loop:
-    """One loop of a log read back: its configuration and its slots, and the series compare averages."""
-
-    def __init__(self, config: dict[str, Any], block: Block) -> None:
-        self.config, self.block = config, block
-        self.A = np.atleast_2d(np.asarray(config["A"], dtype=float))
-        self.Sigma = np.atleast_2d(np.asarray(config["Sigma"], dtype=float))
-
-    def f(self) -> np.ndarray:
-        """f(Δ) at every slot: Σ_{i<Δ} tr(A^i Σ A^iᵀ), by matrix powers."""
-        top = int(self.block.aoi.max())
-        table, power = np.zeros(top + 1), np.eye(self.A.shape[0])
-        for j in range(1, top + 1):
-            table[j] = table[j - 1] + float(np.trace(power @ self.Sigma @ power.T))
-            power = self.A @ power
-        return table[self.block.aoi]
-
-    def sq(self) -> np.ndarray:
-        e = self.block.x - self.block.x_hat
-        return np.einsum("ij,ij->i", e, e)
-
-    def cycles(self) -> tuple[np.ndarray, np.ndarray]:
-        """Each cycle's Σ f(Δ) over its slots D_{k-1} .. D_k - 1 (D_0 = 0) and its length."""
-        ends = self.block.departures.slot - int(self.block.slot[0])
-        cum = np.concatenate(([0.0], np.cumsum(self.f())))
-        starts = np.concatenate(([0], ends[:-1]))
-        return cum[ends] - cum[starts], (ends - starts).astype(float)
-
-
-def one(path: Path) -> Loop:
+def one(path: Path) -> LoggedLoop:
     with open_log(path) as log:
-        return Loop(log.config or {}, concat_blocks(list(log.blocks())))
+        return LoggedLoop(log.config or {}, concat_blocks(list(log.blocks())))
 
 
-def network(path: Path) -> list[Loop]:
+def network(path: Path) -> list[LoggedLoop]:
     with open_network_log(path) as log:
         entries = (log.config or {})["loops"]
-        return [Loop(e, concat_blocks(list(log.loop_blocks(i)))) for i, e in enumerate(entries, start=1)]
-
-
-def batch_interval(series: np.ndarray, batches: int, length: int) -> tuple[float, float, float]:
-    """The mean of a per-slot series and its 95 % batch-means interval."""
-    mean = float(series.mean())
-    means = series[: batches * length].reshape(batches, length).mean(axis=1)
-    half = float(stats.t.ppf(0.975, batches - 1) * means.std(ddof=1) / math.sqrt(batches))
-    return mean, mean - half, mean + half
-
-
-def paired_ratio(a: Loop, b: Loop, batches: int, length: int) -> tuple[float, float, float]:
-    """R_B - R_A over the cycles both hold, with its delta-method interval (compare's module docstring)."""
-    (za, la), (zb, lb) = a.cycles(), b.cycles()
-    k = min(len(za), len(zb))
-    za, la, zb, lb = za[:k], la[:k], zb[:k], lb[:k]
-    ra, rb = za.sum() / la.sum(), zb.sum() / lb.sum()
-    n = batches * length
-
-    def sums(x: np.ndarray) -> np.ndarray:
-        return x[:n].reshape(batches, length).sum(axis=1)
-
-    u = (sums(zb) - rb * sums(lb)) / sums(lb).mean() - (sums(za) - ra * sums(la)) / sums(la).mean()
-    half = float(stats.t.ppf(0.975, batches - 1) * u.std(ddof=1) / math.sqrt(batches))
-    return float(rb - ra), float(rb - ra - half), float(rb - ra + half)
+        return [LoggedLoop(e, concat_blocks(list(log.loop_blocks(i)))) for i, e in enumerate(entries, start=1)]
 
 
 def assert_interval(got: dict[str, Any], want: tuple[float, float, float]) -> None:
@@ -171,7 +116,7 @@ def winner(interval: tuple[float, float, float]) -> str | None:
     return "second" if interval[2] < 0 else "first" if interval[1] > 0 else None
 
 
-def check_pair(rep: dict[str, Any], a: Loop, b: Loop, past: bool, aware: bool) -> None:
+def check_pair(rep: dict[str, Any], a: LoggedLoop, b: LoggedLoop, past: bool, aware: bool) -> None:
     """One comparison's JSON (a single-loop one, or a loop's of a network) against the logs' numbers."""
     assert rep["paired"]
     sq_d, ef_d = rep["sq_error_difference"], rep["ef_delta_difference"]

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import f_by_powers
+from intervals import half_width
 from logs import CELL, one_sentence
-from scipy import stats
 
 from aoi_trace.commands.cli import main
 from aoi_trace.network.model import read_network
@@ -73,8 +73,7 @@ def _per_slot(path: Path) -> tuple[list[np.ndarray], list[np.ndarray], list[tupl
 
 
 def _batch_half(diff: np.ndarray, batches: int, length: int) -> float:
-    means = diff[: batches * length].reshape(batches, length).mean(axis=1)
-    return float(stats.t.ppf(0.975, batches - 1) * means.std(ddof=1) / np.sqrt(batches))
+    return half_width(diff[: batches * length].reshape(batches, length).mean(axis=1))
 
 
 def _check_series(diff: np.ndarray, got: dict[str, Any]) -> None:

@@ -12,13 +12,12 @@ reader (batch means by reshaping the per-slot difference, Student's t from scipy
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from scipy import stats
+from intervals import batch_interval
 
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
@@ -60,13 +59,6 @@ def past_boundary(entry: dict[str, Any]) -> bool:
     return (1.0 - float(str(entry["channel"]).removeprefix("geometric:p="))) * rho**2 >= 1.0
 
 
-def batch_interval(values: np.ndarray, batches: int, length: int) -> list[float]:
-    means = values[: batches * length].reshape(batches, length).mean(axis=1)
-    half = float(stats.t.ppf(0.975, batches - 1) * means.std(ddof=1) / math.sqrt(batches))
-    mean = float(values.mean())
-    return [mean, mean - half, mean + half]
-
-
 def test_the_loop_past_the_boundary_and_the_totals_have_no_interval_on_either_side(
     logs: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -89,7 +81,7 @@ def test_the_loop_past_the_boundary_and_the_totals_have_no_interval_on_either_si
             assert d["ci95_low"] is None and d["ci95_high"] is None and loop["better"] is None and loop["unranked"]
             assert loop["ef_delta_difference"]["ci95_low"] is None
         else:
-            want = batch_interval(b[: len(a)] - a, d["batches"], d["batch_length"])
+            want = list(batch_interval(b[: len(a)] - a, d["batches"], d["batch_length"]))
             assert [d["mean"], d["ci95_low"], d["ci95_high"]] == pytest.approx(want, rel=1e-9, abs=1e-12)
     total = rep["total"]
     assert "loop 1 (heavy) is infinite" in total["sq_error_no_interval"]

@@ -18,17 +18,14 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from intervals import LoggedLoop, batch_interval, paired_ratio
 from logs import CELL
-from scipy import stats
 
-from aoi_trace.block import Block
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog.network_reader import is_network_file, open_network_log
 from aoi_trace.recorders.mcaplog.reader import open_log
@@ -78,41 +75,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 # --------------------------------------------------------------------------- the logs, read back
-@dataclass(frozen=True)
-class LoopData:
-    """One loop of a log: its A, Σ and weight from the configuration, and its slots."""
-
-    A: np.ndarray
-    Sigma: np.ndarray
-    weight: float
-    block: Block
-
-    @property
-    def rho(self) -> float:
-        return float(np.max(np.abs(np.linalg.eigvals(self.A))))
-
-    def f(self) -> np.ndarray:
-        """f(Δ) at every slot: Σ_{i<Δ} tr(A^i Σ A^iᵀ), by matrix powers."""
-        top = int(self.block.aoi.max())
-        table, power = np.zeros(top + 1), np.eye(self.A.shape[0])
-        for j in range(1, top + 1):
-            table[j] = table[j - 1] + float(np.trace(power @ self.Sigma @ power.T))
-            power = self.A @ power
-        return table[self.block.aoi]
-
-    def sq(self) -> np.ndarray:
-        e = self.block.x - self.block.x_hat
-        return np.einsum("ij,ij->i", e, e)
-
-    def cycles(self) -> tuple[np.ndarray, np.ndarray]:
-        """Each cycle's Σ f(Δ) over its slots D_{k-1} .. D_k - 1 (D_0 = 0) and its length L_k."""
-        ends = self.block.departures.slot - int(self.block.slot[0])
-        cum = np.concatenate(([0.0], np.cumsum(self.f())))
-        starts = np.concatenate(([0], ends[:-1]))
-        return cum[ends] - cum[starts], (ends - starts).astype(float)
-
-
-def loops_of(path: Path) -> tuple[list[LoopData], str | None]:
+def loops_of(path: Path) -> tuple[list[LoggedLoop], str | None]:
     """The loops of a log (one for a single-loop log) and what reads the state in it, if anything
     (``"schedule"``, ``"policy"``), or ``"policy past the boundary"`` for error-threshold on a
     geometric(p) channel with (1-p)ρ² >= 1 (docs/theory.md §Finiteness)."""
@@ -132,27 +95,15 @@ def loops_of(path: Path) -> tuple[list[LoopData], str | None]:
         p = float(str(config["channel"]).removeprefix("geometric:p="))
         if reader and (1 - p) * rho**2 >= 1:
             reader = "policy past the boundary"
-    loops = [
-        LoopData(np.atleast_2d(np.asarray(e["A"], dtype=float)), np.atleast_2d(np.asarray(e["Sigma"], dtype=float)),
-                 float(e.get("weight", 1.0)), b)
-        for e, b in zip(entries, blocks, strict=True)
-    ]  # fmt: skip
+    loops = [LoggedLoop(e, b) for e, b in zip(entries, blocks, strict=True)]
     return loops, reader
-
-
-def batch_interval(series: np.ndarray, batches: int, length: int, *, cut: bool = True) -> tuple[float, float, float]:
-    """The mean of a per-slot series and its 95 % batch-means interval (``cut`` at 0, for a series >= 0)."""
-    mean = float(series.mean())
-    means = series[: batches * length].reshape(batches, length).mean(axis=1)
-    half = float(stats.t.ppf(0.975, batches - 1) * means.std(ddof=1) / math.sqrt(batches))
-    return mean, max(mean - half, 0.0) if cut else mean - half, mean + half
 
 
 def assert_interval(got: dict[str, Any], want: tuple[float, float, float]) -> None:
     assert [got["mean"], got["ci95_low"], got["ci95_high"]] == pytest.approx(list(want), rel=1e-9)
 
 
-def marked(loops: list[LoopData], reader: str | None) -> list[str | None]:
+def marked(loops: list[LoggedLoop], reader: str | None) -> list[str | None]:
     """Per loop: "may" where E[f(Δ)] may be infinite (a schedule that reads the state and ρ(A) >= 1),
     "is" where it is (error-threshold past the finiteness boundary), else None."""
     if reader == "policy past the boundary":
@@ -195,7 +146,7 @@ def test_analyze_drops_the_interval_of_e_f_delta_exactly_where_it_may_be_infinit
         if mark == "is":  # the error's average grows with f's: no interval either
             assert row["time_avg_sq_error"]["ci95_low"] is None and row["lq_cost"]["ci95_low"] is None
         else:
-            assert_interval(row["time_avg_sq_error"], batch_interval(sq, b, m))  # the error: unchanged
+            assert_interval(row["time_avg_sq_error"], batch_interval(sq, b, m, cut=True))  # the error: unchanged
         assert row["ef_delta_empirical"]["mean"] == pytest.approx(float(f.mean()), rel=1e-9)  # the number: unchanged
         assert row["sq_error_minus_ef_delta"]["mean"] == pytest.approx(float((sq - f).mean()), rel=1e-9, abs=1e-12)
         if mark:
@@ -206,7 +157,7 @@ def test_analyze_drops_the_interval_of_e_f_delta_exactly_where_it_may_be_infinit
                 assert row[key]["ci95_low"] is None and row[key]["ci95_high"] is None, key
         else:
             assert row["ef_delta_no_interval"] is None
-            assert_interval(row["ef_delta_empirical"], batch_interval(f, b, m))
+            assert_interval(row["ef_delta_empirical"], batch_interval(f, b, m, cut=True))
             assert row["lq_cost_from_aoi"]["ci95_low"] is not None
     if "total" in out:
         total = out["total"]
@@ -215,14 +166,14 @@ def test_analyze_drops_the_interval_of_e_f_delta_exactly_where_it_may_be_infinit
         sq_total = sum(wi * lp.sq() for wi, lp in zip(w, loops, strict=True))
         # the total's batches are the longest any loop needs
         b, m = min(r["batches"] for r in rows), max(r["batch_slots"] for r in rows)
-        assert_interval(total["time_avg_sq_error"], batch_interval(sq_total, b, m))
+        assert_interval(total["time_avg_sq_error"], batch_interval(sq_total, b, m, cut=True))
         assert total["ef_delta_empirical"]["mean"] == pytest.approx(float(f_total.mean()), rel=1e-9)
         if any(marks):
             assert total["ef_delta_empirical"]["ci95_low"] is None and total["ef_delta_empirical"]["ci95_high"] is None
             assert "loop 2 (arm) and loop 3 (camera)" in total["ef_delta_no_interval"]
         else:
             assert total["ef_delta_no_interval"] is None
-            assert_interval(total["ef_delta_empirical"], batch_interval(f_total, b, m))
+            assert_interval(total["ef_delta_empirical"], batch_interval(f_total, b, m, cut=True))
     # the text: the E[f(Δ)] rows say why they have no interval, exactly where they have none
     text = run(["analyze", str(path)], capsys).splitlines()
     ef_lines = [line for line in text if "E[f(Δ)] empirical" in line]
@@ -244,22 +195,6 @@ def test_analyze_drops_the_interval_of_e_f_delta_exactly_where_it_may_be_infinit
 
 
 # --------------------------------------------------------------------------- compare, one loop
-def paired_ratio(a: LoopData, b: LoopData, batches: int, length: int) -> tuple[float, float, float]:
-    """R_B - R_A over the cycles both hold, with its delta-method interval (compare's module docstring)."""
-    (za, la), (zb, lb) = a.cycles(), b.cycles()
-    k = min(len(za), len(zb))
-    za, la, zb, lb = za[:k], la[:k], zb[:k], lb[:k]
-    ra, rb = za.sum() / la.sum(), zb.sum() / lb.sum()
-    n = batches * length
-
-    def sums(x: np.ndarray) -> np.ndarray:
-        return x[:n].reshape(batches, length).sum(axis=1)
-
-    u = (sums(zb) - rb * sums(lb)) / sums(lb).mean() - (sums(za) - ra * sums(la)) / sums(la).mean()
-    half = float(stats.t.ppf(0.975, batches - 1) * u.std(ddof=1) / math.sqrt(batches))
-    return float(rb - ra), float(rb - ra - half), float(rb - ra + half)
-
-
 @pytest.mark.parametrize(
     ("first", "second", "mark"),
     [("opt12", "trig12", None), ("opt09", "trig09", None), ("opt12", "zw12", None), ("zwinf", "triginf", "is")],
@@ -296,7 +231,7 @@ def test_compare_drops_the_interval_of_the_e_f_delta_difference_where_it_is_infi
     # the squared error's paired difference: the batch-means interval of the per-slot difference, unchanged
     sq = rep["sq_error_difference"]
     if not mark:
-        assert_interval(sq, batch_interval(b.sq() - a.sq(), sq["batches"], sq["batch_length"], cut=False))
+        assert_interval(sq, batch_interval(b.sq() - a.sq(), sq["batches"], sq["batch_length"]))
     # ranked as before: on the squared error when a policy reads the state
     assert rep["ranked_on"] == ("sq_error" if reader else "ef_delta")
     text = run(["compare", str(logs[first]), str(logs[second])], capsys)
@@ -344,7 +279,7 @@ def test_network_compare_drops_the_intervals_of_the_loops_and_total_whose_e_f_de
             assert total["second"]["ef_delta_empirical"]["ci95_low"] is None
             assert total["first"]["ef_delta_empirical"]["ci95_low"] is not None
         else:
-            assert_interval(d, batch_interval(series, d["batches"], d["batch_length"], cut=False))
+            assert_interval(d, batch_interval(series, d["batches"], d["batch_length"]))
     assert total["ranked_on"] == ("sq_error" if reader else "ef_delta")
     if not any(marks):
         assert total["ef_delta_no_interval"] is None
