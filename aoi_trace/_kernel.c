@@ -28,6 +28,14 @@
  * when the channel frees at or past until, -2 when an age reaches the width without clip (a wider
  * table is needed), and i >= 0 when loop i is to be served but its delays are used up; the state
  * returned is then the one before that decision.
+ *
+ * fill_records(buf, offsets, template, columns) -> None
+ *
+ * The MCAP writer's records of one channel (aoi_trace.recorders.mcaplog.encode.write_records): record r
+ * is the template's bytes at buf[offsets[r]], then each column (position, width, values) writes its
+ * value r, the width bytes at values[r * width], at that record's byte position. buf is a writable
+ * buffer, offsets n int64, template the record's L constant bytes, values n * width bytes each; every
+ * record lies inside buf and every value inside its record, or nothing is written.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -273,9 +281,85 @@ done:
     return result;
 }
 
+#define MAX_COLUMNS 16
+
+/* Copy one column's values into the records at offsets + position: fixed widths as fixed-size copies. */
+static void fill_column(unsigned char *buf, const int64_t *offsets, Py_ssize_t n, Py_ssize_t position,
+                        Py_ssize_t width, const unsigned char *values) {
+    switch (width) {
+        case 4:
+            for (Py_ssize_t r = 0; r < n; r++) memcpy(buf + offsets[r] + position, values + 4 * r, 4);
+            break;
+        case 8:
+            for (Py_ssize_t r = 0; r < n; r++) memcpy(buf + offsets[r] + position, values + 8 * r, 8);
+            break;
+        default:
+            for (Py_ssize_t r = 0; r < n; r++) memcpy(buf + offsets[r] + position, values + width * r, (size_t)width);
+    }
+}
+
+static PyObject *fill_records(PyObject *self, PyObject *args) {
+    (void)self;
+    Py_buffer buf, offsets, template;
+    PyObject *columns;
+    Py_buffer values[MAX_COLUMNS];
+    Py_ssize_t position[MAX_COLUMNS], width[MAX_COLUMNS];
+    Py_ssize_t k = 0, got = 0;
+    PyObject *result = NULL;
+    memset(values, 0, sizeof(values));
+    memset(&buf, 0, sizeof(buf));
+    memset(&offsets, 0, sizeof(offsets));
+    memset(&template, 0, sizeof(template));
+    if (!PyArg_ParseTuple(args, "w*y*y*O!:fill_records", &buf, &offsets, &template, &PyTuple_Type, &columns)) {
+        if (buf.obj != NULL) PyBuffer_Release(&buf);
+        if (offsets.obj != NULL) PyBuffer_Release(&offsets);
+        if (template.obj != NULL) PyBuffer_Release(&template);
+        return NULL;
+    }
+    const Py_ssize_t g = (Py_ssize_t)sizeof(int64_t), size = template.len;
+    const Py_ssize_t n = offsets.len / g;
+    if (offsets.len % g != 0 || PyTuple_GET_SIZE(columns) > MAX_COLUMNS) {
+        PyErr_SetString(PyExc_ValueError, "fill_records: offsets are not int64, or too many columns");
+        goto done;
+    }
+    for (; got < PyTuple_GET_SIZE(columns); got++) {
+        if (!PyArg_ParseTuple(PyTuple_GET_ITEM(columns, got), "nny*:fill_records column", &position[got],
+                              &width[got], &values[got])) {
+            goto done;
+        }
+        if (position[got] < 0 || width[got] < 0 || width[got] > size - position[got] ||
+            values[got].len != n * width[got]) {
+            PyErr_SetString(PyExc_ValueError, "fill_records: a column's values do not fit its records");
+            got++;
+            goto done;
+        }
+    }
+    const int64_t *at = offsets.buf;
+    for (Py_ssize_t r = 0; r < n; r++) {
+        if (at[r] < 0 || at[r] > buf.len - size) {
+            PyErr_SetString(PyExc_ValueError, "fill_records: a record does not lie inside the buffer");
+            goto done;
+        }
+    }
+    Py_BEGIN_ALLOW_THREADS
+    unsigned char *out = buf.buf;
+    for (Py_ssize_t r = 0; r < n; r++) memcpy(out + at[r], template.buf, (size_t)size);
+    for (k = 0; k < got; k++) fill_column(out, at, n, position[k], width[k], values[k].buf);
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    for (k = 0; k < got; k++) PyBuffer_Release(&values[k]);
+    PyBuffer_Release(&buf);
+    PyBuffer_Release(&offsets);
+    PyBuffer_Release(&template);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"slot_loop", slot_loop, METH_VARARGS, "The simulator's per-slot loop (aoi_trace.kernel.slot_loop), in C."},
     {"decide", decide, METH_VARARGS, "The network simulator's max-error and index decisions (aoi_trace.kernel.decide)."},
+    {"fill_records", fill_records, METH_VARARGS, "The MCAP writer's records of one channel (encode.write_records)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -1,6 +1,7 @@
-"""The simulator's per-slot loop and the network's max-error and index decisions in C (aoi_trace/_kernel.c).
+"""The simulator's per-slot loop, the network's decisions and the MCAP writer's record fill, in C (aoi_trace/_kernel.c).
 
-aoi_trace.kernel.c_slot_loop and aoi_trace.kernel.c_decide call them.
+aoi_trace.kernel.c_slot_loop, aoi_trace.kernel.c_decide and aoi_trace.recorders.mcaplog.encode.write_records
+call them.
 """
 
 from typing import Any
@@ -43,3 +44,4 @@ def decide(
     until: int,
     /,
 ) -> tuple[int, int, int, int]: ...
+def fill_records(buf: Any, offsets: Any, template: Any, columns: tuple[tuple[int, int, Any], ...], /) -> None: ...

@@ -11,14 +11,42 @@ numpy (log_time, offset) pairs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from aoi_trace.block import Block
+from aoi_trace.kernel import compiled_c
 
 from . import schema as sc
 from .records import MessageLayout, record_view
+
+
+def write_records(
+    buf: NDArray[np.uint8], layout: MessageLayout, offsets: NDArray[np.int64], values: dict[str, NDArray[Any]]
+) -> None:
+    """Write one channel's records into buf at the given byte offsets: the layout's constant bytes, and
+    each named field (``layout.dtype``'s) set from its values, one per record, cast as numpy assigns them.
+
+    The C fill (aoi_trace/_kernel.c's ``fill_records``) writes each record in place; where it was not
+    built, the records are laid out in numpy and scattered (:func:`scatter`): the same bytes.
+    """
+    n = offsets.size
+    if n == 0:
+        return
+    if compiled_c is None:
+        recs = layout.records(n)
+        for name, column in values.items():
+            recs[name] = column
+        scatter(buf, offsets, recs)
+        return
+    columns = []
+    for name, column in values.items():
+        dtype, position = layout.dtype.fields[name][:2]  # type: ignore[index]  # a structured dtype's fields
+        # n values of the field's shape, in its byte order (fill_records refuses any other count)
+        columns.append((position, dtype.itemsize, np.ascontiguousarray(column, dtype=dtype.base)))
+    compiled_c.fill_records(buf, np.ascontiguousarray(offsets, dtype=np.int64), layout.template, tuple(columns))
 
 
 def scatter(buf: NDArray[np.uint8], offsets: NDArray[np.int64], recs: NDArray[np.void]) -> None:
@@ -66,12 +94,13 @@ def add_records(
     buf: NDArray[np.uint8],
     index: dict[int, NDArray[np.uint64]],
     layout: MessageLayout,
-    recs: NDArray[np.void],
+    values: dict[str, NDArray[Any]],
     offsets: NDArray[np.int64],
     times: NDArray[np.uint64],
 ) -> None:
-    """Scatter one channel's records into ``buf`` at ``offsets`` and index them as (log_time, offset) pairs."""
-    scatter(buf, offsets, recs)
+    """Write one channel's records into ``buf`` at ``offsets`` (:func:`write_records`) and index them as
+    (log_time, offset) pairs."""
+    write_records(buf, layout, offsets, values)
     pairs = np.empty((offsets.size, 2), dtype=np.uint64)
     pairs[:, 0] = times
     pairs[:, 1] = offsets
@@ -150,7 +179,6 @@ class BlockPlan:
         b = self.block
         L = self.layouts
         ls, le, ln = self.sizes
-        n = stop - start
         slot = np.arange(self.first + start, self.first + stop, dtype=np.uint64)
         log_time = slot * np.uint64(slot_ns)
         seq = slot.astype(np.uint32)  # wraps modulo 2**32, as the contract says
@@ -158,31 +186,20 @@ class BlockPlan:
 
         def add(
             layout: MessageLayout,
-            recs: NDArray[np.void],
+            values: dict[str, NDArray[Any]],
             offsets: NDArray[np.int64],
             times: NDArray[np.uint64],
         ) -> None:
-            add_records(buf, index, layout, recs, offsets, times)
+            add_records(buf, index, layout, values, offsets, times)
 
-        def per_slot(layout: MessageLayout) -> NDArray[np.void]:
-            recs = layout.records(n)
-            recs["sequence"] = seq
-            recs["log_time"] = log_time
-            recs["publish_time"] = log_time
-            recs["slot"] = slot
-            return recs
-
-        lay = L[sc.TOPIC_STATE]
-        recs = per_slot(lay)
-        recs["x"] = b.x[start:stop]
-        recs["u"] = b.u[start:stop]
-        add(lay, recs, off, log_time)
-
-        lay = L[sc.TOPIC_ESTIMATE]
-        recs = per_slot(lay)
-        recs["x_hat"] = b.x_hat[start:stop]
-        recs["aoi"] = b.aoi[start:stop]
-        add(lay, recs, off + ls, log_time)
+        per_slot = {"sequence": seq, "log_time": log_time, "publish_time": log_time, "slot": slot}
+        add(L[sc.TOPIC_STATE], {**per_slot, "x": b.x[start:stop], "u": b.u[start:stop]}, off, log_time)
+        add(
+            L[sc.TOPIC_ESTIMATE],
+            {**per_slot, "x_hat": b.x_hat[start:stop], "aoi": b.aoi[start:stop]},
+            off + ls,
+            log_time,
+        )
 
         # Events: the sequence is the packet; a departure's publish_time is its generation time,
         # so that log minus publish time is the delay.
@@ -193,21 +210,19 @@ class BlockPlan:
             lo, hi = np.searchsorted(rel, (start, stop), side="left")
             if hi > lo:
                 lay = L[topic]
-                recs = lay.records(int(hi - lo))
                 times = table.slot[lo:hi].astype(np.uint64) * np.uint64(slot_ns)
-                recs["sequence"] = table.packet[lo:hi].astype(np.uint64).astype(np.uint32)
-                recs["log_time"] = times
-                recs["publish_time"] = getattr(table, publish)[lo:hi].astype(np.uint64) * np.uint64(slot_ns)
+                values = {
+                    "sequence": table.packet[lo:hi].astype(np.uint64).astype(np.uint32),
+                    "log_time": times,
+                    "publish_time": getattr(table, publish)[lo:hi].astype(np.uint64) * np.uint64(slot_ns),
+                }
                 for name, _, _ in lay.fields:
-                    recs[name] = getattr(table, name)[lo:hi]
-                add(lay, recs, event_off[lo:hi] - base, times)
+                    values[name] = getattr(table, name)[lo:hi]
+                add(lay, values, event_off[lo:hi] - base, times)
 
         if self.with_noise:
             assert b.w is not None
-            lay = L[sc.TOPIC_NOISE]
-            recs = per_slot(lay)
-            recs["w"] = b.w[start:stop]
-            add(lay, recs, self.noise_off[start:stop] - base, log_time)
+            add(L[sc.TOPIC_NOISE], {**per_slot, "w": b.w[start:stop]}, self.noise_off[start:stop] - base, log_time)
 
 
-__all__ = ["BlockPlan", "Segment", "add_records", "ranks", "scatter"]
+__all__ = ["BlockPlan", "Segment", "add_records", "ranks", "scatter", "write_records"]

@@ -402,15 +402,16 @@ class NetworkPlan:
         lo, hi = (int(v) for v in np.searchsorted(self.decision_rel, (start, stop), side="left"))
         if hi > lo:
             dec = self.block.decisions
-            recs = self.schedule.records(hi - lo)
             times = dec.slot[lo:hi].astype(np.uint64) * np.uint64(slot_ns)
-            recs["sequence"] = dec.slot[lo:hi].astype(np.uint64).astype(np.uint32)  # the slot, as per-slot topics
-            recs["log_time"] = times
-            recs["publish_time"] = times
-            recs["slot"] = dec.slot[lo:hi]
-            recs["loop"] = dec.loop[lo:hi]
-            recs["transmission"] = dec.transmission[lo:hi]
-            add_records(buf, index, self.schedule, recs, self.decision_off[lo:hi] - base, times)
+            decided: dict[str, NDArray[Any]] = {
+                "sequence": dec.slot[lo:hi].astype(np.uint64).astype(np.uint32),  # the slot, as per-slot topics
+                "log_time": times,
+                "publish_time": times,
+                "slot": dec.slot[lo:hi],
+                "loop": dec.loop[lo:hi],
+                "transmission": dec.transmission[lo:hi],
+            }
+            add_records(buf, index, self.schedule, decided, self.decision_off[lo:hi] - base, times)
         return Segment(buf, dict(sorted(index.items())), self.first + start, self.first + stop)
 
 

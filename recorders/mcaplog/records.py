@@ -173,6 +173,30 @@ def record_bytes(*records: McapRecord) -> bytes:
     return bytes(builder.end())  # type: ignore[no-untyped-call]  # mcap's RecordBuilder.end is unannotated
 
 
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, start and end time, uncompressed size, CRC
+
+
+def chunk_head(
+    *, message_start_time: int, message_end_time: int, uncompressed_size: int, uncompressed_crc: int,
+    compression: str, data_length: int,
+) -> bytes:
+    """A Chunk record up to its compressed records, which follow it (``data_length`` bytes of them).
+
+    The bytes ``record_bytes(Chunk(...))`` begins with, so that the writer hands the OS the head and
+    the compressed records as they are, with no copy of the records into one record.
+    """
+    name = compression.encode()
+    body_length = _CHUNK_HEAD.size - RECORD_HEADER_SIZE + 4 + len(name) + 8 + data_length
+    return (
+        _CHUNK_HEAD.pack(
+            Opcode.CHUNK, body_length, message_start_time, message_end_time, uncompressed_size, uncompressed_crc
+        )
+        + struct.pack("<I", len(name))
+        + name
+        + struct.pack("<Q", data_length)
+    )
+
+
 def opcode_name(opcode: int) -> str:
     """A record's name as the MCAP spec spells it ("ChunkIndex"), or ``opcode-0x..``."""
     try:
@@ -366,6 +390,7 @@ __all__ = [
     "Malformed",
     "MessageLayout",
     "RecordBody",
+    "chunk_head",
     "field_view",
     "message_index_head",
     "message_index_records",

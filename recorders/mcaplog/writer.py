@@ -32,7 +32,7 @@ from types import TracebackType
 from typing import Any, Protocol
 
 import numpy as np
-from mcap.records import Channel, Chunk, ChunkIndex, Header, Metadata, MetadataIndex, Schema, Statistics
+from mcap.records import Channel, ChunkIndex, Header, Metadata, MetadataIndex, Schema, Statistics
 from numpy.typing import NDArray
 
 import aoi_trace
@@ -43,7 +43,7 @@ from aoi_trace.recorders.output import check_output, os_reason
 from . import schema as sc
 from .chunks import CHUNK_COMPRESSION_NAME, Compression, compress_chunk, crc32, parse_compression
 from .encode import BlockPlan, Segment
-from .records import MAGIC, message_index_records, message_layout, record_bytes
+from .records import MAGIC, chunk_head, message_index_records, message_layout, record_bytes
 from .summary import summary_section
 
 PROFILE = ""
@@ -507,30 +507,31 @@ class McapRecorder:
         data = seg.buf
         start_time = seg.first_slot * self._slot_ns
         end_time = (seg.end_slot - 1) * self._slot_ns
-        chunk = Chunk(
-            compression=CHUNK_COMPRESSION_NAME[self._compression],
-            data=compressed,
+        compression = CHUNK_COMPRESSION_NAME[self._compression]
+        head = chunk_head(
             message_start_time=start_time,
             message_end_time=end_time,
-            uncompressed_crc=crc,
             uncompressed_size=int(data.size),
+            uncompressed_crc=crc,
+            compression=compression,
+            data_length=len(compressed),
         )
-        chunk_record = record_bytes(chunk)
-        indexes, offsets = message_index_records(seg.index, self._offset + len(chunk_record))
+        chunk_length = len(head) + len(compressed)
+        indexes, offsets = message_index_records(seg.index, self._offset + chunk_length)
         index = ChunkIndex(
             message_start_time=start_time,
             message_end_time=end_time,
             chunk_start_offset=self._offset,
-            chunk_length=len(chunk_record),
+            chunk_length=chunk_length,
             message_index_offsets=offsets,
             message_index_length=len(indexes),
-            compression=chunk.compression,
+            compression=compression,
             compressed_size=len(compressed),
-            uncompressed_size=chunk.uncompressed_size,
+            uncompressed_size=int(data.size),
         )
         index_bytes = record_bytes(index)
 
-        self._write(chunk_record + indexes, data_section=True)  # unbuffered: in the OS at once
+        self._write(head, compressed, indexes, data_section=True)  # unbuffered: in the OS at once
         # Book-keeping only after the chunk is in the file.
         self._chunk_index_records += index_bytes
         self._chunk_count += 1
@@ -618,23 +619,26 @@ class McapRecorder:
             raise RecordError(f"{exc}; the file has no summary") from exc.__cause__
 
     # ----------------------------------------------------------------- file I/O
-    def _write(self, data: bytes | bytearray | memoryview, *, data_section: bool) -> None:
-        view = memoryview(data)
+    def _write(self, *parts: bytes | bytearray | memoryview, data_section: bool) -> None:
+        """Write the parts one after the other: one record, or a chunk's records, as a whole."""
         try:
-            while view:
-                written = self._file.write(view)
-                if written is None:  # pragma: no cover - only for non-blocking files
-                    continue
-                view = view[written:]
+            for part in parts:
+                view = memoryview(part)
+                while view:
+                    written = self._file.write(view)
+                    if written is None:  # pragma: no cover - only for non-blocking files
+                        continue
+                    view = view[written:]
         except OSError as exc:
             self._failed = True  # the caller (this thread or the writer's) drops what is queued
             raise RecordError(
                 f"cannot write {self._path}: {exc.strerror or exc}; the slots written before are kept"
             ) from exc
-        # Offset and CRC move only once the whole record is in the file.
-        self._offset += len(data)
-        if data_section:
-            self._data_crc = crc32(data, self._data_crc)
+        # Offset and CRC move only once every part is in the file.
+        for part in parts:
+            self._offset += len(part)
+            if data_section:
+                self._data_crc = crc32(part, self._data_crc)
 
 
 __all__ = [

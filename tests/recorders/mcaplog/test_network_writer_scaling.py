@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from aoi_trace.network.model import Network, read_network
 from aoi_trace.network.simulator import NetworkBlock, simulate_network
 from aoi_trace.recorders.mcaplog import network_writer
-from aoi_trace.recorders.mcaplog.encode import BlockPlan, Segment, add_records, ranks
+from aoi_trace.recorders.mcaplog.encode import BlockPlan, Segment, ranks, scatter
 from aoi_trace.recorders.mcaplog.network_writer import NetworkPlan, NetworkRecorder, network_log_config
 from aoi_trace.recorders.mcaplog.records import MessageLayout
 
@@ -69,7 +69,9 @@ class LoopByLoopPlan:
             recs["slot"] = dec.slot[lo:hi]
             recs["loop"] = dec.loop[lo:hi]
             recs["transmission"] = dec.transmission[lo:hi]
-            add_records(buf, index, self.schedule, recs, self.decision_off[lo:hi] - base, times)
+            offsets = self.decision_off[lo:hi] - base
+            scatter(buf, offsets, recs)
+            index[self.schedule.channel_id] = np.stack([times, offsets.astype(np.uint64)], axis=1)
         return Segment(buf, dict(sorted(index.items())), self.first + start, self.first + stop)
 
 
