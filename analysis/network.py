@@ -16,7 +16,9 @@ the total's Σ w E[f(Δ)] when such a loop is in it.
 
 A loop whose own delays are past docs/theory.md §Finiteness's boundary (``E[ρ^{2Y}] = ∞``: for
 geometric(p), ``(1-p) ρ² >= 1``) has an infinite J under every schedule, its age at a delivery
-being at least that packet's delay (:func:`own_delays_infinite`): where the schedule has no exact
+being at least that packet's delay (:func:`own_delays_infinite`); so has a loop for which the delays
+of another loop the log shows served are past it, its age growing by each of their delays
+(:func:`delays_infinite`). Where the schedule has no exact
 theory, this says so instead, and its error, E[f(Δ)] and cost get no interval (``ef_delta_no_interval``
 says why, as for ``error-threshold`` past the same boundary). A total that holds a loop of positive
 weight whose J is infinite (by the exact theory or by its delays) has no interval for any of its
@@ -31,7 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -216,6 +218,28 @@ def own_delays_infinite(loop: Loop) -> str | None:
     )
 
 
+def delays_infinite(network: Network, i: int, served: Sequence[bool]) -> str | None:
+    """Why loop i's (from 0) J is infinite under the logged schedule, by delays alone, or None: its own
+    delays (:func:`own_delays_infinite`), or those of a loop the log shows served (``served[j]``: its
+    packets were delivered), during each of which loop i's age grows by the packet's delay.
+    """
+    loop = network.loops[i]
+    own = own_delays_infinite(loop)
+    if own is not None:
+        return own
+    for j, other in enumerate(network.loops):
+        if j == i or not served[j]:
+            continue
+        rho = loop.delays_too_long(other.channel)
+        if rho is not None:
+            return (
+                f"{IS_INFINITE}: with ρ(A) = {rho:.3g}, the delays of loop {j + 1}'s {other.channel.spec}, which the "
+                "channel serves, are too long (this loop's age grows by each of its packets' delay Y, and "
+                "E[ρ^{2Y}] = ∞; docs/theory.md §Finiteness)"
+            )
+    return None
+
+
 def total_infinite(rows: list[tuple[float, str, bool]]) -> str | None:
     """Why a weighted total has no interval for any of its sums, or None: ``rows`` are each loop's (weight,
     label, whether its J is infinite); a loop of positive weight with an infinite J makes the total's."""
@@ -323,6 +347,7 @@ def analyze_network_log(
                 progress(done, log.slots)
         warnings = list(log.warnings)
         slots = log.slots
+        served = list(log.served())
     network, why = logged_network(config)
     state_aware = None
     if network is not None and network.schedule.state_aware:
@@ -335,7 +360,7 @@ def analyze_network_log(
             why = f"the configuration has {network.size} loops, the log {len(metrics)}: no theory columns"
         else:
             theory, why = logged_theory(network, config)
-            own = [own_delays_infinite(lp) for lp in network.loops]
+            own = [delays_infinite(network, i, served) for i in range(network.size)]
     rows_out = []
     infinite_j = []  # whether each loop's J is infinite (by the exact theory, or by its own delays)
     for i, (m, (A, Sigma, w, notes)) in enumerate(zip(metrics, inputs, strict=True), start=1):
@@ -429,6 +454,7 @@ __all__ = [
     "NetworkAnalyzeResult",
     "NetworkTotal",
     "analyze_network_log",
+    "delays_infinite",
     "logged_network",
     "logged_theory",
     "own_delays_infinite",

@@ -23,7 +23,7 @@ a schedule a loop with ρ(A) >= 1 may have an infinite E[f(Δ)]: its E[f(Δ)] (a
 no interval, and so do the total's Σ w E[f(Δ)] and its difference when such a loop is in it
 (``ef_delta_no_interval`` says why, :func:`~aoi_trace.analysis.network.total_no_interval`).
 A loop whose J is infinite by the exact theory (docs/theory.md §Finiteness), or, under a schedule
-without one, by its own delays (:func:`~aoi_trace.analysis.network.own_delays_infinite`), has no
+without one, by its delays or a served loop's (:func:`~aoi_trace.analysis.network.delays_infinite`), has no
 interval for its squared error and E[f(Δ)] (as for one loop, :mod:`aoi_trace.analysis.compare`), and a total
 with such a loop of positive weight none for either of its sums (``sq_error_no_interval``,
 ``ef_delta_no_interval``); a difference without an interval ranks nothing (``better`` null,
@@ -44,8 +44,8 @@ from aoi_trace.analysis.compare import CompareResult, Difference, compare_reader
 from aoi_trace.analysis.draws import aligned
 from aoi_trace.analysis.metrics import BatchMeans
 from aoi_trace.analysis.network import (
+    delays_infinite,
     logged_network,
-    own_delays_infinite,
     schedule_reads_state,
     total_infinite,
     total_no_interval,
@@ -206,15 +206,18 @@ def _weight(entry: dict[str, Any]) -> float:
     return float(w) if isinstance(w, int | float) and not isinstance(w, bool) else 1.0
 
 
-def _loops_finite(config: dict[str, Any] | None, theory: NetworkTheory | None, size: int) -> list[bool | None]:
+def _loops_finite(
+    log: NetworkLogReader, config: dict[str, Any] | None, theory: NetworkTheory | None
+) -> list[bool | None]:
     """Whether each loop's J is finite: by the exact theory where there is one, else False for a loop
-    whose own delays make it infinite under any schedule (:func:`own_delays_infinite`), None (not known)."""
+    whose delays or a served loop's make it infinite (:func:`delays_infinite`), None (not known)."""
     if theory is not None:
         return [lt.finite for lt in theory.loops]
     network, _ = logged_network(config)
-    if network is None or network.size != size:
-        return [None] * size
-    return [False if own_delays_infinite(lp) is not None else None for lp in network.loops]
+    if network is None or network.size != log.loops:
+        return [None] * log.loops
+    served = log.served()
+    return [False if delays_infinite(network, i, served) is not None else None for i in range(network.size)]
 
 
 def _theory(config: dict[str, Any] | None) -> NetworkTheory | None:
@@ -262,7 +265,7 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
     config_a, config_b = log_a.config or {}, log_b.config or {}
     sched_a, sched_b = (c.get("schedule") if isinstance(c.get("schedule"), str) else None for c in (config_a, config_b))
     th_a, th_b = _theory(config_a), _theory(config_b)
-    finite_a, finite_b = _loops_finite(config_a, th_a, log_a.loops), _loops_finite(config_b, th_b, log_b.loops)
+    finite_a, finite_b = _loops_finite(log_a, config_a, th_a), _loops_finite(log_b, config_b, th_b)
     entries_a, entries_b = _entries(log_a), _entries(log_b)
     notes = [f"first: {w}" for w in log_a.warnings] + [f"second: {w}" for w in log_b.warnings]
     aware = next((s for s in (sched_a, sched_b) if schedule_reads_state(s)), None)

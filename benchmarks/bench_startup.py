@@ -1,6 +1,7 @@
 """The speed a user sees: the commands run cold, as fresh processes, their fixed costs and marginal rates.
 
 usage: python benchmarks/bench_startup.py [--repeat R] [--lengths N1 N2] [--no-marginal] [--table-only]
+       [--marginal-only]
 
 Every run is a fresh process, as a user's is. Bytecode is cached (in a temporary
 ``PYTHONPYCACHEPREFIX``, warmed by one run first) even where the environment says not to write it,
@@ -213,16 +214,18 @@ def main() -> None:
     ap.add_argument("--lengths", type=int, nargs=2, default=(4_000_000, 8_000_000), metavar=("N1", "N2"))
     ap.add_argument("--no-marginal", action="store_true", help="no marginal rates")
     ap.add_argument("--table-only", action="store_true", help="the commands a user runs only (issue 24's table)")
+    ap.add_argument("--marginal-only", action="store_true", help="the marginal rates only")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="aoi-bench-startup-"))
     try:
         env = environment(tmp)
         print(f"{time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, {load_average()} at the start")
-        commands(env, tmp, args.repeat)
-        if args.table_only:
-            return
-        fixed_costs(env, tmp, args.repeat)
-        if not args.no_marginal:
+        if not args.marginal_only:
+            commands(env, tmp, args.repeat)
+            if args.table_only:
+                return
+            fixed_costs(env, tmp, args.repeat)
+        if args.marginal_only or not args.no_marginal:
             short, long = sorted(args.lengths)
             marginal(env, tmp, (short, long), args.marginal_repeat)
     finally:

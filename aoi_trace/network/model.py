@@ -179,15 +179,18 @@ class Loop:
     name: str
     weight: float = 1.0
 
-    def delays_too_long(self) -> float | None:
-        """ρ_exc(A) when the loop's own delays make its J infinite under every schedule, else None.
+    def delays_too_long(self, delays: Channel | None = None) -> float | None:
+        """ρ_exc(A) when the loop's own delays (or ``delays``, another loop's on the channel) make its J
+        infinite, else None: its own under every schedule, another loop's under every schedule that
+        serves that loop at a positive rate.
 
-        Its age at the delivery of a packet is at least that packet's delay Y, and f(Y) grows like
-        ``r^Y`` with ``r = max(1, ρ_exc(A)²)``, so J is infinite whenever ``E[r^Y]`` is, whichever
-        loops the channel serves in between (docs/theory.md §Finiteness: for geometric(p), ``(1-p) ρ² >= 1``).
+        While the channel carries a packet of delay Y (this loop's or another's) the loop's age grows
+        by Y, and f(Y) grows like ``r^Y`` with ``r = max(1, ρ_exc(A)²)``, so J is infinite whenever
+        ``E[r^Y]`` is (docs/theory.md §Finiteness: for geometric(p), ``(1-p) ρ² >= 1``).
         """
         rho = excited_spectral_radius(self.system.A, self.system.Sigma)
-        return None if self.channel.moment_finite(max(1.0, rho * rho)) else rho
+        law = self.channel if delays is None else delays
+        return None if law.moment_finite(max(1.0, rho * rho)) else rho
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -475,6 +475,16 @@ class NetworkLogReader(LogFileReader):
             raise ConfigError(f"the log has loops 1..{self.loops}, not {loop}")
         return (nb.loops[loop - 1] for nb in self.blocks(max_slots_per_block))
 
+    def served(self) -> tuple[bool, ...]:
+        """Per loop: whether the log delivers any of its packets, by the chunks' message indexes (a message
+        on its /channel/departure channel); every loop where no chunk has message indexes (not known)."""
+        departures = {cid: i for cid, (i, t) in self._topics.items() if t == sc.TOPIC_DEPARTURE}
+        if not any(chunk.message_indexes for chunk in self._chunks):
+            return (True,) * self.loops
+        seen = {departures[cid] for chunk in self._chunks for cid, (_, count) in chunk.message_indexes.items()
+                if cid in departures and count > 0}  # fmt: skip
+        return tuple(i in seen for i in range(1, self.loops + 1))
+
     def decisions(self) -> Decisions:
         """Every decision of the log (slot, loop, transmission), in slot order."""
         parts = [nb.decisions for nb in self.blocks()]
