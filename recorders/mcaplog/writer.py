@@ -1,9 +1,10 @@
 """Record → MCAP: blocks of slots in, one MCAP file out (:class:`McapRecorder`, docs/log-format.md).
 
 The messages are encoded whole arrays at a time (:mod:`.encode`); everything that is not per
-message (header, schemas, channels, metadata, chunk and summary records) goes through the
+message (header, schemas, channels, metadata, chunk index and summary records) goes through the
 ``mcap`` package's record classes (:mod:`.records`), the summary through the one summary writer
-:func:`.summary.summary_section`.
+:func:`.summary.summary_section`. A Chunk record is its head (:func:`.records.chunk_head`, the bytes
+``Chunk.write`` begins with) and the compressed records, handed to the OS as they are.
 
 Finished chunks are compressed (:func:`.chunks.compress_chunk`: zstandard / lz4.frame, as the
 ``mcap`` Writer does) on a pool of one thread per core while the caller goes on (zstandard
