@@ -522,7 +522,10 @@ def test_unwritable_path_is_a_record_error(tmp_path: Path) -> None:
 
 
 def test_file_size_limit_keeps_the_chunks_written_before(tmp_path: Path) -> None:
-    """A write that hits RLIMIT_FSIZE (EFBIG) is a RecordError; the file stays readable."""
+    """A write that hits RLIMIT_FSIZE (EFBIG) is a RecordError; the file stays readable.
+
+    20,000 slots (about 2.4 MB) in 64 KiB chunks under a 300 kB limit: the limit falls inside the
+    fifth chunk or so, so several whole chunks are kept before the failed write."""
     pytest.importorskip("resource")
     path = tmp_path / "limited.mcap"
     script = textwrap.dedent(
@@ -532,9 +535,9 @@ def test_file_size_limit_keeps_the_chunks_written_before(tmp_path: Path) -> None
         from logs import make_run
         from aoi_trace.errors import RecordError
         from aoi_trace.recorders.mcaplog.writer import McapRecorder
-        run = make_run([20_000] * 5, 1, 1, with_noise=True, seed=3)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (1_500_000, 1_500_000))
-        rec = McapRecorder({str(path)!r}, config={{}}, d=1, q=1, with_noise=True)
+        run = make_run([4_000] * 5, 1, 1, with_noise=True, seed=3)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
+        rec = McapRecorder({str(path)!r}, config={{}}, d=1, q=1, with_noise=True, chunk_size_bytes=1 << 16)
         try:
             with rec:
                 for b in run.blocks:
@@ -548,10 +551,10 @@ def test_file_size_limit_keeps_the_chunks_written_before(tmp_path: Path) -> None
     lines = dict(line.split(": ", 1) for line in proc.stdout.splitlines())
     assert str(path) in lines["RecordError"]
     slots = int(lines["slots"])
-    assert 0 < slots < 100_000
+    assert 0 < slots < 20_000
     rows = as_rows(decoded_messages(path))
     assert counts(rows)[sc.TOPIC_STATE] == slots
-    full = expected_messages(make_run([20_000] * 5, 1, 1, with_noise=True, seed=3))
+    full = expected_messages(make_run([4_000] * 5, 1, 1, with_noise=True, seed=3))
     assert rows == full[: len(rows)]
 
 
