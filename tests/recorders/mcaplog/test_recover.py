@@ -223,25 +223,29 @@ def mcap_python_counts(path: Path) -> Counter[str]:
 def test_cut_anywhere_analyze_recovers_or_says_why(
     logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """175 evenly spaced cuts over two logs, and their first chunk ends: analyze and recover agree with the
+    """95 evenly spaced cuts over two logs, and their first chunk ends: analyze and recover agree with the
     chunks the mcap package sees whole.
 
     The sample log is two chunks and its summary: a cut's outcome depends only on the record it falls
     in, so 15 cuts (8 in the first chunk, 6 in the second, the last byte in the summary) and the two
-    chunk ends cover it; the small log (dozens of 8 KiB chunks, their message indexes between) takes 160."""
+    chunk ends cover it; the small log (66 chunks of 8 KiB, their message indexes between) takes 80,
+    about 4.5 kB apart, less than a chunk and its indexes (5.3 kB): a cut in every chunk's span, about
+    half of them in the message indexes, and every number of whole chunks, 0 to 66, is an outcome."""
     cut = tmp_path / "cut.mcap"
     fixed = tmp_path / "fixed.mcap"
     cases = 0
-    for name, count in (("sample", 15), ("small", 160)):
+    for name, count in (("sample", 15), ("small", 80)):
         src = logs[name]
         data = src.read_bytes()
         full = read_all(src)
         data_ends = data_end(src)
         positions = sorted(set(np.linspace(0, len(data) - 1, count).astype(int).tolist()))
         positions += [end for end, _ in complete_chunks(src)[:3]]  # right after whole chunk records
+        outcomes = set()
         for i, at in enumerate(positions):
             cut.write_bytes(data[:at])
             want = expected_slots(src, at) if at < data_ends else int(full.slot.size)
+            outcomes.add(want)
             code = main(["analyze", "--json", str(cut)])
             out, err = capsys.readouterr()
             if want == 0:
@@ -256,10 +260,11 @@ def test_cut_anywhere_analyze_recovers_or_says_why(
             res = recover(cut, fixed, force=True)
             assert (res.slots, res.first_slot, res.reencoded) == (want, 0, False), (name, at)
             assert_blocks_equal(read_all(fixed), prefix(full, want))
-            if i % 4 == 0:  # the full check on a quarter of them (it reads every chunk twice)
+            if i % 2 == 0:  # the full check on half of them (it reads every chunk twice)
                 assert check(fixed).problems == [], (name, at)
             cases += 1
-    assert cases > 100
+        assert outcomes == {0, *(slots for _, slots in complete_chunks(src))}, name  # every prefix of whole chunks
+    assert cases > 80
 
 
 def test_cut_logs_through_the_console_script(logs: dict[str, Path], tmp_path: Path) -> None:
