@@ -465,7 +465,9 @@ def test_web_viewer_draws_the_aoi_in_a_headless_browser(tmp_path):
                 args.append("--no-sandbox")  # chromium refuses to run as root otherwise
             browser = pw.chromium.launch(executable_path=chromium, args=args)
             try:
-                context = browser.new_context(viewport={"width": 1600, "height": 1000})
+                # SwiftShader draws every pixel on the CPU, from the first frames while the data streams
+                # in: a laptop-sized window holds the same three views at 0.4 of the pixels
+                context = browser.new_context(viewport={"width": 1000, "height": 640})
                 # This machine has no internet: the viewer's requests for web fonts, the examples page,
                 # the latest release and telemetry get empty local answers, so that the console shows
                 # what the viewer makes of our data, not DNS failures.
