@@ -78,7 +78,7 @@ def test_figure_bad_suffix_or_directory_exit_2(tmp_path, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_demo_records_analyzes_and_draws(tmp_path, capsys):
+def test_demo_records_analyzes_and_draws(tmp_path, capsys, short_demo_figure):
     runs = tmp_path / "runs"
     assert main(["demo", "--runs", str(runs), "--slots", "20000", "--table-slots", "5000"]) == 0
     out = capsys.readouterr().out

@@ -44,7 +44,7 @@ def test_ctrl_c_during_a_run_stops_the_demo_and_leaves_the_cut_log_as_partial(tm
 
 
 def test_table_slots_too_few_for_an_interval_is_one_warning_line(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], short_demo_figure: int
 ) -> None:
     code, _, err = cli(capsys, "demo", "--runs", str(tmp_path / "runs"), "--slots", "2000", "--table-slots", "10")
     assert code == 0, err
@@ -64,7 +64,7 @@ def test_short_cells_names_the_fewest_and_is_silent_from_the_batch_rule_on() -> 
 
 
 # --------------------------------------------------------------------------- 6-7. make demo, installing
-def test_demo_says_what_it_replaces_and_how_long_a_table_cell_is(tmp_path: Path) -> None:
+def test_demo_says_what_it_replaces_and_how_long_a_table_cell_is(tmp_path: Path, short_demo_figure: int) -> None:
     runs = tmp_path / "runs"
     runs.mkdir()
     (runs / "zero-wait.mcap").write_bytes(b"an earlier run")
