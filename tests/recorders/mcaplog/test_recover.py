@@ -346,7 +346,7 @@ def test_sigkill_leaves_a_partial_that_recovers_to_a_prefix(tmp_path: Path) -> N
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
-    wait_for_size(part, 4_000_000, timeout=60)
+    wait_for_size(part, 2_000_000, timeout=60)  # two chunks or so: whole ones to recover, the run still going
     proc.kill()
     proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL
