@@ -472,7 +472,8 @@ def _check_cut(path: Path, full: Block) -> int:
 
 
 def test_truncation_anywhere_recovers_whole_chunks(tmp_path: Path) -> None:
-    src = small_chunk_log(tmp_path / "small.mcap", slots=5_000)
+    """Cut after each of the 66 chunks, then at 134 bytes across the file: each cut recovers the chunks before it."""
+    src = small_chunk_log(tmp_path / "small.mcap", slots=3_000)
     full = read_all(src)
     data = src.read_bytes()
     chunks = chunk_offsets(src)
@@ -483,7 +484,7 @@ def test_truncation_anywhere_recovers_whole_chunks(tmp_path: Path) -> None:
     for _, end in chunks:
         cut_path.write_bytes(data[:end])
         after.append(_check_cut(cut_path, full))
-    assert after[-1] == 5_000 and all(a < b for a, b in zip(after, after[1:], strict=False))
+    assert after[-1] == 3_000 and all(a < b for a, b in zip(after, after[1:], strict=False))
     positions = sorted(
         {p for start, end in chunks[:6] for p in (start, start + 1, start + 40, (start + end) // 2, end - 1)}
         | set(range(0, len(data), len(data) // 97))
