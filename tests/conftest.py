@@ -4,6 +4,7 @@ process (:func:`cli` for the command tests, :func:`console` for the documentatio
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 import shutil
@@ -22,7 +23,14 @@ from logs import CLI, SAMPLE_LOGS, plain_log, small_chunk_log
 
 from aoi_trace import model
 from aoi_trace.analysis import figures
+from aoi_trace.commands import cli as cli_module
 from aoi_trace.commands.cli import main
+
+# One argument parser per test process: main() builds the same parser on every call (7 ms, once per process for
+# a user, thousands of times in the suite's in-process runs). Parsing leaves nothing in it: no mutable default,
+# no action of our own (tests/cli/test_parser_reuse.py checks both). A test that changes how the parser is built
+# takes aoi_trace.commands.parser.build_parser, which stays uncached.
+cli_module.build_parser = functools.cache(cli_module.build_parser)
 
 
 def exit_status(exc: SystemExit) -> int:

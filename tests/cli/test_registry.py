@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from aoi_trace.commands.args import common
-from aoi_trace.commands.cli import build_parser, main
-from aoi_trace.commands.parser import COMMANDS
+from aoi_trace.commands.cli import main
+from aoi_trace.commands.parser import COMMANDS, build_parser  # a fresh parser (conftest caches cli's)
 from aoi_trace.commands.sweep_grid import load_sweep
 from aoi_trace.errors import ConfigError
 

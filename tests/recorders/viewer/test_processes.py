@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from aoi_trace.commands.cli import build_parser
+from aoi_trace.commands.parser import build_parser
 
 ROOT = Path(__file__).resolve().parents[3]
 
