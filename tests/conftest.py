@@ -4,6 +4,7 @@ process (:func:`cli` for the command tests, :func:`console` for the documentatio
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 import shutil
@@ -21,7 +22,15 @@ import pytest
 from logs import CLI, SAMPLE_LOGS, plain_log, small_chunk_log
 
 from aoi_trace import model
+from aoi_trace.analysis import figures
+from aoi_trace.commands import cli as cli_module
 from aoi_trace.commands.cli import main
+
+# One argument parser per test process: main() builds the same parser on every call (7 ms, once per process for
+# a user, thousands of times in the suite's in-process runs). Parsing leaves nothing in it: no mutable default,
+# no action of our own (tests/cli/test_parser_reuse.py checks both). A test that changes how the parser is built
+# takes aoi_trace.commands.parser.build_parser, which stays uncached.
+cli_module.build_parser = functools.cache(cli_module.build_parser)
 
 
 def exit_status(exc: SystemExit) -> int:
@@ -121,6 +130,17 @@ def pytest_configure(config: pytest.Config) -> None:
 
 def pytest_unconfigure(config: pytest.Config) -> None:
     shutil.rmtree(getattr(config, "aoi_trace_cache", ""), ignore_errors=True)
+
+
+@pytest.fixture
+def short_demo_figure(monkeypatch: pytest.MonkeyPatch) -> int:
+    """The demo's error-vs-p figure drawn from 20,000 slots per point instead of the 200,000 it simulates
+    whatever ``--slots`` says (most of a demo's time): for the tests of what the demo runs, writes and says,
+    none of which reads the figure's points (tests/analysis/test_figures.py checks those). The slots used."""
+    slots = 20_000
+    draw = figures.figure_error_vs_p
+    monkeypatch.setattr(figures, "figure_error_vs_p", lambda out, **kw: draw(out, **{"slots": slots, **kw}))
+    return slots
 
 
 def wait_for_size(path: Path, size: int, timeout: float) -> None:
