@@ -22,7 +22,6 @@ import pytest
 from logs import CLI, SAMPLE_LOGS, plain_log, small_chunk_log
 
 from aoi_trace import model
-from aoi_trace.analysis import figures
 from aoi_trace.commands import cli as cli_module
 from aoi_trace.commands.cli import main
 
@@ -137,6 +136,8 @@ def short_demo_figure(monkeypatch: pytest.MonkeyPatch) -> int:
     """The demo's error-vs-p figure drawn from 20,000 slots per point instead of the 200,000 it simulates
     whatever ``--slots`` says (most of a demo's time): for the tests of what the demo runs, writes and says,
     none of which reads the figure's points (tests/analysis/test_figures.py checks those). The slots used."""
+    from aoi_trace.analysis import figures  # matplotlib: imported by the tests that use it, not by every worker
+
     slots = 20_000
     draw = figures.figure_error_vs_p
     monkeypatch.setattr(figures, "figure_error_vs_p", lambda out, **kw: draw(out, **{"slots": slots, **kw}))
