@@ -249,6 +249,11 @@ _MESSAGE_INDEX_HEAD = np.dtype(
 )
 
 
+#: Up to this many channels, a chunk's MessageIndex pairs are copied channel by channel (one contiguous copy
+#: each: a single loop's chunk); past it, scattered pair by pair with one numpy call (a network's thousands).
+PAIRS_BY_CHANNEL_MAX = 64
+
+
 def message_index_records(index: dict[int, NDArray[np.uint64]], at: int) -> tuple[bytes, dict[int, int]]:
     """MessageIndex records, by channel id, of (log_time, offset) pairs given as (n, 2) arrays.
 
@@ -259,7 +264,6 @@ def message_index_records(index: dict[int, NDArray[np.uint64]], at: int) -> tupl
     cids = sorted(index)
     if not cids:
         return b"", {}
-    pairs = np.ascontiguousarray(np.concatenate([index[c] for c in cids]), dtype="<u8").reshape(-1, 2)
     counts = np.array([index[c].shape[0] for c in cids], dtype=np.int64)
     head_size = _MESSAGE_INDEX_HEAD.itemsize
     sizes = head_size + 16 * counts
@@ -271,11 +275,43 @@ def message_index_records(index: dict[int, NDArray[np.uint64]], at: int) -> tupl
     heads["channel_id"] = cids
     heads["pairs_bytes"] = 16 * counts
     record_view(buf, head_size)[starts] = heads.view(np.dtype((np.void, head_size)))
-    if pairs.shape[0]:
+    if len(cids) <= PAIRS_BY_CHANNEL_MAX:
+        for cid, start, count in zip(cids, (starts + head_size).tolist(), counts.tolist(), strict=True):
+            pairs = np.ascontiguousarray(index[cid], dtype="<u8")
+            buf[start : start + 16 * count] = pairs.view(np.uint8).reshape(-1)
+    elif counts.sum():
+        pairs = np.ascontiguousarray(np.concatenate([index[c] for c in cids]), dtype="<u8").reshape(-1, 2)
         first_pair = np.cumsum(counts) - counts
         pair_at = np.repeat(starts + head_size - 16 * first_pair, counts) + 16 * np.arange(pairs.shape[0])
         record_view(buf, 16)[pair_at] = pairs.view(np.dtype((np.void, 16))).reshape(-1)
     return buf.tobytes(), dict(zip(cids, (starts + at).tolist(), strict=True))
+
+
+_CHUNK_INDEX_HEAD = struct.Struct("<BQQQQQI")  # opcode, record length, times, chunk offset and length, map bytes
+_CHUNK_INDEX_TAIL = struct.Struct("<QI")  # message index length, compression name length
+
+
+def chunk_index_record(
+    *, message_start_time: int, message_end_time: int, chunk_start_offset: int, chunk_length: int,
+    message_index_offsets: dict[int, int], message_index_length: int, compression: str, compressed_size: int,
+    uncompressed_size: int,
+) -> bytes:
+    """A ChunkIndex record: the bytes ``record_bytes(ChunkIndex(...))`` gives, packed at once."""
+    entries = np.empty(len(message_index_offsets), dtype=[("channel_id", "<u2"), ("offset", "<u8")])
+    entries["channel_id"] = list(message_index_offsets.keys())
+    entries["offset"] = list(message_index_offsets.values())
+    name = compression.encode()
+    body_length = _CHUNK_INDEX_HEAD.size - RECORD_HEADER_SIZE + entries.nbytes + _CHUNK_INDEX_TAIL.size + len(name) + 16
+    return b"".join((
+        _CHUNK_INDEX_HEAD.pack(
+            Opcode.CHUNK_INDEX, body_length, message_start_time, message_end_time, chunk_start_offset, chunk_length,
+            entries.nbytes,
+        ),
+        entries.tobytes(),
+        _CHUNK_INDEX_TAIL.pack(message_index_length, len(name)),
+        name,
+        struct.pack("<QQ", compressed_size, uncompressed_size),
+    ))
 
 
 # --------------------------------------------------------------------------- the recorder's Message records
@@ -389,8 +425,10 @@ __all__ = [
     "ChunkHeader",
     "Malformed",
     "MessageLayout",
+    "PAIRS_BY_CHANNEL_MAX",
     "RecordBody",
     "chunk_head",
+    "chunk_index_record",
     "field_view",
     "message_index_head",
     "message_index_records",

@@ -1,10 +1,11 @@
 """Record → MCAP: blocks of slots in, one MCAP file out (:class:`McapRecorder`, docs/log-format.md).
 
 The messages are encoded whole arrays at a time (:mod:`.encode`); everything that is not per
-message (header, schemas, channels, metadata, chunk index and summary records) goes through the
-``mcap`` package's record classes (:mod:`.records`), the summary through the one summary writer
-:func:`.summary.summary_section`. A Chunk record is its head (:func:`.records.chunk_head`, the bytes
-``Chunk.write`` begins with) and the compressed records, handed to the OS as they are.
+message (header, schemas, channels, metadata and summary records) goes through the ``mcap``
+package's record classes (:mod:`.records`), the summary through the one summary writer
+:func:`.summary.summary_section`. A chunk's records are packed at once, the bytes the ``mcap`` classes
+write (:func:`.records.chunk_head`, :func:`.records.chunk_index_record`; the tests compare them): a
+Chunk record is its head and the compressed records, handed to the OS as they are.
 
 Finished chunks are compressed (:func:`.chunks.compress_chunk`: zstandard / lz4.frame, as the
 ``mcap`` Writer does) on a pool of one thread per core while the caller goes on (zstandard
@@ -33,7 +34,7 @@ from types import TracebackType
 from typing import Any, Protocol
 
 import numpy as np
-from mcap.records import Channel, ChunkIndex, Header, Metadata, MetadataIndex, Schema, Statistics
+from mcap.records import Channel, Header, Metadata, MetadataIndex, Schema, Statistics
 from numpy.typing import NDArray
 
 import aoi_trace
@@ -44,7 +45,7 @@ from aoi_trace.recorders.output import check_output, os_reason
 from . import schema as sc
 from .chunks import CHUNK_COMPRESSION_NAME, Compression, compress_chunk, crc32, parse_compression
 from .encode import BlockPlan, Segment
-from .records import MAGIC, chunk_head, message_index_records, message_layout, record_bytes
+from .records import MAGIC, chunk_head, chunk_index_record, message_index_records, message_layout, record_bytes
 from .summary import summary_section
 
 PROFILE = ""
@@ -519,7 +520,7 @@ class McapRecorder:
         )
         chunk_length = len(head) + len(compressed)
         indexes, offsets = message_index_records(seg.index, self._offset + chunk_length)
-        index = ChunkIndex(
+        index_bytes = chunk_index_record(
             message_start_time=start_time,
             message_end_time=end_time,
             chunk_start_offset=self._offset,
@@ -530,7 +531,6 @@ class McapRecorder:
             compressed_size=len(compressed),
             uncompressed_size=int(data.size),
         )
-        index_bytes = record_bytes(index)
 
         self._write(head, compressed, indexes, data_section=True)  # unbuffered: in the OS at once
         # Book-keeping only after the chunk is in the file.
