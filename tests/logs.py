@@ -3,6 +3,7 @@ other writers, damaged copies, and the readers' results compared field by field.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
@@ -478,24 +479,31 @@ def rerun_env(home: Path) -> dict[str, str]:
 
 # --------------------------------------------------------------------------- node reader
 def node_reader_ready() -> str | None:
-    """Install tests/js's node modules once if needed; a reason to skip, or None."""
+    """Install tests/js's node modules once if needed; a reason to skip, or None.
+
+    The suite's workers may ask at once: one installs while the others wait on a lock, and an install
+    counts as done only once npm has written its lock file of what it installed (its last step), so no
+    worker runs the reader on a half-installed tree or starts ``npm ci`` over another's.
+    """
     node, npm = shutil.which("node"), shutil.which("npm")
     if node is None or npm is None:
         return "node and npm are needed for the @mcap/core reader check, and are not on PATH"
-    if (JS_DIR / "node_modules" / "@mcap" / "core").is_dir():
-        return None
-    try:
-        subprocess.run(
-            [npm, "ci", "--prefix", str(JS_DIR), "--no-audit", "--no-fund"],
-            capture_output=True,
-            text=True,
-            timeout=300,
-            check=True,
-        )
-    except subprocess.TimeoutExpired:
-        return "npm ci --prefix tests/js timed out"
-    except subprocess.CalledProcessError as exc:
-        pytest.fail(f"npm ci --prefix tests/js failed:\n{exc.stderr}")
+    with open(JS_DIR / ".install.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if (JS_DIR / "node_modules" / ".package-lock.json").is_file():
+            return None
+        try:
+            subprocess.run(
+                [npm, "ci", "--prefix", str(JS_DIR), "--no-audit", "--no-fund"],
+                capture_output=True,
+                text=True,
+                timeout=300,
+                check=True,
+            )
+        except subprocess.TimeoutExpired:
+            return "npm ci --prefix tests/js timed out"
+        except subprocess.CalledProcessError as exc:
+            pytest.fail(f"npm ci --prefix tests/js failed:\n{exc.stderr}")
     return None
 
 
