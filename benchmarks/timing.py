@@ -4,7 +4,9 @@ In one process (:func:`best_of`): the shortest of a few runs, the compiled loop 
 clock starts. Through the command line, as a user runs it: every run a fresh process
 (:class:`Runs`), bytecode cached (:func:`environment`), the median of a few runs with their spread
 (smallest–largest), the CPU time of the process and the load average beside it, and the host's
-steal time over the runs (:class:`Steal`). :func:`cold_command` runs a command at two lengths and
+steal time over the runs (:class:`Steal`) and the cores the host gave the process before and after
+them (:func:`cores_available`: a guest can get less than its two cores with no steal time to show it).
+:func:`cold_command` runs a command at two lengths and
 splits its fixed cost (start-up, imports, loading the compiled loop: the intercept of the line
 through the two medians) from its marginal rate (the slope); :func:`cold_runs` times commands of
 no length beside their baselines. :func:`peak_memory` is a command's peak resident memory.
@@ -19,10 +21,14 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
+import zstandard
 
 PY = sys.executable
 CLI = str(Path(PY).parent / "aoi-trace")
@@ -88,6 +94,31 @@ class Steal:
         if total <= self.total:
             return "steal n/a"
         return f"steal {100 * (steal - self.steal) / (total - self.total):.0f} %"
+
+
+def cores_available() -> float:
+    """How many cores this process gets now: the work two threads do in the time one thread does it
+    alone (zstd compression, which releases the GIL), times 2. About 2 on a free 2-core machine; the
+    host can take a core's share from a guest without its steal time showing it (seen here: 1.3)."""
+    data = np.random.default_rng(0).integers(0, 64, 1 << 20, dtype=np.uint8).tobytes()
+
+    def work(rounds: int = 60) -> None:
+        cctx = zstandard.ZstdCompressor(level=3)
+        for _ in range(rounds):
+            cctx.compress(data)
+
+    work(1)  # the first compression allocates the context's tables
+    t = time.perf_counter()
+    work()
+    one = time.perf_counter() - t
+    threads = [threading.Thread(target=work) for _ in range(2)]
+    t = time.perf_counter()
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    two = time.perf_counter() - t
+    return 2.0 * one / two
 
 
 def load_average() -> str:
@@ -286,6 +317,7 @@ def cold_command(
     floor_s: dict[int, list[float]] = {n1: [], n2: []}
     floor_bytes = {n1: 0, n2: 0}
     steal = Steal()
+    cores = [cores_available()]
     for _ in range(repeat):
         for n in (n1, n2):
             runs[n].run([*AOI_TRACE, *argv_of_length(n)], env)
@@ -293,8 +325,9 @@ def cold_command(
                 seconds, size = floor.measure(n)
                 floor_s[n].append(seconds)
                 floor_bytes[n] = size
+    cores.append(cores_available())
     cold = Cold(name=name, unit=unit, lengths=(n1, n2), runs=runs, floor_s=floor_s, floor_bytes=floor_bytes,
-                steal=steal.share())  # fmt: skip
+                steal=f"{steal.share()}, cores available {cores[0]:.2f} before and {cores[1]:.2f} after")  # fmt: skip
     for n in (n1, n2):
         beside = f"  {floor.name} {statistics.median(floor_s[n]):.3f} s" if floor is not None else ""
         print(f"  {n:>13,} {unit:<10} {runs[n].describe()}{beside}")
