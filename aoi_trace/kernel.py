@@ -25,7 +25,9 @@ multiply-add; ``tests/core/test_kernel_c.py`` and ``tests/cli/test_startup.py`` 
 
 The C extension also decides the network simulator's ``max-error`` and ``index`` schedules
 (:func:`c_decide`, one packet at a time); where it was not built, the simulator decides them in
-Python (aoi_trace/network/simulator.py), with the same decisions.
+Python (aoi_trace/network/simulator.py), with the same decisions. It also fills the MCAP writer's
+Message records (``fill_records``, called by aoi_trace/recorders/mcaplog/encode.py, which lays
+them out with numpy where it was not built: the same bytes).
 """
 
 from __future__ import annotations

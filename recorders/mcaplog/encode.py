@@ -1,11 +1,13 @@
 """Record → MCAP: one block's messages encoded into chunk records, whole arrays at a time.
 
 Every message of a channel has the same length for given ``d`` and ``q``
-(:class:`.records.MessageLayout`), so the messages of a channel, MCAP Message record header
-included, are one structured numpy array filled column by column. Their byte offsets inside a
-chunk follow from per-slot sizes by a cumulative sum, and one fancy-indexed assignment scatters
-them into the chunk's records buffer, interleaved in (log_time, topic order). Message indexes are
-numpy (log_time, offset) pairs.
+(:class:`.records.MessageLayout`): its constant bytes (MCAP Message record header and protobuf
+tags) and its values at fixed positions. Their byte offsets inside a chunk follow from per-slot
+sizes by a cumulative sum, and :func:`write_records` writes a channel's messages at them, the
+layout's bytes and then each field's column of values, interleaved in (log_time, topic order):
+in C (aoi_trace/_kernel.c's ``fill_records``), or, where that was not built, as one structured
+numpy array filled column by column and scattered with one fancy-indexed assignment. Message
+indexes are numpy (log_time, offset) pairs.
 """
 
 from __future__ import annotations
