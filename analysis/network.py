@@ -246,8 +246,7 @@ def total_infinite(rows: list[tuple[float, str, bool]]) -> str | None:
     infinite = [label for w, label, inf in rows if w > 0.0 and inf]
     if not infinite:
         return None
-    which = infinite[0] if len(infinite) == 1 else f"{', '.join(infinite[:-1])} and {infinite[-1]}"
-    return f"J = E[f(Δ)] of {which} is infinite for the logged configuration (docs/theory.md §Finiteness)"
+    return f"J = E[f(Δ)] of {_listed(infinite)} is infinite for the logged configuration (docs/theory.md §Finiteness)"
 
 
 def total_no_interval(rows: list[tuple[float, str, str | None]]) -> str | None:
@@ -256,17 +255,17 @@ def total_no_interval(rows: list[tuple[float, str, str | None]]) -> str | None:
     without = [label for w, label, why in rows if w > 0.0 and why is not None]
     if not without:
         return None
-    loops = without[0] if len(without) == 1 else f"{', '.join(without[:-1])} and {without[-1]}"
-    return f"under a schedule that reads the state, E[f(Δ)] of {loops} may be infinite (ρ(A) >= 1)"
+    return f"under a schedule that reads the state, E[f(Δ)] of {_listed(without)} may be infinite (ρ(A) >= 1)"
 
 
-def _label(lr: LoopResult) -> str:
-    """``loop i (name)``, or ``loop i`` for a loop without a name."""
-    return f"loop {lr.loop}" if lr.name == f"loop {lr.loop}" else f"loop {lr.loop} ({lr.name})"
+def _listed(labels: list[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    return labels[0] if len(labels) == 1 else f"{', '.join(labels[:-1])} and {labels[-1]}"
 
 
-def _without_interval(i: Interval) -> Interval:
-    return Interval(mean=i.mean, ci95_low=None, ci95_high=None)
+def loop_label(loop: int, name: str) -> str:
+    """``loop i (name)``, or ``loop i`` for a loop without a name (whose name is ``loop i``)."""
+    return f"loop {loop}" if name == f"loop {loop}" else f"loop {loop} ({name})"
 
 
 def _weighted(values: list[tuple[float, float | None]]) -> float | None:
@@ -354,15 +353,15 @@ def analyze_network_log(
         state_aware = state_aware_reason(network.schedule.spec)
     reader = "schedule" if state_aware or schedule_reads_state(config.get("schedule")) else None
     theory: NetworkTheory | None = None
-    own: list[str | None] = [None] * len(metrics)  # why a loop's J is infinite under any schedule
+    by_delays: list[str | None] = [None] * len(metrics)  # why a loop's J is infinite by the delays the log serves
     if network is not None:
         if network.size != len(metrics):
             why = f"the configuration has {network.size} loops, the log {len(metrics)}: no theory columns"
         else:
             theory, why = logged_theory(network, config)
-            own = [delays_infinite(network, i, served) for i in range(network.size)]
+            by_delays = [delays_infinite(network, i, served) for i in range(network.size)]
     rows_out = []
-    infinite_j = []  # whether each loop's J is infinite (by the exact theory, or by its own delays)
+    infinite_j = []  # whether each loop's J is infinite (by the exact theory, or by the delays)
     for i, (m, (A, Sigma, w, notes)) in enumerate(zip(metrics, inputs, strict=True), start=1):
         entry = entries[i - 1] if isinstance(entries[i - 1], dict) else {}
         exact = None
@@ -383,7 +382,7 @@ def analyze_network_log(
                 else:
                     why_lq = "the control cost of the logged configuration is infinite (E[f_W(Δ)] diverges)"
         else:
-            infinite = own[i - 1]
+            infinite = by_delays[i - 1]
             infinite_j.append(infinite is not None)
         result = metrics_result(
             str(path),
@@ -410,17 +409,17 @@ def analyze_network_log(
     sq, fa = (nonnegative(Interval.of(e)) for e in estimates[:2])
     cost = nonnegative(Interval.of(estimates[2])) if with_cost else None
     # a loop of positive weight whose J is infinite: none of the sums converges
-    sq_why = total_infinite([(lr.weight, _label(lr), inf) for lr, inf in zip(rows_out, infinite_j, strict=True)])
+    labelled = [(lr, loop_label(lr.loop, lr.name), inf) for lr, inf in zip(rows_out, infinite_j, strict=True)]
+    sq_why = total_infinite([(lr.weight, label, inf) for lr, label, inf in labelled])
     may = total_no_interval(
-        [(lr.weight, _label(lr), None if inf else lr.result.ef_delta_no_interval)
-         for lr, inf in zip(rows_out, infinite_j, strict=True)]
-    )  # fmt: skip
+        [(lr.weight, label, None if inf else lr.result.ef_delta_no_interval) for lr, label, inf in labelled]
+    )
     no_interval = "; ".join(w for w in (sq_why, may) if w is not None) or None
     if sq_why is not None:
-        sq = _without_interval(sq)
-        cost = None if cost is None else _without_interval(cost)
+        sq = sq.without_interval()
+        cost = None if cost is None else cost.without_interval()
     if no_interval is not None:
-        fa = _without_interval(fa)
+        fa = fa.without_interval()
     totals = NetworkTotal(
         time_avg_sq_error=sq,
         ef_delta_empirical=fa,
@@ -457,6 +456,7 @@ __all__ = [
     "delays_infinite",
     "logged_network",
     "logged_theory",
+    "loop_label",
     "own_delays_infinite",
     "schedule_reads_state",
     "total_infinite",

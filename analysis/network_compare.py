@@ -46,6 +46,7 @@ from aoi_trace.analysis.metrics import BatchMeans
 from aoi_trace.analysis.network import (
     delays_infinite,
     logged_network,
+    loop_label,
     schedule_reads_state,
     total_infinite,
     total_no_interval,
@@ -377,21 +378,16 @@ def compare_network_readers(log_a: NetworkLogReader, log_b: NetworkLogReader) ->
 def _total_why(loops: list[LoopComparison], side: str) -> tuple[str | None, str | None]:
     """Why one log's total Σ w ||x - x̂||² and why its Σ w E[f(Δ)] have no interval (None: they keep one):
     a loop of positive weight whose J is infinite takes both; one whose E[f(Δ)] may be infinite the latter."""
-    summaries = [(lc.weight, _label(lc), getattr(lc.result, side)) for lc in loops]
+    summaries = [(lc.weight, loop_label(lc.loop, lc.name), getattr(lc.result, side)) for lc in loops]
     sq_why = total_infinite([(w, label, s.sq_error_no_interval is not None) for w, label, s in summaries])
     may = total_no_interval([(w, label, s.ef_delta_no_interval if s.sq_error_no_interval is None else None)
                              for w, label, s in summaries])  # fmt: skip
     return sq_why, "; ".join(w for w in (sq_why, may) if w is not None) or None
 
 
-def _label(lc: LoopComparison) -> str:
-    """``loop i (name)``, or ``loop i`` for a loop without a name."""
-    return f"loop {lc.loop}" if lc.name == f"loop {lc.loop}" else f"loop {lc.loop} ({lc.name})"
-
-
 def _no_interval(i: Interval, why: str | None) -> Interval:
     """``i`` without its interval when there is a reason (``why``) it has none."""
-    return i if why is None else Interval(mean=i.mean, ci95_low=None, ci95_high=None)
+    return i if why is None else i.without_interval()
 
 
 def _finite(x: float | None) -> float | None:

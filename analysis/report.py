@@ -99,6 +99,10 @@ class Interval:
     def to_json(self) -> dict[str, float | None]:
         return {"mean": self.mean, "ci95_low": self.ci95_low, "ci95_high": self.ci95_high}
 
+    def without_interval(self) -> Interval:
+        """The mean alone: for an average the data give no interval (one that may not converge)."""
+        return Interval(mean=self.mean, ci95_low=None, ci95_high=None)
+
 
 def _json(value: Any) -> Any:
     if isinstance(value, Interval):
@@ -238,7 +242,7 @@ def _cost_interval(value: dict[str, float | None] | None, *, converges: bool) ->
     if value is None:
         return None
     i = nonnegative(Interval(**value))
-    return i if converges else Interval(mean=i.mean, ci95_low=None, ci95_high=None)
+    return i if converges else i.without_interval()
 
 
 def is_orthogonal(A: NDArray[np.float64]) -> bool:
@@ -357,7 +361,7 @@ def metrics_result(
         ed_theory = exact.e_delta
         if not exact.finite:
             # the averages grow with the log's length: an interval would claim a limit that does not exist
-            sq, fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa, diff))
+            sq, fa, diff = (i.without_interval() for i in (sq, fa, diff))
             theorem1 = None
             notes.append(
                 f"{J_INFINITE}: the time averages of ||x - x̂||² and f(Δ) do not converge, so they get no interval "
@@ -365,11 +369,11 @@ def metrics_result(
             )
     no_interval = infinite or state_aware_no_interval(A, Sigma, state_reader, finite=state_finite)
     if no_interval is not None and no_interval.startswith(IS_INFINITE):
-        sq, fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (sq, fa, diff))
+        sq, fa, diff = (i.without_interval() for i in (sq, fa, diff))
         theorem1 = None  # no converging averages to compare
         notes.append(f"{no_interval}: {INFINITE_WHY}")
     elif no_interval is not None:
-        fa, diff = (Interval(mean=i.mean, ci95_low=None, ci95_high=None) for i in (fa, diff))
+        fa, diff = (i.without_interval() for i in (fa, diff))
         notes.append(no_interval_note(no_interval))
     cost = metrics.cost_report()
     if why_lq and why_lq != why:
