@@ -526,6 +526,26 @@ channel = "poisson:mean=2"
 
 
 # --------------------------------------------------------------------------- Dask clusters of processes
+def geometric_cell(loops: Sequence[tuple[str, float, float]], weights: dict[str, float] | None = None) -> str:
+    """The TOML of scalar loops, each (name, A, p) on geometric:p delays with σ² = 1, the named loops weighted."""
+    weights = weights or {}
+    return "".join(
+        f'[[loop]]\nname = "{name}"\nA = {a}\nsigma = 1\nchannel = "geometric:p={p}"\n'
+        + (f"weight = {weights[name]}\n" if name in weights else "")
+        for name, a, p in loops
+    )
+
+
+def record_cell(folder: Path, cell: str, schedule: str, *, slots: int, seed: int, name: str) -> Path:
+    """``aoi-trace record --loops`` of a cell's TOML under ``schedule``, in this process: ``folder/name.mcap``."""
+    toml = folder / f"{name}.toml"
+    toml.write_text(cell)
+    path = folder / f"{name}.mcap"
+    args = ["record", "--loops", str(toml), "--schedule", schedule, "--slots", str(slots), "--seed", str(seed)]
+    assert main([*args, "--quiet", "-o", str(path)]) == 0
+    return path
+
+
 def scheduler_address(sched_file: Path, scheduler: subprocess.Popen[bytes], timeout_s: float = 60) -> str:
     """The address a ``dask scheduler --scheduler-file`` process writes, once the file is whole (it exists
     before its JSON is written)."""

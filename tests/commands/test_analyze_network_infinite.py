@@ -28,12 +28,13 @@ from typing import Any
 import intervals
 import numpy as np
 import pytest
+from logs import geometric_cell, record_cell
 
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
 from aoi_trace.simulator import concat_blocks
 
-SLOTS = "4000"
+SLOTS = 4000
 LOOPS = [("heavy", 1.2, 0.2), ("mild", 1.05, 0.5), ("calm", 0.5, 0.5)]  # name, A, p of geometric:p
 SCHEDULES = ["max-error", "max-error-state", "round-robin"]
 RUNS = [(schedule, 1.0) for schedule in SCHEDULES] + [("round-robin", 0.0)]  # (schedule, the heavy loop's weight)
@@ -41,27 +42,15 @@ INTERVAL = "  ["  # how the text shows a mean's interval: "mean  [low, high]"
 ESTIMATES = ("time_avg_sq_error", "ef_delta_empirical", "sq_error_minus_ef_delta", "lq_cost", "lq_cost_from_aoi")
 
 
-def cell(heavy_weight: float) -> str:
-    return "".join(
-        f'[[loop]]\nname = "{name}"\nA = {a}\nsigma = 1\nchannel = "geometric:p={p}"\n'
-        + (f"weight = {heavy_weight}\n" if name == "heavy" else "")
-        for name, a, p in LOOPS
-    )
-
-
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, float], Path]:
     """The cell under each schedule with the heavy loop at weight 1, and under round-robin at weight 0."""
     folder = tmp_path_factory.mktemp("netinf")
-    out = {}
-    for schedule, weight in RUNS:
-        toml = folder / f"cell{weight:g}.toml"
-        toml.write_text(cell(weight))
-        path = folder / f"{schedule}-{weight:g}.mcap"
-        args = ["record", "--loops", str(toml), "--schedule", schedule, "--slots", SLOTS, "--seed", "1"]
-        assert main([*args, "--quiet", "-o", str(path)]) == 0
-        out[schedule, weight] = path
-    return out
+    return {
+        (schedule, weight): record_cell(folder, geometric_cell(LOOPS, {"heavy": weight}), schedule, slots=SLOTS,
+                                        seed=1, name=f"{schedule}-{weight:g}")
+        for schedule, weight in RUNS
+    }  # fmt: skip
 
 
 def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> str:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from logs import geometric_cell, record_cell
 
 from aoi_trace.commands.cli import main
 from aoi_trace.recorders.mcaplog.network_reader import open_network_log
@@ -26,26 +27,14 @@ from aoi_trace.simulator import concat_blocks
 LOOPS = [("slow", 0.5, 0.1), ("arm", 1.1, 0.9)]  # name, A, p of geometric:p
 
 
-def cell(slow_weight: float) -> str:
-    return "".join(
-        f'[[loop]]\nname = "{name}"\nA = {a}\nsigma = 1\nchannel = "geometric:p={p}"\n'
-        + (f"weight = {slow_weight}\n" if name == "slow" else "")
-        for name, a, p in LOOPS
-    )
-
-
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, float], Path]:
     folder = tmp_path_factory.mktemp("served")
-    out = {}
-    for schedule, weight in (("max-error", 1.0), ("round-robin", 1.0), ("cyclic:2", 1.0)):
-        toml = folder / f"cell{weight:g}.toml"
-        toml.write_text(cell(weight))
-        path = folder / f"{schedule.replace(':', '-')}-{weight:g}.mcap"
-        args = ["record", "--loops", str(toml), "--schedule", schedule, "--slots", "6000", "--seed", "2"]
-        assert main([*args, "--quiet", "-o", str(path)]) == 0
-        out[schedule, weight] = path
-    return out
+    return {
+        (schedule, 1.0): record_cell(folder, geometric_cell(LOOPS), schedule, slots=6000, seed=2,
+                                     name=schedule.replace(":", "-"))
+        for schedule in ("max-error", "round-robin", "cyclic:2")
+    }  # fmt: skip
 
 
 def run_json(args: list[str], capsys: pytest.CaptureFixture[str]) -> dict:
