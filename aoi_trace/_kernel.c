@@ -36,6 +36,16 @@
  * value r, the width bytes at values[r * width], at that record's byte position. buf is a writable
  * buffer, offsets n int64, template the record's L constant bytes, values n * width bytes each; every
  * record lies inside buf and every value inside its record, or nothing is written.
+ *
+ * gather_records(buf, offsets, head, size, columns) -> bool
+ *
+ * The MCAP reader's records of one channel (aoi_trace.recorders.mcaplog.records.MessageLayout.gather),
+ * fill_records undone: record r is the size bytes at buf[offsets[r]], and each column (position,
+ * width, out) gets its value r, the width bytes at that record's byte position, at out[r * width].
+ * offsets is a one-dimensional buffer of n int64 of any stride (a MessageIndex's offsets as a view of
+ * its (log_time, offset) pairs); out is n * width writable bytes each. True when every record lies
+ * inside buf and begins with head's 11 bytes (its opcode, length and channel id); False, and the outputs
+ * are not to be used, when one does not.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -356,10 +366,105 @@ done:
     return result;
 }
 
+/* Offset r of a one-dimensional int64 buffer of any stride (a view need not be aligned). */
+static inline int64_t offset_at(const char *offsets, Py_ssize_t stride, Py_ssize_t r) {
+    int64_t o;
+    memcpy(&o, offsets + r * stride, sizeof(o));
+    return o;
+}
+
+/* Copy one column's values out of the records at offsets + position: fixed widths as fixed-size copies. */
+static void gather_column(const unsigned char *buf, const char *offsets, Py_ssize_t stride, Py_ssize_t n,
+                          Py_ssize_t position, Py_ssize_t width, unsigned char *out) {
+    const unsigned char *at = buf + position;
+    switch (width) {
+        case 8:
+            for (Py_ssize_t r = 0; r < n; r++) memcpy(out + 8 * r, at + offset_at(offsets, stride, r), 8);
+            break;
+        case 16:
+            for (Py_ssize_t r = 0; r < n; r++) memcpy(out + 16 * r, at + offset_at(offsets, stride, r), 16);
+            break;
+        default:
+            for (Py_ssize_t r = 0; r < n; r++) {
+                memcpy(out + width * r, at + offset_at(offsets, stride, r), (size_t)width);
+            }
+    }
+}
+
+/* A Message record's opcode (1 byte), record length (8) and channel id (2). */
+#define HEAD_BYTES 11
+
+static PyObject *gather_records(PyObject *self, PyObject *args) {
+    (void)self;
+    Py_buffer buf, offsets, head;
+    Py_ssize_t size;
+    PyObject *offsets_obj, *columns;
+    Py_buffer out[MAX_COLUMNS];
+    Py_ssize_t position[MAX_COLUMNS], width[MAX_COLUMNS];
+    Py_ssize_t k = 0, got = 0;
+    PyObject *result = NULL;
+    memset(out, 0, sizeof(out));
+    memset(&offsets, 0, sizeof(offsets));
+    if (!PyArg_ParseTuple(args, "y*Oy*nO!:gather_records", &buf, &offsets_obj, &head, &size, &PyTuple_Type, &columns)) {
+        return NULL;  /* "y*" releases what it took when a later argument fails */
+    }
+    if (PyObject_GetBuffer(offsets_obj, &offsets, PyBUF_STRIDES) < 0) {
+        goto done;
+    }
+    if (offsets.ndim != 1 || offsets.itemsize != (Py_ssize_t)sizeof(int64_t) || head.len != HEAD_BYTES ||
+        size < HEAD_BYTES || PyTuple_GET_SIZE(columns) > MAX_COLUMNS) {
+        PyErr_SetString(PyExc_ValueError, "gather_records: offsets are not one-dimensional int64, or a bad head, "
+                                          "size or column count");
+        goto done;
+    }
+    const Py_ssize_t n = offsets.shape[0], stride = offsets.strides[0];
+    for (; got < PyTuple_GET_SIZE(columns); got++) {
+        if (!PyArg_ParseTuple(PyTuple_GET_ITEM(columns, got), "nnw*:gather_records column", &position[got],
+                              &width[got], &out[got])) {
+            goto done;
+        }
+        if (position[got] < 0 || width[got] < 0 || width[got] > size - position[got] || out[got].len != n * width[got]) {
+            PyErr_SetString(PyExc_ValueError, "gather_records: a column's values do not fit its records");
+            got++;
+            goto done;
+        }
+    }
+    const char *at = offsets.buf;
+    const unsigned char *in = buf.buf;
+    uint64_t head8;  /* bytes 0..7 and 3..10 of the head, compared as two words */
+    uint64_t head_tail;
+    memcpy(&head8, head.buf, 8);
+    memcpy(&head_tail, (const unsigned char *)head.buf + 3, 8);
+    int fits = 1;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t r = 0; r < n && fits; r++) {
+        int64_t o = offset_at(at, stride, r);
+        uint64_t word, tail;
+        fits = o >= 0 && o <= buf.len - size;
+        if (fits) {
+            memcpy(&word, in + o, 8);
+            memcpy(&tail, in + o + 3, 8);
+            fits = word == head8 && tail == head_tail;
+        }
+    }
+    if (fits) {
+        for (k = 0; k < got; k++) gather_column(in, at, stride, n, position[k], width[k], out[k].buf);
+    }
+    Py_END_ALLOW_THREADS
+    result = PyBool_FromLong(fits);
+done:
+    for (k = 0; k < got; k++) PyBuffer_Release(&out[k]);
+    if (offsets.obj != NULL) PyBuffer_Release(&offsets);
+    PyBuffer_Release(&buf);
+    PyBuffer_Release(&head);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"slot_loop", slot_loop, METH_VARARGS, "The simulator's per-slot loop (aoi_trace.kernel.slot_loop), in C."},
     {"decide", decide, METH_VARARGS, "The network simulator's max-error and index decisions (aoi_trace.kernel.decide)."},
     {"fill_records", fill_records, METH_VARARGS, "The MCAP writer's records of one channel (encode.write_records)."},
+    {"gather_records", gather_records, METH_VARARGS, "The MCAP reader's records of one channel (MessageLayout.gather)."},
     {NULL, NULL, 0, NULL},
 };
 

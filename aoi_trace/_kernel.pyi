@@ -1,7 +1,8 @@
-"""The simulator's per-slot loop, the network's decisions and the MCAP writer's record fill, in C (aoi_trace/_kernel.c).
+"""The simulator's per-slot loop, the network's decisions and the MCAP writer's record fill and reader's
+gather, in C (aoi_trace/_kernel.c).
 
-aoi_trace.kernel.c_slot_loop, aoi_trace.kernel.c_decide and aoi_trace.recorders.mcaplog.encode.write_records
-call them.
+aoi_trace.kernel.c_slot_loop, aoi_trace.kernel.c_decide, aoi_trace.recorders.mcaplog.encode.write_records and
+aoi_trace.recorders.mcaplog.records.MessageLayout.gather call them.
 """
 
 from typing import Any
@@ -45,3 +46,6 @@ def decide(
     /,
 ) -> tuple[int, int, int, int]: ...
 def fill_records(buf: Any, offsets: Any, template: Any, columns: tuple[tuple[int, int, Any], ...], /) -> None: ...
+def gather_records(
+    buf: Any, offsets: Any, head: bytes, size: int, columns: tuple[tuple[int, int, Any], ...], /
+) -> bool: ...

@@ -31,6 +31,7 @@ from aoi_trace.commands.record import log_config
 from aoi_trace.config import RunConfig
 from aoi_trace.recorders.mcaplog import schema as sc
 from aoi_trace.recorders.mcaplog.reader import open_log
+from aoi_trace.recorders.mcaplog.records import MessageLayout
 from aoi_trace.recorders.mcaplog.writer import McapRecorder
 from aoi_trace.simulator import concat_blocks, simulate
 
@@ -571,3 +572,20 @@ def stop_cluster(scheduler: subprocess.Popen[bytes], workers: Sequence[subproces
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+def record_values(rng: np.random.Generator, layout: MessageLayout, n: int) -> dict[str, np.ndarray]:
+    """Values for every field of a layout but the record's constant bytes, of the types the encoder passes."""
+    out: dict[str, np.ndarray] = {
+        "sequence": rng.integers(0, 1 << 32, n, dtype=np.uint64).astype(np.uint32),
+        "log_time": rng.integers(0, 1 << 63, n, dtype=np.uint64) * np.uint64(2),  # past 2**63 too
+        "publish_time": rng.integers(0, 1 << 62, n, dtype=np.uint64),
+    }
+    for name, _, dtype in layout.fields:
+        if dtype.shape:  # repeated doubles, NaNs and signed zeros among them
+            out[name] = rng.standard_normal((n, *dtype.shape)) * 10.0 ** rng.integers(-300, 300, (n, *dtype.shape))
+            specials = np.array([np.nan, -0.0, -np.inf])[: out[name].size]
+            out[name].reshape(-1)[: specials.size] = specials
+        else:
+            out[name] = rng.integers(0, 1 << 62, n, dtype=np.int64)
+    return out

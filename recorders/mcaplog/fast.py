@@ -1,9 +1,9 @@
 """MCAP → read: the recorder's chunks decoded with no Python step per message (the reader's fast path).
 
 Every message of a channel the recorder writes has the same length (:class:`.records.MessageLayout`),
-so a chunk is decoded from its message offsets: one fancy-indexed gather per channel copies the
-records into a contiguous array, every record's opcode, length and channel id are checked at
-once, and each field is a strided copy out of it.
+so a chunk is decoded from its message offsets: per channel, every record's opcode, length and
+channel id are checked and each field copied out into its column (:meth:`.records.MessageLayout.gather`:
+in C, or with numpy where that was not built).
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ from numpy.typing import NDArray
 from . import schema as sc
 from .chunks import Messages
 from .decoding import Columns
-from .records import MessageLayout, record_view
+from .records import MessageLayout
+from .walk import LogFile
 
 
 def _vector_bytes(n: int) -> int:
@@ -55,13 +56,32 @@ def fast_columns(
         off = offsets.get(cid)
         if off is None or off.size == 0:
             continue
-        if int(off.min()) < 0 or int(off.max()) > arr.size - lay.size:
+        cols = lay.gather(arr, off)  # None unless every offset holds a Message record of this channel and length
+        if cols is None:
             return None
-        recs = record_view(arr, lay.size)[off]
-        if not lay.holds(recs):  # every offset must hold a Message record of this channel and length
-            return None
-        out[lay.topic] = lay.columns(recs)
+        out[lay.topic] = cols
     return out
+
+
+def indexed_offsets(f: LogFile, indexes: dict[int, tuple[int, int]]) -> dict[int, NDArray[np.int64]]:
+    """Each channel's message offsets from its MessageIndex pairs (file offset, count), as views of
+    the (log_time, offset) pairs: one read of the span that holds them all when it is little more
+    than they are (the recorder's), else one read a channel."""
+    if not indexes:
+        return {}
+    lo = min(offset for offset, _ in indexes.values())
+    hi = max(offset + 16 * count for offset, count in indexes.values())
+    needed = sum(16 * count for _, count in indexes.values())
+    if hi - lo > 2 * needed + 64 * len(indexes):
+        return {
+            cid: np.frombuffer(f.read(offset, 16 * count), dtype="<i8")[1::2]
+            for cid, (offset, count) in indexes.items()
+        }
+    span = f.read(lo, hi - lo)
+    return {
+        cid: np.frombuffer(span, dtype="<i8", count=2 * count, offset=offset - lo)[1::2]
+        for cid, (offset, count) in indexes.items()
+    }
 
 
 def message_offsets(msgs: Messages) -> dict[int, NDArray[np.int64]] | None:
@@ -71,4 +91,4 @@ def message_offsets(msgs: Messages) -> dict[int, NDArray[np.int64]] | None:
     return {cid: msgs.offset[msgs.channel == cid] for cid in msgs.channels()}
 
 
-__all__ = ["dimensions_from_payloads", "fast_columns", "message_offsets"]
+__all__ = ["dimensions_from_payloads", "fast_columns", "indexed_offsets", "message_offsets"]

@@ -36,7 +36,7 @@ from .assemble import Assembler
 from .chunk_process import loaded_chunks
 from .chunks import load_chunk, loose_batches, walk_messages
 from .decoding import Columns, Decoder, concat_columns, decoder
-from .fast import message_offsets
+from .fast import indexed_offsets, message_offsets
 from .logconfig import checked_config, config_dimensions, decode_values
 from .reader import RECORDER_LIBRARY_PREFIX, LogFileReader
 from .records import Malformed, MessageLayout, field_view, message_layout, record_view
@@ -303,7 +303,7 @@ class NetworkLogReader(LogFileReader):
             for chunk, buf in loaded:
                 cols = None
                 if self._indexes_fit(chunk):
-                    pairs = self._message_offsets(chunk.message_indexes)
+                    pairs = indexed_offsets(self._file, chunk.message_indexes)
                     cols = self._fast_columns(buf, pairs)
                 if cols is None:
                     records = bytes(buf)
@@ -314,26 +314,6 @@ class NetworkLogReader(LogFileReader):
                 yield cols
         finally:
             loaded.close()
-
-    def _message_offsets(self, indexes: dict[int, tuple[int, int]]) -> dict[int, NDArray[np.int64]]:
-        """Each channel's message offsets from its MessageIndex pairs (file offset, count): one read
-        of the span that holds them all when it is little more than they are (the recorder's), else
-        one read a channel."""
-        if not indexes:
-            return {}
-        lo = min(offset for offset, _ in indexes.values())
-        hi = max(offset + 16 * count for offset, count in indexes.values())
-        needed = sum(16 * count for _, count in indexes.values())
-        if hi - lo > 2 * needed + 64 * len(indexes):
-            return {
-                cid: np.frombuffer(self._file.read(offset, 16 * count), dtype="<i8")[1::2]
-                for cid, (offset, count) in indexes.items()
-            }
-        span = self._file.read(lo, hi - lo)
-        return {
-            cid: np.frombuffer(span, dtype="<i8", count=2 * count, offset=offset - lo)[1::2]
-            for cid, (offset, count) in indexes.items()
-        }
 
     def _fast_columns(
         self, buf: bytes | memoryview, offsets: dict[int, NDArray[np.int64]]

@@ -54,7 +54,7 @@ from .assemble import EVENT_FIELDS, Assembler, empty_events
 from .chunk_process import loaded_chunks
 from .chunks import Messages, load_chunk, loose_batches, walk_messages
 from .decoding import Columns, Decoder, concat_columns, decoder
-from .fast import dimensions_from_payloads, fast_columns, message_offsets
+from .fast import dimensions_from_payloads, fast_columns, indexed_offsets, message_offsets
 from .logconfig import checked_config, config_dimensions, decode_values
 from .records import (
     MAGIC,
@@ -305,11 +305,8 @@ class LogReader(LogFileReader):
     def _part_of(self, chunk: ChunkInfo, buf: bytes | memoryview) -> dict[str, Columns]:
         """A chunk's records decoded into per-topic columns (copies: ``buf`` may be reused after)."""
         if self._indexes_fit(chunk):
-            pairs = {}
-            for cid, (offset, count) in chunk.message_indexes.items():
-                # (log_time, offset) pairs: the offsets, as a view (they are < 2**63)
-                pairs[cid] = np.frombuffer(self._file.read(offset, 16 * count), dtype="<i8")[1::2]
-            cols = fast_columns(buf, pairs, self._layouts)
+            # the offsets of the (log_time, offset) pairs, as views (they are < 2**63)
+            cols = fast_columns(buf, indexed_offsets(self._file, chunk.message_indexes), self._layouts)
             if cols is not None:
                 return cols
         # No usable index: find the records by walking them (one short Python step per record),

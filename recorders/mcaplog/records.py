@@ -36,6 +36,8 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, McapRecord, Metadata
 from numpy.typing import NDArray
 
+from aoi_trace.kernel import compiled_c
+
 from . import schema as sc
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -365,6 +367,11 @@ class MessageLayout:
         return int(self.dtype.itemsize)
 
     @property
+    def head(self) -> bytes:
+        """The bytes every record of the channel begins with: its opcode, record length and channel id."""
+        return self.template[: RECORD_HEADER_SIZE + 2].tobytes()  # the channel id: 2 bytes
+
+    @property
     def head8(self) -> int:
         """Bytes 0..7 as ``<u8``: the opcode and the low 7 bytes of the record length."""
         return int(Opcode.MESSAGE) | ((self.size - RECORD_HEADER_SIZE) << 8)
@@ -390,6 +397,25 @@ class MessageLayout:
     def columns(self, recs: NDArray[np.void]) -> dict[str, NDArray[Any]]:
         """The contract's fields of the records, as contiguous copies (they do not pin the records)."""
         return {name: field_view(recs, pos, dtype).copy() for name, pos, dtype in self.fields}
+
+    def gather(self, buf: NDArray[np.uint8], offsets: NDArray[np.int64]) -> dict[str, NDArray[Any]] | None:
+        """The contract's fields of the records at byte ``offsets`` of buf (as :meth:`columns`), or None
+        unless every offset holds a Message record of this channel and length inside buf (:meth:`holds`).
+
+        In C (aoi_trace/_kernel.c's ``gather_records``: one pass, no copy of the records) where it was
+        built; with numpy, the records gathered, checked and copied out field by field: the same columns.
+        """
+        n = offsets.size
+        if compiled_c is None:
+            if n and (int(offsets.min()) < 0 or int(offsets.max()) > buf.size - self.size):
+                return None
+            recs = record_view(buf, self.size)[offsets]
+            return self.columns(recs) if self.holds(recs) else None
+        out = {name: np.empty((n, *dtype.shape), dtype=dtype.base) for name, _, dtype in self.fields}
+        columns = tuple((pos, dtype.itemsize, out[name]) for name, pos, dtype in self.fields)
+        if not compiled_c.gather_records(buf, offsets, self.head, self.size, columns):
+            return None
+        return out
 
 
 @cache

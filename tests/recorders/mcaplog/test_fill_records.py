@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from logs import record_values
 
 import aoi_trace.recorders.mcaplog.encode as encode
 from aoi_trace.config import RunConfig
@@ -23,23 +24,6 @@ from aoi_trace.recorders.mcaplog.writer import McapRecorder
 from aoi_trace.simulator import simulate
 
 needs_c = pytest.mark.skipif(compiled_c is None, reason="aoi_trace._kernel was not built (no C compiler)")
-
-
-def random_values(rng: np.random.Generator, layout: Any, n: int) -> dict[str, np.ndarray]:
-    """Values for every field of a layout but the record's constant bytes, of the types the encoder passes."""
-    out: dict[str, np.ndarray] = {
-        "sequence": rng.integers(0, 1 << 32, n, dtype=np.uint64).astype(np.uint32),
-        "log_time": rng.integers(0, 1 << 63, n, dtype=np.uint64) * np.uint64(2),  # past 2**63 too
-        "publish_time": rng.integers(0, 1 << 62, n, dtype=np.uint64),
-    }
-    for name, _, dtype in layout.fields:
-        if dtype.shape:  # repeated doubles, NaNs and signed zeros among them
-            out[name] = rng.standard_normal((n, *dtype.shape)) * 10.0 ** rng.integers(-300, 300, (n, *dtype.shape))
-            specials = np.array([np.nan, -0.0, -np.inf])[: out[name].size]
-            out[name].reshape(-1)[: specials.size] = specials
-        else:
-            out[name] = rng.integers(0, 1 << 62, n, dtype=np.int64)
-    return out
 
 
 def both_ways(monkeypatch: pytest.MonkeyPatch, size: int, layout: Any, offsets: np.ndarray, values: dict) -> tuple:
@@ -63,11 +47,11 @@ def test_the_c_fill_writes_the_numpy_layouts_bytes(monkeypatch: pytest.MonkeyPat
         gaps = rng.integers(0, 5, n)  # records apart, abutting, in order
         offsets = np.cumsum(gaps + layout.size) - layout.size + int(rng.integers(0, 9))
         size = int(offsets[-1]) + layout.size + int(rng.integers(0, 9))
-        c_buf, np_buf = both_ways(monkeypatch, size, layout, offsets.astype(np.int64), random_values(rng, layout, n))
+        c_buf, np_buf = both_ways(monkeypatch, size, layout, offsets.astype(np.int64), record_values(rng, layout, n))
         assert c_buf.tobytes() == np_buf.tobytes()
         # and out of order: the records are written where their offsets say, not in sequence
         shuffled = rng.permutation(offsets).astype(np.int64)
-        c_buf, np_buf = both_ways(monkeypatch, size, layout, shuffled, random_values(rng, layout, n))
+        c_buf, np_buf = both_ways(monkeypatch, size, layout, shuffled, record_values(rng, layout, n))
         assert c_buf.tobytes() == np_buf.tobytes()
 
 
