@@ -241,7 +241,9 @@ class _IndexRun:
     A chunk is followed by one MessageIndex record per channel; reading each one's few head bytes
     by itself costs a system call per channel per chunk. After a chunk, reads come from a window
     of the file that doubles (from :data:`_RUN_WINDOW` to :data:`_RUN_WINDOW_MAX`) as long as the
-    run of records goes on; elsewhere, plain reads.
+    run of records goes on; elsewhere, plain reads. After a record longer than :data:`_RUN_WINDOW`
+    (a single loop's index of a chunk's thousands of messages), the next head is read by itself:
+    a window would read the long record's (log_time, offset) pairs only to skip them.
     """
 
     def __init__(self, f: LogFile) -> None:
@@ -264,6 +266,13 @@ class _IndexRun:
         self._window = min(2 * self._window, _RUN_WINDOW_MAX)
         return self._data[:length]
 
+    def passed(self, length: int) -> None:
+        """The walk skips a record of ``length`` bytes after its head: past a long one, no window."""
+        if length > _RUN_WINDOW:
+            self._window = 0
+        elif self._window == 0:
+            self._window = _RUN_WINDOW
+
 
 _RUN_WINDOW = 1 << 16
 _RUN_WINDOW_MAX = 1 << 22
@@ -281,6 +290,7 @@ def _index_run(f: LogFile, run: _IndexRun, chunk: ChunkInfo, pos: int) -> int:
         chunk.message_indexes[cid] = (body + 6, nbytes // 16)
         chunk.index_end = body + length
         pos = body + length
+        run.passed(length)
     return pos
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from logs import small_chunk_log
 from mcap.records import Chunk, MessageIndex
 from mcap.stream_reader import StreamReader
 
@@ -60,3 +61,33 @@ def test_the_walk_finds_the_stream_readers_message_indexes(
                 assert [tuple(p) for p in pairs.tolist()] == want[cid]
     finally:
         f.close()
+
+
+def test_past_long_message_indexes_the_walk_reads_their_heads_only(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A single loop's chunk has one long MessageIndex per topic: the walk reads its head, not its
+    pairs (which the reader reads when it decodes the chunk), and still finds what the stream reader finds."""
+    path = small_chunk_log(tmp_path / "loop.mcap", slots=3_000)
+    expected = stream_indexes(path)
+    pair_bytes = sum(16 * len(pairs) for chunk in expected for pairs in chunk.values())
+    monkeypatch.setattr(walk, "_RUN_WINDOW", 256)  # the test log's records of a few hundred pairs are long
+    read = [0]
+    plain_read = walk.LogFile.read
+
+    def counted(self: walk.LogFile, offset: int, length: int) -> bytes:
+        read[0] += length
+        return plain_read(self, offset, length)
+
+    monkeypatch.setattr(walk.LogFile, "read", counted)
+    f = walk.LogFile(path)
+    try:
+        scan = walk.scan_file(f)
+    finally:
+        f.close()
+    assert [{cid: n for cid, (_, n) in c.message_indexes.items()} for c in scan.chunks] == [
+        {cid: len(pairs) for cid, pairs in want.items()} for want in expected
+    ]
+    long_records = sum(1 for chunk in expected for pairs in chunk.values() if 6 + 16 * len(pairs) > 256)
+    assert long_records > 100
+    assert read[0] < pair_bytes / 4, (read[0], pair_bytes)
