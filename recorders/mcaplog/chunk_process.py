@@ -8,9 +8,9 @@ to share: it decompresses chunk k+1 .. k+4 into a ring of shared memory while th
 chunk k (faster: docs/performance.md §The MCAP log). :func:`loaded_chunks` falls
 back to reading in this process where a fork is not safe or not worth it.
 
-Protocol: the child takes a free ring slot (one byte on the *free* pipe), loads the chunk as the
-reader would (:func:`.chunks.load_chunk`: read, decompressed bounded by its stated size, size
-and CRC checked), copies the records into the slot and reports ``(slot, ok, length)`` on the
+Protocol: the child takes a free ring slot (one byte on the *free* pipe), loads the chunk into
+it with the reader's checks (:func:`.chunks.load_chunk_into`: read, decompressed into the slot
+bounded by its stated size, size and CRC checked) and reports ``(slot, ok, length)`` on the
 *ready* pipe; the reader hands the slot back once it is done with it. A chunk the child cannot
 load (damaged data, a read error) is reported not ok and the child stops: the reader loads that
 chunk itself, which raises the error a reader without the child raises. If the child dies, the
@@ -28,9 +28,7 @@ import sys
 import threading
 from collections.abc import Generator, Iterator, Sequence
 
-from aoi_trace.errors import LogError
-
-from .chunks import load_chunk
+from .chunks import load_chunk, load_chunk_into
 from .walk import ChunkInfo, LogFile
 
 #: Logs with fewer bytes of records than this are read in this process: below it, a fork and the copies
@@ -155,19 +153,16 @@ def _child(
     free_r: int,
     ready_w: int,
 ) -> None:
+    view = memoryview(ring)
     for chunk in chunks:
         token = os.read(free_r, 1)
         if not token:
             return  # the reader stopped
         slot = token[0]
-        try:
-            records, ok = load_chunk(f, chunk, validate_crc), True
-        except LogError:  # reported; the reader loads it and says what is wrong
-            records, ok = b"", False
-        if ok:
-            start = slot * slot_bytes
-            ring[start : start + len(records)] = records
-        os.write(ready_w, _REPORT.pack(slot, ok, len(records)))
+        start = slot * slot_bytes
+        # not ok is reported; the reader loads the chunk itself and says what is wrong
+        ok = load_chunk_into(f, chunk, validate_crc, view[start : start + slot_bytes])
+        os.write(ready_w, _REPORT.pack(slot, ok, chunk.uncompressed_size if ok else 0))
         if not ok:
             return
 

@@ -116,7 +116,39 @@ def load_chunk(f: LogFile, chunk: ChunkInfo, validate_crc: bool) -> bytes:
     return out
 
 
-def crc_mismatch(chunk: ChunkInfo, records: bytes) -> tuple[int, int] | None:
+def load_chunk_into(f: LogFile, chunk: ChunkInfo, validate_crc: bool, out: memoryview) -> bool:
+    """A chunk's records written into ``out`` (at least its stated size): True when they pass every
+    check of :func:`load_chunk`, False when one fails (:func:`load_chunk` then says which).
+
+    zstd decompresses straight into ``out`` (the reader's child process: no copy, no new memory
+    for each chunk); the other compressions are loaded and copied.
+    """
+    size = chunk.uncompressed_size
+    if chunk.compression != "zstd":
+        try:
+            records = load_chunk(f, chunk, validate_crc)
+        except LogError:
+            return False
+        out[:size] = records
+        return True
+    try:
+        data = f.read(chunk.data_offset, chunk.data_length)
+        target = out[:size]
+        done = 0
+        with _zstd().stream_reader(data) as reader:
+            while done < size:
+                n = reader.readinto(target[done:])
+                if n == 0:
+                    return False  # fewer records than the chunk states
+                done += n
+            if reader.read(1):
+                return False  # more records than the chunk states
+    except (LogError, zstandard.ZstdError, ValueError, MemoryError):
+        return False
+    return not (validate_crc and crc_mismatch(chunk, target) is not None)
+
+
+def crc_mismatch(chunk: ChunkInfo, records: bytes | memoryview) -> tuple[int, int] | None:
     """(stored, computed) CRC when the chunk's records fail its CRC check; None when they pass (or it has none)."""
     if chunk.crc == 0:
         return None
@@ -276,6 +308,7 @@ __all__ = [
     "decompress_chunk",
     "index_mismatch",
     "load_chunk",
+    "load_chunk_into",
     "loose_batches",
     "messages_of",
     "parse_compression",

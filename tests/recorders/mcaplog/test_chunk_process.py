@@ -12,7 +12,7 @@ from logs import assert_blocks_equal, chunk_offsets, patched, read_all, small_ch
 
 from aoi_trace.errors import LogError
 from aoi_trace.recorders.mcaplog import chunk_process
-from aoi_trace.recorders.mcaplog.chunks import load_chunk
+from aoi_trace.recorders.mcaplog.chunks import load_chunk, load_chunk_into
 from aoi_trace.recorders.mcaplog.walk import LogFile, scan_file
 
 pytestmark = pytest.mark.skipif(not chunk_process._fork_is_safe(), reason="no fork here: chunks are read in-process")
@@ -129,3 +129,40 @@ def test_with_another_thread_alive_the_chunks_are_read_here(log: Path, monkeypat
     finally:
         stop.set()
         other.join()
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
+@pytest.mark.parametrize("damage", [None, "crc", "states 64 bytes more", "states 64 bytes fewer", "data"])
+def test_loading_into_the_ring_passes_and_fails_as_loading_here(
+    tmp_path: Path, compression: str, damage: str | None
+) -> None:
+    """The child's load_chunk_into (zstd straight into the ring slot) accepts a chunk exactly when
+    load_chunk does, with its records, CRC checked or not."""
+    path = small_chunk_log(tmp_path / "log.mcap", slots=500, compression=compression)
+    start, _ = chunk_offsets(path)[1]
+    body = start + 9  # start and end time, uncompressed size (u64 at 16), CRC (u32 at 24), compression, records
+    name_length = struct.unpack_from("<I", path.read_bytes(), body + 28)[0]
+    size = struct.unpack_from("<Q", path.read_bytes(), body + 16)[0]
+    if damage == "crc":
+        path = patched(path, tmp_path / "bad.mcap", body + 24, struct.pack("<I", 0x12345678))
+    elif damage is not None and damage.startswith("states"):
+        stated = size + 64 if "more" in damage else size - 64
+        path = patched(path, tmp_path / "bad.mcap", body + 16, struct.pack("<Q", stated))
+    elif damage == "data":
+        records_at = body + 32 + name_length + 8
+        path = patched(path, tmp_path / "bad.mcap", records_at + 40, b"\xff\x00\xff")
+    f = LogFile(path)
+    chunk = scan_file(f).chunks[1]
+    for validate_crc in (True, False):
+        out = memoryview(bytearray(chunk.uncompressed_size + 100))
+        try:
+            expected: bytes | None = load_chunk(f, chunk, validate_crc)
+        except LogError:
+            expected = None
+        ok = load_chunk_into(f, chunk, validate_crc, out)
+        assert ok == (expected is not None), (damage, validate_crc)
+        if expected is not None:
+            assert bytes(out[: len(expected)]) == expected
+    if damage is None or damage == "crc":  # an intact chunk's records: only its CRC can fail
+        assert expected is not None
+    f.close()
