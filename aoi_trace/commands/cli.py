@@ -10,6 +10,7 @@ with its numerical libraries, is imported here and nowhere else, by name, when t
 
 from __future__ import annotations
 
+import gc
 import importlib
 import io
 import os
@@ -21,6 +22,7 @@ from types import ModuleType
 
 from aoi_trace.commands import encoding
 from aoi_trace.commands.args.common import EXIT_INTERRUPTED, EXIT_USAGE, warn
+from aoi_trace.commands.blas import one_blas_thread
 from aoi_trace.commands.memory import keep_freed_memory
 from aoi_trace.commands.parser import COMMANDS, build_parser
 from aoi_trace.errors import AoiTraceError
@@ -37,6 +39,15 @@ def load(name: str) -> ModuleType:
     """
     module = importlib.import_module(f"aoi_trace.commands.{name}")
     importlib.import_module("aoi_trace.commands.solved_riccati").install()
+    return module
+
+
+def _load_for_good(name: str) -> ModuleType:
+    """:func:`load` in a process that runs this one command: what it imported lives until the process
+    ends, so the garbage collector is told not to look at it again (``gc.freeze``; analyze of a
+    4·10⁶-slot log, 0.1–0.3 s less CPU: its collections no longer walk every imported object)."""
+    module = load(name)
+    gc.freeze()
     return module
 
 
@@ -60,10 +71,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     encoding.ascii_names_where_needed()  # Δ, Σ, ρ as Delta, Sigma, rho where stdout or stderr cannot encode them
     warnings.showwarning = _show_warning  # one line per warning, like the errors
     keep_freed_memory()
+    one_blas_thread()
     args = build_parser().parse_args(argv)
     try:
         try:
-            code: int = COMMANDS[args.command].invoke(args, load)
+            # argv None: the process is the command (the console script, python -m aoi_trace)
+            code: int = COMMANDS[args.command].invoke(args, load if argv is not None else _load_for_good)
             sys.stdout.flush()  # a closed pipe shows here, not in the flush at exit
             return code
         except AoiTraceError as exc:

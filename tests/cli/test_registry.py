@@ -168,3 +168,26 @@ def test_no_getattr_defaults_in_the_commands() -> None:
         if "getattr(args" in line
     ]
     assert found == []
+
+
+FREEZE_PROBE = """
+import contextlib, gc, io, sys
+from aoi_trace.commands.cli import main
+
+with contextlib.redirect_stdout(io.StringIO()):
+    if sys.argv[1] == "console":
+        sys.argv = ["aoi-trace", "theory", "--A", "0.9"]
+        main()
+    else:
+        main(["theory", "--A", "0.9"])
+print(gc.get_freeze_count())
+"""
+
+
+@pytest.mark.parametrize("how", ["console", "argv"])
+def test_only_a_process_that_is_the_command_freezes_what_it_imported(how: str) -> None:
+    """The console script (main()) freezes the imports for the collector; a program that calls
+    main(argv), as the tests do, keeps its collector as it was."""
+    out = subprocess.run([sys.executable, "-c", FREEZE_PROBE, how], capture_output=True, text=True, check=True)
+    frozen = int(out.stdout)
+    assert frozen > 10_000 if how == "console" else frozen == 0
