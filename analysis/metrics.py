@@ -35,11 +35,75 @@ MIN_FINAL_BATCHES = 8
 DEPARTURES_PER_BATCH = 50
 
 
-def t_quantile_975(dof: int) -> float:
-    """The 97.5 % quantile of Student's t with ``dof`` degrees of freedom."""
-    from scipy.special import stdtrit  # imported here: a fifth of a second
+#: The standard normal distribution's 97.5 % point Φ⁻¹(0.975) = 1.95996 39845 40054 23…, the t quantile's limit.
+Z_975 = 1.959963984540054
+#: Beyond this many degrees of freedom, the Cornish–Fisher series in 1/ν is exact to rounding.
+_T_SERIES_DOF = 1_000
 
-    return float(stdtrit(dof, 0.975))
+
+def _t_within(t: float, dof: int) -> tuple[float, float]:
+    """P(|T| ≤ t) for Student's t with an integer ``dof`` ≥ 1, and its derivative in t.
+
+    Abramowitz & Stegun 26.7.3–4: with θ = atan(t / √ν), a finite sum of positive terms in
+    cos²θ, (ν − 1) / 2 or ν / 2 of them.
+    """
+    theta = math.atan(t / math.sqrt(dof))
+    sin, cos2 = math.sin(theta), math.cos(theta) ** 2
+    if dof % 2:  # (2/π)(θ + sin θ (cos θ + (2/3) cos³θ + … + (2·4⋯(ν−3))/(3·5⋯(ν−2)) cos^(ν−2) θ))
+        term = math.cos(theta)
+        total = term if dof > 1 else 0.0
+        for k in range(1, (dof - 1) // 2):
+            term *= cos2 * (2 * k) / (2 * k + 1)
+            total += term
+        within = 2.0 / math.pi * (theta + sin * total)
+    else:  # sin θ (1 + (1/2) cos²θ + … + (1·3⋯(ν−3))/(2·4⋯(ν−2)) cos^(ν−2) θ)
+        term = total = 1.0
+        for k in range(1, dof // 2):
+            term *= cos2 * (2 * k - 1) / (2 * k)
+            total += term
+        within = sin * total
+    log_density = (
+        math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2) - 0.5 * math.log(dof * math.pi)
+        - (dof + 1) / 2 * math.log1p(t * t / dof)
+    )  # fmt: skip
+    return within, 2.0 * math.exp(log_density)
+
+
+def t_quantile_975(dof: int) -> float:
+    """The 97.5 % quantile of Student's t with ``dof`` ≥ 1 degrees of freedom (an integer).
+
+    Solved by Newton's method on the finite series of :func:`_t_within`, from the Cornish–Fisher
+    expansion (Abramowitz & Stegun 26.7.5), which alone is used past :data:`_T_SERIES_DOF`. It
+    agrees with scipy's ``stdtrit(dof, 0.975)`` to 1e-14 relative for the batch counts of an
+    interval (dof < 130) and to 1e-13 beyond, without scipy.special's import (a fifth of a second
+    of every analyze).
+    """
+    if dof < 1:
+        raise ValueError(f"Student's t needs at least one degree of freedom, got {dof}")
+    x, nu = Z_975, float(dof)
+    t = x + sum(
+        g / nu**k
+        for k, g in enumerate(
+            (
+                (x**3 + x) / 4,
+                (5 * x**5 + 16 * x**3 + 3 * x) / 96,
+                (3 * x**7 + 19 * x**5 + 17 * x**3 - 15 * x) / 384,
+                (79 * x**9 + 776 * x**7 + 1482 * x**5 - 1920 * x**3 - 945 * x) / 92160,
+            ),
+            start=1,
+        )
+    )
+    if dof > _T_SERIES_DOF:
+        return t
+    if dof <= 2:  # closed forms: the Cauchy quantile, and ν = 2's
+        return math.tan(0.475 * math.pi) if dof == 1 else 0.95 * math.sqrt(2.0 / (1.0 - 0.95**2))
+    for _ in range(50):
+        within, slope = _t_within(t, dof)
+        step = (within - 0.95) / slope
+        t -= step
+        if abs(step) <= 1e-15 * t:
+            break
+    return t
 
 
 @dataclass(frozen=True, kw_only=True)

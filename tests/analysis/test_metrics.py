@@ -5,11 +5,12 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import statistics
 
 import numpy as np
 import pytest
 
-from aoi_trace.analysis.metrics import MIN_BATCHES, BatchMeans, LogMetrics, t_quantile_975
+from aoi_trace.analysis.metrics import MIN_BATCHES, Z_975, BatchMeans, LogMetrics, t_quantile_975
 from aoi_trace.config import RunConfig
 from aoi_trace.model import f_table
 from aoi_trace.simulator import concat_blocks, simulate
@@ -155,6 +156,20 @@ T_975_TABLE = {1: 12.7062, 2: 4.3027, 7: 2.3646, 9: 2.2622, 10: 2.2281, 15: 2.13
 @pytest.mark.parametrize(("dof", "value"), sorted(T_975_TABLE.items()))
 def test_t_quantile_is_the_tabulated_97_5_percent_point(dof: int, value: float) -> None:
     assert t_quantile_975(dof) == pytest.approx(value, abs=6e-5)
+
+
+def test_t_quantile_is_scipys_to_rounding() -> None:
+    """The series and Newton's method (Cornish–Fisher past 1,000 dof) against scipy's incomplete-beta inverse."""
+    from scipy.special import ndtri, stdtrit
+
+    small = list(range(1, 130))  # every batch count of an interval, and Welch's dof of two
+    assert max(abs(t_quantile_975(k) / float(stdtrit(k, 0.975)) - 1) for k in small) < 2e-14
+    larger = [*range(130, 1_200, 7), 5_000, 10**5, 10**9]  # both sides of the switch to Cornish–Fisher
+    assert max(abs(t_quantile_975(k) / float(stdtrit(k, 0.975)) - 1) for k in larger) < 2e-13
+    assert Z_975 == pytest.approx(statistics.NormalDist().inv_cdf(0.975), rel=1e-15)
+    assert Z_975 == float(ndtri(0.975))
+    with pytest.raises(ValueError, match="at least one degree of freedom"):
+        t_quantile_975(0)
 
 
 def test_batch_means_half_width_uses_t_0975_of_k_minus_1() -> None:

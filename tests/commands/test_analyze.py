@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -264,3 +267,21 @@ def test_a_truncated_log_warns_once_with_thousands_separators(tmp_path: Path, ca
     assert code == 0
     assert (out + err).count("the log is truncated") == 1 and "the log is truncated" in err
     assert f"recovered {recovered:,} slots from" in err
+
+
+def test_analyze_imports_no_scipy_special_nor_stats(tmp_path: Path) -> None:
+    """In a fresh process (what a user runs), with the controller's Riccati solution kept: analyze's t
+    quantiles are its own, so neither scipy.special nor scipy.stats (a fifth of a second) is imported."""
+    probe = (
+        "import contextlib, io, sys; from aoi_trace.commands.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out: code = main(['analyze', sys.argv[1]])\n"
+        "assert '[' in out.getvalue()  # an interval was printed\n"
+        "print(code, sorted(m for m in sys.modules if m.startswith(('scipy.special', 'scipy.stats', 'scipy.linalg'))))"
+    )
+    env = {**os.environ, "AOI_TRACE_CACHE": str(tmp_path / "cache")}
+    runs = [
+        subprocess.run([sys.executable, "-c", probe, str(SAMPLES[0])], env=env, capture_output=True, text=True)
+        for _ in range(2)
+    ]
+    assert runs[0].returncode == 0, runs[0].stderr
+    assert runs[1].stdout.split(maxsplit=1) == ["0", "[]\n"]  # the second run reads the kept solution
