@@ -25,16 +25,18 @@ $(STAMP): $(RUNTIME_STAMP) pyproject.toml
 # Bytecode is cached for the run even where the environment says not to (PYTHONDONTWRITEBYTECODE unset):
 # the suite starts hundreds of interpreters, and without the cache each one compiles the package again and
 # pytest rewrites every test module again (half of the collection's time); __pycache__/ is ignored by git.
+# One BLAS thread, as the command line asks for itself (aoi_trace/commands/blas.py): each worker's OpenBLAS
+# threads would spin beside the other worker (the whole suite 545 → 517 s of CPU).
 PYTEST_WORKERS ?= auto
 test: $(STAMP)
 	$(BIN)/ruff check aoi_trace recorders analysis tests benchmarks scripts
 	$(BIN)/python scripts/typecheck.py
-	env -u PYTHONDONTWRITEBYTECODE $(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal
+	env -u PYTHONDONTWRITEBYTECODE OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal
 
 # the edit-test loop: no lint, no slow examples, no end-to-end runs of the console script (tests/cli);
 # stops at the first failure. `make test` (what CI runs) runs everything.
 test-fast: $(STAMP)
-	env -u PYTHONDONTWRITEBYTECODE $(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal -x -m 'not slow' --ignore=tests/cli
+	env -u PYTHONDONTWRITEBYTECODE OPENBLAS_NUM_THREADS=1 $(BIN)/pytest -q -n $(PYTEST_WORKERS) --dist worksteal -x -m 'not slow' --ignore=tests/cli
 
 demo: $(RUNTIME_STAMP)
 	$(BIN)/aoi-trace demo
