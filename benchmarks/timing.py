@@ -264,6 +264,12 @@ class Cold:
         return self.runs[n1].median - n1 * self.marginal_s
 
     @property
+    def cpu_marginal_s(self) -> float:
+        """CPU seconds per unit (every thread and child of the command): the medians' difference, as the wall's."""
+        n1, n2 = self.lengths
+        return (self.runs[n2].cpu_median - self.runs[n1].cpu_median) / (n2 - n1)
+
+    @property
     def floor_marginal_s(self) -> float:
         """The floor's seconds per unit, from the medians of its measurements at each length."""
         n1, n2 = self.lengths
@@ -301,8 +307,9 @@ def cold_command(
     load weighs on both alike, each followed by ``floor`` if given. Prints a line naming the command,
     one per length (median wall, spread, CPU, load, the floor's median) and a summary: the marginal
     time per unit, (t(n2) − t(n1)) / (n2 − n1), as a rate; the fixed cost, the line's intercept
-    t(n1) − n1 · marginal; the floor's marginal and the ratio floor ÷ command; the steal share over
-    the runs. ``env`` is :func:`environment`'s (by default one of a temporary directory).
+    t(n1) − n1 · marginal; the floor's marginal and the ratio floor ÷ command, and floor ÷ the
+    command's marginal CPU time (what it would reach on one core); the steal share over the runs.
+    ``env`` is :func:`environment`'s (by default one of a temporary directory).
     """
     n1, n2 = sorted(lengths)
     if n1 == n2:
@@ -350,8 +357,11 @@ def summary(cold: Cold, floor: Floor | None) -> str:
     if floor is not None and moved > 0:
         rate += f", {moved / t_cmd / 1e6:.0f} MB/s of {floor.bytes_name}"
     line = f"marginal {t_cmd:.3f} s per {n2 - n1:,} {cold.unit} ({rate})"
+    cpu = cold.cpu_marginal_s * (n2 - n1)
     if floor is not None:
         t_floor = cold.floor_marginal_s * (n2 - n1)
         target = f" (target >= {floor.target:g})" if floor.target is not None else ""
         line += f", {floor.name} {t_floor:.3f} s: ratio {t_floor / t_cmd:.2f}x{target}"
+        if cpu > 0:  # what the command would reach on one core: its CPU time against the one-core floor
+            line += f"; its CPU {cpu:.3f} s ({cpu / t_cmd:.2f} cores busy), floor ÷ CPU {t_floor / cpu:.2f}x"
     return f"{line}; fixed cost (the line's intercept) {cold.fixed_s:.2f} s; {cold.steal} over these runs"
