@@ -308,6 +308,25 @@ static void fill_column(unsigned char *buf, const int64_t *offsets, Py_ssize_t n
     }
 }
 
+/* The columns (position, width, buffer) of fill_records and gather_records, parsed with format ("nny*" or
+ * "nnw*" and the caller's name): each value of width bytes inside a record of size bytes, each buffer n * width
+ * bytes. 0 when all are; -1 with the error set when one is not. *got counts the buffers held, to release. */
+static int parse_columns(PyObject *columns, const char *format, const char *name, Py_ssize_t size, Py_ssize_t n,
+                         Py_ssize_t *position, Py_ssize_t *width, Py_buffer *values, Py_ssize_t *got) {
+    for (*got = 0; *got < PyTuple_GET_SIZE(columns); (*got)++) {
+        Py_ssize_t c = *got;
+        if (!PyArg_ParseTuple(PyTuple_GET_ITEM(columns, c), format, &position[c], &width[c], &values[c])) {
+            return -1;
+        }
+        if (position[c] < 0 || width[c] < 0 || width[c] > size - position[c] || values[c].len != n * width[c]) {
+            PyErr_Format(PyExc_ValueError, "%s: a column's values do not fit its records", name);
+            (*got)++;
+            return -1;
+        }
+    }
+    return 0;
+}
+
 static PyObject *fill_records(PyObject *self, PyObject *args) {
     (void)self;
     Py_buffer buf, offsets, template;
@@ -332,17 +351,8 @@ static PyObject *fill_records(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "fill_records: offsets are not int64, or too many columns");
         goto done;
     }
-    for (; got < PyTuple_GET_SIZE(columns); got++) {
-        if (!PyArg_ParseTuple(PyTuple_GET_ITEM(columns, got), "nny*:fill_records column", &position[got],
-                              &width[got], &values[got])) {
-            goto done;
-        }
-        if (position[got] < 0 || width[got] < 0 || width[got] > size - position[got] ||
-            values[got].len != n * width[got]) {
-            PyErr_SetString(PyExc_ValueError, "fill_records: a column's values do not fit its records");
-            got++;
-            goto done;
-        }
+    if (parse_columns(columns, "nny*:fill_records column", "fill_records", size, n, position, width, values, &got) < 0) {
+        goto done;
     }
     const int64_t *at = offsets.buf;
     for (Py_ssize_t r = 0; r < n; r++) {
@@ -421,16 +431,8 @@ static PyObject *gather_records(PyObject *self, PyObject *args) {
         goto done;
     }
     const Py_ssize_t n = offsets.shape[0], stride = offsets.strides[0];
-    for (; got < PyTuple_GET_SIZE(columns); got++) {
-        if (!PyArg_ParseTuple(PyTuple_GET_ITEM(columns, got), "nnw*:gather_records column", &position[got],
-                              &width[got], &out[got])) {
-            goto done;
-        }
-        if (position[got] < 0 || width[got] < 0 || width[got] > size - position[got] || out[got].len != n * width[got]) {
-            PyErr_SetString(PyExc_ValueError, "gather_records: a column's values do not fit its records");
-            got++;
-            goto done;
-        }
+    if (parse_columns(columns, "nnw*:gather_records column", "gather_records", size, n, position, width, out, &got) < 0) {
+        goto done;
     }
     const char *at = offsets.buf;
     const unsigned char *in = buf.buf;
