@@ -11,7 +11,7 @@ import pytest
 
 from aoi_trace.commands.blas import THREAD_VARIABLES
 
-# a command run as the console script runs it; then the process's threads
+# a command run through main() in a fresh process, then the threads that process has
 THREADS_AFTER_THEORY = textwrap.dedent(
     """
     import contextlib, io, os, sys
